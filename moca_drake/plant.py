@@ -1,0 +1,351 @@
+"""The MOCA plant: the robot in a task scene, and the robot-only plant the controllers use.
+
+``AddMocaPlant`` adds to a DiagramBuilder a discrete (1 ms, SAP) MultibodyPlant and SceneGraph
+holding MOCA and one of the task scenes, together with the robot's low-level interfaces that are
+hardware on the real robot: the base's velocity interface and the SoftHand's synergy driver.
+``MakeMocaControllerPlant`` builds the 10-DoF base + arm model (hand lumped into the flange) from the
+same model files, for the controllers' internal models.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import (
+    LoadModelDirectives,
+    ModelDirectives,
+    Parser,
+    ProcessModelDirectives,
+)
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    MultibodyPlant,
+    MultibodyPlantConfig,
+)
+from pydrake.multibody.tree import (
+    FixedOffsetFrame,
+    Frame,
+    JointActuatorIndex,
+    Joint,
+    ModelInstanceIndex,
+    PdControllerGains,
+    SpatialInertia,
+)
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
+
+from moca_drake.grasp import GRASPABLE_SUFFIX, GraspConfig, GraspManager
+from moca_drake.models import ConfigureParser, robot_directives_path, scene_directives_path
+from moca_drake.robot.base_velocity_interface import BaseVelocityInterface, BaseVelocityInterfaceConfig
+from moca_drake.robot.softhand_driver import SoftHandDriver
+
+BASE_JOINTS = ("base_x", "base_y", "base_yaw")
+ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+SYNERGY_JOINT = "softhand_synergy_joint"
+ROBOT_INSTANCES = ("summit_xl", "panda", "softhand")
+#: q_ready = [0, -pi/4, 0, -3pi/4, 0, pi/2, pi/4], Franka's start posture (the arm's default).
+Q_READY = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+#: The end-effector (TCP) frame: the SoftHand's grasp frame.
+EE_FRAME = "softhand_grasp"
+FLANGE_FRAME = "panda_link8"
+
+
+@dataclass
+class BaseGains:
+    """PD gains of the base joints: the stand-in for the SUMMIT's high-gain wheel-velocity loops.
+
+    With about 70 kg moving in x and y and about 10 kg m² in yaw, the defaults give a critically
+    damped loop at 30 rad/s: Kp = m ω², Kd = 2 m ω. A constant push F then deflects the base by F/Kp
+    (0.8 mm for 50 N) and a commanded twist is tracked with no steady-state error.
+    """
+
+    kp_xy: float = 63000.0  # N/m
+    kd_xy: float = 4200.0  # N s/m
+    kp_yaw: float = 9000.0  # N m/rad
+    kd_yaw: float = 600.0  # N m s/rad
+
+
+@dataclass
+class MocaPlantConfig:
+    """How AddMocaPlant builds the plant."""
+
+    # Discrete step of the plant (s); the SAP solver is used.
+    time_step: float = 1e-3
+    base_gains: BaseGains = field(default_factory=BaseGains)
+    base_interface: BaseVelocityInterfaceConfig = field(default_factory=BaseVelocityInterfaceConfig)
+    # PD gains of the SoftHand's synergy joint (N m/rad, N m s/rad).
+    hand_kp: float = 2.0
+    hand_kd: float = 0.05
+    # Viscous gain of the valve's friction actuator (N m s/rad); its effort limit (the valve's
+    # Coulomb friction torque) is the model file's.
+    valve_friction_kd: float = 50.0
+    # Optional joint PD gains on the arm's actuators (Kp, Kd per joint), for examples that hold a
+    # posture with the plant's implicit PD. None leaves the arm purely torque-controlled.
+    arm_pd_gains: tuple[list[float], list[float]] | None = None
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+
+
+@dataclass
+class MocaPlant:
+    """Handles to what AddMocaPlant built."""
+
+    scene: str
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    summit_xl: ModelInstanceIndex
+    panda: ModelInstanceIndex
+    softhand: ModelInstanceIndex
+    scene_instances: dict[str, ModelInstanceIndex]
+    base_joints: list[Joint]
+    arm_joints: list[Joint]
+    synergy_joint: Joint
+    ee_frame: Frame
+    flange_frame: Frame
+    graspable_frames: dict[str, Frame]
+    grasp: GraspManager
+    base_interface: BaseVelocityInterface
+    hand_driver: SoftHandDriver
+    #: System "robot_state": the measured (q_v, q_r, v_v, v_r) of base and arm (20), the state of
+    #: the controller plant.
+    robot_state: MatrixGain
+
+    def get_robot_state_output_port(self):
+        return self.robot_state.get_output_port()
+
+    def get_arm_actuation_input_port(self):
+        return self.plant.get_actuation_input_port(self.panda)
+
+    def get_base_velocity_commanded_input_port(self):
+        return self.base_interface.get_base_velocity_commanded_input_port()
+
+    def get_hand_closure_commanded_input_port(self):
+        return self.hand_driver.get_closure_commanded_input_port()
+
+    def arm_effort_limits(self) -> np.ndarray:
+        return np.array([_actuator_of(self.plant, j).effort_limit() for j in self.arm_joints])
+
+
+def _actuator_of(plant: MultibodyPlant, joint: Joint):
+    # (GetJointActuatorIndices() is empty before Finalize(), so look through all actuators.)
+    for i in range(plant.num_actuators()):
+        actuator = plant.get_joint_actuator(JointActuatorIndex(i))
+        if actuator.joint().index() == joint.index():
+            return actuator
+    raise ValueError(f"Joint {joint.name()!r} has no actuator.")
+
+
+def _load_directives(path) -> ModelDirectives:
+    try:
+        return LoadModelDirectives(str(path))
+    except Exception as e:  # Drake raises RuntimeError with the YAML error.
+        raise RuntimeError(f"Could not load model directives {path}: {e}") from e
+
+
+def _process(directives: ModelDirectives, plant: MultibodyPlant, parser: Parser, source) -> None:
+    try:
+        ProcessModelDirectives(directives, plant, parser)
+    except Exception as e:
+        raise RuntimeError(f"Could not load the models of {source}: {e}") from e
+
+
+def _exclude_robot_self_collisions(plant: MultibodyPlant, scene_graph: SceneGraph, instances) -> None:
+    geometries = GeometrySet()
+    for instance in instances:
+        for body_index in plant.GetBodyIndices(instance):
+            geometries.Add(plant.GetCollisionGeometriesForBody(plant.get_body(body_index)))
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(geometries))
+
+
+def AddMocaPlant(
+    builder: DiagramBuilder, scene: str = "empty", config: MocaPlantConfig | None = None
+) -> MocaPlant:
+    """Adds MOCA in the named scene to ``builder``, with its base and hand interfaces.
+
+    The plant is discrete (``config.time_step``, 1 ms by default) with the SAP solver, point contact
+    between the robot (chassis, arm, hand, held tool) and the scene. Robot self-collisions are
+    filtered out. The base joints are PD-controlled and driven by a BaseVelocityInterface
+    (``base_interface``, input ``base_velocity_commanded``); the hand's synergy joint is
+    PD-controlled and driven by a SoftHandDriver (``hand_driver``, input ``closure_commanded``);
+    the valve's friction actuator, if the scene has one, gets a zero velocity target. The arm's
+    actuation input (7 joint torques) is left for a controller to connect. Call
+    ``grasp.Initialize(plant_context)`` on every new context (see moca_drake.grasp).
+
+    Raises:
+        ValueError: for an unknown scene name.
+        FileNotFoundError / RuntimeError: for a missing or malformed model file, naming it.
+    """
+    config = config or MocaPlantConfig()
+    directives_path = scene_directives_path(scene)
+    directives = _load_directives(directives_path)
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap"), builder
+    )
+    plant.set_name("plant")
+    parser = ConfigureParser(Parser(plant))
+    _process(directives, plant, parser, f"scene {scene!r} ({directives_path})")
+
+    summit_xl, panda, softhand = (plant.GetModelInstanceByName(n) for n in ROBOT_INSTANCES)
+    base_joints = [plant.GetJointByName(n, summit_xl) for n in BASE_JOINTS]
+    arm_joints = [plant.GetJointByName(n, panda) for n in ARM_JOINTS]
+    synergy_joint = plant.GetJointByName(SYNERGY_JOINT, softhand)
+    ee_frame = plant.GetFrameByName(EE_FRAME, softhand)
+    flange_frame = plant.GetFrameByName(FLANGE_FRAME, panda)
+
+    g = config.base_gains
+    for joint, kp, kd in zip(base_joints, (g.kp_xy, g.kp_xy, g.kp_yaw), (g.kd_xy, g.kd_xy, g.kd_yaw)):
+        _actuator_of(plant, joint).set_controller_gains(PdControllerGains(p=kp, d=kd))
+    _actuator_of(plant, synergy_joint).set_controller_gains(PdControllerGains(p=config.hand_kp, d=config.hand_kd))
+    if config.arm_pd_gains is not None:
+        kp, kd = config.arm_pd_gains
+        for joint, p, d in zip(arm_joints, kp, kd, strict=True):
+            _actuator_of(plant, joint).set_controller_gains(PdControllerGains(p=p, d=d))
+
+    robot = {summit_xl, panda, softhand}
+    scene_instances = {}
+    for i in range(plant.num_model_instances()):
+        instance = ModelInstanceIndex(i)
+        name = plant.GetModelInstanceName(instance)
+        if instance not in robot and name not in ("WorldModelInstance", "DefaultModelInstance"):
+            scene_instances[name] = instance
+    graspable_frames = {}
+    for instance in scene_instances.values():
+        for frame_index in plant.GetFrameIndices(instance):
+            frame = plant.get_frame(frame_index)
+            if frame.name().endswith(GRASPABLE_SUFFIX):
+                graspable_frames[f"{plant.GetModelInstanceName(instance)}::{frame.name()}"] = frame
+
+    friction_instances = []
+    for i in range(plant.num_actuators()):
+        actuator = plant.get_joint_actuator(JointActuatorIndex(i))
+        if actuator.model_instance() in scene_instances.values():
+            actuator.set_controller_gains(PdControllerGains(p=0.0, d=config.valve_friction_kd))
+            if actuator.model_instance() not in friction_instances:
+                friction_instances.append(actuator.model_instance())
+
+    grasp = GraspManager(plant, ee_frame, synergy_joint, graspable_frames, config.grasp)
+    plant.Finalize()
+    _exclude_robot_self_collisions(plant, scene_graph, robot)
+
+    base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(config.base_interface))
+    builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())
+    builder.Connect(base_interface.get_base_desired_state_output_port(), plant.get_desired_state_input_port(summit_xl))
+
+    hand_driver = builder.AddNamedSystem(
+        "softhand_driver",
+        SoftHandDriver(
+            closed_position=synergy_joint.position_upper_limit(),
+            hand_num_positions=plant.num_positions(softhand),
+            synergy_position_index=synergy_joint.position_start()
+            - min(plant.get_joint(j).position_start() for j in plant.GetJointIndices(softhand)
+                  if plant.get_joint(j).num_positions() > 0),
+        ),
+    )
+    builder.Connect(plant.get_state_output_port(softhand), hand_driver.get_hand_state_measured_input_port())
+    builder.Connect(hand_driver.get_hand_desired_state_output_port(), plant.get_desired_state_input_port(softhand))
+
+    for instance in friction_instances:
+        n = plant.num_actuated_dofs(instance)
+        zero = builder.AddNamedSystem(
+            f"{plant.GetModelInstanceName(instance)}_friction_reference", ConstantVectorSource(np.zeros(2 * n))
+        )
+        builder.Connect(zero.get_output_port(), plant.get_desired_state_input_port(instance))
+
+    selector = plant.MakeStateSelectorMatrix([j.index() for j in base_joints + arm_joints])
+    robot_state = builder.AddNamedSystem("robot_state", MatrixGain(selector))
+    builder.Connect(plant.get_state_output_port(), robot_state.get_input_port())
+
+    return MocaPlant(
+        scene=scene,
+        plant=plant,
+        scene_graph=scene_graph,
+        summit_xl=summit_xl,
+        panda=panda,
+        softhand=softhand,
+        scene_instances=scene_instances,
+        base_joints=base_joints,
+        arm_joints=arm_joints,
+        synergy_joint=synergy_joint,
+        ee_frame=ee_frame,
+        flange_frame=flange_frame,
+        graspable_frames=graspable_frames,
+        grasp=grasp,
+        base_interface=base_interface,
+        hand_driver=hand_driver,
+        robot_state=robot_state,
+    )
+
+
+@dataclass
+class MocaControllerPlant:
+    """The robot-only model for the controllers: base (3) + arm (7), hand lumped into the flange."""
+
+    plant: MultibodyPlant
+    base_joints: list[Joint]
+    arm_joints: list[Joint]
+    ee_frame: Frame
+    flange_frame: Frame
+    #: Spatial inertia of the lumped hand (fingers open) about and expressed in softhand_palm.
+    hand_inertia: SpatialInertia
+
+
+def _hand_lumped_inertia() -> tuple[SpatialInertia, RigidTransform]:
+    """The SoftHand's composite spatial inertia about its palm frame (fingers open), and the pose
+    of its grasp frame in the palm frame."""
+    hand_plant = MultibodyPlant(0.0)
+    parser = ConfigureParser(Parser(hand_plant))
+    (hand,) = parser.AddModels(url="package://moca_models/moca/softhand.urdf")
+    palm = hand_plant.GetFrameByName("softhand_palm", hand)
+    hand_plant.WeldFrames(hand_plant.world_frame(), palm)
+    hand_plant.Finalize()
+    context = hand_plant.CreateDefaultContext()
+    M = hand_plant.CalcSpatialInertia(context, palm, hand_plant.GetBodyIndices(hand))
+    X_PG = hand_plant.GetFrameByName(EE_FRAME, hand).CalcPose(context, palm)
+    return M, X_PG
+
+
+def MakeMocaControllerPlant(time_step: float = 0.0) -> MocaControllerPlant:
+    """Builds the controllers' model of MOCA: the same base and arm files as the simulation, the
+    hand replaced by one rigid body with its composite inertia, and no scene.
+
+    Its generalized coordinates are q = (q_v, q_r) = (base_x, base_y, base_yaw, panda_joint1..7),
+    as in Eq. (13)-(15) of the paper.
+    """
+    directives = _load_directives(robot_directives_path())
+    hand_weld = None
+    kept = []
+    for d in directives.directives:
+        if d.add_model is not None and d.add_model.name == "softhand":
+            continue
+        if d.add_weld is not None and d.add_weld.child.startswith("softhand::"):
+            hand_weld = d.add_weld
+            continue
+        kept.append(d)
+    if hand_weld is None:
+        raise RuntimeError(f"{robot_directives_path()}: no add_weld of the softhand model was found.")
+    plant = MultibodyPlant(time_step)
+    plant.set_name("controller_plant")
+    parser = ConfigureParser(Parser(plant))
+    _process(ModelDirectives(directives=kept), plant, parser, f"the robot ({robot_directives_path()})")
+    panda = plant.GetModelInstanceByName("panda")
+    summit_xl = plant.GetModelInstanceByName("summit_xl")
+    M_hand, X_PG = _hand_lumped_inertia()
+    hand_body = plant.AddRigidBody("softhand_lumped", panda, M_hand)
+    flange = plant.GetFrameByName(FLANGE_FRAME, panda)
+    X_FP = hand_weld.X_PC.GetDeterministicValue()
+    plant.WeldFrames(flange, hand_body.body_frame(), X_FP)
+    ee_frame = plant.AddFrame(FixedOffsetFrame(EE_FRAME, hand_body.body_frame(), X_PG))
+    plant.Finalize()
+    base_joints = [plant.GetJointByName(n, summit_xl) for n in BASE_JOINTS]
+    arm_joints = [plant.GetJointByName(n, panda) for n in ARM_JOINTS]
+    order = [j.velocity_start() for j in base_joints + arm_joints]
+    if order != list(range(10)) or plant.num_velocities() != 10:
+        raise RuntimeError(f"Controller plant: unexpected coordinate order {order}.")
+    return MocaControllerPlant(
+        plant=plant,
+        base_joints=base_joints,
+        arm_joints=arm_joints,
+        ee_frame=ee_frame,
+        flange_frame=flange,
+        hand_inertia=M_hand,
+    )

@@ -1,0 +1,139 @@
+"""The SUMMIT-XL STEEL's low-level velocity interface."""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+
+@dataclass
+class BaseVelocityInterfaceConfig:
+    """Limits and rate of the base's velocity interface.
+
+    The SUMMIT-XL STEEL datasheet speed (about 3 m/s) is not confirmed; the defaults are the gentler
+    limits a mobile manipulator is run with indoors.
+    """
+
+    # Period of the interface's discrete update (s).
+    period: float = 1e-3
+    # Largest commanded planar speed in the base frame, per axis (m/s).
+    max_linear_speed: float = 1.0
+    # Largest commanded yaw rate (rad/s).
+    max_yaw_rate: float = 1.5
+    # Largest change of the reference velocity (m/s^2 and rad/s^2).
+    max_linear_acceleration: float = 2.0
+    max_yaw_acceleration: float = 3.0
+    # Largest distance between the integrated reference and the measured base pose (m, rad); when
+    # the chassis is blocked the reference waits for it instead of winding up.
+    max_following_error: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.10])
+
+
+class BaseVelocityInterface(LeafSystem):
+    """Velocity interface of the omnidirectional base: a commanded twist becomes the desired state of
+    the base's PD-controlled joints (base_x, base_y, base_yaw).
+
+    The real base takes a twist in its own frame ΣM (forward v_x, left v_y, yaw rate ω_z) and tracks
+    it with high-gain wheel-velocity loops; the paper's Assumption 1 is that this gain is high enough
+    to reject external forces. Here the twist is limited in speed and acceleration, rotated into
+    world-frame joint rates with the reference yaw ψ_ref,
+
+        q̇_ref = [R_z(ψ_ref) [v_x, v_y]ᵀ; ω_z],    q_ref ← q_ref + h q̇_ref,
+
+    and (q_ref, q̇_ref) drives the plant's PD actuators, a PI velocity loop in effect. q_ref starts
+    at the measured base pose and is kept within ``max_following_error`` of it, so a blocked chassis
+    does not wind the reference up. A command with NaN or Inf is treated as a stop and reported on
+    ``fault``.
+
+    .. pydrake_system::
+
+        name: BaseVelocityInterface
+        input_ports:
+        - base_velocity_commanded
+        - base_state_measured
+        output_ports:
+        - base_desired_state
+        - fault
+
+    ``base_velocity_commanded`` is (v_x, v_y, ω_z) in ΣM; ``base_state_measured`` and
+    ``base_desired_state`` are (x, y, ψ, ẋ, ẏ, ψ̇) in the world frame.
+    """
+
+    def __init__(self, config: BaseVelocityInterfaceConfig | None = None):
+        super().__init__()
+        self._config = config or BaseVelocityInterfaceConfig()
+        c = self._config
+        self._h = float(c.period)
+        self._v_max = (float(c.max_linear_speed), float(c.max_linear_speed), float(c.max_yaw_rate))
+        self._dv_max = (
+            float(c.max_linear_acceleration) * self._h,
+            float(c.max_linear_acceleration) * self._h,
+            float(c.max_yaw_acceleration) * self._h,
+        )
+        self._e_max = tuple(float(e) for e in c.max_following_error)
+        if len(self._e_max) != 3:
+            raise ValueError("BaseVelocityInterfaceConfig.max_following_error needs 3 values (x, y, yaw).")
+
+        self._command_port = self.DeclareVectorInputPort("base_velocity_commanded", 3)
+        self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
+        # State: q_ref (3), q̇_ref (3), fault flag (1).
+        self._state_index = self.DeclareDiscreteState(7)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        self._desired_port = self.DeclareVectorOutputPort(
+            "base_desired_state", 6, self._calc_desired, {self.discrete_state_ticket(self._state_index)}
+        )
+        self._fault_port = self.DeclareVectorOutputPort(
+            "fault", 1, self._calc_fault, {self.discrete_state_ticket(self._state_index)}
+        )
+
+    def get_base_velocity_commanded_input_port(self):
+        return self._command_port
+
+    def get_base_state_measured_input_port(self):
+        return self._state_port
+
+    def get_base_desired_state_output_port(self):
+        return self._desired_port
+
+    def get_fault_output_port(self):
+        return self._fault_port
+
+    def _initialize(self, context, discrete_state):
+        x = self._state_port.Eval(context)
+        value = np.zeros(7)
+        value[:3] = x[:3]
+        discrete_state.set_value(self._state_index, value)
+
+    def _update(self, context, discrete_state):
+        s = context.get_discrete_state(self._state_index).value()
+        cmd = self._command_port.Eval(context)
+        q_meas = self._state_port.Eval(context)
+        fault = 0.0
+        vx, vy, wz = float(cmd[0]), float(cmd[1]), float(cmd[2])
+        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+            vx = vy = wz = 0.0
+            fault = 1.0
+        vx = min(max(vx, -self._v_max[0]), self._v_max[0])
+        vy = min(max(vy, -self._v_max[1]), self._v_max[1])
+        wz = min(max(wz, -self._v_max[2]), self._v_max[2])
+        psi = float(s[2])
+        cos_psi, sin_psi = math.cos(psi), math.sin(psi)
+        target = (cos_psi * vx - sin_psi * vy, sin_psi * vx + cos_psi * vy, wz)
+        out = np.empty(7)
+        for i in range(3):
+            dv = min(max(target[i] - s[3 + i], -self._dv_max[i]), self._dv_max[i])
+            v = s[3 + i] + dv
+            q = s[i] + self._h * v
+            lo, hi = q_meas[i] - self._e_max[i], q_meas[i] + self._e_max[i]
+            q = min(max(q, lo), hi)
+            out[i] = q
+            out[3 + i] = v
+        out[6] = fault
+        discrete_state.set_value(self._state_index, out)
+
+    def _calc_desired(self, context, output: BasicVector):
+        output.SetFromVector(context.get_discrete_state(self._state_index).value()[:6])
+
+    def _calc_fault(self, context, output: BasicVector):
+        output.SetAtIndex(0, context.get_discrete_state(self._state_index).value()[6])

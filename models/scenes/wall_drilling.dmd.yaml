@@ -1,0 +1,37 @@
+# Fig. 5(b): the closet ahead with its door open and the 2 kg drill on its shelf, bit pointing left;
+# the wall on the robot's left with the drilling target.
+directives:
+- add_directives:
+    file: package://moca_models/moca.dmd.yaml
+- add_model:
+    name: floor
+    file: package://moca_models/scene_objects/floor.sdf
+- add_weld:
+    parent: world
+    child: floor::floor_body
+- add_model:
+    name: closet
+    file: package://moca_models/scene_objects/closet.sdf
+    default_joint_positions:
+      closet_door_hinge: [1.7]
+- add_weld:
+    parent: world
+    child: closet::closet_body
+    X_PC:
+      translation: [0.75, -0.25, 0.0]
+- add_model:
+    name: drill
+    file: package://moca_models/scene_objects/drill.sdf
+    default_free_body_pose:
+      drill_body:
+        base_frame: closet::closet_drill_spot
+        translation: [0.0, 0.0, 0.1251]
+        rotation: !Rpy { deg: [0.0, 0.0, 90.0] }
+- add_model:
+    name: wall
+    file: package://moca_models/scene_objects/wall.sdf
+- add_weld:
+    parent: world
+    child: wall::wall_body
+    X_PC:
+      translation: [0.4, 0.75, 0.0]
