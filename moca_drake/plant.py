@@ -75,8 +75,8 @@ class MocaPlantConfig:
     base_gains: BaseGains = field(default_factory=BaseGains)
     base_interface: BaseVelocityInterfaceConfig = field(default_factory=BaseVelocityInterfaceConfig)
     # PD gains of the SoftHand's synergy joint (N m/rad, N m s/rad).
-    hand_kp: float = 2.0
-    hand_kd: float = 0.05
+    hand_kp: float = 20.0
+    hand_kd: float = 0.3
     # Viscous gain of the valve's friction actuator (N m s/rad); its effort limit (the valve's
     # Coulomb friction torque) is the model file's.
     valve_friction_kd: float = 50.0

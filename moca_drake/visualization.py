@@ -1,0 +1,39 @@
+"""Meshcat: a live view on request, and the recording of a run saved as one self-contained HTML."""
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatParams, Role, SceneGraph
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+from pydrake.systems.framework import DiagramBuilder
+
+
+def MakeMeshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
+    """Starts a Meshcat server bound to ``host`` (localhost unless asked otherwise)."""
+    return Meshcat(MeshcatParams(host=host, port=port))
+
+
+def AddMocaVisualizer(
+    builder: DiagramBuilder, scene_graph: SceneGraph, meshcat: Meshcat, publish_period: float = 1.0 / 32.0
+) -> MeshcatVisualizer:
+    """Adds a MeshcatVisualizer of the illustration geometry, named "meshcat_visualizer"."""
+    params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period, prefix="moca")
+    visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+    visualizer.set_name("meshcat_visualizer")
+    meshcat.SetCameraPose(np.array([-2.2, -2.6, 2.2]), np.array([1.0, 0.0, 0.6]))
+    return visualizer
+
+
+def StartRecording(meshcat: Meshcat, frames_per_second: float = 32.0, live: bool = False) -> None:
+    """Starts recording; with ``live`` False the browser view is not updated while recording."""
+    meshcat.StartRecording(frames_per_second=frames_per_second, set_visualizations_while_recording=live)
+
+
+def SaveRecordingHtml(meshcat: Meshcat, path: str | Path) -> Path:
+    """Stops the recording, publishes it and writes Meshcat's self-contained HTML to ``path``."""
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(meshcat.StaticHtml(), encoding="utf-8")
+    return path
