@@ -79,7 +79,7 @@ class MocaPlantConfig:
     hand_kd: float = 0.3
     # Viscous gain of the valve's friction actuator (N m s/rad); its effort limit (the valve's
     # Coulomb friction torque) is the model file's.
-    valve_friction_kd: float = 50.0
+    valve_friction_kd: float = 500.0
     # Optional joint PD gains on the arm's actuators (Kp, Kd per joint), for examples that hold a
     # posture with the plant's implicit PD. None leaves the arm purely torque-controlled.
     arm_pd_gains: tuple[list[float], list[float]] | None = None
@@ -232,16 +232,8 @@ def AddMocaPlant(
     builder.Connect(base_interface.get_base_desired_state_output_port(), plant.get_desired_state_input_port(summit_xl))
 
     hand_driver = builder.AddNamedSystem(
-        "softhand_driver",
-        SoftHandDriver(
-            closed_position=synergy_joint.position_upper_limit(),
-            hand_num_positions=plant.num_positions(softhand),
-            synergy_position_index=synergy_joint.position_start()
-            - min(plant.get_joint(j).position_start() for j in plant.GetJointIndices(softhand)
-                  if plant.get_joint(j).num_positions() > 0),
-        ),
+        "softhand_driver", SoftHandDriver(closed_position=synergy_joint.position_upper_limit())
     )
-    builder.Connect(plant.get_state_output_port(softhand), hand_driver.get_hand_state_measured_input_port())
     builder.Connect(hand_driver.get_hand_desired_state_output_port(), plant.get_desired_state_input_port(softhand))
 
     for instance in friction_instances:

@@ -2,6 +2,10 @@
 
 import numpy as np
 import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
@@ -55,3 +59,34 @@ class Rig:
 @pytest.fixture
 def make_rig():
     return Rig
+
+
+
+class SpatialForceSchedule(LeafSystem):
+    """Test helper: applies ``schedule(t) -> (force_W, torque_W)`` to one body at ``p_BoBq_B``."""
+
+    def __init__(self, body, schedule, p_BoBq_B=(0.0, 0.0, 0.0)):
+        super().__init__()
+        self._body_index = body.index()
+        self._p = np.asarray(p_BoBq_B, float)
+        self._schedule = schedule
+        self.DeclareAbstractOutputPort(
+            "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]), self._calc)
+
+    def _calc(self, context, output):
+        force, torque = self._schedule(context.get_time())
+        f = ExternallyAppliedSpatialForce()
+        f.body_index = self._body_index
+        f.p_BoBq_B = self._p
+        f.F_Bq_W = SpatialForce(np.asarray(torque, float), np.asarray(force, float))
+        output.set_value([f])
+
+
+def apply_force(body, schedule, p_BoBq_B=(0.0, 0.0, 0.0)):
+    """Returns a Rig ``extra`` callback that connects a SpatialForceSchedule on ``body`` (by name)."""
+
+    def extra(builder, rig):
+        system = builder.AddSystem(SpatialForceSchedule(rig.plant.GetBodyByName(body), schedule, p_BoBq_B))
+        builder.Connect(system.get_output_port(), rig.plant.get_applied_spatial_force_input_port())
+
+    return extra

@@ -25,8 +25,10 @@ class BaseVelocityInterfaceConfig:
     max_linear_acceleration: float = 2.0
     max_yaw_acceleration: float = 3.0
     # Largest distance between the integrated reference and the measured base pose (m, rad); when
-    # the chassis is blocked the reference waits for it instead of winding up.
-    max_following_error: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.10])
+    # the chassis is blocked the reference waits for it instead of winding up, so a blocked base
+    # pushes with at most Kp times this (630 N, 180 N m with the default gains), within the
+    # actuators' traction-like effort limits.
+    max_following_error: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.02])
 
 
 class BaseVelocityInterface(LeafSystem):

@@ -15,29 +15,22 @@ class SoftHandDriver(LeafSystem):
 
     with σ clamped to [0, 1]. q_closed is the synergy joint's upper limit; q_open lies a little
     below its lower limit (0), so that an open hand rests on its open stop with a preload, as the
-    real hand's elastic ligaments hold it open, and its fingers do not sag under gravity. A NaN or Inf command holds the hand where it is (the measured synergy
-    position), so that bad input neither opens a closed hand nor closes an open one.
+    real hand's elastic ligaments hold it open, and its fingers do not sag under gravity.
+
+    The command is sampled every ``period`` seconds into the driver's state; a NaN or Inf sample is
+    ignored (the last finite command is kept), so bad input neither opens a closed hand nor closes
+    an open one. The hand starts open.
 
     .. pydrake_system::
 
         name: SoftHandDriver
         input_ports:
         - closure_commanded
-        - hand_state_measured
         output_ports:
         - hand_desired_state
-
-    ``hand_state_measured`` is the hand model instance's state; the synergy joint's position and
-    velocity are at ``synergy_position_index`` and ``synergy_position_index + num_positions``.
     """
 
-    def __init__(
-        self,
-        closed_position: float,
-        hand_num_positions: int,
-        synergy_position_index: int = 0,
-        open_position: float = -0.05,
-    ):
+    def __init__(self, closed_position: float, open_position: float = -0.05, period: float = 0.005):
         super().__init__()
         if not closed_position > open_position:
             raise ValueError(
@@ -45,25 +38,25 @@ class SoftHandDriver(LeafSystem):
             )
         self._q_closed = float(closed_position)
         self._q_open = float(open_position)
-        self._i_q = int(synergy_position_index)
         self._closure_port = self.DeclareVectorInputPort("closure_commanded", 1)
-        self._state_port = self.DeclareVectorInputPort("hand_state_measured", 2 * hand_num_positions)
-        self._desired_port = self.DeclareVectorOutputPort("hand_desired_state", 2, self._calc_desired)
+        self._sigma_index = self.DeclareDiscreteState(1)  # the last finite closure, clamped
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self._desired_port = self.DeclareVectorOutputPort(
+            "hand_desired_state", 2, self._calc_desired, {self.discrete_state_ticket(self._sigma_index)}
+        )
 
     def get_closure_commanded_input_port(self):
         return self._closure_port
 
-    def get_hand_state_measured_input_port(self):
-        return self._state_port
-
     def get_hand_desired_state_output_port(self):
         return self._desired_port
 
-    def _calc_desired(self, context, output: BasicVector):
+    def _update(self, context, discrete_state):
         sigma = float(self._closure_port.Eval(context)[0])
         if math.isfinite(sigma):
-            q_d = self._q_open + (self._q_closed - self._q_open) * min(max(sigma, 0.0), 1.0)
-        else:
-            q_d = float(self._state_port.Eval(context)[self._i_q])
-        output.SetAtIndex(0, q_d)
+            discrete_state.get_mutable_vector(self._sigma_index).SetAtIndex(0, min(max(sigma, 0.0), 1.0))
+
+    def _calc_desired(self, context, output: BasicVector):
+        sigma = context.get_discrete_state(self._sigma_index).GetAtIndex(0)
+        output.SetAtIndex(0, self._q_open + (self._q_closed - self._q_open) * sigma)
         output.SetAtIndex(1, 0.0)

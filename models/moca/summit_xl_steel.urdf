@@ -16,16 +16,16 @@
   <link name="summit_y_link"/>
   <joint name="base_x" type="prismatic">
     <parent link="summit_odom"/><child link="summit_x_link"/><axis xyz="1 0 0"/>
-    <limit lower="-100" upper="100" velocity="3.0" effort="1200"/>
+    <limit lower="-100" upper="100" velocity="3.0" effort="700"/>
   </joint>
   <joint name="base_y" type="prismatic">
     <parent link="summit_x_link"/><child link="summit_y_link"/><axis xyz="0 1 0"/>
-    <limit lower="-100" upper="100" velocity="3.0" effort="1200"/>
+    <limit lower="-100" upper="100" velocity="3.0" effort="700"/>
   </joint>
   <joint name="base_yaw" type="continuous">
     <parent link="summit_y_link"/><child link="base_link"/>
     <origin xyz="0 0 0.127" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit velocity="3.0" effort="500"/>
+    <limit velocity="3.0" effort="250"/>
   </joint>
   <link name="base_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="25.0"/>
