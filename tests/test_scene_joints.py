@@ -87,3 +87,19 @@ def test_valve_slides_above_its_friction(make_rig, torque):
     rig.simulator.AdvanceTo(1.5)
     expected = (torque - VALVE_FRICTION) / VALVE_DAMPING
     assert joint.get_angular_rate(rig.plant_context) == pytest.approx(expected, rel=0.03)
+
+
+@pytest.mark.parametrize("scene", ["wall_drilling", "full_mission"])
+def test_drill_rests_on_the_shelf(make_rig, scene):
+    """The drill stands on the closet shelf at closet_drill_spot and stays there (contact holds it)."""
+    rig = make_rig(scene)
+    plant, context = rig.plant, rig.plant_context
+    body = plant.GetBodyByName("drill_body")
+    spot = plant.GetFrameByName("closet_drill_spot").CalcPoseInWorld(context).translation()
+    p0 = body.EvalPoseInWorld(context).translation().copy()
+    np.testing.assert_allclose(p0[:2], spot[:2], atol=1e-9)
+    rig.simulator.Initialize()
+    rig.simulator.AdvanceTo(1.0)
+    p1 = body.EvalPoseInWorld(context).translation()
+    assert np.linalg.norm(p1 - p0) < 2e-3
+    assert np.linalg.norm(body.EvalSpatialVelocityInWorld(context).translational()) < 1e-3

@@ -21,9 +21,11 @@ directives:
     name: drill
     file: package://moca_models/scene_objects/drill.sdf
     default_free_body_pose:
+      # Standing on the shelf at the closet's closet_drill_spot frame (battery on the shelf), in
+      # world coordinates: a base_frame here would make the closet the drill's joint parent and
+      # filter out their contact.
       drill_body:
-        base_frame: closet::closet_drill_spot
-        translation: [0.0, 0.0, 0.1251]
+        translation: [3.74, -0.43, 0.9251]
         rotation: !Rpy { deg: [0.0, 0.0, 90.0] }
 - add_model:
     name: wall

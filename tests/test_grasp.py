@@ -1,0 +1,128 @@
+"""The grasp weld: it engages only with the hand closed and the object within the capture distance,
+it releases when the hand opens, and a held drill's weight shows at the wrist."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+
+from moca_drake.grasp import AdvanceWithGrasp, GraspConfig
+from moca_drake.plant import Q_READY, MocaPlantConfig
+
+ARM_KP = [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
+ARM_KD = [50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0]
+DRILL_MASS = 2.0
+G = 9.81
+
+
+def make_drill_rig(make_rig, closure):
+    rig = make_rig("wall_drilling", closure=closure, arm_posture=Q_READY,
+                   config=MocaPlantConfig(arm_pd_gains=(ARM_KP, ARM_KD)))
+    if closure > 0.5:  # start with the hand already closed (no closing transient)
+        q_max = rig.moca.synergy_joint.position_upper_limit()
+        for name, mult in {"synergy": 1.0, "index": 1.0, "middle": 1.0, "ring": 1.0, "little": 1.0, "thumb": 0.8}.items():
+            joint = rig.plant.GetJointByName(f"softhand_{name}_joint" if name != "synergy" else "softhand_synergy_joint")
+            joint.set_angle(rig.plant_context, mult * q_max)
+    return rig
+
+
+def place_drill_in_hand(rig, offset_G=(0.0, 0.0, 0.0), rotation=None):
+    """Puts the drill so that its drill_grasp frame is at softhand_grasp, offset by offset_G (in the
+    hand's grasp frame) and turned by ``rotation``, at rest."""
+    plant, context = rig.plant, rig.plant_context
+    X_WH = rig.moca.ee_frame.CalcPoseInWorld(context)
+    X_HG = RigidTransform(rotation or RotationMatrix(), np.asarray(offset_G, float))
+    drill_grasp = plant.GetFrameByName("drill_grasp")
+    X_DG = drill_grasp.GetFixedPoseInBodyFrame()
+    body = plant.GetBodyByName("drill_body")
+    plant.SetFreeBodyPose(context, body, X_WH @ X_HG @ X_DG.inverse())
+    plant.SetFreeBodySpatialVelocity(context, body, _zero_velocity())
+
+
+def _zero_velocity():
+    from pydrake.multibody.math import SpatialVelocity
+
+    return SpatialVelocity(np.zeros(3), np.zeros(3))
+
+
+def wrist_force_W(rig):
+    """The force the hand (and what it holds) exerts on the flange, in world: the reading of a
+    wrist force sensor, the weight pulling down being negative z."""
+    plant, context = rig.plant, rig.plant_context
+    weld = plant.GetJointByName("panda_link8_welds_to_softhand_palm")
+    F_CJc_Jc = plant.get_reaction_forces_output_port().Eval(context)[int(weld.index())]
+    R_WJc = weld.frame_on_child().CalcRotationMatrixInWorld(context)
+    return -(R_WJc @ F_CJc_Jc.translational())
+
+
+def drill_height(rig):
+    return rig.plant.GetBodyByName("drill_body").EvalPoseInWorld(rig.plant_context).translation()[2]
+
+
+def test_held_drill_weight_shows_at_the_wrist(make_rig):
+    rig = make_drill_rig(make_rig, closure=1.0)
+    grasp = rig.moca.grasp
+    rig.simulator.Initialize()
+    # The drill stays on the closet shelf, out of reach: the wrist carries the hand alone.
+    AdvanceWithGrasp(rig.simulator, 0.5, rig.plant, grasp)
+    assert grasp.grasped(rig.plant_context) is None
+    f_hand = wrist_force_W(rig)
+    hand_mass = rig.plant.CalcTotalMass(rig.plant_context, [rig.moca.softhand])
+    assert f_hand[2] == pytest.approx(-hand_mass * G, rel=0.01)
+    place_drill_in_hand(rig)
+    events = AdvanceWithGrasp(rig.simulator, 2.0, rig.plant, grasp)
+    assert [e for _, e in events] == ["grasp:drill::drill_grasp"]
+    f_held = wrist_force_W(rig)
+    # The drill's weight, about -19.6 N, appears in the wrist's z force (after the transient).
+    assert f_held[2] - f_hand[2] == pytest.approx(-DRILL_MASS * G, rel=0.02)
+    np.testing.assert_allclose(f_held[:2] - f_hand[:2], 0.0, atol=0.3)
+    # The drill is held: it has not fallen.
+    assert rig.plant.GetBodyByName("drill_body").EvalSpatialVelocityInWorld(rig.plant_context).translational()[2] == pytest.approx(0.0, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    "offset, angle_deg, captured",
+    [((0.02, 0.0, 0.0), 0.0, True), ((0.0, 0.015, -0.015), 10.0, True),
+     ((0.05, 0.0, 0.0), 0.0, False), ((0.0, 0.0, 0.0), 40.0, False)],
+)
+def test_grasp_engages_only_within_the_capture_distance(make_rig, offset, angle_deg, captured):
+    config = GraspConfig()
+    assert (np.linalg.norm(offset) <= config.capture_distance and np.radians(angle_deg) <= config.capture_angle) == captured
+    rig = make_drill_rig(make_rig, closure=1.0)
+    rig.simulator.Initialize()
+    place_drill_in_hand(rig, offset, RotationMatrix.MakeZRotation(np.radians(angle_deg)))
+    z0 = drill_height(rig)
+    events = AdvanceWithGrasp(rig.simulator, 0.5, rig.plant, rig.moca.grasp)
+    held = rig.moca.grasp.grasped(rig.plant_context)
+    if captured:
+        assert held == "drill::drill_grasp" and len(events) == 1
+        # The weld pulled the drill onto the nominal grasp pose.
+        distance, angle = rig.moca.grasp.capture_error(rig.plant_context, "drill::drill_grasp")
+        assert distance < 2e-3 and angle < np.radians(1.0)
+    else:
+        assert held is None and events == []
+        assert drill_height(rig) < z0 - 0.3  # it fell: nothing held it (g t²/2 = 1.2 m in 0.5 s, less the floor)
+
+
+def test_open_hand_does_not_grasp(make_rig):
+    rig = make_drill_rig(make_rig, closure=0.0)
+    rig.simulator.Initialize()
+    place_drill_in_hand(rig)
+    events = AdvanceWithGrasp(rig.simulator, 0.3, rig.plant, rig.moca.grasp)
+    assert events == [] and rig.moca.grasp.grasped(rig.plant_context) is None
+
+
+def test_grasp_releases_when_the_hand_opens(make_rig):
+    rig = make_drill_rig(make_rig, closure=1.0)
+    rig.simulator.Initialize()
+    place_drill_in_hand(rig)
+    AdvanceWithGrasp(rig.simulator, 0.5, rig.plant, rig.moca.grasp)
+    assert rig.moca.grasp.grasped(rig.plant_context) == "drill::drill_grasp"
+    z_held = drill_height(rig)
+    rig.set_closure(0.0)
+    events = AdvanceWithGrasp(rig.simulator, 1.2, rig.plant, rig.moca.grasp)
+    assert [e for _, e in events] == ["release:drill::drill_grasp"]
+    # It opened below the release threshold before letting go.
+    t_release = events[0][0]
+    assert t_release > 0.5
+    assert rig.moca.grasp.grasped(rig.plant_context) is None
+    assert drill_height(rig) < z_held - 0.3
