@@ -19,9 +19,8 @@ def make_drill_rig(make_rig, closure):
                    config=MocaPlantConfig(arm_pd_gains=(ARM_KP, ARM_KD)))
     if closure > 0.5:  # start with the hand already closed (no closing transient)
         q_max = rig.moca.synergy_joint.position_upper_limit()
-        for name, mult in {"synergy": 1.0, "index": 1.0, "middle": 1.0, "ring": 1.0, "little": 1.0, "thumb": 0.8}.items():
-            joint = rig.plant.GetJointByName(f"softhand_{name}_joint" if name != "synergy" else "softhand_synergy_joint")
-            joint.set_angle(rig.plant_context, mult * q_max)
+        rig.moca.synergy_joint.set_angle(rig.plant_context, q_max)
+        rig.plant.GetJointByName("softhand_thumb_joint").set_angle(rig.plant_context, 0.8 * q_max)
     return rig
 
 

@@ -136,6 +136,6 @@ def test_total_masses(moca):
     context = plant.CreateDefaultContext()
     arm = sum(GAZ[i][0] for i in GAZ) + LINK1[0] + 0.629769  # + link0 (franka_description)
     assert plant.CalcTotalMass(context, [moca.panda]) == pytest.approx(arm, rel=1e-9)
-    assert plant.CalcTotalMass(context, [moca.softhand]) == pytest.approx(0.485, abs=1e-9)
+    assert plant.CalcTotalMass(context, [moca.softhand]) == pytest.approx(0.48, abs=1e-9)
     # SUMMIT-XL STEEL (Robotnik description): 25 kg chassis + four 6.5 kg wheels.
     assert plant.CalcTotalMass(context, [moca.summit_xl]) == pytest.approx(51.0, abs=1e-9)

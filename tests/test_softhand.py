@@ -1,15 +1,10 @@
-"""The SoftHand's single synergy: one command closes all five fingers together."""
+"""The SoftHand's single synergy: one command closes all fingers together (the four fingers are
+one link on the synergy joint, the thumb is coupled to it)."""
 
 import numpy as np
 import pytest
 
-# Finger joints and their synergy multipliers in models/moca/softhand.urdf.
-FINGERS = {"index": 1.0, "middle": 1.0, "ring": 1.0, "little": 1.0, "thumb": 0.8}
-
-
-def finger_angles(rig):
-    plant = rig.plant
-    return {n: plant.GetJointByName(f"softhand_{n}_joint").get_angle(rig.plant_context) for n in FINGERS}
+THUMB_MULTIPLIER = 0.8  # models/moca/softhand.urdf, <mimic>
 
 
 @pytest.mark.parametrize("closure", [0.0, 0.5, 1.0])
@@ -23,8 +18,8 @@ def test_synergy_closes_all_fingers_together(make_rig, closure):
     # the open stop); the joint limits [0, q_max] bound it.
     target = np.clip(-0.05 + closure * (q_max + 0.05), 0.0, q_max)
     assert q_syn == pytest.approx(target, abs=0.01)
-    for name, angle in finger_angles(rig).items():
-        assert angle == pytest.approx(FINGERS[name] * q_syn, abs=2e-3)
+    thumb = rig.plant.GetJointByName("softhand_thumb_joint").get_angle(rig.plant_context)
+    assert thumb == pytest.approx(THUMB_MULTIPLIER * q_syn, abs=2e-3)
 
 
 def test_non_finite_closure_holds_the_hand(make_rig):

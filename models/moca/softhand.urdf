@@ -1,10 +1,11 @@
 <?xml version="1.0"?>
 <!-- Pisa/IIT SoftHand stand-in for MOCA-Drake (see models/README.md).
-  One actuator drives one synergy coordinate (softhand_synergy_joint, 0 = open, 1.4 rad = closed);
-  the five finger joints are tied to it by <mimic> (Drake turns these into SAP coupler constraints):
-  the first postural synergy closes all fingers together, as the real hand's single tendon does.
-  Total mass 0.485 kg (the commercial qb SoftHand weighs 0.48 kg). The fingers are visual only:
-  grasping is done by the grasp weld (moca_drake.grasp), the stand-in for the adaptive soft grasp.
+  One actuator drives one synergy coordinate (softhand_synergy_joint, 0 = open, 1.4 rad = closed):
+  the first postural synergy, which closes all fingers together as the real hand's single tendon
+  does. The four fingers flex as one link on the synergy joint; the thumb is tied to it by <mimic>
+  (Drake turns this into a SAP coupler constraint) and closes across the palm. Total mass 0.48 kg
+  (the commercial qb SoftHand weighs 0.48 kg). The fingers are visual only: grasping is done by
+  the grasp weld (moca_drake.grasp), the stand-in for the adaptive soft grasp.
   softhand_grasp is where a grasped handle's axis sits: along y, 4 cm in front of the palm. -->
 <robot name="softhand">
   <material name="hand_black"><color rgba="0.10 0.10 0.11 1"/></material>
@@ -21,56 +22,18 @@
   <joint name="softhand_grasp_frame" type="fixed">
     <parent link="softhand_palm"/><child link="softhand_grasp"/><origin xyz="0.04 0 0.10"/>
   </joint>
-  <link name="softhand_synergy_link">
-    <inertial><mass value="0.005"/><inertia ixx="2e-7" ixy="0" ixz="0" iyy="2e-7" iyz="0" izz="2e-7"/></inertial>
+  <link name="softhand_fingers">
+    <inertial><origin xyz="0 0 0.0390"/><mass value="0.06"/>
+      <inertia ixx="6.177e-05" ixy="0" ixz="0" iyy="3.177e-05" iyz="0" izz="3.271e-05"/></inertial>
+    <visual name="finger_0"><origin xyz="0 -0.03 0.0375"/><geometry><capsule radius="0.0095" length="0.0560"/></geometry><material name="hand_skin"/></visual>
+    <visual name="finger_1"><origin xyz="0 -0.01 0.0400"/><geometry><capsule radius="0.0095" length="0.0610"/></geometry><material name="hand_skin"/></visual>
+    <visual name="finger_2"><origin xyz="0 0.01 0.0375"/><geometry><capsule radius="0.0095" length="0.0560"/></geometry><material name="hand_skin"/></visual>
+    <visual name="finger_3"><origin xyz="0 0.03 0.0325"/><geometry><capsule radius="0.0095" length="0.0460"/></geometry><material name="hand_skin"/></visual>
   </link>
   <joint name="softhand_synergy_joint" type="revolute">
-    <parent link="softhand_palm"/><child link="softhand_synergy_link"/><origin xyz="0 0 0.07"/>
-    <axis xyz="1 0 0"/><limit lower="0" upper="1.4" velocity="3.0" effort="2.0"/>
-  </joint>
-  <link name="softhand_index">
-    <inertial><origin xyz="0 0 0.0375"/><mass value="0.015"/>
-      <inertia ixx="7.370e-06" ixy="0" ixz="0" iyy="7.370e-06" iyz="0" izz="6.769e-07"/></inertial>
-    <visual><origin xyz="0 0 0.0375"/><geometry><capsule radius="0.0095" length="0.0560"/></geometry><material name="hand_skin"/></visual>
-  </link>
-  <joint name="softhand_index_joint" type="revolute">
-    <parent link="softhand_palm"/><child link="softhand_index"/>
-    <origin xyz="0.0 -0.03 0.13" rpy="0 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="0" upper="1.400" velocity="3.0" effort="2.0"/>
-    <mimic joint="softhand_synergy_joint" multiplier="1.0" offset="0"/>
-  </joint>
-  <link name="softhand_middle">
-    <inertial><origin xyz="0 0 0.0400"/><mass value="0.015"/>
-      <inertia ixx="8.338e-06" ixy="0" ixz="0" iyy="8.338e-06" iyz="0" izz="6.769e-07"/></inertial>
-    <visual><origin xyz="0 0 0.0400"/><geometry><capsule radius="0.0095" length="0.0610"/></geometry><material name="hand_skin"/></visual>
-  </link>
-  <joint name="softhand_middle_joint" type="revolute">
-    <parent link="softhand_palm"/><child link="softhand_middle"/>
-    <origin xyz="0.0 -0.01 0.13" rpy="0 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="0" upper="1.400" velocity="3.0" effort="2.0"/>
-    <mimic joint="softhand_synergy_joint" multiplier="1.0" offset="0"/>
-  </joint>
-  <link name="softhand_ring">
-    <inertial><origin xyz="0 0 0.0375"/><mass value="0.015"/>
-      <inertia ixx="7.370e-06" ixy="0" ixz="0" iyy="7.370e-06" iyz="0" izz="6.769e-07"/></inertial>
-    <visual><origin xyz="0 0 0.0375"/><geometry><capsule radius="0.0095" length="0.0560"/></geometry><material name="hand_skin"/></visual>
-  </link>
-  <joint name="softhand_ring_joint" type="revolute">
-    <parent link="softhand_palm"/><child link="softhand_ring"/>
-    <origin xyz="0.0 0.01 0.13" rpy="0 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="0" upper="1.400" velocity="3.0" effort="2.0"/>
-    <mimic joint="softhand_synergy_joint" multiplier="1.0" offset="0"/>
-  </joint>
-  <link name="softhand_little">
-    <inertial><origin xyz="0 0 0.0325"/><mass value="0.015"/>
-      <inertia ixx="5.585e-06" ixy="0" ixz="0" iyy="5.585e-06" iyz="0" izz="6.075e-07"/></inertial>
-    <visual><origin xyz="0 0 0.0325"/><geometry><capsule radius="0.009" length="0.0470"/></geometry><material name="hand_skin"/></visual>
-  </link>
-  <joint name="softhand_little_joint" type="revolute">
-    <parent link="softhand_palm"/><child link="softhand_little"/>
-    <origin xyz="0.0 0.03 0.13" rpy="0 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="0" upper="1.400" velocity="3.0" effort="2.0"/>
-    <mimic joint="softhand_synergy_joint" multiplier="1.0" offset="0"/>
+    <!-- The knuckle line at the palm's top edge; positive angles flex the fingers towards +x. -->
+    <parent link="softhand_palm"/><child link="softhand_fingers"/><origin xyz="0 0 0.13"/>
+    <axis xyz="0 1 0"/><limit lower="0" upper="1.4" velocity="3.0" effort="2.0"/>
   </joint>
   <link name="softhand_thumb">
     <inertial><origin xyz="0 0.0300 0"/><mass value="0.02"/>
@@ -78,6 +41,7 @@
     <visual><origin xyz="0 0.0300 0" rpy="1.5707963267948966 0 0"/><geometry><capsule radius="0.0105" length="0.0390"/></geometry><material name="hand_skin"/></visual>
   </link>
   <joint name="softhand_thumb_joint" type="revolute">
+    <!-- On the palm's +y side, pointing along +y; positive angles swing it across the palm front. -->
     <parent link="softhand_palm"/><child link="softhand_thumb"/>
     <origin xyz="0.012 0.045 0.055" rpy="0 0 0"/><axis xyz="0 0 -1"/>
     <limit lower="0" upper="1.120" velocity="3.0" effort="2.0"/>
