@@ -112,3 +112,46 @@ def test_missing_models_folder_is_named(tmp_path, monkeypatch):
     monkeypatch.setenv("MOCA_MODELS_DIR", str(tmp_path / "nowhere"))
     with pytest.raises(FileNotFoundError, match="nowhere"):
         AddMocaPlant(DiagramBuilder(), "empty")
+
+
+def _collision_ids(plant, body_name):
+    """Collision geometries of a body named "body" or "instance::body"."""
+    if "::" in body_name:
+        instance, body_name = body_name.split("::")
+        body = plant.GetBodyByName(body_name, plant.GetModelInstanceByName(instance))
+    else:
+        body = plant.GetBodyByName(body_name)
+    return plant.GetCollisionGeometriesForBody(body)
+
+
+@pytest.mark.parametrize(
+    "scene, robot_body, scene_body",
+    [
+        ("door_opening", "softhand_palm", "closet_door"),
+        ("door_opening", "panda_link7", "closet_door"),
+        ("door_opening", "base_link", "closet_body"),
+        ("door_opening", "base_link", "closet_door"),
+        ("valve_turning", "softhand_palm", "valve_wheel"),
+        ("wall_drilling", "softhand_palm", "drill_body"),
+        ("wall_drilling", "drill_body", "wall_body"),
+        ("wall_drilling", "drill_body", "closet_body"),
+        ("navigation", "base_link", "obstacle_2::obstacle_body"),
+    ],
+)
+def test_contact_between_robot_tool_and_scene_is_on(scene, robot_body, scene_body):
+    moca = AddMocaPlant(DiagramBuilder(), scene)
+    inspector = moca.scene_graph.model_inspector()
+    pairs = [(a, b) for a in _collision_ids(moca.plant, robot_body) for b in _collision_ids(moca.plant, scene_body)]
+    assert pairs
+    assert all(not inspector.CollisionFiltered(a, b) for a, b in pairs)
+
+
+def test_robot_self_collisions_are_filtered():
+    moca = AddMocaPlant(DiagramBuilder(), "empty")
+    plant, inspector = moca.plant, moca.scene_graph.model_inspector()
+    bodies = ["base_link", "panda_link0", "panda_link2", "panda_link4", "panda_link7", "softhand_palm"]
+    for i, a in enumerate(bodies):
+        for b in bodies[i + 1:]:
+            for ga in _collision_ids(plant, a):
+                for gb in _collision_ids(plant, b):
+                    assert inspector.CollisionFiltered(ga, gb)
