@@ -1,0 +1,148 @@
+"""The mobile base's admittance interface, Eq. (5)."""
+
+from dataclasses import dataclass, field
+import enum
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+
+class TorqueFrame(enum.Enum):
+    """Frame of a planar force/torque (F_x, F_y, τ_z): world, or the base frame ΣM."""
+
+    kWorld = "world"
+    kBase = "base"
+
+
+@dataclass
+class AdmittanceConfig:
+    """Virtual inertia and damping of Eq. (5) and the limits of the admittance interface.
+
+    The paper does not give M_adm, D_adm. The defaults give a time constant M/D of 0.25 s and a
+    speed of 1/D_adm per newton: a 20 N push (or a CoP displacement of 6.7 cm at K_S = 300 N/m)
+    drives the base at 0.17 m/s.
+    """
+
+    # Update period (s): 300 Hz as in the paper.
+    period: float = 1.0 / 300.0
+    # M_adm: diagonal virtual inertia for (x, y, yaw) (kg, kg, kg m²).
+    mass: list[float] = field(default_factory=lambda: [30.0, 30.0, 6.0])
+    # D_adm: diagonal virtual damping (N s/m, N s/m, N m s/rad).
+    damping: list[float] = field(default_factory=lambda: [120.0, 120.0, 24.0])
+    # Limits of the desired velocity (m/s per axis, rad/s) and acceleration (m/s², rad/s²).
+    max_velocity: list[float] = field(default_factory=lambda: [0.6, 0.6, 0.8])
+    max_acceleration: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.5])
+    # Frame of the virtual_torque input (the external_torque input is always in the world frame).
+    virtual_torque_frame: TorqueFrame = TorqueFrame.kWorld
+
+
+class Admittance(LeafSystem):
+    """Eq. (5): M_adm q̈_v,des + D_adm q̇_v,des = τ_vir + τ_ext, giving the base's desired velocity.
+
+    q_v = (x, y, ψ) are the base's world-frame coordinates, as in Eq. (6) and (13)-(15), so τ_vir and
+    τ_ext are a world-frame planar force (F_x, F_y) and a yaw torque τ_z; with
+    ``virtual_torque_frame = kBase`` the virtual torque is given in ΣM and rotated by the measured yaw.
+    With diagonal M_adm, D_adm each axis is integrated exactly over the period h with the input held:
+
+        q̇_{k+1} = e^{-h D/M} q̇_k + (1 - e^{-h D/M}) τ / D,
+
+    then limited in acceleration (|Δq̇| ≤ a_max h) and velocity. The output for the base's velocity
+    interface is the same velocity in ΣM: v_M = R_z(ψ)ᵀ (ẋ, ẏ), ω = ψ̇. A NaN or Inf input stops the
+    base (the desired velocity ramps to zero at the acceleration limit) and sets ``fault``.
+
+    .. pydrake_system::
+
+        name: Admittance
+        input_ports:
+        - virtual_torque
+        - external_torque
+        - base_state_measured
+        output_ports:
+        - base_velocity_commanded
+        - base_velocity_desired
+        - fault
+
+    ``base_velocity_desired`` is q̇_v,des in the world frame (Fig. 4's q̇_des); ``base_velocity_commanded``
+    is the same twist in ΣM; ``base_state_measured`` is (x, y, ψ, ẋ, ẏ, ψ̇).
+    """
+
+    def __init__(self, config: AdmittanceConfig | None = None):
+        super().__init__()
+        self._config = config = config or AdmittanceConfig()
+        h = float(config.period)
+        self._M = np.asarray(config.mass, float)
+        self._D = np.asarray(config.damping, float)
+        if self._M.shape != (3,) or self._D.shape != (3,) or np.any(self._M <= 0) or np.any(self._D <= 0):
+            raise ValueError("AdmittanceConfig: mass and damping need 3 positive values each.")
+        self._decay = np.exp(-h * self._D / self._M)
+        self._gain = (1.0 - self._decay) / self._D
+        self._dv_max = np.asarray(config.max_acceleration, float) * h
+        self._v_max = np.asarray(config.max_velocity, float)
+        self._base_frame = config.virtual_torque_frame is TorqueFrame.kBase
+        self._virtual_port = self.DeclareVectorInputPort("virtual_torque", 3)
+        self._external_port = self.DeclareVectorInputPort("external_torque", 3)
+        self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
+        self._state_index = self.DeclareDiscreteState(4)  # q̇_des (3, world), fault
+        self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
+        ticket = {self.discrete_state_ticket(self._state_index)}
+        self._desired_out = self.DeclareVectorOutputPort(
+            "base_velocity_desired", 3, lambda c, o: o.SetFromVector(self._s(c)[:3]), ticket)
+        self._commanded_out = self.DeclareVectorOutputPort(
+            "base_velocity_commanded", 3, self._calc_commanded, ticket | {self.input_port_ticket(self._state_port.get_index())})
+        self._fault_out = self.DeclareVectorOutputPort(
+            "fault", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[3]), ticket)
+
+    @property
+    def config(self) -> AdmittanceConfig:
+        return self._config
+
+    def get_virtual_torque_input_port(self):
+        return self._virtual_port
+
+    def get_external_torque_input_port(self):
+        return self._external_port
+
+    def get_base_state_measured_input_port(self):
+        return self._state_port
+
+    def get_base_velocity_commanded_output_port(self):
+        return self._commanded_out
+
+    def get_base_velocity_desired_output_port(self):
+        return self._desired_out
+
+    def get_fault_output_port(self):
+        return self._fault_out
+
+    def _s(self, context):
+        return context.get_discrete_state(self._state_index).value()
+
+    def _update(self, context, discrete_state):
+        s = self._s(context)
+        v = s[:3]
+        tau_vir = self._virtual_port.Eval(context)
+        tau_ext = self._external_port.Eval(context)
+        x = self._state_port.Eval(context)
+        ok = np.all(np.isfinite(tau_vir)) and np.all(np.isfinite(tau_ext)) and np.all(np.isfinite(x[:3]))
+        if ok:
+            if self._base_frame:
+                c, sn = math.cos(x[2]), math.sin(x[2])
+                tau_vir = np.array([c * tau_vir[0] - sn * tau_vir[1], sn * tau_vir[0] + c * tau_vir[1], tau_vir[2]])
+            target = self._decay * v + self._gain * (tau_vir + tau_ext)
+        else:
+            target = np.zeros(3)
+        v_new = np.clip(v + np.clip(target - v, -self._dv_max, self._dv_max), -self._v_max, self._v_max)
+        out = np.empty(4)
+        out[:3] = v_new
+        out[3] = 0.0 if ok else 1.0
+        discrete_state.set_value(self._state_index, out)
+
+    def _calc_commanded(self, context, output):
+        v = self._s(context)
+        psi = float(self._state_port.Eval(context)[2])
+        if not math.isfinite(psi):
+            output.SetFromVector(np.zeros(3))
+            return
+        c, sn = math.cos(psi), math.sin(psi)
+        output.SetFromVector([c * v[0] + sn * v[1], -sn * v[0] + c * v[1], v[2]])

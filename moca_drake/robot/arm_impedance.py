@@ -1,0 +1,90 @@
+"""The arm's Cartesian impedance controller of the Locomotion mode (Section IV-A)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
+from moca_drake.robot.impedance import double_diagonalization_damping, operational_space, quaternion_error, spd_inverse
+from moca_drake.robot.robot_model import NUM_BASE, RobotModel
+
+
+@dataclass
+class ArmImpedanceConfig(CartesianImpedanceConfig):
+    """Low stiffness by default, "to make it compliant with possible obstacles" (Section III-A)."""
+
+    initial_translational_stiffness: float = 300.0
+    initial_rotational_stiffness: float = 20.0
+
+
+class ArmImpedanceController(CartesianImpedanceBase):
+    """Cartesian impedance of the arm alone, holding the TCP pose relative to the arm's base ΣR
+    (panda_link0), independently of the base's motion (the Locomotion mode, Section IV-A).
+
+    The law is that of Eq. (8)-(12) with the arm's own model, everything expressed in ΣR: J = J_r
+    (6 x 7, the TCP twist relative to ΣR), M = M_r, C = C_r,
+
+        τ_r = g_r + J_rᵀ (Λ ẍ_d + μ ẋ_d - K_d x̃ - D_d x̃̇) + N (-D_n q̇_r - K_n (q_r - q_d,0)),
+
+    where x̃ is the TCP pose error in ΣR. It uses the same mathematics (moca_drake.robot.impedance)
+    and limits as the whole-body controller. ``base_virtual_torque`` is always zero: in Locomotion the
+    base is driven by the operator's virtual torques alone.
+
+    .. pydrake_system::
+
+        name: ArmImpedanceController
+        input_ports:
+        - robot_state
+        - ee_pose_desired
+        - ee_twist_desired
+        - ee_acceleration_desired
+        - stiffness_desired
+        - posture_desired
+        output_ports:
+        - arm_torque_commanded
+        - base_virtual_torque
+        - fault
+        - stiffness
+
+    Here ``ee_pose_desired`` (x, y, z, qw, qx, qy, qz), the twist, acceleration and stiffness are in ΣR;
+    ``posture_desired`` is q_r,d,0 (7).
+    """
+
+    def __init__(self, config: ArmImpedanceConfig | None = None, model: RobotModel | None = None):
+        config = config or ArmImpedanceConfig()
+        super().__init__(config, posture_size=7, model=model)
+        self._Kn = np.asarray(config.nullspace_stiffness, float)
+        self._Dn = np.asarray(config.nullspace_damping, float)
+        self.set_name("arm_impedance")
+
+    def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r):
+        M_r = model.MassMatrix()[NUM_BASE:, NUM_BASE:]
+        M_inv = spd_inverse(M_r)
+        R_WR = model.ArmBasePose().rotation().matrix()
+        J_W = model.WholeBodyJacobian()[:, NUM_BASE:]
+        J = np.empty_like(J_W)
+        J[:3] = R_WR.T @ J_W[:3]
+        J[3:] = R_WR.T @ J_W[3:]
+        X_RE = model.EndEffectorPoseInArmBase()
+        qd = v[NUM_BASE:]
+        Lambda, J_bar, N, F_L, F_L_inv = operational_space(J, M_inv)
+        x_err = np.empty(6)
+        x_err[:3] = X_RE.translation() - p_RD
+        q_RE = X_RE.rotation().ToQuaternion()
+        x_err[3:] = quaternion_error((q_RE.w(), q_RE.x(), q_RE.y(), q_RE.z()), q_RD, self._config.orientation_error)
+        xd_err = J @ qd - V_d
+        D = double_diagonalization_damping(Lambda, K, self._zeta, (F_L, F_L_inv))
+        F = -K @ x_err - D @ xd_err
+        if A_d.any():
+            F += Lambda @ A_d
+        if V_d.any():
+            # J̇ in ΣR: J̇_W with the base held still (the arm's own J̇), rotated into ΣR.
+            u = J_bar @ V_d
+            Cu = model.ArmCoriolisTimes(u)
+            model.SetState(q, np.concatenate([np.zeros(NUM_BASE), qd]))
+            Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]))
+            model.SetState(q, v)
+            Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
+            F += Lambda @ (J @ (M_inv @ Cu) - Jdot_u)
+        tau = J.T @ F + N @ (-self._Dn * qd - self._Kn * (q[NUM_BASE:] - posture))
+        return g_r + tau, np.zeros(NUM_BASE)

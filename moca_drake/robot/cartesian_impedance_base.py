@@ -1,0 +1,201 @@
+"""What the whole-body and the arm Cartesian impedance controllers share as Drake systems: ports,
+state, the 1 kHz update with its limits and fault handling. The control laws are in the subclasses
+(whole_body_impedance.py, arm_impedance.py); the mathematics in impedance.py.
+"""
+
+from dataclasses import dataclass, field
+import math
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from moca_drake.robot.impedance import (
+    ImpedanceLimits,
+    OrientationError,
+    clamp_stiffness,
+    quaternion_norm,
+    stiffness_matrix,
+)
+from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
+
+
+@dataclass
+class CartesianImpedanceConfig:
+    """Settings shared by the impedance controllers."""
+
+    # Update period (s): 1 kHz, as the paper's impedance controllers and Franka's FCI.
+    period: float = 1e-3
+    # Damping ratios ζ of the six Cartesian modes (double-diagonalisation design).
+    damping_ratio: list[float] = field(default_factory=lambda: [1.0] * 6)
+    # Null-space stiffness K_n and damping D_n of Eq. (11), per arm joint (N m/rad, N m s/rad).
+    nullspace_stiffness: list[float] = field(default_factory=lambda: [10.0] * 7)
+    nullspace_damping: list[float] = field(default_factory=lambda: [3.0] * 7)
+    orientation_error: OrientationError = OrientationError.kAngleAxis
+    limits: ImpedanceLimits = field(default_factory=ImpedanceLimits)
+    # Joint damping of the safe command (gravity compensation plus damping) on a fault (N m s/rad).
+    safe_joint_damping: list[float] = field(default_factory=lambda: [10.0] * 4 + [3.0] * 3)
+    # The stiffness used until the stiffness input says otherwise (N/m, N m/rad).
+    initial_translational_stiffness: float = 500.0
+    initial_rotational_stiffness: float = 30.0
+
+
+# Layout of the discrete state.
+_TAU_D = slice(0, NUM_ARM)  # commanded arm torque without gravity, τ_d (rate-limited)
+_TAU_ARM = slice(NUM_ARM, 2 * NUM_ARM)  # commanded arm torque τ_r = g_r + τ_d (saturated)
+_TAU_BASE = slice(2 * NUM_ARM, 2 * NUM_ARM + NUM_BASE)  # base virtual torque
+_K = slice(2 * NUM_ARM + NUM_BASE, 2 * NUM_ARM + NUM_BASE + 36)  # applied stiffness, row-major
+_FAULT = 2 * NUM_ARM + NUM_BASE + 36
+_STATE_SIZE = _FAULT + 1
+
+
+class CartesianImpedanceBase(LeafSystem):
+    """Base of the impedance LeafSystems.
+
+    Every ``period`` the update reads the inputs; if any is NaN or Inf (or the desired orientation is
+    not a quaternion) it commands the safe action instead (gravity compensation plus joint damping
+    on the arm, zero on the base) and sets ``fault``; otherwise the subclass's control law gives the
+    arm torque τ_r and the base virtual torque. Then the limits: the stiffness moves towards the
+    (clamped) desired stiffness at most ``stiffness_rate_limit``; the torque without gravity,
+    τ_d = τ_r - g_r, changes by at most ``torque_rate_limit`` h per tick (so a stiffness step
+    can never violate Franka's 1000 N m/s); τ_r is saturated at the effort limits.
+
+    Subclasses implement ``_control(q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r)``, with the
+    desired orientation q_WD as a (w, x, y, z) tuple, returning (τ_r, τ_base), τ_r including gravity.
+    """
+
+    def __init__(self, config: CartesianImpedanceConfig, posture_size: int, model: RobotModel | None):
+        super().__init__()
+        if not callable(getattr(self, "_control", None)):
+            raise TypeError(f"{type(self).__name__} must define _control().")
+        self._config = config
+        self._model = model or RobotModel()
+        self._h = float(config.period)
+        limits = config.limits
+        self._tau_max = np.asarray(limits.torque_limits, float)
+        self._dtau_max = float(limits.torque_rate_limit) * self._h
+        self._dK_max = float(limits.stiffness_rate_limit) * self._h
+        self._limits = limits
+        self._zeta = np.asarray(config.damping_ratio, float)
+        self._safe_damping = np.asarray(config.safe_joint_damping, float)
+        K0 = stiffness_matrix(config.initial_translational_stiffness, config.initial_rotational_stiffness)
+        self._K0 = clamp_stiffness(K0, limits)
+        self._memo_key, self._memo_K = None, None
+        self._zero_base = np.zeros(NUM_BASE)
+        if self._zeta.shape != (6,):
+            raise ValueError("CartesianImpedanceConfig.damping_ratio needs 6 values.")
+
+        self._state_port = self.DeclareVectorInputPort("robot_state", 2 * NUM_DOF)
+        self._pose_port = self.DeclareVectorInputPort("ee_pose_desired", 7)
+        self._twist_port = self.DeclareVectorInputPort("ee_twist_desired", 6)
+        self._accel_port = self.DeclareVectorInputPort("ee_acceleration_desired", 6)
+        self._stiffness_port = self.DeclareVectorInputPort("stiffness_desired", 36)
+        self._posture_port = self.DeclareVectorInputPort("posture_desired", posture_size)
+
+        initial = np.zeros(_STATE_SIZE)
+        initial[_K] = self._K0.ravel()
+        self._state_index = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        ticket = {self.discrete_state_ticket(self._state_index)}
+        self._torque_out = self.DeclareVectorOutputPort(
+            "arm_torque_commanded", NUM_ARM, lambda c, o: o.SetFromVector(self._s(c)[_TAU_ARM]), ticket)
+        self._fault_out = self.DeclareVectorOutputPort(
+            "fault", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[_FAULT]), ticket)
+        self._stiffness_out = self.DeclareVectorOutputPort(
+            "stiffness", 36, lambda c, o: o.SetFromVector(self._s(c)[_K]), ticket)
+        self._base_out = self.DeclareVectorOutputPort(
+            "base_virtual_torque", NUM_BASE, lambda c, o: o.SetFromVector(self._s(c)[_TAU_BASE]), ticket)
+
+    # --- ports ----------------------------------------------------------------------------------
+    def get_robot_state_input_port(self):
+        return self._state_port
+
+    def get_ee_pose_desired_input_port(self):
+        return self._pose_port
+
+    def get_ee_twist_desired_input_port(self):
+        return self._twist_port
+
+    def get_ee_acceleration_desired_input_port(self):
+        return self._accel_port
+
+    def get_stiffness_desired_input_port(self):
+        return self._stiffness_port
+
+    def get_posture_desired_input_port(self):
+        return self._posture_port
+
+    def get_arm_torque_commanded_output_port(self):
+        return self._torque_out
+
+    def get_base_virtual_torque_output_port(self):
+        return self._base_out
+
+    def get_fault_output_port(self):
+        return self._fault_out
+
+    def get_stiffness_output_port(self):
+        return self._stiffness_out
+
+    @property
+    def model(self) -> RobotModel:
+        return self._model
+
+    @property
+    def config(self) -> CartesianImpedanceConfig:
+        return self._config
+
+    def initial_stiffness(self) -> np.ndarray:
+        return self._K0.copy()
+
+    # --- update ---------------------------------------------------------------------------------
+    def _s(self, context) -> np.ndarray:
+        return context.get_discrete_state(self._state_index).value()
+
+    def _target_stiffness(self, K_des: np.ndarray) -> np.ndarray:
+        """The clamped desired stiffness; recomputed only when the input changes (a pure memo)."""
+        key = K_des.tobytes()
+        if key != self._memo_key:
+            self._memo_key = key
+            self._memo_K = clamp_stiffness(K_des.reshape(6, 6), self._limits).ravel()
+        return self._memo_K
+
+    def _update(self, context, discrete_state):
+        s = self._s(context)
+        out = discrete_state.get_mutable_value(self._state_index)  # starts as a copy of s
+        x = self._state_port.Eval(context)
+        q, v = x[:NUM_DOF], x[NUM_DOF:]
+        if not math.isfinite(x.sum()):
+            # Nothing can be computed from a broken measurement: hold the last command.
+            out[_FAULT] = 1.0
+            return
+        pose = self._pose_port.Eval(context)
+        K_des = self._stiffness_port.Eval(context)
+        model = self._model
+        model.SetStateVector(x)
+        g_r = model.Gravity()[NUM_BASE:]
+        fault = 1.0
+        # NaN or Inf in the pose or stiffness would break the quaternion and the stiffness clamp, so
+        # they are checked first; one in the twist, acceleration or posture propagates into τ,
+        # which is checked after. The desired orientation must be a quaternion (norm > 0).
+        if math.isfinite(pose.sum() + K_des.sum()) and quaternion_norm(pose[3:]) > 1e-9:
+            s_K = s[_K]
+            K = s_K + np.minimum(np.maximum(self._target_stiffness(K_des) - s_K, -self._dK_max), self._dK_max)
+            out[_K] = K
+            tau_r, tau_base = self._control(
+                q, v, model, pose[:3], pose[3:].tolist(), self._twist_port.Eval(context), self._accel_port.Eval(context),
+                K.reshape(6, 6), self._posture_port.Eval(context), g_r)
+            if math.isfinite(tau_r.sum() + tau_base.sum()):
+                fault = 0.0
+        if fault:
+            tau_r = g_r - self._safe_damping * v[NUM_BASE:]
+            tau_base = self._zero_base
+        tau_d_prev = s[_TAU_D]
+        tau_d = tau_d_prev + np.minimum(np.maximum(tau_r - g_r - tau_d_prev, -self._dtau_max), self._dtau_max)
+        out[_TAU_D] = tau_d
+        out[_TAU_ARM] = np.minimum(np.maximum(g_r + tau_d, -self._tau_max), self._tau_max)
+        out[_TAU_BASE] = tau_base
+        out[_FAULT] = fault
+
+def pose_vector(X) -> np.ndarray:
+    """The 7-vector (x, y, z, qw, qx, qy, qz) of a RigidTransform, the layout of ee_pose_desired."""
+    q = X.rotation().ToQuaternion()
+    return np.concatenate([X.translation(), [q.w(), q.x(), q.y(), q.z()]])

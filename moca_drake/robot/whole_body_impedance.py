@@ -1,0 +1,145 @@
+"""The whole-body Cartesian impedance controller of Section II-C (Eq. 6-15)."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from moca_drake.robot.admittance import AdmittanceConfig
+from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
+from moca_drake.robot.impedance import impedance_torque, quaternion_error, spd_inverse
+from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
+
+
+@dataclass
+class WholeBodyImpedanceConfig(CartesianImpedanceConfig):
+    """Settings of the whole-body controller."""
+
+    # True: the whole-body controller of Eq. (6)-(15) over base and arm. False: the paper's
+    # "decoupled" comparison (Section VI): Cartesian impedance on the arm alone and nothing from the
+    # arm to the base, whose admittance is left to itself.
+    coupled: bool = True
+    # The base's admittance, whose M_adm and D_adm enter the whole-body model (Eq. 6). Must be the
+    # configuration of the Admittance system the base_virtual_torque output drives.
+    admittance: AdmittanceConfig = field(default_factory=AdmittanceConfig)
+    # Null-space stiffness and damping on the base coordinates (x, y, ψ); zero leaves the
+    # redundancy of the base to the admittance's own damping.
+    base_nullspace_stiffness: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    base_nullspace_damping: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+class WholeBodyImpedanceController(CartesianImpedanceBase):
+    """Whole-body Cartesian impedance control of MOCA, Eq. (6)-(15), as a 1 kHz discrete system.
+
+    Model, Eq. (6): q = (q_v, q_r) ∈ R¹⁰, M = diag(M_adm, M_r(q_r)), C = diag(D_adm, C_r(q_r, q̇_r)),
+    g = (0, g_r): the base enters through its admittance's virtual inertia and damping (Assumptions 1
+    and 2), the arm through the controller plant. Kinematics, Eq. (13)-(15): X_WE(q) and
+    J_w = [J_m, W J_r] of the TCP in the world frame. Control, Eq. (8)-(12): with Λ, J̄ = M⁻¹JᵀΛ,
+    μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d,
+
+        τ = g + Jᵀ (Λ ẍ_d + μ ẋ_d - K_d x̃ - D_d x̃̇) + N (-D_n q̇ - K_n (q - q_d,0)),
+
+    D_d from the double-diagonalisation design for ``damping_ratio``. τ's arm part drives the Panda;
+    its base part is the virtual torque τ_vir,v for the admittance (Eq. 5), whose τ_ext,v comes from
+    the external-torque observer, as the arm's τ_ext,r comes from physics.
+
+    With ``coupled = False`` (the decoupled baseline), the same law runs on the arm alone (J = W J_r,
+    M = M_r, the base's motion counted in ẋ) and the base virtual torque is zero.
+
+    .. pydrake_system::
+
+        name: WholeBodyImpedanceController
+        input_ports:
+        - robot_state
+        - ee_pose_desired
+        - ee_twist_desired
+        - ee_acceleration_desired
+        - stiffness_desired
+        - posture_desired
+        output_ports:
+        - arm_torque_commanded
+        - base_virtual_torque
+        - fault
+        - stiffness
+
+    ``robot_state`` is (q_v, q_r, q̇_v, q̇_r) (MocaPlant.get_robot_state_output_port);
+    ``ee_pose_desired`` the TCP pose in the world frame as (x, y, z, qw, qx, qy, qz); twist [v; ω] and
+    acceleration in the world frame; ``stiffness_desired`` K_d (6x6, row-major, [translation;
+    rotation], world frame); ``posture_desired`` q_d,0 (10). ``base_virtual_torque`` is
+    (F_x, F_y, τ_z) in the world frame; ``stiffness`` the K_d in use.
+    """
+
+    def __init__(self, config: WholeBodyImpedanceConfig | None = None, model: RobotModel | None = None):
+        config = config or WholeBodyImpedanceConfig()
+        super().__init__(config, posture_size=NUM_DOF, model=model)
+        self._coupled = bool(config.coupled)
+        self._m_adm = np.asarray(config.admittance.mass, float)
+        self._d_adm = np.asarray(config.admittance.damping, float)
+        self._Kn = np.concatenate([config.base_nullspace_stiffness, config.nullspace_stiffness])
+        self._Dn = np.concatenate([config.base_nullspace_damping, config.nullspace_damping])
+        if not self._coupled:
+            self._Kn, self._Dn = self._Kn[NUM_BASE:], self._Dn[NUM_BASE:]
+        self._M = np.zeros((NUM_DOF, NUM_DOF))
+        self._M_inv = np.zeros((NUM_DOF, NUM_DOF))
+        self._M[:NUM_BASE, :NUM_BASE] = np.diag(self._m_adm)
+        self._M_inv[:NUM_BASE, :NUM_BASE] = np.diag(1.0 / self._m_adm)
+        self._zero_base = np.zeros(NUM_BASE)
+        self._J_w = None  # the Jacobian of the tick in progress (recomputed every tick)
+        self.set_name("whole_body_impedance" if self._coupled else "decoupled_impedance")
+
+    @property
+    def coupled(self) -> bool:
+        return self._coupled
+
+    def WholeBodyModel(self, q: np.ndarray, v: np.ndarray):
+        """(M, M⁻¹, J, g) of Eq. (6) and (15) at (q, v): 10-DoF if coupled, the arm's 7 otherwise."""
+        model = self._model
+        model.SetState(q, v)
+        M_r = model.MassMatrix()[NUM_BASE:, NUM_BASE:]
+        J = model.WholeBodyJacobian()
+        g = model.Gravity()
+        if self._coupled:
+            M, M_inv = self._M.copy(), self._M_inv.copy()
+            M[NUM_BASE:, NUM_BASE:] = M_r
+            M_inv[NUM_BASE:, NUM_BASE:] = spd_inverse(M_r)
+            g[:NUM_BASE] = 0.0
+            return M, M_inv, J, g
+        return M_r, spd_inverse(M_r), J[:, NUM_BASE:], g[NUM_BASE:]
+
+    def CoriolisTimes(self, u: np.ndarray) -> np.ndarray:
+        """C u with C = diag(D_adm, C_r) (coupled) or C_r (decoupled), at the model's state."""
+        if self._coupled:
+            return np.concatenate([self._d_adm * u[:NUM_BASE], self._model.ArmCoriolisTimes(u[NUM_BASE:])])
+        return self._model.ArmCoriolisTimes(u)
+
+    def CartesianCoriolisFeedforward(self, J, V_d, Lambda, Minv_JT) -> np.ndarray:
+        """μ ẋ_d of Eq. (9)-(10) at the model's state: μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d."""
+        u = Minv_JT @ (Lambda @ V_d)
+        Cu = self.CoriolisTimes(u)
+        u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
+        return Lambda @ (Minv_JT.T @ Cu - self._model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
+
+    def _control(self, q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r):
+        M_r_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
+        J_w = self._J_w = model.WholeBodyJacobian()
+        X_WE = model.EndEffectorPose()
+        if self._coupled:
+            M_inv = self._M_inv
+            M_inv[NUM_BASE:, NUM_BASE:] = M_r_inv
+            J, qd, q_err = J_w, v, q - posture
+        else:
+            M_inv = M_r_inv
+            J, qd, q_err = J_w[:, NUM_BASE:], v[NUM_BASE:], q[NUM_BASE:] - posture[NUM_BASE:]
+        x_err = np.empty(6)
+        x_err[:3] = X_WE.translation() - p_WD
+        q_WE = X_WE.rotation().ToQuaternion()
+        x_err[3:] = quaternion_error((q_WE.w(), q_WE.x(), q_WE.y(), q_WE.z()), q_WD, self._config.orientation_error)
+        xd_err = J_w @ v - V_d  # the actual TCP twist includes the base's motion in both modes
+        y = -self._Dn * qd - self._Kn * q_err
+        feedforward = None
+        if V_d.any():
+            def feedforward(Lambda, Minv_JT):
+                return self.CartesianCoriolisFeedforward(J, V_d, Lambda, Minv_JT)
+        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, xd_err, y, A_d, feedforward)
+        if self._coupled:
+            return g_r + tau[NUM_BASE:], tau[:NUM_BASE]
+        return g_r + tau, self._zero_base
