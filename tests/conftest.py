@@ -90,3 +90,85 @@ def apply_force(body, schedule, p_BoBq_B=(0.0, 0.0, 0.0)):
         builder.Connect(system.get_output_port(), rig.plant.get_applied_spatial_force_input_port())
 
     return extra
+
+
+class ControlRig:
+    """MOCA in a scene under one of the robot-side impedance controllers (with the admittance and
+    the observer), the references fixed on the controller's input ports; optional extra systems."""
+
+    def __init__(self, scene="empty", arm_controller=None, stiffness=(500.0, 30.0), extra=None, log_period=1e-3,
+                 **control_kwargs):
+        from pydrake.systems.primitives import LogVectorOutput
+
+        from moca_drake.robot.cartesian_impedance_base import pose_vector
+        from moca_drake.robot.control_builder import AddRobotControl, ArmController
+        from moca_drake.robot.impedance import stiffness_matrix
+
+        arm_controller = arm_controller or ArmController.kWholeBody
+        self.arm_controller = arm_controller
+        builder = DiagramBuilder()
+        self.moca = AddMocaPlant(builder, scene)
+        self.plant = self.moca.plant
+        self.control = AddRobotControl(builder, self.moca, arm_controller, **control_kwargs)
+        self.controller = self.control.controller
+        if extra is not None:
+            extra(builder, self)
+        self.torque_log = LogVectorOutput(self.controller.get_arm_torque_commanded_output_port(), builder, log_period)
+        self.tcp_log = None
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self.plant_context = self.plant.GetMyMutableContextFromRoot(self.context)
+        self.controller_context = self.controller.GetMyMutableContextFromRoot(self.context)
+        self.moca.grasp.Initialize(self.plant_context)
+        self.moca.hand_driver.get_closure_commanded_input_port().FixValue(
+            self.moca.hand_driver.GetMyMutableContextFromRoot(self.context), [0.0])
+        self.arm_frame = self.plant.GetFrameByName("panda_link0")
+        c, cc = self.controller, self.controller_context
+        self.X0 = self.tcp_pose()
+        c.get_ee_pose_desired_input_port().FixValue(cc, pose_vector(self.X0))
+        c.get_ee_twist_desired_input_port().FixValue(cc, np.zeros(6))
+        c.get_ee_acceleration_desired_input_port().FixValue(cc, np.zeros(6))
+        self.set_stiffness(stiffness_matrix(*stiffness))
+        q = self.plant.GetPositions(self.plant_context)
+        arm_q = np.array([q[j.position_start()] for j in self.moca.arm_joints])
+        posture = arm_q if arm_controller is ArmController.kArm else np.concatenate([np.zeros(3), arm_q])
+        c.get_posture_desired_input_port().FixValue(cc, posture)
+        self.posture = posture
+
+    def tcp_pose(self):
+        """The TCP pose in the controller's reference frame (world, or ΣR for the arm controller)."""
+        from moca_drake.robot.control_builder import ArmController
+
+        if self.arm_controller is ArmController.kArm:
+            return self.moca.ee_frame.CalcPose(self.plant_context, self.arm_frame)
+        return self.moca.ee_frame.CalcPoseInWorld(self.plant_context)
+
+    def set_pose(self, X):
+        from moca_drake.robot.cartesian_impedance_base import pose_vector
+
+        self.controller.get_ee_pose_desired_input_port().FixValue(self.controller_context, pose_vector(X))
+
+    def set_stiffness(self, K):
+        self.controller.get_stiffness_desired_input_port().FixValue(self.controller_context, np.asarray(K).ravel())
+
+    def set_posture(self, posture):
+        self.controller.get_posture_desired_input_port().FixValue(self.controller_context, np.asarray(posture, float))
+
+    def base_pose(self):
+        return self.plant.GetPositions(self.plant_context, self.moca.summit_xl)
+
+    def torques(self):
+        log = self.torque_log.FindLog(self.context)
+        return log.sample_times(), log.data()
+
+
+def apply_tcp_wrench(schedule):
+    """A ControlRig ``extra`` applying ``schedule(t) -> (force_W, torque_W)`` at the TCP."""
+
+    def extra(builder, rig):
+        frame = rig.moca.ee_frame
+        system = builder.AddSystem(SpatialForceSchedule(frame.body(), schedule, frame.GetFixedPoseInBodyFrame().translation()))
+        builder.Connect(system.get_output_port(), rig.plant.get_applied_spatial_force_input_port())
+
+    return extra

@@ -93,6 +93,7 @@ class CartesianImpedanceBase(LeafSystem):
         initial = np.zeros(_STATE_SIZE)
         initial[_K] = self._K0.ravel()
         self._state_index = self.DeclareDiscreteState(initial)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
         self._torque_out = self.DeclareVectorOutputPort(
@@ -158,6 +159,14 @@ class CartesianImpedanceBase(LeafSystem):
             self._memo_K = clamp_stiffness(K_des.reshape(6, 6), self._limits).ravel()
         return self._memo_K
 
+    def _initialize(self, context, discrete_state):
+        """Start as Franka's torque interface does: τ_d = 0, so the command is gravity alone."""
+        out = discrete_state.get_mutable_value(self._state_index)
+        x = self._state_port.Eval(context)
+        if math.isfinite(x.sum()):
+            self._model.SetStateVector(x)
+            out[_TAU_ARM] = np.minimum(np.maximum(self._model.Gravity()[NUM_BASE:], -self._tau_max), self._tau_max)
+
     def _update(self, context, discrete_state):
         s = self._s(context)
         out = discrete_state.get_mutable_value(self._state_index)  # starts as a copy of s
@@ -169,20 +178,22 @@ class CartesianImpedanceBase(LeafSystem):
             return
         pose = self._pose_port.Eval(context)
         K_des = self._stiffness_port.Eval(context)
+        V_d = self._twist_port.Eval(context)
+        A_d = self._accel_port.Eval(context)
+        posture = self._posture_port.Eval(context)
         model = self._model
         model.SetStateVector(x)
         g_r = model.Gravity()[NUM_BASE:]
         fault = 1.0
-        # NaN or Inf in the pose or stiffness would break the quaternion and the stiffness clamp, so
-        # they are checked first; one in the twist, acceleration or posture propagates into τ,
-        # which is checked after. The desired orientation must be a quaternion (norm > 0).
-        if math.isfinite(pose.sum() + K_des.sum()) and quaternion_norm(pose[3:]) > 1e-9:
+        # A NaN or Inf in any reference makes the sum non-finite; the orientation must be a quaternion.
+        references = pose.sum() + K_des.sum() + V_d.sum() + A_d.sum() + posture.sum()
+        if math.isfinite(references) and quaternion_norm(pose[3:]) > 1e-9:
             s_K = s[_K]
             K = s_K + np.minimum(np.maximum(self._target_stiffness(K_des) - s_K, -self._dK_max), self._dK_max)
             out[_K] = K
             tau_r, tau_base = self._control(
-                q, v, model, pose[:3], pose[3:].tolist(), self._twist_port.Eval(context), self._accel_port.Eval(context),
-                K.reshape(6, 6), self._posture_port.Eval(context), g_r)
+                q, v, model, pose[:3], pose[3:].tolist(), V_d, A_d,
+                K.reshape(6, 6), posture, g_r)
             if math.isfinite(tau_r.sum() + tau_base.sum()):
                 fault = 0.0
         if fault:
