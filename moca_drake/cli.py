@@ -8,8 +8,8 @@ from moca_drake.models import SCENES
 
 #: What `moca-drake run` can run today, with a one-line description.
 RUNNABLE = {
-    "base_drive": "the base drives a short path through the navigation course while the arm holds "
-    "q_ready under joint impedance and gravity compensation",
+    "locomotion": "Locomotion mode: scripted virtual torques (a leaning operator's) drive the base "
+    "through the admittance (Eq. 5) while the arm holds its pose under Cartesian impedance",
 }
 
 
@@ -24,23 +24,11 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    if args.name == "base_drive":
-        from moca_drake.demo_base_drive import run_base_drive
+    if args.name == "locomotion":
+        from moca_drake.demo_locomotion import run_locomotion
 
-        result = run_base_drive(duration=args.duration if args.duration is not None else 10.0, html=args.html)
-        summary = {
-            "scenario": "base_drive",
-            "sim_time_s": round(result.sim_time_s, 3),
-            "wall_time_s": round(result.wall_time_s, 3),
-            "realtime_factor": round(result.realtime_factor, 2),
-            "base_pose_final": [round(v, 4) for v in result.base_pose_final],
-            "base_pose_commanded_final": [round(v, 4) for v in result.base_pose_commanded_final],
-            "base_speed_max_m_s": round(result.base_speed_max, 4),
-            "arm_joint_deviation_max_rad": round(result.arm_joint_deviation_max_rad, 5),
-            "tcp_deviation_in_base_max_m": round(result.tcp_deviation_in_base_max_m, 5),
-            "html": result.html,
-        }
-        print(json.dumps(summary, indent=2))
+        result = run_locomotion(duration=args.duration if args.duration is not None else 12.0, html=args.html)
+        print(json.dumps({"scenario": "locomotion", **result.as_dict()}, indent=2))
         return 0
     print(f"moca-drake: unknown name {args.name!r}; `moca-drake list` shows what can run.", file=sys.stderr)
     return 2
