@@ -1,9 +1,11 @@
 """External joint torques and end-effector wrench from a generalized-momentum observer."""
 
 from dataclasses import dataclass, field
+import math
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
@@ -59,19 +61,25 @@ class ExternalTorqueObserver(LeafSystem):
         self._lambda2 = float(config.wrench_damping) ** 2
         self._state_port = self.DeclareVectorInputPort("robot_state", 2 * NUM_DOF)
         self._tau_port = self.DeclareVectorInputPort("arm_torque_measured", NUM_ARM)
-        # State: p_0 (7), σ (7), r (7), M_prev (100), F̂ (6), τ_ext,v (3).
-        self._n = 3 * NUM_ARM + NUM_DOF * NUM_DOF + 9
+        # State: p_0 (7), σ (7), r (7), M_prev (100).
+        self._n = 3 * NUM_ARM + NUM_DOF * NUM_DOF
         self._state_index = self.DeclareDiscreteState(self._n)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
         self._tau_out = self.DeclareVectorOutputPort(
             "external_torque_estimated", NUM_ARM, lambda c, o: o.SetFromVector(self._s(c)[14:21]), ticket)
-        k = 21 + NUM_DOF * NUM_DOF
+        # The wrench is computed when asked for (the admittance reads it at 300 Hz), from the residual
+        # and the Jacobian at the measured state; Drake caches it until either changes.
+        self._wrench_cache = self.DeclareCacheEntry(
+            "wrench_and_base_torque",
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(9)), calc=self._calc_wrench),
+            {self.discrete_state_ticket(self._state_index), self.input_port_ticket(self._state_port.get_index())})
+        deps = {self.cache_entry_ticket(self._wrench_cache.cache_index())}
         self._wrench_out = self.DeclareVectorOutputPort(
-            "ee_wrench_estimated", 6, lambda c, o: o.SetFromVector(self._s(c)[k:k + 6]), ticket)
+            "ee_wrench_estimated", 6, lambda c, o: o.SetFromVector(self._wrench(c)[:6]), deps)
         self._base_out = self.DeclareVectorOutputPort(
-            "base_external_torque_estimated", 3, lambda c, o: o.SetFromVector(self._s(c)[k + 6:k + 9]), ticket)
+            "base_external_torque_estimated", 3, lambda c, o: o.SetFromVector(self._wrench(c)[6:]), deps)
 
     def get_robot_state_input_port(self):
         return self._state_port
@@ -105,11 +113,11 @@ class ExternalTorqueObserver(LeafSystem):
         s = self._s(context)
         x = self._state_port.Eval(context)
         tau = self._tau_port.Eval(context)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(tau))):
+        if not math.isfinite(x.sum() + tau.sum()):
             return  # keep the last estimate; nothing sound can be integrated
-        q, v = x[:NUM_DOF], x[NUM_DOF:]
+        v = x[NUM_DOF:]
         model = self._model
-        model.SetState(q, v)
+        model.SetStateVector(x)
         M = model.MassMatrix()
         M_prev = s[21:21 + NUM_DOF * NUM_DOF].reshape(NUM_DOF, NUM_DOF)
         arm = slice(NUM_BASE, NUM_DOF)
@@ -118,14 +126,23 @@ class ExternalTorqueObserver(LeafSystem):
         r_prev = s[14:21]
         sigma = s[7:14] + self._h * (tau - model.Gravity()[arm] - model.Bias()[arm] + Mdot_v + r_prev)
         r = self._K_O * (p - s[0:7] - sigma)
-        J = model.WholeBodyJacobian()
-        J_r = J[:, arm]
-        F = np.linalg.solve(J_r @ J_r.T + self._lambda2 * np.eye(6), J_r @ r)
-        out = s.copy()
+        out = discrete_state.get_mutable_value(self._state_index)
         out[7:14] = sigma
         out[14:21] = r
-        out[21:21 + NUM_DOF * NUM_DOF] = M.ravel()
-        k = 21 + NUM_DOF * NUM_DOF
-        out[k:k + 6] = F
-        out[k + 6:k + 9] = J[:, :NUM_BASE].T @ F
-        discrete_state.set_value(self._state_index, out)
+        out[21:] = M.ravel()
+
+    def _calc_wrench(self, context, value):
+        x = self._state_port.Eval(context)
+        r = self._s(context)[14:21]
+        out = np.zeros(9)
+        if np.all(np.isfinite(x)):
+            self._model.SetStateVector(x)
+            J = self._model.WholeBodyJacobian()
+            J_r = J[:, NUM_BASE:]
+            F = np.linalg.solve(J_r @ J_r.T + self._lambda2 * np.eye(6), J_r @ r)
+            out[:6] = F
+            out[6:] = J[:, :NUM_BASE].T @ F
+        value.set_value(out)
+
+    def _wrench(self, context) -> np.ndarray:
+        return self._wrench_cache.Eval(context)
