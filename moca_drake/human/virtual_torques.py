@@ -1,0 +1,75 @@
+"""The virtual torques of the Locomotion mode, Eq. (16)."""
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+
+def critical_damping(stiffness: float, mass: float) -> float:
+    """K_D = 2 √(K_S M): critical damping of the spring K_S on the admittance's virtual mass."""
+    return 2.0 * math.sqrt(stiffness * mass)
+
+
+class VirtualTorques(LeafSystem):
+    """Eq. (16): τ_vir = K_S ΔCP + K_D dΔCP/dt, x and y only.
+
+    K_S = 300 N/m (Section V); K_D defaults to the critical damping 2 √(K_S M_adm) for the
+    admittance's virtual mass (``virtual_mass``). dΔCP/dt is the backward difference over the
+    capture period, low-passed (first order, ``derivative_cutoff_hz``) against motion-capture noise.
+    The operator faces the screen showing the robot's camera, so the stance frame maps onto the
+    robot's base frame ΣM: leaning forward drives the robot forward, leaning left drives it left.
+    The output is (F_x, F_y, τ_z = 0) in ΣM; a NaN or Inf ΔCP gives zero.
+
+    .. pydrake_system::
+
+        name: VirtualTorques
+        input_ports:
+        - cop_displacement
+        output_ports:
+        - virtual_torque
+    """
+
+    def __init__(self, stiffness: float = 300.0, damping: float | None = None, virtual_mass: float = 30.0,
+                 period: float = 1.0 / 80.0, derivative_cutoff_hz: float = 5.0):
+        super().__init__()
+        self._K_S = float(stiffness)
+        self._K_D = critical_damping(stiffness, virtual_mass) if damping is None else float(damping)
+        self._h = float(period)
+        self._alpha = 1.0 - math.exp(-2.0 * math.pi * derivative_cutoff_hz * self._h)
+        self._input = self.DeclareVectorInputPort("cop_displacement", 2)
+        # State: previous ΔCP (2), filtered derivative (2), τ (3), initialized flag (1).
+        self._state = self.DeclareDiscreteState(8)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        self._output = self.DeclareVectorOutputPort(
+            "virtual_torque", 3, lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[4:7]),
+            {self.discrete_state_ticket(self._state)})
+
+    @property
+    def stiffness(self) -> float:
+        return self._K_S
+
+    @property
+    def damping(self) -> float:
+        return self._K_D
+
+    def get_cop_displacement_input_port(self):
+        return self._input
+
+    def get_virtual_torque_output_port(self):
+        return self._output
+
+    def _update(self, context, discrete_state):
+        s = discrete_state.get_mutable_value(self._state)
+        d = self._input.Eval(context)
+        if not math.isfinite(d.sum()):
+            s[:] = 0.0
+            return
+        if s[7] == 0.0:
+            s[0:2] = d  # first frame: no derivative yet
+            s[7] = 1.0
+        rate = (d - s[0:2]) / self._h
+        s[2:4] += self._alpha * (rate - s[2:4])
+        s[0:2] = d
+        s[4:6] = self._K_S * d + self._K_D * s[2:4]
+        s[6] = 0.0

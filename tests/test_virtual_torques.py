@@ -1,0 +1,109 @@
+"""Eq. (16) and the CoP estimator feeding it, stepped in a Simulator."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.body_model import NUM_SEGMENTS, SEGMENTS, MakeBodyModel, Subject
+from moca_drake.human.cop_estimator import CopEstimator
+from moca_drake.human.human_signal import pack_poses
+from moca_drake.human.postures import StandingPose
+from moca_drake.human.sesc import SescModel, sesc_from_body
+from moca_drake.human.virtual_torques import VirtualTorques, critical_damping
+
+H80 = 1.0 / 80.0
+
+
+def test_constant_displacement_gives_k_s_times_it():
+    vt = VirtualTorques()
+    sim = Simulator(vt)
+    ctx = sim.get_mutable_context()
+    vt.get_cop_displacement_input_port().FixValue(ctx, [0.04, -0.02])
+    sim.AdvanceTo(1.0)
+    np.testing.assert_allclose(vt.get_virtual_torque_output_port().Eval(ctx), [12.0, -6.0, 0.0], atol=1e-6)
+    assert vt.damping == pytest.approx(critical_damping(300.0, 30.0)) == pytest.approx(2 * np.sqrt(9000))
+
+
+def test_ramp_adds_the_damping_term():
+    """ΔCP(t) = a t: τ = K_S a t + K_D a once the derivative filter has settled."""
+    vt = VirtualTorques(derivative_cutoff_hz=5.0)
+    sim = Simulator(vt)
+    ctx = sim.get_mutable_context()
+    a = 0.05
+    for k in range(1, 161):
+        vt.get_cop_displacement_input_port().FixValue(ctx, [a * k * H80, 0.0])
+        sim.AdvanceTo(k * H80 + 1e-6)
+    t = 160 * H80
+    tau = vt.get_virtual_torque_output_port().Eval(ctx)
+    assert tau[0] == pytest.approx(300.0 * a * t + vt.damping * a, rel=0.01)
+
+
+def test_nan_gives_zero():
+    vt = VirtualTorques()
+    sim = Simulator(vt)
+    ctx = sim.get_mutable_context()
+    vt.get_cop_displacement_input_port().FixValue(ctx, [np.nan, 0.0])
+    sim.AdvanceTo(0.2)
+    np.testing.assert_array_equal(vt.get_virtual_torque_output_port().Eval(ctx), 0.0)
+
+
+def lean_pose(body, pitch, roll=0.0, yaw=0.0):
+    """Standing with the whole body pivoting about the ankles (a lean) by pitch/roll (rad)."""
+    rel = np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))
+    lean = Rotation.from_euler("xy", [roll, pitch]).as_matrix()
+    rel[0] = lean
+    for side in ("Right", "Left"):  # keep the feet flat: undo the lean at the ankles
+        rel[SEGMENTS.index(f"{side}Foot")] = lean.T
+    p0, R = StandingPose(body, rel, yaw=yaw)
+    from moca_drake.human.body_model import ForwardKinematics
+
+    p = ForwardKinematics(body, p0, R)
+    q = Rotation.from_matrix(R).as_quat(scalar_first=True)
+    return pack_poses(p, q)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 1.2])
+def test_leaning_forward_drives_forward_and_standing_still_does_nothing(yaw):
+    body = MakeBodyModel(Subject(1.75, 72.0))
+    sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=0.0, num_postures=0)
+    builder = DiagramBuilder()
+    source = builder.AddSystem(ConstantVectorSource(lean_pose(body, 0.0, yaw=yaw)))
+    cop = builder.AddSystem(CopEstimator(sesc, body))
+    vt = builder.AddSystem(VirtualTorques())
+    builder.Connect(source.get_output_port(), cop.get_segment_poses_input_port())
+    builder.Connect(cop.GetOutputPort("cop_displacement"), vt.get_cop_displacement_input_port())
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    src_ctx = source.GetMyMutableContextFromRoot(ctx)
+    sim.AdvanceTo(0.5)
+    # Upright: the CoM is over the middle of the feet, inside the dead-zone.
+    np.testing.assert_array_equal(vt.get_virtual_torque_output_port().Eval(vt.GetMyContextFromRoot(ctx)), 0.0)
+    source.get_mutable_source_value(src_ctx).set_value(lean_pose(body, 0.25, yaw=yaw))
+    sim.AdvanceTo(2.0)
+    tau = vt.get_virtual_torque_output_port().Eval(vt.GetMyContextFromRoot(ctx))
+    d = cop.GetOutputPort("cop_displacement").Eval(cop.GetMyContextFromRoot(ctx))
+    assert d[0] > 0.005 and abs(d[1]) < 1e-6  # forward in the stance frame, whatever the heading
+    np.testing.assert_allclose(tau, [300.0 * d[0], 0.0, 0.0], atol=1e-6)
+    # Leaning left: +y.
+    source.get_mutable_source_value(src_ctx).set_value(lean_pose(body, 0.0, roll=-0.20, yaw=yaw))
+    sim.AdvanceTo(3.5)
+    tau = vt.get_virtual_torque_output_port().Eval(vt.GetMyContextFromRoot(ctx))
+    assert tau[1] > 1.0 and abs(tau[0]) < 1e-6
+
+
+def test_bad_frame_faults_and_stops():
+    body = MakeBodyModel()
+    sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=0.0, num_postures=0)
+    est = CopEstimator(sesc, body)
+    sim = Simulator(est)
+    ctx = sim.get_mutable_context()
+    bad = lean_pose(body, 0.15)
+    bad[3:7] = 0.0  # a zero quaternion
+    est.get_segment_poses_input_port().FixValue(ctx, bad)
+    sim.AdvanceTo(0.1)
+    assert est.GetOutputPort("fault").Eval(ctx)[0] == 1.0
+    np.testing.assert_array_equal(est.GetOutputPort("cop_displacement").Eval(ctx), 0.0)
