@@ -1,0 +1,174 @@
+"""The operator's right arm for tele-impedance: 7 joint angles from motion capture, the arm
+Jacobian J_a and a muscle model with its muscle Jacobian J_musc (Eq. 17).
+
+Joints (right arm, in the T8 frame: x forward, y left, z up; N-pose: arm hanging):
+    q1 shoulder flexion (about -y), q2 shoulder abduction (about -x), q3 humeral rotation (about the
+    upper arm's long axis z), q4 elbow flexion (about -y), q5 forearm pronation (about the forearm's
+    long axis z), q6 wrist flexion (about -y), q7 wrist deviation (about x).
+So R_UA = R_T8 R_y(-q1) R_x(-q2) R_z(q3) (the RightShoulder segment, the clavicle, is taken as part
+of the trunk), R_FA = R_UA R_y(-q4) R_z(q5), R_H = R_FA R_y(-q6) R_x(q7). The joint angles are read
+back from the MVN segment orientations by the matching intrinsic Euler decompositions.
+
+Muscles: straight lines of action between an origin and an insertion fixed in a segment (trunk,
+upper arm, forearm, hand), 16 muscles or compartments spanning the shoulder, elbow, forearm and
+wrist, with attachment points placed after the upper-limb model of Holzbaur, Murray & Delp (Ann.
+Biomed. Eng. 33(6), 2005) and scaled to the subject's arm. Their coordinates are approximations
+(the model's exact points could not be retrieved): they give moment arms of the right sign and of
+the order of centimetres, which is what the stiffness geometry depends on. l(q) = |p_ins - p_orig|,
+J_musc = ∂l/∂q, analytic: ∂l/∂q_i = û · (ω_i × (p_ins - p_i)) - û · (ω_i × (p_orig - p_i)) for
+the points distal to joint i.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.body_model import INDEX, BodyModel
+
+NUM_ARM_JOINTS = 7
+ARM_JOINTS = ("shoulder_flexion", "shoulder_abduction", "humeral_rotation", "elbow_flexion",
+              "forearm_pronation", "wrist_flexion", "wrist_deviation")
+# Joint axes in the frame of the segment they rotate (see the module docstring).
+_AXES = np.array([[0, -1, 0], [-1, 0, 0], [0, 0, 1], [0, -1, 0], [0, 0, 1], [0, -1, 0], [1, 0, 0]], float)
+TRUNK, UPPER_ARM, FOREARM, HAND = 0, 1, 2, 3
+
+#: (name, origin segment, origin point, insertion segment, insertion point, stiffness at full
+#: co-contraction in N/m). Points in metres for a 1.75 m subject, relative to the segment's
+#: proximal joint (trunk points relative to the shoulder joint), N-pose axes.
+MUSCLES = (
+    ("deltoid_anterior", TRUNK, (0.035, 0.02, 0.02), UPPER_ARM, (0.015, 0.0, -0.12), 60000.0),
+    ("deltoid_middle", TRUNK, (0.0, -0.02, 0.035), UPPER_ARM, (0.0, -0.02, -0.12), 80000.0),
+    ("deltoid_posterior", TRUNK, (-0.05, 0.02, 0.02), UPPER_ARM, (-0.015, 0.0, -0.12), 50000.0),
+    ("pectoralis_major", TRUNK, (0.07, 0.14, -0.06), UPPER_ARM, (0.015, 0.01, -0.07), 70000.0),
+    ("latissimus_dorsi", TRUNK, (-0.09, 0.12, -0.25), UPPER_ARM, (-0.005, 0.015, -0.07), 60000.0),
+    ("infraspinatus", TRUNK, (-0.07, 0.06, -0.02), UPPER_ARM, (-0.01, -0.025, -0.02), 40000.0),
+    ("subscapularis", TRUNK, (-0.04, 0.08, -0.04), UPPER_ARM, (0.02, 0.02, -0.02), 40000.0),
+    ("biceps_long", TRUNK, (0.015, 0.0, 0.025), FOREARM, (0.03, -0.005, -0.045), 45000.0),
+    ("biceps_short", TRUNK, (0.035, 0.03, -0.01), FOREARM, (0.03, 0.005, -0.045), 35000.0),
+    ("triceps_long", TRUNK, (-0.02, 0.0, -0.03), FOREARM, (-0.025, 0.0, 0.02), 60000.0),
+    ("triceps_lateral", UPPER_ARM, (-0.015, -0.01, -0.10), FOREARM, (-0.025, 0.0, 0.02), 50000.0),
+    ("brachialis", UPPER_ARM, (0.015, 0.0, -0.17), FOREARM, (0.015, 0.0, -0.03), 50000.0),
+    ("pronator_teres", UPPER_ARM, (0.005, 0.025, -0.18), FOREARM, (0.012, -0.015, -0.13), 30000.0),
+    ("supinator", UPPER_ARM, (-0.005, -0.025, -0.185), FOREARM, (0.012, 0.015, -0.06), 25000.0),
+    ("wrist_flexors", UPPER_ARM, (0.005, 0.02, -0.185), HAND, (0.018, 0.005, -0.03), 30000.0),
+    ("wrist_extensors", UPPER_ARM, (-0.005, -0.02, -0.185), HAND, (-0.018, -0.005, -0.03), 30000.0),
+    ("flexor_carpi_ulnaris", FOREARM, (0.0, 0.02, -0.06), HAND, (0.005, 0.025, -0.03), 20000.0),
+    ("extensor_carpi_radialis", FOREARM, (0.0, -0.02, -0.06), HAND, (-0.005, -0.025, -0.03), 20000.0),
+)
+NUM_MUSCLES = len(MUSCLES)
+REFERENCE_HEIGHT = 1.75
+
+
+def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
+    return Rotation.from_rotvec(axis * angle).as_matrix()
+
+
+@dataclass
+class ArmGeometry:
+    upper_arm: float
+    forearm: float
+    hand_center: float  # wrist to the hand's centre, the endpoint
+    scale: float  # subject height / 1.75 m, for the muscle points
+
+
+def MakeArmGeometry(body: BodyModel) -> ArmGeometry:
+    return ArmGeometry(upper_arm=body.segment_length("RightUpperArm"), forearm=body.segment_length("RightForeArm"),
+                       hand_center=0.5 * body.segment_length("RightHand"), scale=body.subject.height / REFERENCE_HEIGHT)
+
+
+def ArmJointAngles(R_T8: np.ndarray, R_UA: np.ndarray, R_FA: np.ndarray, R_H: np.ndarray) -> np.ndarray:
+    """The 7 joint angles from the world orientations of T8 and the right arm's segments."""
+    a, b, c = Rotation.from_matrix(R_T8.T @ R_UA).as_euler("YXZ")
+    e, _, f = Rotation.from_matrix(R_UA.T @ R_FA).as_euler("YXZ")
+    g, h, _ = Rotation.from_matrix(R_FA.T @ R_H).as_euler("YXZ")
+    return np.array([-a, -b, c, -e, f, -g, h])
+
+
+def ArmSegmentRotations(q: np.ndarray, R_T8: np.ndarray = np.eye(3)):
+    """(R_UA, R_FA, R_H) in the world from the joint angles (inverse of ArmJointAngles)."""
+    R_UA = R_T8 @ _rot(_AXES[0], q[0]) @ _rot(_AXES[1], q[1]) @ _rot(_AXES[2], q[2])
+    R_FA = R_UA @ _rot(_AXES[3], q[3]) @ _rot(_AXES[4], q[4])
+    R_H = R_FA @ _rot(_AXES[5], q[5]) @ _rot(_AXES[6], q[6])
+    return R_UA, R_FA, R_H
+
+
+class ArmModel:
+    """Kinematics and muscle geometry of the right arm at one posture."""
+
+    def __init__(self, geometry: ArmGeometry):
+        self.geometry = geometry
+        s = geometry.scale
+        self._origin_seg = np.array([m[1] for m in MUSCLES])
+        self._origin = np.array([m[2] for m in MUSCLES]) * s
+        self._insert_seg = np.array([m[3] for m in MUSCLES])
+        self._insert = np.array([m[4] for m in MUSCLES]) * s
+        self.muscle_stiffness = np.array([m[5] for m in MUSCLES])
+
+    def frames(self, q: np.ndarray, R_T8: np.ndarray = np.eye(3), p_shoulder: np.ndarray = np.zeros(3)):
+        """Joint positions (7, 3), world joint axes (7, 3), segment rotations (4) and origins (4),
+        and the endpoint (hand centre)."""
+        g = self.geometry
+        R = [R_T8]
+        R1 = R_T8 @ _rot(_AXES[0], q[0])
+        R2 = R1 @ _rot(_AXES[1], q[1])
+        R_UA = R2 @ _rot(_AXES[2], q[2])
+        R4 = R_UA @ _rot(_AXES[3], q[3])
+        R_FA = R4 @ _rot(_AXES[4], q[4])
+        R6 = R_FA @ _rot(_AXES[5], q[5])
+        R_H = R6 @ _rot(_AXES[6], q[6])
+        p_elbow = p_shoulder + R_UA @ [0.0, 0.0, -g.upper_arm]
+        p_wrist = p_elbow + R_FA @ [0.0, 0.0, -g.forearm]
+        p_end = p_wrist + R_H @ [0.0, 0.0, -g.hand_center]
+        axes = np.array([R_T8 @ _AXES[0], R1 @ _AXES[1], R2 @ _AXES[2], R_UA @ _AXES[3], R4 @ _AXES[4],
+                         R_FA @ _AXES[5], R6 @ _AXES[6]])
+        points = np.array([p_shoulder] * 3 + [p_elbow] * 2 + [p_wrist] * 2)
+        R += [R_UA, R_FA, R_H]
+        origins = [p_shoulder, p_shoulder, p_elbow, p_wrist]
+        return points, axes, R, origins, p_end
+
+    def endpoint(self, q, R_T8=np.eye(3), p_shoulder=np.zeros(3)) -> np.ndarray:
+        return self.frames(q, R_T8, p_shoulder)[4]
+
+    def jacobian(self, q, R_T8=np.eye(3), p_shoulder=np.zeros(3)) -> np.ndarray:
+        """J_a: ∂p_end/∂q (3 x 7) in the world: ω_i × (p_end - p_i)."""
+        points, axes, _, _, p_end = self.frames(q, R_T8, p_shoulder)
+        return np.cross(axes, p_end - points).T
+
+    def muscle_lengths_and_jacobian(self, q, R_T8=np.eye(3), p_shoulder=np.zeros(3)):
+        """Muscle lengths l (m,) and J_musc = ∂l/∂q (m x 7)."""
+        points, axes, R, origins, _ = self.frames(q, R_T8, p_shoulder)
+        R = np.array(R)
+        O = np.array(origins)
+        p_o = O[self._origin_seg] + np.einsum("mij,mj->mi", R[self._origin_seg], self._origin)
+        p_i = O[self._insert_seg] + np.einsum("mij,mj->mi", R[self._insert_seg], self._insert)
+        d = p_i - p_o
+        length = np.linalg.norm(d, axis=1)
+        u = d / length[:, None]
+        J = np.zeros((NUM_MUSCLES, NUM_ARM_JOINTS))
+        # Joint j moves segments from its own onwards: joints 0-2 move the upper arm (segment 1)
+        # and beyond, 3-4 the forearm (2) and beyond, 5-6 the hand (3).
+        first_moved = np.array([1, 1, 1, 2, 2, 3, 3])
+        for j in range(NUM_ARM_JOINTS):
+            moves_i = self._insert_seg >= first_moved[j]
+            moves_o = self._origin_seg >= first_moved[j]
+            dp_i = np.cross(axes[j], p_i - points[j]) * moves_i[:, None]
+            dp_o = np.cross(axes[j], p_o - points[j]) * moves_o[:, None]
+            J[:, j] = np.einsum("mi,mi->m", u, dp_i - dp_o)
+        return length, J
+
+    def endpoint_stiffness(self, q, a_cc: float, R_T8=np.eye(3), p_shoulder=np.zeros(3),
+                           pinv_rcond: float = 1e-6) -> np.ndarray:
+        """Eq. (17): K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺, 3 x 3, in the world frame."""
+        J_a = self.jacobian(q, R_T8, p_shoulder)
+        _, J_m = self.muscle_lengths_and_jacobian(q, R_T8, p_shoulder)
+        K_joint = J_m.T @ (a_cc * self.muscle_stiffness[:, None] * J_m)
+        J_pinv = np.linalg.pinv(J_a, rcond=pinv_rcond)
+        K = J_pinv.T @ K_joint @ J_pinv
+        return 0.5 * (K + K.T)
+
+
+def ArmStateFromPoses(positions: np.ndarray, R: np.ndarray):
+    """(q, R_T8, p_shoulder) of the right arm from MVN segment positions (23, 3) and orientations."""
+    R_T8, R_UA, R_FA, R_H = (R[INDEX[n]] for n in ("T8", "RightUpperArm", "RightForeArm", "RightHand"))
+    return ArmJointAngles(R_T8, R_UA, R_FA, R_H), R_T8, positions[INDEX["RightUpperArm"]]

@@ -1,0 +1,89 @@
+"""Surface-EMG processing for the co-contraction index a_cc of Eq. (17).
+
+Per channel, from raw samples at ``sample_rate`` (≥ 1 kHz): band-pass 20-450 Hz (4th-order
+Butterworth; SENIAM's recommended band), full-wave rectification, a linear envelope by a 2nd-order
+Butterworth low-pass at 3 Hz, and normalization by the envelope at maximum voluntary contraction
+(MVC), clipped to [0, 1]. The envelope cut-off used by the IIT group is not published; 3 Hz is in the
+2-5 Hz range of tele-impedance work (REFERENCE_FACTS §4.3).
+
+Co-contraction index: a_cc = min(a_BB, a_TB), the activation that biceps and triceps share; a
+flexion or extension effort alone (one muscle active) does not stiffen the arm, co-contraction does.
+(A weighted sum of the pair, the other definition in use, would also grow with a one-sided effort.)
+
+The filters are causal and stateful, so a stream can be processed in blocks (one per capture
+frame); the state is a plain array a LeafSystem keeps in its Context.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import butter, sosfilt
+
+
+@dataclass
+class EmgConfig:
+    sample_rate: float = 1000.0  # Hz
+    band: tuple[float, float] = (20.0, 450.0)  # Hz
+    envelope_cutoff: float = 3.0  # Hz
+    #: Envelope value at MVC per channel (biceps, triceps), in the raw signal's units.
+    mvc: list[float] = field(default_factory=lambda: [1.0, 1.0])
+
+
+class EmgProcessor:
+    """Band-pass, rectify, envelope, normalize; the filter state is passed in and returned."""
+
+    def __init__(self, config: EmgConfig | None = None):
+        self.config = config = config or EmgConfig()
+        fs = float(config.sample_rate)
+        if fs < 2.0 * config.band[1]:
+            raise ValueError(f"EMG sample rate {fs} Hz is too low for the {config.band[1]} Hz band edge.")
+        self._bp = butter(4, config.band, btype="bandpass", fs=fs, output="sos")
+        self._lp = butter(2, config.envelope_cutoff, btype="lowpass", fs=fs, output="sos")
+        self._mvc = np.asarray(config.mvc, float)
+        if np.any(self._mvc <= 0):
+            raise ValueError("EMG MVC values must be positive.")
+        self.num_channels = len(self._mvc)
+        self._bp_size = self._bp.shape[0] * 2
+        self._lp_size = self._lp.shape[0] * 2
+        self.state_size = self.num_channels * (self._bp_size + self._lp_size)
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.state_size)
+
+    def process(self, samples: np.ndarray, state: np.ndarray):
+        """Raw samples (n, channels) → (normalized activations (n, channels), new state)."""
+        x = np.asarray(samples, float)
+        if x.ndim != 2 or x.shape[1] != self.num_channels:
+            raise ValueError(f"EMG block: expected (n, {self.num_channels}) samples, got {x.shape}.")
+        out = np.empty_like(x)
+        new_state = np.empty_like(state)
+        k = 0
+        for c in range(self.num_channels):
+            zi_bp = state[k:k + self._bp_size].reshape(-1, 2)
+            zi_lp = state[k + self._bp_size:k + self._bp_size + self._lp_size].reshape(-1, 2)
+            y, zf_bp = sosfilt(self._bp, x[:, c], zi=zi_bp)
+            e, zf_lp = sosfilt(self._lp, np.abs(y), zi=zi_lp)
+            out[:, c] = np.clip(e / self._mvc[c], 0.0, 1.0)
+            new_state[k:k + self._bp_size] = zf_bp.ravel()
+            new_state[k + self._bp_size:k + self._bp_size + self._lp_size] = zf_lp.ravel()
+            k += self._bp_size + self._lp_size
+        return out, new_state
+
+    def envelope(self, samples: np.ndarray) -> np.ndarray:
+        """The un-normalized envelope of a whole recording (for MVC calibration)."""
+        x = np.asarray(samples, float)
+        y = sosfilt(self._bp, x, axis=0)
+        return sosfilt(self._lp, np.abs(y), axis=0)
+
+
+def co_contraction(activations: np.ndarray) -> np.ndarray:
+    """a_cc = min(a_biceps, a_triceps) per sample; activations (n, 2) normalized."""
+    a = np.asarray(activations, float)
+    return np.min(a[:, :2], axis=1)
+
+
+def mvc_from_recording(processor: EmgProcessor, samples: np.ndarray, percentile: float = 99.0) -> np.ndarray:
+    """MVC normalization values from a recording of maximal contractions: a high percentile of the
+    envelope per channel (robust to a spike)."""
+    env = processor.envelope(samples)
+    return np.percentile(env[int(0.5 * processor.config.sample_rate):], percentile, axis=0)

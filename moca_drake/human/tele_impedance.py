@@ -1,0 +1,139 @@
+"""The tele-impedance interface of the Manipulation mode, Eq. (17)."""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from moca_drake.human.arm_model import ArmModel, ArmStateFromPoses, MakeArmGeometry
+from moca_drake.human.body_model import INDEX, BodyModel
+from moca_drake.human.emg import EmgConfig, EmgProcessor
+from moca_drake.human.human_signal import EMG_CHANNELS, POSE_SIZE, unpack_poses
+
+
+@dataclass
+class TeleImpedanceConfig:
+    # Capture period (s): the interface runs at the motion-capture rate.
+    period: float = 1.0 / 80.0
+    emg: EmgConfig = field(default_factory=EmgConfig)
+    # Robot translational stiffness K = clamp(K_min I + scale K̂_h) with eigenvalues in
+    # [K_min, K_max] (N/m): the human estimate mapped 1:1 above the robot's floor stiffness, the
+    # ceiling the robot's safe range (ImpedanceLimits' default maximum).
+    scale: float = 1.0
+    min_stiffness: float = 200.0
+    max_stiffness: float = 3000.0
+    # Rotational stiffness of the robot (N m/rad): Eq. (17) estimates the translational endpoint
+    # stiffness only.
+    rotational_stiffness: float = 30.0
+
+
+def operator_heading(R_pelvis: np.ndarray) -> np.ndarray:
+    """The operator frame Σ_O in the world: z up, x the Pelvis x axis projected on the floor."""
+    x = R_pelvis[:, 0].copy()
+    x[2] = 0.0
+    n = np.linalg.norm(x)
+    x = x / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
+    return np.column_stack([x, [-x[1], x[0], 0.0], [0.0, 0.0, 1.0]])
+
+
+def robot_stiffness(K_h: np.ndarray, config: TeleImpedanceConfig) -> np.ndarray:
+    """The robot's 6x6 Cartesian stiffness from the human's 3x3 endpoint stiffness."""
+    K = config.min_stiffness * np.eye(3) + config.scale * K_h
+    e, V = np.linalg.eigh(0.5 * (K + K.T))
+    K6 = np.zeros((6, 6))
+    K6[:3, :3] = (V * np.clip(e, config.min_stiffness, config.max_stiffness)) @ V.T
+    K6[3:, 3:] = config.rotational_stiffness * np.eye(3)
+    return K6
+
+
+class TeleImpedance(LeafSystem):
+    """Eq. (17): K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺, and its mapping to the robot.
+
+    Every capture frame: the right arm's joint angles from the segment orientations (arm_model.py),
+    J_a and J_musc at that posture; the frame's raw EMG through the filters (emg.py; their state in
+    the Context) to a_cc = min(a_BB, a_TB); K̂_h in the operator frame Σ_O (x the operator's heading,
+    z up), which maps onto the robot's base frame as the motion does; the robot's translational
+    stiffness clamp(K_min I + scale K̂_h) (eigenvalues in [K_min, K_max]) and a constant rotational
+    stiffness. Bad poses or EMG: the robot stiffness falls to its minimum and ``fault`` is set.
+
+    .. pydrake_system::
+
+        name: TeleImpedance
+        input_ports:
+        - segment_poses
+        - emg
+        output_ports:
+        - stiffness_desired
+        - human_stiffness_estimated
+        - co_contraction
+        - fault
+
+    ``emg`` holds the frame's raw samples, an (n, 2) array (biceps, triceps); ``stiffness_desired``
+    is 6x6 row-major ([translation; rotation], in Σ_O ≅ the robot base frame),
+    ``human_stiffness_estimated`` K̂_h 3x3 row-major in Σ_O.
+    """
+
+    def __init__(self, body: BodyModel, config: TeleImpedanceConfig | None = None):
+        super().__init__()
+        self._config = config = config or TeleImpedanceConfig()
+        self._arm = ArmModel(MakeArmGeometry(body))
+        self._emg = EmgProcessor(config.emg)
+        if self._emg.num_channels != len(EMG_CHANNELS):
+            raise ValueError(f"TeleImpedance needs {len(EMG_CHANNELS)} EMG channels ({', '.join(EMG_CHANNELS)}).")
+        self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
+        self._emg_port = self.DeclareAbstractInputPort("emg", AbstractValue.Make(np.zeros((0, 2))))
+        n = self._emg.state_size
+        self._slices = {"filters": slice(0, n), "a_cc": slice(n, n + 1), "K_h": slice(n + 1, n + 10),
+                        "K": slice(n + 10, n + 46), "fault": slice(n + 46, n + 47)}
+        initial = np.zeros(n + 47)
+        initial[self._slices["K"]] = robot_stiffness(np.zeros((3, 3)), config).ravel()
+        self._state = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._update)
+        ticket = {self.discrete_state_ticket(self._state)}
+        for name, key in (("stiffness_desired", "K"), ("human_stiffness_estimated", "K_h"),
+                          ("co_contraction", "a_cc"), ("fault", "fault")):
+            sl = self._slices[key]
+            self.DeclareVectorOutputPort(
+                name, sl.stop - sl.start, lambda c, o, sl=sl: o.SetFromVector(c.get_discrete_state(self._state).value()[sl]),
+                ticket)
+
+    @property
+    def arm(self) -> ArmModel:
+        return self._arm
+
+    def get_segment_poses_input_port(self):
+        return self._poses
+
+    def get_emg_input_port(self):
+        return self._emg_port
+
+    def _update(self, context, discrete_state):
+        s = discrete_state.get_mutable_value(self._state)
+        sl = self._slices
+        samples = self._emg_port.Eval(context)
+        fault = 0.0
+        if samples.size:
+            if samples.ndim == 2 and samples.shape[1] == 2 and np.all(np.isfinite(samples)):
+                activations, s[sl["filters"]] = self._emg.process(samples, s[sl["filters"]])
+                s[sl["a_cc"]] = float(np.min(activations[-1]))
+            else:
+                fault = 1.0
+        unpacked = unpack_poses(self._poses.Eval(context))
+        if unpacked is None or fault:
+            s[sl["K"]] = robot_stiffness(np.zeros((3, 3)), self._config).ravel()
+            s[sl["fault"]] = 1.0
+            return
+        p, R = unpacked
+        q, R_T8, p_sh = ArmStateFromPoses(p, R)
+        K_W = self._arm.endpoint_stiffness(q, float(s[sl["a_cc"]][0]), R_T8, p_sh)
+        R_WO = operator_heading(R[INDEX["Pelvis"]])
+        K_O = R_WO.T @ K_W @ R_WO
+        if not math.isfinite(K_O.sum()):
+            s[sl["K"]] = robot_stiffness(np.zeros((3, 3)), self._config).ravel()
+            s[sl["fault"]] = 1.0
+            return
+        s[sl["K_h"]] = K_O.ravel()
+        s[sl["K"]] = robot_stiffness(K_O, self._config).ravel()
+        s[sl["fault"]] = 0.0
