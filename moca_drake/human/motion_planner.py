@@ -1,0 +1,139 @@
+"""The motion planner of the Manipulation mode (Section IV-B)."""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.body_model import INDEX
+from moca_drake.human.human_signal import POSE_SIZE, unpack_poses
+from moca_drake.human.mode_switch import Phase
+from moca_drake.human.tele_impedance import operator_heading
+
+
+@dataclass
+class MotionPlannerConfig:
+    period: float = 1.0 / 80.0
+    # Robot displacement per unit of hand displacement.
+    scale: float = 1.0
+    # Track the hand's rotation as well as its position.
+    track_orientation: bool = True
+
+
+class MotionPlanner(LeafSystem):
+    """The end-effector target: the robot's pose at mode entry plus the hand's displacement since.
+
+    On entering Manipulation (phase 0 → 1) the planner records the robot's TCP pose X_WE0, the base
+    yaw ψ0, the operator frame Σ_O0 (the operator's heading, z up) and the hand's pose relative to
+    the right shoulder. Then, every frame,
+
+        p_WD = p_WE0 + scale R_z(ψ0) Δp,   Δp = R_WO0ᵀ [(p_H - p_S)(t) - (p_H - p_S)(t0)],
+        R_WD = R_z(ψ0) ΔR R_z(ψ0)ᵀ R_WE0,   ΔR = R_WO0ᵀ R_WH(t) R_WH(t0)ᵀ R_WO0,
+
+    i.e. the hand's motion relative to the shoulder, in the operator's frame, replayed in the robot's
+    base frame at entry (the operator faces the robot's camera view). The desired twist is the
+    frame-to-frame difference over the period. While the operator switches back (phase 2) and in
+    Locomotion the target holds and the twist is zero. A bad frame holds the target too.
+
+    .. pydrake_system::
+
+        name: MotionPlanner
+        input_ports:
+        - segment_poses
+        - phase
+        - ee_pose_measured
+        - base_pose_measured
+        output_ports:
+        - ee_pose_desired
+        - ee_twist_desired
+        - hand_position_in_shoulder
+
+    Poses are (x, y, z, qw, qx, qy, qz) in the world; ``base_pose_measured`` is (x, y, ψ);
+    ``hand_position_in_shoulder`` is p_SH in Σ_O (Fig. 5's x_H^S).
+    """
+
+    def __init__(self, config: MotionPlannerConfig | None = None):
+        super().__init__()
+        self._config = config or MotionPlannerConfig()
+        self._h = float(self._config.period)
+        self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
+        self._phase = self.DeclareVectorInputPort("phase", 1)
+        self._ee = self.DeclareVectorInputPort("ee_pose_measured", 7)
+        self._base = self.DeclareVectorInputPort("base_pose_measured", 3)
+        # State: phase (1), entry: X_WE0 (7), ψ0 (1), R_WO0 (9), p_SH0 (3), R_WH0 (9);
+        # target (7), twist (6), p_SH in Σ_O (3).
+        self._state = self.DeclareDiscreteState(46)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        t = {self.discrete_state_ticket(self._state)}
+        v = lambda c: c.get_discrete_state(self._state).value()  # noqa: E731
+        self.DeclareVectorOutputPort("ee_pose_desired", 7, lambda c, o: o.SetFromVector(v(c)[30:37]), t)
+        self.DeclareVectorOutputPort("ee_twist_desired", 6, lambda c, o: o.SetFromVector(v(c)[37:43]), t)
+        self.DeclareVectorOutputPort("hand_position_in_shoulder", 3, lambda c, o: o.SetFromVector(v(c)[43:46]), t)
+
+    def get_segment_poses_input_port(self):
+        return self._poses
+
+    def get_phase_input_port(self):
+        return self._phase
+
+    def get_ee_pose_measured_input_port(self):
+        return self._ee
+
+    def get_base_pose_measured_input_port(self):
+        return self._base
+
+    def _initialize(self, context, discrete_state):
+        s = discrete_state.get_mutable_value(self._state)
+        ee = self._ee.Eval(context)
+        s[30:37] = ee if math.isfinite(ee.sum()) else [0, 0, 0, 1, 0, 0, 0]
+
+    def _update(self, context, discrete_state):
+        s = discrete_state.get_mutable_value(self._state)
+        phase = int(self._phase.Eval(context)[0])
+        unpacked = unpack_poses(self._poses.Eval(context))
+        s[37:43] = 0.0
+        if unpacked is None:
+            s[0] = phase
+            return
+        p, R = unpacked
+        R_WO = operator_heading(R[INDEX["Pelvis"]])
+        p_SH = p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]]
+        s[43:46] = R_WO.T @ p_SH
+        R_WH = R[INDEX["RightHand"]]
+        if phase == Phase.kManipulation and int(s[0]) == Phase.kLocomotion:
+            ee = self._ee.Eval(context)
+            base = self._base.Eval(context)
+            if math.isfinite(ee.sum() + base.sum()):
+                s[1:8] = ee
+                s[8] = base[2]
+                s[9:18] = R_WO.ravel()
+                s[18:21] = p_SH
+                s[21:30] = R_WH.ravel()
+                s[30:37] = ee  # the target starts where the robot is: no jump, no twist spike
+        s[0] = phase
+        if phase != Phase.kManipulation:
+            return
+        R_WO0 = s[9:18].reshape(3, 3)
+        psi0 = s[8]
+        c, sn = math.cos(psi0), math.sin(psi0)
+        Rz = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+        dp = R_WO0.T @ (p_SH - s[18:21])
+        target = np.empty(7)
+        target[:3] = s[1:4] + self._config.scale * (Rz @ dp)
+        R_WE0 = Rotation.from_quat(s[4:8], scalar_first=True).as_matrix()
+        if self._config.track_orientation:
+            dR = R_WO0.T @ R_WH @ s[21:30].reshape(3, 3).T @ R_WO0
+            R_WD = Rz @ dR @ Rz.T @ R_WE0
+        else:
+            R_WD = R_WE0
+        target[3:] = Rotation.from_matrix(R_WD).as_quat(scalar_first=True)
+        if target[3] * s[33] + target[4:] @ s[34:37] < 0:  # keep the quaternion on one hemisphere
+            target[3:] = -target[3:]
+        previous = s[30:37].copy()
+        s[37:40] = (target[:3] - previous[:3]) / self._h
+        R_prev = Rotation.from_quat(previous[3:], scalar_first=True)
+        s[40:43] = (Rotation.from_matrix(R_WD) * R_prev.inv()).as_rotvec() / self._h
+        s[30:37] = target

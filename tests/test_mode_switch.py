@@ -1,0 +1,134 @@
+"""The gesture mode switch (Section IV) and the motion planner (Section IV-B)."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.arm_model import ArmSegmentRotations
+from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, ForwardKinematics, MakeBodyModel
+from moca_drake.human.human_signal import pack_poses
+from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig, Phase
+from moca_drake.human.motion_planner import MotionPlanner
+from moca_drake.human.postures import StandingPose
+
+BODY = MakeBodyModel()
+FRAME = 1.0 / 80.0
+
+
+def pose(right=0.0, left=0.0, yaw=0.0, right_q=None, xy=(0.0, 0.0)):
+    """Standing; each arm raised forward by the given shoulder flexion (rad)."""
+    rel = np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))
+    for side, flexion in (("Right", right), ("Left", left)):
+        q = np.array([flexion, 0, 0, 0.2, 0, 0, 0]) if (side == "Left" or right_q is None) else right_q
+        R_UA, R_FA, R_H = ArmSegmentRotations(q)
+        rel[INDEX[f"{side}UpperArm"]] = R_UA
+        rel[INDEX[f"{side}ForeArm"]] = R_UA.T @ R_FA
+        rel[INDEX[f"{side}Hand"]] = R_FA.T @ R_H
+    p0, R = StandingPose(BODY, rel, yaw=yaw, xy=xy)
+    p = ForwardKinematics(BODY, p0, R)
+    return pack_poses(p, Rotation.from_matrix(R).as_quat(scalar_first=True))
+
+
+class Switch:
+    def __init__(self, config=None):
+        self.system = ModeSwitch(config)
+        self.sim = Simulator(self.system)
+        self.ctx = self.sim.get_mutable_context()
+
+    def hold(self, x, seconds):
+        self.system.get_segment_poses_input_port().FixValue(self.ctx, x)
+        phases = []
+        for _ in range(int(round(seconds / FRAME))):
+            self.sim.AdvanceTo(self.ctx.get_time() + FRAME)
+            phases.append(int(self.system.GetOutputPort("phase").Eval(self.ctx)[0]))
+        return phases
+
+
+def test_every_transition():
+    s = Switch()
+    assert set(s.hold(pose(), 1.0)) == {Phase.kLocomotion}
+    phases = s.hold(pose(right=1.5), 1.0)
+    first = phases.index(Phase.kManipulation)
+    assert 0.2 <= first * FRAME <= 0.35  # debounced: 20 frames
+    assert phases[-1] == Phase.kManipulation
+    # Lowering the right arm alone does not leave Manipulation.
+    assert set(s.hold(pose(), 1.0)) == {Phase.kManipulation}
+    # Raise the left too: switching back; then both down: Locomotion.
+    assert s.hold(pose(right=1.5, left=1.5), 0.6)[-1] == Phase.kSwitchingBack
+    assert s.hold(pose(), 0.6)[-1] == Phase.kLocomotion
+    # From switching back, lowering only the left resumes Manipulation.
+    s.hold(pose(right=1.5), 0.6)
+    s.hold(pose(right=1.5, left=1.5), 0.6)
+    assert s.hold(pose(right=1.5), 0.6)[-1] == Phase.kManipulation
+    assert s.system.GetOutputPort("mode").Eval(s.ctx)[0] == 1.0
+
+
+def test_a_brief_gesture_is_ignored():
+    s = Switch()
+    s.hold(pose(right=1.5), 0.15)  # shorter than the debounce
+    assert s.hold(pose(), 0.5)[-1] == Phase.kLocomotion
+
+
+def test_no_chatter_near_the_cylinder():
+    """The right hand dithering ±2 cm (noise) around the cylinder's radius: the hysteresis (±3 cm)
+    keeps the flag, hence the phase, from toggling."""
+    config = ModeSwitchConfig()
+    s = Switch(config)
+    # Find the flexion that puts the right hand at the radius.
+    from moca_drake.human.body_model import NUM_SEGMENTS as N
+
+    def distance(flexion):
+        a = pose(right=flexion).reshape(N, 7)
+        return np.hypot(*(a[INDEX["RightHand"], :2] - a[INDEX["T8"], :2]))
+
+    lo, hi = 0.0, 1.6
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if distance(mid) < config.radius else (lo, mid)
+    rng = np.random.default_rng(3)
+    flags = []
+    for _ in range(200):
+        f = mid + rng.uniform(-1, 1) * 0.02 / 0.6  # about ±2 cm at the hand
+        s.hold(pose(right=f), FRAME)
+        flags.append(s.system.GetOutputPort("hands_outside").Eval(s.ctx)[0])
+    assert len(set(flags)) == 1
+    assert s.system.GetOutputPort("phase").Eval(s.ctx)[0] == Phase.kLocomotion
+
+
+def test_motion_planner_replays_the_hand_in_the_robot_base_frame():
+    planner = MotionPlanner()
+    sim = Simulator(planner)
+    ctx = sim.get_mutable_context()
+    X_WE0 = np.array([1.0, 2.0, 0.9, 1.0, 0.0, 0.0, 0.0])
+    psi0 = 0.5
+    planner.get_ee_pose_measured_input_port().FixValue(ctx, X_WE0)
+    planner.get_base_pose_measured_input_port().FixValue(ctx, [0.3, 1.5, psi0])
+    q_arm = np.array([1.2, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0])
+    yaw_operator = -0.8  # the operator's own heading in the capture room does not matter
+    planner.get_segment_poses_input_port().FixValue(ctx, pose(right_q=q_arm, yaw=yaw_operator))
+    planner.get_phase_input_port().FixValue(ctx, [float(Phase.kLocomotion)])
+    sim.AdvanceTo(0.1)
+    planner.get_phase_input_port().FixValue(ctx, [float(Phase.kManipulation)])
+    sim.AdvanceTo(0.2)
+    np.testing.assert_allclose(planner.GetOutputPort("ee_pose_desired").Eval(ctx), X_WE0, atol=1e-9)
+    # Move the hand by flexing the shoulder: the displacement in the operator frame...
+    p_before = planner.GetOutputPort("hand_position_in_shoulder").Eval(ctx).copy()
+    q2 = q_arm + [0.2, 0, 0, -0.1, 0, 0, 0]
+    planner.get_segment_poses_input_port().FixValue(ctx, pose(right_q=q2, yaw=yaw_operator))
+    sim.AdvanceTo(0.3)
+    dp = planner.GetOutputPort("hand_position_in_shoulder").Eval(ctx) - p_before
+    target = planner.GetOutputPort("ee_pose_desired").Eval(ctx)
+    Rz = Rotation.from_euler("z", psi0).as_matrix()
+    np.testing.assert_allclose(target[:3], X_WE0[:3] + Rz @ dp, atol=1e-9)
+    # ...and the hand's rotation about its shoulder's lateral axis, replayed on the robot.
+    R_rel = Rotation.from_quat(target[3:], scalar_first=True).as_matrix()
+    expected = Rz @ Rotation.from_rotvec([0, -0.1, 0]).as_matrix() @ Rz.T  # flexion 0.2 - elbow 0.1
+    np.testing.assert_allclose(R_rel, expected, atol=1e-9)
+    # While switching back the target holds.
+    planner.get_phase_input_port().FixValue(ctx, [float(Phase.kSwitchingBack)])
+    planner.get_segment_poses_input_port().FixValue(ctx, pose(right_q=q_arm, yaw=yaw_operator))
+    sim.AdvanceTo(0.5)
+    np.testing.assert_allclose(planner.GetOutputPort("ee_pose_desired").Eval(ctx), target, atol=1e-12)
+    np.testing.assert_array_equal(planner.GetOutputPort("ee_twist_desired").Eval(ctx), 0.0)
