@@ -1,0 +1,68 @@
+"""Playback of a recorded operator (MVNX motion capture, optionally CSV EMG) in simulated time."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.emg_csv import EmgRecording
+from moca_drake.human.human_signal import POSE_SIZE, pack_poses
+from moca_drake.human.mvnx import MvnxRecording, mvnx_foot_contacts_to_signal, to_model_orientations
+
+
+class RecordedOperator(LeafSystem):
+    """Plays an MvnxRecording (and an EmgRecording) back as the human-frame signal.
+
+    At simulated time t the output is the last recorded frame at or before t0 + t (t0: the first
+    frame), with the arm segments' orientations converted to this project's segment frames; after
+    the last frame it holds. ``emg`` holds the raw samples recorded in (t - period, t]. Loops if
+    ``loop``.
+
+    .. pydrake_system::
+
+        name: RecordedOperator
+        output_ports:
+        - segment_poses
+        - foot_contacts
+        - emg
+    """
+
+    def __init__(self, motion: MvnxRecording, emg: EmgRecording | None = None, period: float | None = None,
+                 loop: bool = False):
+        super().__init__()
+        self._t = motion.times_s - motion.times_s[0]
+        R = Rotation.from_quat(motion.orientations.reshape(-1, 4), scalar_first=True).as_matrix()
+        R = to_model_orientations(R.reshape(motion.num_frames, -1, 3, 3))
+        q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(scalar_first=True).reshape(motion.num_frames, -1, 4)
+        self._poses = np.array([pack_poses(motion.positions[k], q[k]) for k in range(motion.num_frames)])
+        self._contacts = (mvnx_foot_contacts_to_signal(motion.foot_contacts) if motion.foot_contacts is not None
+                          else np.full((motion.num_frames, 4), np.nan))
+        self._emg = emg
+        self._period = float(period or 1.0 / motion.frame_rate)
+        self._duration = float(self._t[-1])
+        self._loop = bool(loop)
+        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, lambda c, o: o.SetFromVector(self._poses[self._k(c)]))
+        self.DeclareVectorOutputPort("foot_contacts", 4, lambda c, o: o.SetFromVector(self._contacts[self._k(c)]))
+        self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))), self._calc_emg)
+
+    @property
+    def duration(self) -> float:
+        return self._duration
+
+    def _time(self, context) -> float:
+        t = context.get_time()
+        if self._loop and self._duration > 0:
+            t = t % (self._duration + self._period)
+        return t
+
+    def _k(self, context) -> int:
+        return max(int(np.searchsorted(self._t, self._time(context) + 1e-9, side="right")) - 1, 0)
+
+    def _calc_emg(self, context, value):
+        if self._emg is None:
+            value.set_value(np.zeros((0, 2)))
+            return
+        t = self._time(context)
+        times = self._emg.times_s - self._emg.times_s[0]
+        lo, hi = np.searchsorted(times, [t - self._period, t], side="right")
+        value.set_value(self._emg.samples[lo:hi].copy())

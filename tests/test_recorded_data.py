@@ -1,0 +1,176 @@
+"""MVNX and EMG CSV readers, and playback, on files written here in the formats' layouts."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.arm_model import ArmSegmentRotations
+from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, ForwardKinematics, MakeBodyModel
+from moca_drake.human.emg_csv import EmgCsvError, read_emg_csv
+from moca_drake.human.human_signal import unpack_poses
+from moca_drake.human.mvnx import MVN_TO_MODEL, BodyModelFromMvnx, MvnxError, read_mvnx
+from moca_drake.human.postures import StandingPose
+from moca_drake.human.recorded_operator import RecordedOperator
+
+BODY = MakeBodyModel()
+CHILD_JOINT = {"L5": "jL5S1", "RightForeArm": "jRightElbow", "RightUpperArm": "jRightShoulder",
+               "RightHand": "jRightWrist"}
+
+
+def frame_pose(t):
+    """A posture that moves: the right arm rises forward, the elbow bends."""
+    rel = np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))
+    q = np.array([0.8 * t, 0.1, 0.0, 0.3 + 0.5 * t, 0.0, 0.0, 0.0])
+    R_UA, R_FA, R_H = ArmSegmentRotations(q)
+    rel[INDEX["RightUpperArm"]] = R_UA
+    rel[INDEX["RightForeArm"]] = R_UA.T @ R_FA
+    rel[INDEX["RightHand"]] = R_FA.T @ R_H
+    p0, R = StandingPose(BODY, rel)
+    return ForwardKinematics(BODY, p0, R), R, q
+
+
+def write_mvnx(path, frames=30, rate=60.0, corrupt=None):
+    """An MVNX v4 file: MVN segment frames (arms in the T-pose convention), identity/tpose
+    calibration frames, normal frames with orientation, position and footContacts."""
+    ns = "http://www.xsens.com/mvn/mvnx"
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', f'<mvnx xmlns="{ns}" version="4">',
+             f'<subject label="test" frameRate="{rate:g}" segmentCount="23" configuration="FullBody">', "<segments>"]
+    segments = list(SEGMENTS)
+    if corrupt == "missing_segment":
+        segments.remove("LeftHand")
+    for i, name in enumerate(segments):
+        lines.append(f'<segment label="{name}" id="{i + 1}"><points>')
+        lines.append('<point label="origin"><pos_b>0 0 0</pos_b></point>')
+        for child, parent in PARENT.items():
+            if parent == name:
+                joint = {"L5": "jL5S1", "L3": "jL4L3", "T12": "jL1T12", "T8": "jT9T8", "Neck": "jT1C7",
+                         "Head": "jC1Head", "RightShoulder": "jRightT4Shoulder", "RightUpperArm": "jRightShoulder",
+                         "RightForeArm": "jRightElbow", "RightHand": "jRightWrist", "LeftShoulder": "jLeftT4Shoulder",
+                         "LeftUpperArm": "jLeftShoulder", "LeftForeArm": "jLeftElbow", "LeftHand": "jLeftWrist",
+                         "RightUpperLeg": "jRightHip", "RightLowerLeg": "jRightKnee", "RightFoot": "jRightAnkle",
+                         "RightToe": "jRightBallFoot", "LeftUpperLeg": "jLeftHip", "LeftLowerLeg": "jLeftKnee",
+                         "LeftFoot": "jLeftAnkle", "LeftToe": "jLeftBallFoot"}[child]
+                p = MVN_TO_MODEL[INDEX[name]] @ BODY.offsets[INDEX[child]]  # model → MVN frame
+                lines.append(f'<point label="{joint}"><pos_b>{p[0]:.6f} {p[1]:.6f} {p[2]:.6f}</pos_b></point>')
+        lines.append("</points></segment>")
+    lines.append("</segments><frames>")
+
+    def frame_xml(kind, index, t_ms, p, R):
+        q = Rotation.from_matrix(R @ np.transpose(MVN_TO_MODEL, (0, 2, 1))).as_quat(scalar_first=True)
+        qs = " ".join(f"{v:.6f}" for v in q.ravel())
+        ps = " ".join(f"{v:.6f}" for v in p.ravel())
+        if corrupt == "short_orientation" and index == "5":
+            qs = " ".join(qs.split()[:-4])
+        if corrupt == "not_a_number" and index == "7":
+            ps = ps.replace(ps.split()[3], "abc", 1)
+        extra = "<footContacts>1 1 1 1</footContacts>" if kind == "normal" else ""
+        return (f'<frame time="{t_ms}" index="{index}" tc="00:00:00:00" ms="0" type="{kind}">'
+                f"<orientation>{qs}</orientation><position>{ps}</position>{extra}</frame>")
+
+    p, R, _ = frame_pose(0.0)
+    lines.append(frame_xml("identity", "", 0, p, np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))))
+    lines.append(frame_xml("tpose", "", 0, p, R))
+    for k in range(frames):
+        t = k / rate
+        p, R, _ = frame_pose(t)
+        lines.append(frame_xml("normal", str(k), int(round(t * 1000)), p, R))
+    lines.append("</frames></subject></mvnx>")
+    text = "\n".join(lines)
+    if corrupt == "truncated":
+        text = text[: int(len(text) * 0.6)]
+    path.write_text(text)
+    return path
+
+
+def test_read_mvnx(tmp_path):
+    rec = read_mvnx(write_mvnx(tmp_path / "a.mvnx", frames=30))
+    assert rec.frame_rate == 60.0 and rec.num_frames == 30
+    assert rec.segment_names == SEGMENTS
+    assert rec.positions.shape == (30, 23, 3) and rec.orientations.shape == (30, 23, 4)
+    np.testing.assert_allclose(rec.times_s[:3], [0.0, 0.017, 0.033], atol=1e-9)
+    assert set(rec.calibration) == {"identity", "tpose"}
+    assert rec.foot_contacts.shape == (30, 4)
+    p, _, _ = frame_pose(10 / 60.0)
+    np.testing.assert_allclose(rec.positions[10], p, atol=2e-6)
+
+
+def test_playback_gives_model_frames(tmp_path):
+    """The played-back segment orientations are this project's (arm frames converted): the arm
+    joint angles read from them are those that generated the file."""
+    from moca_drake.human.arm_model import ArmStateFromPoses
+
+    rec = read_mvnx(write_mvnx(tmp_path / "b.mvnx", frames=60))
+    source = RecordedOperator(rec)
+    sim = Simulator(source)
+    ctx = sim.get_mutable_context()
+    sim.AdvanceTo(0.5)
+    p, R = unpack_poses(source.GetOutputPort("segment_poses").Eval(ctx))
+    q, _, _ = ArmStateFromPoses(p, R)
+    k = int(np.searchsorted(rec.times_s, 0.5 + 1e-9, side="right")) - 1
+    _, _, q_true = frame_pose(rec.times_s[k])
+    np.testing.assert_allclose(q, q_true, atol=1e-4)
+
+
+def test_body_model_from_mvnx_matches_the_points(tmp_path):
+    rec = read_mvnx(write_mvnx(tmp_path / "c.mvnx"))
+    model = BodyModelFromMvnx(rec, mass=75.0)
+    np.testing.assert_allclose(model.offsets[INDEX["RightForeArm"]], BODY.offsets[INDEX["RightForeArm"]], atol=1e-6)
+    assert model.total_mass == pytest.approx(75.0)
+
+
+@pytest.mark.parametrize("corrupt, message", [
+    ("truncated", "malformed XML after frame"),
+    ("short_orientation", "frame 5.*orientation.*expected 92"),
+    ("not_a_number", "frame 7.*not a number"),
+    ("missing_segment", "missing: LeftHand"),
+])
+def test_malformed_mvnx_names_the_file_and_frame(tmp_path, corrupt, message):
+    path = write_mvnx(tmp_path / f"{corrupt}.mvnx", frames=20, corrupt=corrupt)
+    with pytest.raises(MvnxError, match=message) as err:
+        read_mvnx(path)
+    assert str(path) in str(err.value)
+
+
+def test_missing_mvnx_file(tmp_path):
+    with pytest.raises(MvnxError, match="no such MVNX file"):
+        read_mvnx(tmp_path / "nothing.mvnx")
+
+
+def write_emg(path, rows, header="time_s,biceps,triceps"):
+    path.write_text(header + "\n" + "\n".join(",".join(str(v) for v in r) for r in rows) + "\n")
+    return path
+
+
+def test_read_emg_csv(tmp_path):
+    t = np.arange(0, 1, 0.001)
+    rows = np.column_stack([t, np.sin(t), np.cos(t)])
+    rec = read_emg_csv(write_emg(tmp_path / "e.csv", rows, header="# comment\ntime_s,triceps,biceps,other"))
+    assert rec.sample_rate == pytest.approx(1000.0)
+    np.testing.assert_allclose(rec.samples[:, 0], np.cos(t))  # biceps column, wherever it is
+
+
+@pytest.mark.parametrize("case, message", [("header", "lacks triceps"), ("text", "line 4"), ("time", "does not increase")])
+def test_malformed_emg_csv(tmp_path, case, message):
+    rows = [[0.000, 1, 2], [0.001, 1, 2], [0.002, 1, 2], [0.003, 1, 2]]
+    header = "time_s,biceps,triceps"
+    if case == "header":
+        header = "time_s,biceps"
+    elif case == "text":
+        rows[2][1] = "x"
+    elif case == "time":
+        rows[3][0] = 0.0015
+    with pytest.raises(EmgCsvError, match=message):
+        read_emg_csv(write_emg(tmp_path / "bad.csv", rows, header))
+
+
+def test_playback_emits_the_emg_of_each_frame(tmp_path):
+    rec = read_mvnx(write_mvnx(tmp_path / "f.mvnx", frames=60))
+    t = np.arange(0, 1, 0.001)
+    emg = read_emg_csv(write_emg(tmp_path / "g.csv", np.column_stack([t, t, -t])))
+    source = RecordedOperator(rec, emg, period=1 / 80)
+    ctx = source.CreateDefaultContext()
+    ctx.SetTime(0.5)
+    block = source.GetOutputPort("emg").Eval(ctx)
+    assert block.shape[1] == 2 and 12 <= block.shape[0] <= 13
+    np.testing.assert_allclose(block[-1], [0.5, -0.5], atol=1e-9)
