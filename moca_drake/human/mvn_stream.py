@@ -1,0 +1,175 @@
+"""The Xsens MVN real-time network stream: MXTP02 pose datagrams over UDP (REFERENCE_FACTS §8.3).
+
+Datagram: a 24-byte big-endian header (ID "MXTP02", uint32 sample counter, uint8 datagram counter,
+uint8 item count, uint32 time code in ms, uint8 character id, uint8 body segments, uint8 props,
+uint8 finger segments, 2 reserved bytes, uint16 payload size), then per item 32 bytes: int32
+segment id (1 = Pelvis), float32 x, y, z, float32 qw, qx, qy, qz. With the 23 body segments: 760
+bytes. Positions are metres by default (``position_scale`` converts, e.g. 0.01 for centimetres: the
+unit of MXTP02 positions could not be confirmed).
+
+``MvnStreamReceiver`` listens on a background thread (bound to 127.0.0.1 unless told otherwise),
+keeps the newest complete pose, and counts what it drops: malformed datagrams (wrong ID, size,
+counts, segment ids, non-finite values) and out-of-order ones (a sample counter not above the last).
+``LiveOperator`` turns it into the human-frame signal; when no pose has arrived for
+``stall_timeout`` (100 ms) the poses become NaN, so every downstream system takes its safe path.
+"""
+
+import math
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.body_model import NUM_SEGMENTS
+from moca_drake.human.human_signal import POSE_SIZE, pack_poses
+from moca_drake.human.mvnx import to_model_orientations
+
+HEADER = struct.Struct(">6sIBBIBBBBxxH")
+ITEM = struct.Struct(">i7f")
+DEFAULT_PORT = 9763
+
+
+def pack_mxtp02(sample_counter: int, time_ms: int, positions: np.ndarray, quaternions_wxyz: np.ndarray) -> bytes:
+    """An MXTP02 datagram of the 23 body segments (for senders and tests)."""
+    payload = b"".join(ITEM.pack(i + 1, *positions[i], *quaternions_wxyz[i]) for i in range(NUM_SEGMENTS))
+    header = HEADER.pack(b"MXTP02", sample_counter, 0x80, NUM_SEGMENTS, time_ms, 0, NUM_SEGMENTS, 0, 0, len(payload))
+    return header + payload
+
+
+class MvnStreamReceiver:
+    """UDP receiver of MXTP02 pose datagrams. Use as a context manager, or call close()."""
+
+    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", position_scale: float = 1.0,
+                 stall_timeout: float = 0.1):
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._sock.settimeout(0.02)
+        self.port = self._sock.getsockname()[1]
+        self._scale = float(position_scale)
+        self.stall_timeout = float(stall_timeout)
+        self._lock = threading.Lock()
+        self._latest = None  # (positions, quaternions, sample counter, time code, receive time)
+        self._last_counter = -1
+        self.received = 0
+        self.dropped_malformed = 0
+        self.dropped_out_of_order = 0
+        self._running = True
+        self._thread = threading.Thread(target=self._run, name="mvn-stream", daemon=True)
+        self._thread.start()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(timeout=1.0)
+        self._sock.close()
+
+    def _run(self) -> None:
+        while self._running:
+            try:
+                data = self._sock.recv(65536)
+            except socket.timeout:
+                continue
+            except OSError:
+                break
+            self._handle(data, time.monotonic())
+
+    def _handle(self, data: bytes, now: float) -> None:
+        parsed = self.parse(data)
+        with self._lock:
+            if parsed is None:
+                self.dropped_malformed += 1
+                return
+            positions, quaternions, counter, time_code = parsed
+            if counter <= self._last_counter:
+                self.dropped_out_of_order += 1
+                return
+            self._last_counter = counter
+            self._latest = (positions, quaternions, counter, time_code, now)
+            self.received += 1
+
+    def parse(self, data: bytes):
+        """(positions (23, 3), quaternions (23, 4), sample counter, time code), or None if malformed."""
+        if len(data) < HEADER.size:
+            return None
+        ident, counter, _, items, time_code, _, body, props, fingers, payload = HEADER.unpack_from(data)
+        if ident != b"MXTP02" or body != NUM_SEGMENTS or items < NUM_SEGMENTS:
+            return None
+        if payload != len(data) - HEADER.size or payload != items * ITEM.size:
+            return None
+        positions = np.empty((NUM_SEGMENTS, 3))
+        quaternions = np.empty((NUM_SEGMENTS, 4))
+        for k in range(NUM_SEGMENTS):
+            sid, x, y, z, qw, qx, qy, qz = ITEM.unpack_from(data, HEADER.size + k * ITEM.size)
+            if sid != k + 1:
+                return None
+            positions[k] = (x, y, z)
+            quaternions[k] = (qw, qx, qy, qz)
+        if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(quaternions))):
+            return None
+        norms = np.linalg.norm(quaternions, axis=1)
+        if np.any(np.abs(norms - 1.0) > 1e-2):
+            return None
+        return positions * self._scale, quaternions, counter, time_code
+
+    def latest(self):
+        """(positions, quaternions, age in s) of the newest pose, or None before the first."""
+        with self._lock:
+            if self._latest is None:
+                return None
+            p, q, _, _, t = self._latest
+            return p, q, time.monotonic() - t
+
+    def stalled(self) -> bool:
+        """True if no pose has arrived for stall_timeout (or none yet)."""
+        latest = self.latest()
+        return latest is None or latest[2] > self.stall_timeout
+
+
+class LiveOperator(LeafSystem):
+    """The human-frame signal from a live MVN stream (wall-clock: not repeatable by nature).
+
+    ``segment_poses`` is the newest pose with the arm frames converted to this project's, or NaN
+    while the stream is stalled; ``stream_status`` is (stalled, age of the newest pose in s,
+    malformed dropped, out-of-order dropped). There is no EMG in the pose stream: ``emg`` is empty.
+
+    .. pydrake_system::
+
+        name: LiveOperator
+        output_ports:
+        - segment_poses
+        - stream_status
+        - emg
+    """
+
+    def __init__(self, receiver: MvnStreamReceiver):
+        super().__init__()
+        self._rx = receiver
+        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc_poses)
+        self.DeclareVectorOutputPort("stream_status", 4, self._calc_status)
+        self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))),
+                                       lambda c, v: v.set_value(np.zeros((0, 2))))
+
+    def _calc_poses(self, context, output):
+        latest = self._rx.latest()
+        if latest is None or latest[2] > self._rx.stall_timeout:
+            output.SetFromVector(np.full(POSE_SIZE, np.nan))
+            return
+        p, q, _ = latest
+        R = to_model_orientations(Rotation.from_quat(q, scalar_first=True).as_matrix())
+        output.SetFromVector(pack_poses(p, Rotation.from_matrix(R).as_quat(scalar_first=True)))
+
+    def _calc_status(self, context, output):
+        latest = self._rx.latest()
+        age = math.inf if latest is None else latest[2]
+        output.SetFromVector([1.0 if self._rx.stalled() else 0.0, age, self._rx.dropped_malformed,
+                              self._rx.dropped_out_of_order])

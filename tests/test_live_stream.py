@@ -1,0 +1,100 @@
+"""The MVN network stream receiver, with a sender on loopback in the test; and the joystick."""
+
+import socket
+import time
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from moca_drake.human.body_model import NUM_SEGMENTS
+from moca_drake.human.human_signal import unpack_poses
+from moca_drake.human.joystick import JoystickConfig, JoystickVirtualTorque
+from moca_drake.human.mvn_stream import LiveOperator, MvnStreamReceiver, pack_mxtp02
+
+P = np.column_stack([np.linspace(0, 1, NUM_SEGMENTS), np.zeros(NUM_SEGMENTS), np.linspace(1, 2, NUM_SEGMENTS)])
+Q = np.tile([1.0, 0.0, 0.0, 0.0], (NUM_SEGMENTS, 1))
+
+
+def wait_for(predicate, timeout=1.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.002)
+    return False
+
+
+@pytest.fixture
+def link():
+    receiver = MvnStreamReceiver(port=0)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    yield receiver, lambda data: sender.sendto(data, ("127.0.0.1", receiver.port))
+    sender.close()
+    receiver.close()
+
+
+def test_binds_to_localhost_by_default():
+    with MvnStreamReceiver(port=0) as rx:
+        assert rx._sock.getsockname()[0] == "127.0.0.1"
+
+
+def test_receives_poses_and_counts_drops(link):
+    rx, send = link
+    assert len(pack_mxtp02(1, 0, P, Q)) == 760
+    send(pack_mxtp02(10, 100, P, Q))
+    assert wait_for(lambda: rx.received == 1)
+    p, q, age = rx.latest()
+    np.testing.assert_allclose(p, P, atol=1e-6)
+    bad = bytearray(pack_mxtp02(11, 110, P, Q))
+    send(b"MXTP01" + bytes(bad[6:]))  # another message type
+    send(bytes(bad[:500]))  # truncated
+    bad[24:28] = (99).to_bytes(4, "big")  # a wrong segment id
+    send(bytes(bad))
+    send(pack_mxtp02(5, 50, P + 1, Q))  # older sample counter: out of order
+    assert wait_for(lambda: rx.dropped_malformed == 3 and rx.dropped_out_of_order == 1)
+    np.testing.assert_allclose(rx.latest()[0], P, atol=1e-6)  # the stale pose was not taken
+    send(pack_mxtp02(12, 120, P + 0.5, Q))
+    assert wait_for(lambda: rx.received == 2)
+
+
+def test_stall_is_reported_within_100_ms(link):
+    rx, send = link
+    for k in range(20):
+        send(pack_mxtp02(k + 1, k * 16, P, Q))
+        time.sleep(1 / 60)
+    assert wait_for(lambda: rx.received >= 15)
+    assert not rx.stalled()
+    last = time.monotonic()
+    assert wait_for(rx.stalled, timeout=1.0)
+    assert time.monotonic() - last <= 0.1 + 0.03  # the 100 ms timeout plus polling slack
+    # The system's poses turn NaN: downstream takes its safe path.
+    live = LiveOperator(rx)
+    ctx = live.CreateDefaultContext()
+    assert unpack_poses(live.GetOutputPort("segment_poses").Eval(ctx)) is None
+    assert live.GetOutputPort("stream_status").Eval(ctx)[0] == 1.0
+
+
+def test_live_operator_outputs_the_pose(link):
+    rx, send = link
+    live = LiveOperator(rx)
+    ctx = live.CreateDefaultContext()
+    send(pack_mxtp02(1, 0, P, Q))
+    assert wait_for(lambda: rx.received == 1)
+    p, R = unpack_poses(live.GetOutputPort("segment_poses").Eval(ctx))
+    np.testing.assert_allclose(p, P, atol=1e-6)
+
+
+@pytest.mark.parametrize("axes, expected", [
+    ([0.0, -1.0, 0.0, 0.0], [36.0, 0.0, 0.0]),   # stick forward
+    ([-1.0, 0.0, 0.0, 0.0], [0.0, 36.0, 0.0]),   # stick left
+    ([0.05, 0.05, 0.05, 0.0], [0.0, 0.0, 0.0]),  # inside the dead-zone
+    ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, -9.6]),    # right stick right: clockwise
+    (None, [0.0, 0.0, 0.0]),                     # no gamepad yet
+    ([np.nan, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+])
+def test_joystick(axes, expected):
+    js = JoystickVirtualTorque(lambda t: axes, JoystickConfig())
+    sim = Simulator(js)
+    sim.AdvanceTo(0.05)
+    np.testing.assert_allclose(js.GetOutputPort("virtual_torque").Eval(sim.get_context()), expected, atol=1e-9)
