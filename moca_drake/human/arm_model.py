@@ -20,9 +20,9 @@ the points distal to joint i.
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from moca_drake.human.body_model import INDEX, BodyModel
 
@@ -61,7 +61,28 @@ REFERENCE_HEIGHT = 1.75
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
-    return Rotation.from_rotvec(axis * angle).as_matrix()
+    """Rotation by ``angle`` about a principal axis (±x, ±y or ±z), in closed form."""
+    k = int(np.argmax(np.abs(axis)))
+    c, s = math.cos(angle), math.sin(angle) * float(np.sign(axis[k]))
+    if k == 0:
+        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    if k == 1:
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _euler_yxz(R: np.ndarray):
+    """(a, b, c) with R = R_y(a) R_x(b) R_z(c)."""
+    b = math.asin(max(-1.0, min(1.0, -R[1, 2])))
+    return math.atan2(R[0, 2], R[2, 2]), b, math.atan2(R[1, 0], R[1, 1])
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    """(n, 3) vectors to (n, 3, 3) cross-product matrices."""
+    S = np.zeros(w.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return S
 
 
 @dataclass
@@ -79,9 +100,9 @@ def MakeArmGeometry(body: BodyModel) -> ArmGeometry:
 
 def ArmJointAngles(R_T8: np.ndarray, R_UA: np.ndarray, R_FA: np.ndarray, R_H: np.ndarray) -> np.ndarray:
     """The 7 joint angles from the world orientations of T8 and the right arm's segments."""
-    a, b, c = Rotation.from_matrix(R_T8.T @ R_UA).as_euler("YXZ")
-    e, _, f = Rotation.from_matrix(R_UA.T @ R_FA).as_euler("YXZ")
-    g, h, _ = Rotation.from_matrix(R_FA.T @ R_H).as_euler("YXZ")
+    a, b, c = _euler_yxz(R_T8.T @ R_UA)
+    e, _, f = _euler_yxz(R_UA.T @ R_FA)
+    g, h, _ = _euler_yxz(R_FA.T @ R_H)
     return np.array([-a, -b, c, -e, f, -g, h])
 
 
@@ -104,6 +125,9 @@ class ArmModel:
         self._insert_seg = np.array([m[3] for m in MUSCLES])
         self._insert = np.array([m[4] for m in MUSCLES]) * s
         self.muscle_stiffness = np.array([m[5] for m in MUSCLES])
+        first_moved = np.array([1, 1, 1, 2, 2, 3, 3])[:, None]
+        self._moves_insert = (self._insert_seg[None, :] >= first_moved).astype(float)
+        self._moves_origin = (self._origin_seg[None, :] >= first_moved).astype(float)
 
     def frames(self, q: np.ndarray, R_T8: np.ndarray = np.eye(3), p_shoulder: np.ndarray = np.zeros(3)):
         """Joint positions (7, 3), world joint axes (7, 3), segment rotations (4) and origins (4),
@@ -133,11 +157,11 @@ class ArmModel:
     def jacobian(self, q, R_T8=np.eye(3), p_shoulder=np.zeros(3)) -> np.ndarray:
         """J_a: ∂p_end/∂q (3 x 7) in the world: ω_i × (p_end - p_i)."""
         points, axes, _, _, p_end = self.frames(q, R_T8, p_shoulder)
-        return np.cross(axes, p_end - points).T
+        return np.einsum("jab,jb->aj", _skew(axes), p_end - points)
 
-    def muscle_lengths_and_jacobian(self, q, R_T8=np.eye(3), p_shoulder=np.zeros(3)):
+    def muscle_lengths_and_jacobian(self, q, R_T8=np.eye(3), p_shoulder=np.zeros(3), frames=None):
         """Muscle lengths l (m,) and J_musc = ∂l/∂q (m x 7)."""
-        points, axes, R, origins, _ = self.frames(q, R_T8, p_shoulder)
+        points, axes, R, origins, _ = frames or self.frames(q, R_T8, p_shoulder)
         R = np.array(R)
         O = np.array(origins)
         p_o = O[self._origin_seg] + np.einsum("mij,mj->mi", R[self._origin_seg], self._origin)
@@ -145,23 +169,21 @@ class ArmModel:
         d = p_i - p_o
         length = np.linalg.norm(d, axis=1)
         u = d / length[:, None]
-        J = np.zeros((NUM_MUSCLES, NUM_ARM_JOINTS))
-        # Joint j moves segments from its own onwards: joints 0-2 move the upper arm (segment 1)
-        # and beyond, 3-4 the forearm (2) and beyond, 5-6 the hand (3).
-        first_moved = np.array([1, 1, 1, 2, 2, 3, 3])
-        for j in range(NUM_ARM_JOINTS):
-            moves_i = self._insert_seg >= first_moved[j]
-            moves_o = self._origin_seg >= first_moved[j]
-            dp_i = np.cross(axes[j], p_i - points[j]) * moves_i[:, None]
-            dp_o = np.cross(axes[j], p_o - points[j]) * moves_o[:, None]
-            J[:, j] = np.einsum("mi,mi->m", u, dp_i - dp_o)
-        return length, J
+        # Joint j moves the segments from its own onwards: joints 0-2 the upper arm (segment 1) and
+        # beyond, 3-4 the forearm (2) and beyond, 5-6 the hand (3).
+        S = _skew(axes)  # (7, 3, 3)
+        u_S = np.einsum("ma,jab->jmb", u, S)  # û_m · (ω_j × ·)
+        dl_i = np.einsum("jmb,jmb->jm", u_S, p_i[None] - points[:, None]) * self._moves_insert
+        dl_o = np.einsum("jmb,jmb->jm", u_S, p_o[None] - points[:, None]) * self._moves_origin
+        return length, (dl_i - dl_o).T
 
     def endpoint_stiffness(self, q, a_cc: float, R_T8=np.eye(3), p_shoulder=np.zeros(3),
                            pinv_rcond: float = 1e-6) -> np.ndarray:
         """Eq. (17): K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺, 3 x 3, in the world frame."""
-        J_a = self.jacobian(q, R_T8, p_shoulder)
-        _, J_m = self.muscle_lengths_and_jacobian(q, R_T8, p_shoulder)
+        frames = self.frames(q, R_T8, p_shoulder)
+        points, axes, _, _, p_end = frames
+        J_a = np.einsum("jab,jb->aj", _skew(axes), p_end - points)
+        _, J_m = self.muscle_lengths_and_jacobian(q, frames=frames)
         K_joint = J_m.T @ (a_cc * self.muscle_stiffness[:, None] * J_m)
         J_pinv = np.linalg.pinv(J_a, rcond=pinv_rcond)
         K = J_pinv.T @ K_joint @ J_pinv

@@ -55,19 +55,13 @@ class EmgProcessor:
         x = np.asarray(samples, float)
         if x.ndim != 2 or x.shape[1] != self.num_channels:
             raise ValueError(f"EMG block: expected (n, {self.num_channels}) samples, got {x.shape}.")
-        out = np.empty_like(x)
-        new_state = np.empty_like(state)
-        k = 0
-        for c in range(self.num_channels):
-            zi_bp = state[k:k + self._bp_size].reshape(-1, 2)
-            zi_lp = state[k + self._bp_size:k + self._bp_size + self._lp_size].reshape(-1, 2)
-            y, zf_bp = sosfilt(self._bp, x[:, c], zi=zi_bp)
-            e, zf_lp = sosfilt(self._lp, np.abs(y), zi=zi_lp)
-            out[:, c] = np.clip(e / self._mvc[c], 0.0, 1.0)
-            new_state[k:k + self._bp_size] = zf_bp.ravel()
-            new_state[k + self._bp_size:k + self._bp_size + self._lp_size] = zf_lp.ravel()
-            k += self._bp_size + self._lp_size
-        return out, new_state
+        # State layout: band-pass zi (sections, 2, channels), then low-pass zi, flattened.
+        zi_bp = state[:self._bp_size * self.num_channels].reshape(-1, 2, self.num_channels)
+        zi_lp = state[self._bp_size * self.num_channels:].reshape(-1, 2, self.num_channels)
+        y, zf_bp = sosfilt(self._bp, x, axis=0, zi=zi_bp)
+        e, zf_lp = sosfilt(self._lp, np.abs(y), axis=0, zi=zi_lp)
+        out = np.clip(e / self._mvc, 0.0, 1.0)
+        return out, np.concatenate([zf_bp.ravel(), zf_lp.ravel()])
 
     def envelope(self, samples: np.ndarray) -> np.ndarray:
         """The un-normalized envelope of a whole recording (for MVC calibration)."""

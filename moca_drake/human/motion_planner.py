@@ -5,12 +5,12 @@ import math
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
-from scipy.spatial.transform import Rotation
 
 from moca_drake.human.body_model import INDEX
 from moca_drake.human.human_signal import POSE_SIZE, unpack_poses
 from moca_drake.human.mode_switch import Phase
 from moca_drake.human.tele_impedance import operator_heading
+from moca_drake.rotations import quaternion_to_rotation, rotation_log, rotation_to_quaternion
 
 
 @dataclass
@@ -123,17 +123,16 @@ class MotionPlanner(LeafSystem):
         dp = R_WO0.T @ (p_SH - s[18:21])
         target = np.empty(7)
         target[:3] = s[1:4] + self._config.scale * (Rz @ dp)
-        R_WE0 = Rotation.from_quat(s[4:8], scalar_first=True).as_matrix()
+        R_WE0 = quaternion_to_rotation(s[4:8])
         if self._config.track_orientation:
             dR = R_WO0.T @ R_WH @ s[21:30].reshape(3, 3).T @ R_WO0
             R_WD = Rz @ dR @ Rz.T @ R_WE0
         else:
             R_WD = R_WE0
-        target[3:] = Rotation.from_matrix(R_WD).as_quat(scalar_first=True)
+        target[3:] = rotation_to_quaternion(R_WD)
         if target[3] * s[33] + target[4:] @ s[34:37] < 0:  # keep the quaternion on one hemisphere
             target[3:] = -target[3:]
         previous = s[30:37].copy()
         s[37:40] = (target[:3] - previous[:3]) / self._h
-        R_prev = Rotation.from_quat(previous[3:], scalar_first=True)
-        s[40:43] = (Rotation.from_matrix(R_WD) * R_prev.inv()).as_rotvec() / self._h
+        s[40:43] = rotation_log(R_WD @ quaternion_to_rotation(previous[3:]).T) / self._h
         s[30:37] = target

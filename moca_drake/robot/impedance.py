@@ -23,6 +23,8 @@ import math
 import numpy as np
 from scipy.linalg.lapack import dpotrf as _dpotrf, dsyevd as _dsyevd, dtrtri as _dtrtri
 
+from moca_drake.rotations import quaternion_to_rotation, rotation_to_quaternion  # noqa: F401 (re-exported)
+
 
 class OrientationError(enum.Enum):
     kAngleAxis = "angle_axis"
@@ -52,24 +54,7 @@ def quaternion_error(q_WE, q_WD, kind: OrientationError = OrientationError.kAngl
 
 def rotation_error(R_WE: np.ndarray, R_WD: np.ndarray, kind: OrientationError = OrientationError.kAngleAxis) -> np.ndarray:
     """quaternion_error() for rotation matrices R_WE (actual) and R_WD (desired), 3x3 arrays."""
-    return quaternion_error(_matrix_to_quaternion(R_WE), _matrix_to_quaternion(R_WD), kind)
-
-
-def _matrix_to_quaternion(R: np.ndarray):
-    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        return 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
-    if r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        return (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
-    if r11 > r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        return (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
-    s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-    return (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    return quaternion_error(rotation_to_quaternion(R_WE), rotation_to_quaternion(R_WD), kind)
 
 
 def _spd_factor(A: np.ndarray, min_eigenvalue: float):
@@ -209,17 +194,3 @@ def clamp_stiffness(K: np.ndarray, limits: ImpedanceLimits) -> np.ndarray:
 def quaternion_norm(q_wxyz: np.ndarray) -> float:
     w, x, y, z = q_wxyz.tolist()
     return math.sqrt(w * w + x * x + y * y + z * z)
-
-
-def quaternion_to_rotation(q_wxyz: np.ndarray) -> np.ndarray | None:
-    """Rotation matrix of a quaternion (w, x, y, z), normalized; None if its norm is ~0."""
-    w, x, y, z = q_wxyz.tolist()
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if n < 1e-9:
-        return None
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])

@@ -1,0 +1,77 @@
+"""Per-frame cost of the human interface: CoP estimation (SESC + dead-zone), virtual torques,
+tele-impedance (with 13 EMG samples per frame), the mode switch and the motion planner.
+
+Each system is built alone with a moving posture fixed on its input every frame; its periodic
+update is timed. Prints one JSON object: per system and in total, median and p99 in µs per frame.
+Target: under 1 ms in total, far inside the 12.5 ms frame at 80 Hz.
+"""
+
+import argparse
+import json
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.body_model import ForwardKinematics, MakeBodyModel
+from moca_drake.human.cop_estimator import CopEstimator
+from moca_drake.human.human_signal import pack_poses
+from moca_drake.human.mode_switch import ModeSwitch
+from moca_drake.human.motion_planner import MotionPlanner
+from moca_drake.human.postures import RandomStaticPosture
+from moca_drake.human.sesc import SescModel, sesc_from_body
+from moca_drake.human.tele_impedance import TeleImpedance
+from moca_drake.human.virtual_torques import VirtualTorques
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=2000)
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    body = MakeBodyModel()
+    poses = []
+    for _ in range(50):
+        p0, R = RandomStaticPosture(rng, body, scale=0.5)
+        poses.append(pack_poses(ForwardKinematics(body, p0, R), Rotation.from_matrix(R).as_quat(scalar_first=True)))
+    sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=0.0, num_postures=0)
+    systems = {
+        "cop_estimator": CopEstimator(sesc, body),
+        "virtual_torques": VirtualTorques(),
+        "tele_impedance": TeleImpedance(body),
+        "mode_switch": ModeSwitch(),
+        "motion_planner": MotionPlanner(),
+    }
+    contexts = {name: s.CreateDefaultContext() for name, s in systems.items()}
+    systems["virtual_torques"].get_cop_displacement_input_port().FixValue(contexts["virtual_torques"], [0.02, 0.01])
+    planner, pc = systems["motion_planner"], contexts["motion_planner"]
+    planner.get_phase_input_port().FixValue(pc, [1.0])
+    planner.get_ee_pose_measured_input_port().FixValue(pc, [0.5, 0, 1, 1, 0, 0, 0])
+    planner.get_base_pose_measured_input_port().FixValue(pc, [0, 0, 0])
+    samples = {name: [] for name in systems}
+    emg = rng.normal(0, 0.1, (13, 2))
+    for k in range(args.frames):
+        x = poses[k % len(poses)]
+        for name, system in systems.items():
+            ctx = contexts[name]
+            if name == "virtual_torques":
+                system.get_cop_displacement_input_port().FixValue(ctx, [0.02 + 1e-4 * (k % 5), 0.01])
+            else:
+                system.GetInputPort("segment_poses").FixValue(ctx, x)
+            if name == "tele_impedance":
+                system.get_emg_input_port().FixValue(ctx, emg)
+            start = time.perf_counter()
+            ctx.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(ctx).value())
+            samples[name].append(time.perf_counter() - start)
+    result = {"benchmark": "human_interface", "frames": args.frames}
+    total = np.sum([np.asarray(v) for v in samples.values()], axis=0)
+    for name, v in list(samples.items()) + [("total", total)]:
+        v = np.asarray(v) * 1e6
+        result[f"{name}_us_median"] = round(float(np.median(v)), 1)
+        result[f"{name}_us_p99"] = round(float(np.percentile(v, 99)), 1)
+    result["frame_budget_us"] = 12500.0
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

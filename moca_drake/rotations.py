@@ -1,0 +1,49 @@
+"""Small rotation helpers in closed form, for the per-tick and per-frame paths (scipy's Rotation
+costs tens of µs per call; these cost about one)."""
+
+import math
+
+import numpy as np
+
+
+def quaternion_to_rotation(q_wxyz) -> np.ndarray | None:
+    """Rotation matrix of a quaternion (w, x, y, z), normalized; None if its norm is ~0."""
+    w, x, y, z = (float(v) for v in q_wxyz)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if n < 1e-9:
+        return None
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
+    """(w, x, y, z), w ≥ 0, of a rotation matrix (Shepperd's method)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R).tolist()
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector θk of a rotation matrix."""
+    w, x, y, z = rotation_to_quaternion(R)
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
+    k = 2.0 * math.atan2(s, w) / s
+    return np.array([k * x, k * y, k * z])
