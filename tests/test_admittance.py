@@ -69,9 +69,10 @@ def test_base_frame_virtual_torque_is_rotated_and_the_command_is_in_the_base_fra
     system = Admittance(config)
     samples, context = run_alone(system, (12.0, 0.0, 0.0), 3.0, base_state=[0, 0, np.pi / 2, 0, 0, 0])
     v_W = samples[-1][1]
-    np.testing.assert_allclose(v_W, [0.0, 0.1, 0.0], atol=0.002)
+    v = 12.0 / config.damping[0]
+    np.testing.assert_allclose(v_W, [0.0, v, 0.0], atol=0.002)
     cmd = system.get_base_velocity_commanded_output_port().Eval(context)
-    np.testing.assert_allclose(cmd, [0.1, 0.0, 0.0], atol=0.002)
+    np.testing.assert_allclose(cmd, [v, 0.0, 0.0], atol=0.002)
 
 
 def test_non_finite_input_stops_the_base_and_faults():

@@ -86,10 +86,10 @@ def test_live_operator_outputs_the_pose(link):
 
 
 @pytest.mark.parametrize("axes, expected", [
-    ([0.0, -1.0, 0.0, 0.0], [36.0, 0.0, 0.0]),   # stick forward
-    ([-1.0, 0.0, 0.0, 0.0], [0.0, 36.0, 0.0]),   # stick left
+    ([0.0, -1.0, 0.0, 0.0], [18.0, 0.0, 0.0]),   # stick forward
+    ([-1.0, 0.0, 0.0, 0.0], [0.0, 18.0, 0.0]),   # stick left
     ([0.05, 0.05, 0.05, 0.0], [0.0, 0.0, 0.0]),  # inside the dead-zone
-    ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, -9.6]),    # right stick right: clockwise
+    ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, -6.4]),    # right stick right: clockwise
     (None, [0.0, 0.0, 0.0]),                     # no gamepad yet
     ([np.nan, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
 ])

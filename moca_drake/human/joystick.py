@@ -11,9 +11,9 @@ from pydrake.systems.framework import LeafSystem
 class JoystickConfig:
     period: float = 1.0 / 80.0
     # Full-deflection virtual force (N) and yaw torque (N m): with the default admittance
-    # (D = 120 N s/m, 24 N m s/rad) they give 0.3 m/s and 0.4 rad/s.
-    max_force: float = 36.0
-    max_torque: float = 9.6
+    # (D = 60 N s/m, 16 N m s/rad) they give 0.3 m/s and 0.4 rad/s.
+    max_force: float = 18.0
+    max_torque: float = 6.4
     # Stick dead-zone (fraction of full deflection), applied radially to the left stick.
     dead_zone: float = 0.1
 
