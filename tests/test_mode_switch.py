@@ -61,7 +61,8 @@ def test_every_transition():
     # From switching back, lowering only the left resumes Manipulation.
     s.hold(pose(right=1.5), 0.6)
     s.hold(pose(right=1.5, left=1.5), 0.6)
-    assert s.hold(pose(right=1.5), 0.6)[-1] == Phase.kManipulation
+    assert s.hold(pose(right=1.5), 0.5)[-1] == Phase.kSwitchingBack  # not yet: resuming takes 0.75 s
+    assert s.hold(pose(right=1.5), 0.5)[-1] == Phase.kManipulation
     assert s.system.GetOutputPort("mode").Eval(s.ctx)[0] == 1.0
 
 

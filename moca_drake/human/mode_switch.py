@@ -24,8 +24,11 @@ class ModeSwitchConfig:
     # its horizontal distance exceeds radius + hysteresis and "inside" again below radius - hysteresis.
     radius: float = 0.36
     hysteresis: float = 0.03
-    # A transition needs its condition on this many consecutive frames (0.25 s at 80 Hz).
+    # A transition needs its condition on this many consecutive frames (0.25 s at 80 Hz) ...
     debounce_frames: int = 20
+    # ... except resuming Manipulation from kSwitchingBack (left arm lowered, right still up), which
+    # needs 0.75 s: lowering both arms together, the left hand often gets inside first.
+    resume_frames: int = 60
 
 
 class ModeSwitch(LeafSystem):
@@ -35,7 +38,9 @@ class ModeSwitch(LeafSystem):
     To go back, the operator raises the left arm too (kSwitchingBack: the motion planner holds the
     target), then lowers both arms: Locomotion. Lowering the right arm alone keeps Manipulation (the
     robot arm is still being teleoperated); lowering the left alone from kSwitchingBack resumes
-    Manipulation. Each hand's inside/outside flag has hysteresis; each transition is debounced.
+    Manipulation (after ``resume_frames``, longer than the others, since both arms coming down
+    together often bring the left hand inside first). Each hand's inside/outside flag has
+    hysteresis; each transition is debounced.
     Non-finite poses change nothing (the phase holds).
 
     .. pydrake_system::
@@ -57,6 +62,7 @@ class ModeSwitch(LeafSystem):
         self._config = c = config or ModeSwitchConfig()
         self._r_out, self._r_in = c.radius + c.hysteresis, c.radius - c.hysteresis
         self._n = int(c.debounce_frames)
+        self._n_resume = int(c.resume_frames)
         self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
         # State: phase, right outside, left outside, debounce counter, switches so far.
         self._state = self.DeclareDiscreteState(5)
@@ -95,7 +101,8 @@ class ModeSwitch(LeafSystem):
             s[3] = 0.0
             return
         s[3] += 1.0
-        if s[3] >= self._n:
+        needed = self._n_resume if (phase is Phase.kSwitchingBack and target is Phase.kManipulation) else self._n
+        if s[3] >= needed:
             s[0] = float(target)
             s[3] = 0.0
             s[4] += 1.0

@@ -1,0 +1,515 @@
+"""A synthetic operator: a closed-loop model of a person teleoperating MOCA.
+
+The person stands on the motion-capture floor facing the screen (heading +x of the capture room),
+watches the robot through a delayed view (``reaction_delay``), and works through a list of tasks:
+
+- DriveTo: Locomotion. From the (delayed) base pose the person picks a base velocity towards the
+  goal, v_des = sat(k e), and the CoP offset that asks for it through Eq. (16) and the admittance,
+  ΔCP = D_adm v_des / K_S (plus a correction for the velocity error they see); they lean about the
+  ankles so that their centre of mass, hence CoP, sits that far beyond the dead-zone, and stand up
+  straight when the base is there.
+- EnterManipulation / ExitManipulation: the gestures of Section IV (raise the right arm; raise the
+  left too, then lower both), waiting until the interface has switched (seen with the delay).
+- ReachPose: Manipulation. The hand moves at a rate proportional to the error between the goal and
+  the end-effector the person sees (mapped into their frame as the motion planner maps the hand
+  onto the robot): an integral action closed through the screen. The arm's joint angles follow from
+  a damped least-squares IK of the human arm (wrist position and hand orientation), then the body's
+  forward kinematics.
+- FollowPath: the person sweeps the target through world waypoints at a speed (an arc for the
+  door), moving the hand by the path's increments.
+- Push: the hand moves the target beyond its pose along a direction (to press the drill), then back.
+- CloseHand / OpenHand: the SoftHand trigger. Wait: stand still.
+Each task has a co-contraction level: the person stiffens the arm (biceps and triceps together)
+when pulling or drilling; the raw EMG is white noise scaled by the activation (plus a small tonic
+level), consistent with the MVC recording ``mvc_recording()`` gives for calibration.
+
+Everything is repeatable: the memory (delay line, posture, task progress) lives in the Context and
+the noise of frame k comes from a generator seeded with (seed, k). The body is an individual one
+(IndividualBody of the subject's anthropometric model, seeded), so the interface's SESC must be
+calibrated to it: ``calibration_data()`` gives static postures with force-plate CoP.
+"""
+
+from dataclasses import dataclass, field
+import copy
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from moca_drake.human.arm_model import ArmModel, MakeArmGeometry, _rot
+from moca_drake.human.body_model import (
+    INDEX, NUM_SEGMENTS, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
+)
+from moca_drake.human.human_signal import POSE_SIZE, pack_poses
+from moca_drake.human.mode_switch import Phase
+from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture
+from moca_drake.human.support_polygon import MakeDeadZone
+from moca_drake.rotations import quaternion_to_rotation, rotation_log, rotation_to_quaternion
+
+
+# --- tasks ------------------------------------------------------------------------------------
+@dataclass
+class DriveTo:
+    x: float
+    y: float
+    tolerance: float = 0.05
+    timeout: float = 60.0
+
+
+@dataclass
+class EnterManipulation:
+    timeout: float = 5.0
+
+
+@dataclass
+class ExitManipulation:
+    timeout: float = 8.0
+
+
+@dataclass
+class ReachPose:
+    position: tuple
+    orientation_wxyz: tuple | None = None
+    tolerance: float = 0.01
+    co_contraction: float = 0.1
+    timeout: float = 15.0
+
+
+@dataclass
+class FollowPath:
+    waypoints: tuple  # world points the target passes through, in order
+    speed: float = 0.08
+    co_contraction: float = 0.4
+    timeout: float = 40.0
+
+
+@dataclass
+class Push:
+    direction: tuple  # world direction
+    depth: float  # how far beyond the pose at the start the target goes (m)
+    duration: float = 3.0
+    co_contraction: float = 0.6
+    timeout: float = 20.0
+
+
+@dataclass
+class CloseHand:
+    duration: float = 0.8
+
+
+@dataclass
+class OpenHand:
+    duration: float = 0.8
+
+
+@dataclass
+class Wait:
+    duration: float = 1.0
+
+
+TASKS = (DriveTo, EnterManipulation, ExitManipulation, ReachPose, FollowPath, Push, CloseHand, OpenHand, Wait)
+
+
+@dataclass
+class OperatorConfig:
+    subject: Subject = field(default_factory=Subject)
+    seed: int = 0
+    period: float = 1.0 / 80.0
+    # Latency of the person's view of the robot (camera stream and reaction), 150-250 ms.
+    reaction_delay: float = 0.2
+    # Standard deviation of the per-frame postural noise (rad) on lean and arm joints.
+    motor_noise: float = 0.002
+    # Time constants of the lean and of the arm (s), and the hand's top speed (m/s).
+    lean_time_constant: float = 0.35
+    arm_time_constant: float = 0.15
+    hand_speed: float = 0.35
+    # The person's model of the interface, for choosing a lean: K_S and D_adm (x, y).
+    virtual_stiffness: float = 300.0
+    admittance_damping: float = 60.0
+    dead_zone_fraction: float = 0.5
+    # Locomotion: the base velocity the person asks for, v = sat(gain e, max_speed).
+    drive_gain: float = 0.6
+    max_speed: float = 0.2
+    # Manipulation: the hand moves at reach_gain times the error the person sees (1/s), an
+    # integral action on the seen error (stable with the delay: gain x delay << π/2).
+    reach_gain: float = 1.5
+    reach_rotation_gain: float = 1.5
+    # Raw EMG amplitude at full activation, sample rate, and tonic activation of biceps and triceps.
+    emg_amplitude: float = 1.0
+    emg_rate: float = 1000.0
+    tonic_activation: tuple = (0.04, 0.03)
+    # Individual body variation (IndividualBody spreads).
+    mass_spread: float = 0.15
+    com_spread: float = 0.015
+    length_spread: float = 0.03
+
+
+Q_ARM_DOWN = np.array([0.05, 0.12, 0.0, 0.25, 0.0, 0.0, 0.0])
+Q_ARM_READY = np.array([0.9, 0.05, 0.0, 1.5, 0.0, 0.0, 0.0])  # hand in front of the chest
+Q_LIMITS = (np.array([-0.8, -0.5, -1.5, 0.0, -1.5, -1.0, -0.5]), np.array([3.0, 2.5, 1.5, 2.5, 1.5, 1.0, 0.5]))
+LEFT_RAISED = 1.5
+
+
+@dataclass
+class _State:
+    k: int = 0  # frame index
+    delay: list = field(default_factory=list)  # observations, oldest first
+    task: int = 0
+    task_start: float = 0.0
+    log: list = field(default_factory=list)  # (task index, name, start, end, completed)
+    lean: np.ndarray = field(default_factory=lambda: np.zeros(2))  # pitch, roll (rad)
+    q_right: np.ndarray = field(default_factory=lambda: Q_ARM_DOWN.copy())
+    left: float = 0.0
+    closure: float = 0.0
+    a_cc: float = 0.0
+    # Manipulation entry (as seen): base yaw; and the hand command: wrist position relative to the
+    # shoulder and hand orientation, in Σ_O (the capture room's axes: the person faces +x).
+    entry: float | None = None
+    hand_cmd: np.ndarray | None = None
+    R_hand_cmd: np.ndarray | None = None
+    goal_reached_since: float | None = None
+    step: int = 0  # sub-step of multi-stage tasks
+    path_s: float = 0.0  # arc length travelled along a FollowPath
+    push_start: np.ndarray | None = None
+    target_W: np.ndarray | None = None  # the swept target (paths, pushes), or the EE last seen
+    poses: np.ndarray = field(default_factory=lambda: np.zeros(POSE_SIZE))
+    emg: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+class SyntheticOperator(LeafSystem):
+    """A seeded, closed-loop synthetic operator producing the human-frame signal.
+
+    .. pydrake_system::
+
+        name: SyntheticOperator
+        input_ports:
+        - base_pose_observed
+        - ee_pose_observed
+        - phase_observed
+        output_ports:
+        - segment_poses
+        - foot_contacts
+        - emg
+        - hand_closure_commanded
+        - task_index
+
+    ``base_pose_observed`` (x, y, ψ) and ``ee_pose_observed`` (x, y, z, qw, qx, qy, qz) are the
+    robot as the camera shows it (world frame); ``phase_observed`` the interface's mode-switch phase
+    (what the person sees on screen). ``task_index`` counts finished tasks (len(tasks) when done).
+    """
+
+    def __init__(self, tasks, config: OperatorConfig | None = None):
+        super().__init__()
+        self._config = c = config or OperatorConfig()
+        for task in tasks:
+            if not isinstance(task, TASKS):
+                raise TypeError(f"SyntheticOperator: unknown task {task!r}; tasks are {', '.join(t.__name__ for t in TASKS)}.")
+        self._tasks = list(tasks)
+        rng = np.random.default_rng([c.seed, 7])
+        self.nominal_body = MakeBodyModel(c.subject)
+        self.body = IndividualBody(self.nominal_body, rng, c.mass_spread, c.com_spread, c.length_spread)
+        self._arm = ArmModel(MakeArmGeometry(self.body))
+        self._h = float(c.period)
+        self._n_delay = max(1, int(round(c.reaction_delay / self._h)))
+        # Stance geometry (feet fixed at the origin, heading +x): the dead-zone, the upright CoM and
+        # the CoM height, the person's sense of their own balance.
+        p, R = self._pose(np.zeros(2), Q_ARM_DOWN, 0.0)
+        self._zone = MakeDeadZone(FootPoints(self.body, p, R), c.dead_zone_fraction)
+        com = CenterOfMass(self.body, p, R)
+        self._com_upright = com[:2] - self._zone.centroid
+        self._com_height = float(com[2])
+        half = np.abs(self._zone.zone - self._zone.centroid).max(axis=0)
+        support = np.abs(self._zone.support - self._zone.centroid).max(axis=0)
+        self._zone_half, self._support_half = half, support
+        self._inputs = (self.DeclareVectorInputPort("base_pose_observed", 3),
+                        self.DeclareVectorInputPort("ee_pose_observed", 7),
+                        self.DeclareVectorInputPort("phase_observed", 1))
+        initial = _State()
+        initial.poses = pack_poses(p, np.array([rotation_to_quaternion(r) for r in R]))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(initial))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self._h, 0.0, self._update)
+        s = lambda ctx: ctx.get_abstract_state(self._state).get_value()  # noqa: E731
+        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, lambda ctx, o: o.SetFromVector(s(ctx).poses),
+                                     {self.all_state_ticket()})
+        self.DeclareVectorOutputPort("foot_contacts", 4, lambda ctx, o: o.SetFromVector(np.ones(4)),
+                                     {self.nothing_ticket()})
+        self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))),
+                                       lambda ctx, v: v.set_value(s(ctx).emg), {self.all_state_ticket()})
+        self.DeclareVectorOutputPort("hand_closure_commanded", 1, lambda ctx, o: o.SetAtIndex(0, s(ctx).closure),
+                                     {self.all_state_ticket()})
+        self.DeclareVectorOutputPort("task_index", 1, lambda ctx, o: o.SetAtIndex(0, float(s(ctx).task)),
+                                     {self.all_state_ticket()})
+
+    # --- public helpers -------------------------------------------------------------------------
+    @property
+    def tasks(self) -> list:
+        return list(self._tasks)
+
+    def task_log(self, context) -> list:
+        """(index, task name, start s, end s, completed) of the finished tasks."""
+        return list(context.get_abstract_state(self._state).get_value().log)
+
+    def calibration_data(self, num_postures: int = 60, cop_noise: float = 0.002):
+        """Static postures on a force plate for SESC identification: (orientations (K, 23, 3, 3),
+        pelvis positions (K, 3), measured CoP (K, 2)) of this person's body."""
+        rng = np.random.default_rng([self._config.seed, 11])
+        R_all, r0_all, cop = [], [], []
+        for _ in range(num_postures):
+            p0, R = RandomStaticPosture(rng, self.body)
+            p = ForwardKinematics(self.body, p0, R)
+            R_all.append(R)
+            r0_all.append(p0)
+            cop.append(CenterOfMass(self.body, p, R)[:2] + rng.normal(0.0, cop_noise, 2))
+        return np.array(R_all), np.array(r0_all), np.array(cop)
+
+    def mvc_recording(self, seconds: float = 3.0) -> np.ndarray:
+        """Raw EMG (n, 2) of maximal co-contraction, for MVC normalization."""
+        rng = np.random.default_rng([self._config.seed, 13])
+        n = int(seconds * self._config.emg_rate)
+        return self._config.emg_amplitude * rng.normal(0.0, 1.0, (n, 2))
+
+    # --- the body ---------------------------------------------------------------------------------
+    def _pose(self, lean, q_right, left):
+        rel = np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))
+        L = _rot(np.array([1.0, 0.0, 0.0]), lean[1]) @ _rot(np.array([0.0, 1.0, 0.0]), lean[0])
+        rel[INDEX["Pelvis"]] = L
+        for side in ("Right", "Left"):
+            rel[INDEX[f"{side}Foot"]] = L.T  # feet stay flat: the lean is about the ankles
+        R_UA = _rot(np.array([0.0, -1.0, 0.0]), q_right[0]) @ _rot(np.array([-1.0, 0.0, 0.0]), q_right[1]) \
+            @ _rot(np.array([0.0, 0.0, 1.0]), q_right[2])
+        rel[INDEX["RightUpperArm"]] = R_UA
+        rel[INDEX["RightForeArm"]] = _rot(np.array([0.0, -1.0, 0.0]), q_right[3]) @ _rot(np.array([0.0, 0.0, 1.0]), q_right[4])
+        rel[INDEX["RightHand"]] = _rot(np.array([0.0, -1.0, 0.0]), q_right[5]) @ _rot(np.array([1.0, 0.0, 0.0]), q_right[6])
+        rel[INDEX["LeftUpperArm"]] = _rot(np.array([0.0, -1.0, 0.0]), left) @ _rot(np.array([1.0, 0.0, 0.0]), -0.12)
+        rel[INDEX["LeftForeArm"]] = _rot(np.array([0.0, -1.0, 0.0]), 0.25)
+        R = OrientationsFromJointRotations(rel)
+        p0 = np.zeros(3)
+        p = ForwardKinematics(self.body, p0, R)
+        feet = FootPoints(self.body, p, R)
+        shift = -np.array([feet[:, 0].mean(), feet[:, 1].mean(), feet[:, 2].min()])
+        return p + shift, R
+
+    def _wrist_and_hand(self, p, R):
+        """Wrist position relative to the right shoulder and the hand's orientation (world = Σ_O)."""
+        return p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]], R[INDEX["RightHand"]]
+
+    def _ik(self, q, R_T8, wrist_target, R_hand_target, iterations=3, damping=0.05):
+        """Damped least-squares IK of the wrist position (relative to the shoulder) and the hand's
+        orientation, from q."""
+        q = q.copy()
+        for _ in range(iterations):
+            points, axes, Rs, origins, _ = self._arm.frames(q, R_T8)
+            wrist = origins[3]
+            J = np.zeros((6, 7))
+            for j in range(5):
+                J[:3, j] = np.cross(axes[j], wrist - points[j])
+            J[3:, :] = axes.T
+            e = np.concatenate([wrist_target - wrist, rotation_log(R_hand_target @ Rs[3].T) if R_hand_target is not None
+                                else np.zeros(3)])
+            if R_hand_target is None:
+                J[3:, :] = 0.0
+            dq = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), e)
+            q = np.clip(q + dq, *Q_LIMITS)
+        return q
+
+    # --- the update -------------------------------------------------------------------------------
+    def _update(self, context, state):
+        c = self._config
+        st = copy.deepcopy(context.get_abstract_state(self._state).get_value())
+        t = context.get_time()
+        obs = [np.array(port.Eval(context), float) for port in self._inputs]
+        st.delay.append(obs)
+        if len(st.delay) > self._n_delay + 1:
+            st.delay.pop(0)
+        seen = st.delay[0]
+        seen_prev = st.delay[1] if len(st.delay) > 1 else seen
+        rng = np.random.default_rng([c.seed, 1000 + st.k])
+
+        lean_target = np.zeros(2)
+        q_target, hand_target = Q_ARM_DOWN, None  # joint-space target, or (wrist, R_hand) in Σ_O
+        left_target = 0.0
+        a_cc = 0.0
+        done = False
+        if st.task < len(self._tasks):
+            task = self._tasks[st.task]
+            elapsed = t - st.task_start
+            phase = int(round(seen[2][0])) if math.isfinite(seen[2][0]) else -1
+            if isinstance(task, DriveTo):
+                lean_target, done = self._drive(task, seen, seen_prev)
+            elif isinstance(task, EnterManipulation):
+                q_target = Q_ARM_READY
+                if phase == Phase.kManipulation:
+                    p, R = self._pose(st.lean, st.q_right, st.left)
+                    st.hand_cmd, st.R_hand_cmd = self._wrist_and_hand(p, R)
+                    st.entry = float(seen[0][2])
+                    st.target_W = seen[1][:3].copy()
+                    done = True
+            elif isinstance(task, ExitManipulation):
+                hand_target = self._hold_target(st)
+                if st.step == 0:
+                    left_target = LEFT_RAISED
+                    if phase == Phase.kSwitchingBack:
+                        st.step = 1
+                else:
+                    hand_target = None
+                    q_target = Q_ARM_DOWN
+                    if phase == Phase.kLocomotion:
+                        st.entry = None
+                        done = True
+            elif isinstance(task, (ReachPose, FollowPath, Push)):
+                a_cc = task.co_contraction
+                hand_target, done = self._manipulate(task, st, seen, elapsed)
+            elif isinstance(task, (CloseHand, OpenHand)):
+                hand_target = self._hold_target(st)
+                st.closure = 1.0 if isinstance(task, CloseHand) else 0.0
+                done = elapsed >= task.duration
+            elif isinstance(task, Wait):
+                hand_target = self._hold_target(st)
+                done = elapsed >= task.duration
+            if not done and elapsed > getattr(task, "timeout", math.inf):
+                st.log.append((st.task, type(task).__name__, st.task_start, t, False))
+                self._next(st, t)
+            elif done:
+                st.log.append((st.task, type(task).__name__, st.task_start, t, True))
+                self._next(st, t)
+            if hand_target is None and st.entry is not None and not isinstance(task, ExitManipulation):
+                hand_target = self._hold_target(st)
+
+        # First-order dynamics of the body towards the targets, plus postural noise.
+        a_lean = 1.0 - math.exp(-self._h / c.lean_time_constant)
+        st.lean = st.lean + a_lean * (lean_target - st.lean)
+        a_arm = 1.0 - math.exp(-self._h / c.arm_time_constant)
+        if hand_target is not None:
+            p, R = self._pose(st.lean, st.q_right, st.left)
+            wrist, R_H = self._wrist_and_hand(p, R)
+            step = hand_target[0] - wrist
+            n = np.linalg.norm(step)
+            max_step = c.hand_speed * self._h
+            wrist_goal = wrist + (step * min(1.0, max_step / n) if n > 0 else step) * 1.0
+            st.q_right = self._ik(st.q_right, R[INDEX["T8"]], wrist_goal, hand_target[1])
+        else:
+            st.q_right = st.q_right + a_arm * (q_target - st.q_right)
+        st.left += a_arm * (left_target - st.left)
+        st.a_cc += a_arm * (a_cc - st.a_cc)
+        noise = rng.normal(0.0, c.motor_noise, 9)
+        p, R = self._pose(st.lean + noise[:2], np.clip(st.q_right + noise[2:], *Q_LIMITS), st.left)
+        st.poses = pack_poses(p, np.array([rotation_to_quaternion(r) for r in R]))
+        # EMG of this frame: white noise scaled by the activation (EMG processing band-passes it).
+        n_emg = int(round((st.k + 1) * self._h * c.emg_rate)) - int(round(st.k * self._h * c.emg_rate))
+        activation = np.clip(np.array(c.tonic_activation) + st.a_cc, 0.0, 1.0)
+        st.emg = c.emg_amplitude * activation * rng.normal(0.0, 1.0, (n_emg, 2))
+        st.k += 1
+        state.get_mutable_abstract_state(self._state).set_value(st)
+
+    def _next(self, st, t):
+        st.task += 1
+        st.task_start = t
+        st.step = 0
+        st.goal_reached_since = None
+        st.path_s = 0.0
+        st.push_start = None
+
+    def _drive(self, task: DriveTo, seen, seen_prev):
+        c = self._config
+        x, y, psi = seen[0]
+        vx, vy = (seen[0][:2] - seen_prev[0][:2]) / self._h
+        if not all(math.isfinite(v) for v in (x, y, psi, vx, vy)):
+            return np.zeros(2), False
+        cps, sps = math.cos(psi), math.sin(psi)
+        e = np.array([task.x - x, task.y - y])
+        e_M = np.array([cps * e[0] + sps * e[1], -sps * e[0] + cps * e[1]])
+        v_M = np.array([cps * vx + sps * vy, -sps * vx + cps * vy])
+        distance = float(np.linalg.norm(e))
+        if distance < task.tolerance:
+            return np.zeros(2), float(np.linalg.norm(v_M)) < 0.03
+        v_des = c.drive_gain * e_M
+        speed = float(np.linalg.norm(v_des))
+        if speed > c.max_speed:
+            v_des *= c.max_speed / speed
+        # ΔCP that asks the admittance for v_des, corrected by the velocity error that is seen.
+        dcp = (c.admittance_damping / c.virtual_stiffness) * (v_des + 0.5 * (v_des - v_M))
+        cop = np.zeros(2)
+        for i in range(2):
+            if abs(dcp[i]) > 1e-3:
+                edge = min(self._zone_half[i] + abs(dcp[i]), self._support_half[i] - 0.015)
+                cop[i] = math.copysign(edge, dcp[i])
+        shift = cop - self._com_upright  # CoM move relative to standing straight (stance = world axes)
+        s = np.clip(shift / self._com_height, -0.5, 0.5)
+        return np.array([math.asin(s[0]), -math.asin(s[1])]), False
+
+    def _hold_target(self, st):
+        """Keep the hand command where it is."""
+        if st.entry is None or st.hand_cmd is None:
+            return None
+        return st.hand_cmd, st.R_hand_cmd
+
+    def _Rz(self, st) -> np.ndarray:
+        c, s = math.cos(st.entry), math.sin(st.entry)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def _manipulate(self, task, st, seen, elapsed):
+        c = self._config
+        if st.entry is None:
+            return None, elapsed > 0.5  # not in Manipulation: nothing to do
+        Rz = self._Rz(st)
+        ee_seen = seen[1]
+        if not math.isfinite(ee_seen.sum()):
+            return self._hold_target(st), False
+        if isinstance(task, ReachPose):
+            # The hand moves at a rate proportional to the error seen on screen (the planner maps
+            # hand motion onto the target through R_z(ψ0)).
+            goal = np.asarray(task.position, float)
+            err = goal - ee_seen[:3]
+            rate = c.reach_gain * (Rz.T @ err)
+            n = np.linalg.norm(rate)
+            if n > c.hand_speed:
+                rate *= c.hand_speed / n
+            st.hand_cmd = st.hand_cmd + self._h * rate
+            if task.orientation_wxyz is not None:
+                R_goal = quaternion_to_rotation(task.orientation_wxyz)
+                w = c.reach_rotation_gain * (Rz.T @ rotation_log(R_goal @ quaternion_to_rotation(ee_seen[3:]).T))
+                st.R_hand_cmd = _rotvec_matrix(w * self._h) @ st.R_hand_cmd
+            reached = np.linalg.norm(err) < task.tolerance
+            if reached:
+                st.goal_reached_since = st.goal_reached_since if st.goal_reached_since is not None else elapsed
+            else:
+                st.goal_reached_since = None
+            st.target_W = ee_seen[:3].copy()
+            done = st.goal_reached_since is not None and elapsed - st.goal_reached_since > 0.3
+        else:
+            # The target is swept (a path, or a push); the hand moves by the target's increments.
+            previous = st.target_W if st.target_W is not None else ee_seen[:3].copy()
+            if isinstance(task, FollowPath):
+                pts = np.asarray(task.waypoints, float)
+                st.path_s += task.speed * self._h
+                seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+                cum = np.cumsum(seg)
+                s_clip = min(st.path_s, float(cum[-1]))
+                i = min(int(np.searchsorted(cum, s_clip)), len(seg) - 1)
+                u = (s_clip - (cum[i] - seg[i])) / seg[i] if seg[i] > 0 else 1.0
+                target = pts[i] + u * (pts[i + 1] - pts[i])
+                if st.path_s <= self._h * task.speed * 1.5:
+                    previous = pts[0]  # the path starts where the person aims first
+                done = st.path_s >= float(cum[-1]) + 0.5 * task.speed
+            else:  # Push
+                if st.push_start is None:
+                    st.push_start = previous.copy()
+                d = np.asarray(task.direction, float)
+                d = d / np.linalg.norm(d)
+                ramp = min(1.0, elapsed / max(0.5 * task.duration, 1e-3))
+                target = st.push_start + (ramp * task.depth if elapsed <= task.duration else 0.0) * d
+                done = elapsed > task.duration + 1.0
+            st.hand_cmd = st.hand_cmd + Rz.T @ (target - previous)
+            st.target_W = target
+        return (st.hand_cmd, st.R_hand_cmd), done
+
+
+def _rotvec_matrix(w: np.ndarray) -> np.ndarray:
+    """exp of a rotation vector (Rodrigues)."""
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = w / theta
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
