@@ -171,3 +171,16 @@ def test_body_is_consistent_with_the_body_model():
 def test_unknown_task_is_rejected():
     with pytest.raises(TypeError, match="unknown task"):
         SyntheticOperator(["fly"])
+
+
+def test_tasks_from_a_scenario_list():
+    from moca_drake.human.synthetic_operator import MakeTasks
+
+    tasks = MakeTasks([{"DriveTo": {"x": 2.0, "y": 0.5}}, {"EnterManipulation": {}},
+                       {"ReachPose": {"position": [1.0, 0.0, 0.9], "co_contraction": 0.3}}, {"CloseHand": None}])
+    assert isinstance(tasks[0], DriveTo) and tasks[0].x == 2.0
+    assert tasks[2].co_contraction == 0.3
+    with pytest.raises(ValueError, match=r"tasks\[1\]: unknown task 'Fly'"):
+        MakeTasks([{"Wait": {}}, {"Fly": {}}])
+    with pytest.raises(ValueError, match=r"tasks\[0\] \(DriveTo\)"):
+        MakeTasks([{"DriveTo": {"x": 1.0, "z": 2.0}}])

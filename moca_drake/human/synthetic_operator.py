@@ -513,3 +513,25 @@ def _rotvec_matrix(w: np.ndarray) -> np.ndarray:
     k = w / theta
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
+
+
+def MakeTasks(entries: list[dict], source: str = "tasks") -> list:
+    """Tasks from plain dictionaries, e.g. a scenario YAML's list:
+    ``[{DriveTo: {x: 2.0, y: 0.0}}, {EnterManipulation: {}}, {ReachPose: {position: [1, 0, 0.9]}}]``.
+
+    Raises:
+        ValueError: naming the entry (index, kind or field) that is not a task.
+    """
+    kinds = {t.__name__: t for t in TASKS}
+    tasks = []
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict) or len(entry) != 1:
+            raise ValueError(f"{source}[{i}]: a task is a one-key mapping {{Kind: {{fields}}}}, got {entry!r}.")
+        (kind, fields), = entry.items()
+        if kind not in kinds:
+            raise ValueError(f"{source}[{i}]: unknown task {kind!r}; tasks are {', '.join(kinds)}.")
+        try:
+            tasks.append(kinds[kind](**(fields or {})))
+        except TypeError as e:
+            raise ValueError(f"{source}[{i}] ({kind}): {e}.") from None
+    return tasks
