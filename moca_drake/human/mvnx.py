@@ -208,7 +208,7 @@ def mvnx_foot_contacts_to_signal(contacts: np.ndarray) -> np.ndarray:
 
 
 def frame_time_checks(recording: MvnxRecording) -> float:
-    """The mean frame interval; warns (raises) if it disagrees with the frame rate by > 20%."""
+    """The mean frame interval; raises MvnxError if it disagrees with the frame rate by > 20%."""
     if recording.num_frames < 2:
         return 1.0 / recording.frame_rate
     dt = float(np.mean(np.diff(recording.times_s)))

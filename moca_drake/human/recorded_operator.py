@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from moca_drake.human.emg_csv import EmgRecording
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
-from moca_drake.human.mvnx import MvnxRecording, mvnx_foot_contacts_to_signal, to_model_orientations
+from moca_drake.human.mvnx import MvnxRecording, frame_time_checks, mvnx_foot_contacts_to_signal, to_model_orientations
 
 
 class RecordedOperator(LeafSystem):
@@ -30,6 +30,7 @@ class RecordedOperator(LeafSystem):
     def __init__(self, motion: MvnxRecording, emg: EmgRecording | None = None, period: float | None = None,
                  loop: bool = False):
         super().__init__()
+        frame_time_checks(motion)
         self._t = motion.times_s - motion.times_s[0]
         R = Rotation.from_quat(motion.orientations.reshape(-1, 4), scalar_first=True).as_matrix()
         R = to_model_orientations(R.reshape(motion.num_frames, -1, 3, 3))

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import double_diagonalization_damping, operational_space, quaternion_error, spd_inverse
+from moca_drake.robot.impedance import impedance_torque, quaternion_error, spd_inverse
 from moca_drake.robot.robot_model import NUM_BASE, RobotModel
 
 
@@ -58,8 +58,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         self.set_name("arm_impedance")
 
     def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r):
-        M_r = model.MassMatrix()[NUM_BASE:, NUM_BASE:]
-        M_inv = spd_inverse(M_r)
+        M_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
         R_WR = model.ArmBasePose().rotation().matrix()
         J_W = model.WholeBodyJacobian()[:, NUM_BASE:]
         J = np.empty_like(J_W)
@@ -67,24 +66,22 @@ class ArmImpedanceController(CartesianImpedanceBase):
         J[3:] = R_WR.T @ J_W[3:]
         X_RE = model.EndEffectorPoseInArmBase()
         qd = v[NUM_BASE:]
-        Lambda, J_bar, N, F_L, F_L_inv = operational_space(J, M_inv)
         x_err = np.empty(6)
         x_err[:3] = X_RE.translation() - p_RD
         q_RE = X_RE.rotation().ToQuaternion()
         x_err[3:] = quaternion_error((q_RE.w(), q_RE.x(), q_RE.y(), q_RE.z()), q_RD, self._config.orientation_error)
-        xd_err = J @ qd - V_d
-        D = double_diagonalization_damping(Lambda, K, self._zeta, (F_L, F_L_inv))
-        F = -K @ x_err - D @ xd_err
-        if A_d.any():
-            F += Lambda @ A_d
+        y = -self._Dn * qd - self._Kn * (q[NUM_BASE:] - posture)
+        feedforward = None
         if V_d.any():
-            # J̇ in ΣR: J̇_W with the base held still (the arm's own J̇), rotated into ΣR.
-            u = J_bar @ V_d
-            Cu = model.ArmCoriolisTimes(u)
-            model.SetState(q, np.concatenate([np.zeros(NUM_BASE), qd]))
-            Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]))
-            model.SetState(q, v)
-            Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
-            F += Lambda @ (J @ (M_inv @ Cu) - Jdot_u)
-        tau = J.T @ F + N @ (-self._Dn * qd - self._Kn * (q[NUM_BASE:] - posture))
-        return g_r + tau, np.zeros(NUM_BASE)
+            def feedforward(Lambda, Minv_JT):
+                # μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d, with the arm's own J̇ (base held still),
+                # rotated into ΣR.
+                u = Minv_JT @ (Lambda @ V_d)
+                Cu = model.ArmCoriolisTimes(u)
+                model.SetState(q, np.concatenate([np.zeros(NUM_BASE), qd]))
+                Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]))
+                model.SetState(q, v)
+                Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
+                return Lambda @ (Minv_JT.T @ Cu - Jdot_u)
+        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, J @ qd - V_d, y, A_d, feedforward)
+        return g_r + tau, self._zero_base
