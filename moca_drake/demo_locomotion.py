@@ -28,8 +28,8 @@ from moca_drake.visualization import AddMocaVisualizer, MakeMeshcat, SaveRecordi
 #: (start time s, F_x N, F_y N, τ_z N m): virtual torques in the base frame; the last row stops.
 DEFAULT_SCRIPT = (
     (0.0, 0.0, 0.0, 0.0),
-    (1.0, 18.0, 0.0, 0.0),
-    (5.0, 12.0, -9.0, 0.0),
+    (1.0, 12.0, 0.0, 0.0),
+    (5.0, 8.0, -6.0, 0.0),
     (7.0, 0.0, 0.0, 6.0),
     (9.5, 0.0, 0.0, 0.0),
 )

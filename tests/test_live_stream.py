@@ -86,8 +86,8 @@ def test_live_operator_outputs_the_pose(link):
 
 
 @pytest.mark.parametrize("axes, expected", [
-    ([0.0, -1.0, 0.0, 0.0], [18.0, 0.0, 0.0]),   # stick forward
-    ([-1.0, 0.0, 0.0, 0.0], [0.0, 18.0, 0.0]),   # stick left
+    ([0.0, -1.0, 0.0, 0.0], [12.0, 0.0, 0.0]),   # stick forward
+    ([-1.0, 0.0, 0.0, 0.0], [0.0, 12.0, 0.0]),   # stick left
     ([0.05, 0.05, 0.05, 0.0], [0.0, 0.0, 0.0]),  # inside the dead-zone
     ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, -6.4]),    # right stick right: clockwise
     (None, [0.0, 0.0, 0.0]),                     # no gamepad yet

@@ -24,7 +24,7 @@ def test_constant_displacement_gives_k_s_times_it():
     vt.get_cop_displacement_input_port().FixValue(ctx, [0.04, -0.02])
     sim.AdvanceTo(1.0)
     np.testing.assert_allclose(vt.get_virtual_torque_output_port().Eval(ctx), [12.0, -6.0, 0.0], atol=1e-6)
-    assert vt.damping == pytest.approx(critical_damping(300.0, 15.0)) == pytest.approx(2 * np.sqrt(4500))
+    assert vt.damping == pytest.approx(critical_damping(300.0, 10.0)) == pytest.approx(2 * np.sqrt(3000))
 
 
 def test_ramp_adds_the_damping_term():

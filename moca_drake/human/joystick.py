@@ -11,8 +11,8 @@ from pydrake.systems.framework import LeafSystem
 class JoystickConfig:
     period: float = 1.0 / 80.0
     # Full-deflection virtual force (N) and yaw torque (N m): with the default admittance
-    # (D = 60 N s/m, 16 N m s/rad) they give 0.3 m/s and 0.4 rad/s.
-    max_force: float = 18.0
+    # (D = 40 N s/m, 16 N m s/rad) they give 0.3 m/s and 0.4 rad/s.
+    max_force: float = 12.0
     max_torque: float = 6.4
     # Stick dead-zone (fraction of full deflection), applied radially to the left stick.
     dead_zone: float = 0.1

@@ -126,7 +126,7 @@ class OperatorConfig:
     hand_speed: float = 0.35
     # The person's model of the interface, for choosing a lean: K_S and D_adm (x, y).
     virtual_stiffness: float = 300.0
-    admittance_damping: float = 60.0
+    admittance_damping: float = 40.0
     dead_zone_fraction: float = 0.5
     # Locomotion: the base velocity the person asks for, v = sat(gain e, max_speed).
     drive_gain: float = 0.6
@@ -218,7 +218,8 @@ class SyntheticOperator(LeafSystem):
         self._zone = MakeDeadZone(FootPoints(self.body, p, R), c.dead_zone_fraction)
         com = CenterOfMass(self.body, p, R)
         self._com_upright = com[:2] - self._zone.centroid
-        self._com_height = float(com[2])
+        # The lean pivots about the ankles: the CoM's lever is its height above them.
+        self._com_height = float(com[2] - p[INDEX["RightFoot"], 2])
         half = np.abs(self._zone.zone - self._zone.centroid).max(axis=0)
         support = np.abs(self._zone.support - self._zone.centroid).max(axis=0)
         self._zone_half, self._support_half = half, support

@@ -30,7 +30,7 @@ class VirtualTorques(LeafSystem):
         - virtual_torque
     """
 
-    def __init__(self, stiffness: float = 300.0, damping: float | None = None, virtual_mass: float = 15.0,
+    def __init__(self, stiffness: float = 300.0, damping: float | None = None, virtual_mass: float = 10.0,
                  period: float = 1.0 / 80.0, derivative_cutoff_hz: float = 5.0):
         super().__init__()
         self._K_S = float(stiffness)

@@ -20,18 +20,18 @@ class AdmittanceConfig:
     """Virtual inertia and damping of Eq. (5) and the limits of the admittance interface.
 
     The paper does not give M_adm, D_adm. The defaults give a time constant M/D of 0.25 s and a
-    speed of 1/D_adm per newton, chosen so that a lean an operator can hold drives the base at a
-    walking-aid pace: with K_S = 300 N/m (Eq. 16) a CoP 4 cm beyond the 50% dead-zone (about the
-    edge of the feet) gives 12 N, i.e. 0.2 m/s; a 20 N pull on the end-effector in Manipulation
-    moves the base at 0.33 m/s.
+    speed of 1/D_adm per newton, chosen so that the lean an operator can hold drives the base at a
+    walking-aid pace: beyond a dead-zone of 50% of the support polygon's area the feet leave about
+    2.5 cm of CoP travel (1.75 m subject), which at K_S = 300 N/m (Eq. 16) gives 7.5 N, i.e.
+    0.19 m/s; a 20 N pull on the end-effector in Manipulation moves the base at 0.5 m/s.
     """
 
     # Update period (s): 300 Hz as in the paper.
     period: float = 1.0 / 300.0
     # M_adm: diagonal virtual inertia for (x, y, yaw) (kg, kg, kg m²).
-    mass: list[float] = field(default_factory=lambda: [15.0, 15.0, 4.0])
+    mass: list[float] = field(default_factory=lambda: [10.0, 10.0, 4.0])
     # D_adm: diagonal virtual damping (N s/m, N s/m, N m s/rad).
-    damping: list[float] = field(default_factory=lambda: [60.0, 60.0, 16.0])
+    damping: list[float] = field(default_factory=lambda: [40.0, 40.0, 16.0])
     # Limits of the desired velocity (m/s per axis, rad/s) and acceleration (m/s², rad/s²).
     max_velocity: list[float] = field(default_factory=lambda: [0.6, 0.6, 0.8])
     max_acceleration: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.5])

@@ -89,6 +89,10 @@ class CartesianImpedanceBase(LeafSystem):
         self._accel_port = self.DeclareVectorInputPort("ee_acceleration_desired", 6)
         self._stiffness_port = self.DeclareVectorInputPort("stiffness_desired", 36)
         self._posture_port = self.DeclareVectorInputPort("posture_desired", posture_size)
+        # Optional: when connected and below 0.5 the controller is idle (another one drives the arm):
+        # it commands gravity compensation only, its τ_d ramping to zero at the rate limit, so that it
+        # takes over smoothly when enabled.
+        self._enabled_port = self.DeclareVectorInputPort("enabled", 1)
 
         initial = np.zeros(_STATE_SIZE)
         initial[_K] = self._K0.ravel()
@@ -123,6 +127,9 @@ class CartesianImpedanceBase(LeafSystem):
 
     def get_posture_desired_input_port(self):
         return self._posture_port
+
+    def get_enabled_input_port(self):
+        return self._enabled_port
 
     def get_arm_torque_commanded_output_port(self):
         return self._torque_out
@@ -185,9 +192,12 @@ class CartesianImpedanceBase(LeafSystem):
         model.SetStateVector(x)
         g_r = model.Gravity()[NUM_BASE:]
         fault = 1.0
+        idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
         # A NaN or Inf in any reference makes the sum non-finite; the orientation must be a quaternion.
         references = pose.sum() + K_des.sum() + V_d.sum() + A_d.sum() + posture.sum()
-        if math.isfinite(references) and quaternion_norm(pose[3:]) > 1e-9:
+        if idle:
+            tau_r, tau_base, fault = g_r, self._zero_base, 0.0
+        elif math.isfinite(references) and quaternion_norm(pose[3:]) > 1e-9:
             s_K = s[_K]
             K = s_K + np.minimum(np.maximum(self._target_stiffness(K_des) - s_K, -self._dK_max), self._dK_max)
             out[_K] = K

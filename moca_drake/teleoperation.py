@@ -1,0 +1,288 @@
+"""The whole loop of Fig. 2 in one Diagram: operator, human interface, robot controllers, plant.
+
+Mode routing follows the mode switch (Section IV): in Locomotion the arm is under the low-stiffness
+ArmImpedanceController and the admittance gets the operator's virtual torques (Eq. 16); in
+Manipulation the WholeBodyImpedanceController (or its decoupled baseline) drives the arm, its base
+virtual torque and the observer's τ_ext,v drive the admittance, the motion planner gives the target
+and the tele-impedance interface the stiffness. Drake PortSwitches select the arm torque, the
+virtual torque and the external torque; the idle controller is told so (its ``enabled`` input) and
+only holds gravity. The selected arm torque passes one last torque-rate limiter and saturation,
+so switching controllers cannot step the command.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import DiagramBuilder, InputPortIndex, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, PortSwitch
+
+from moca_drake.human.cop_estimator import CopEstimator
+from moca_drake.human.emg import EmgConfig, EmgProcessor, mvc_from_recording
+from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig
+from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig
+from moca_drake.human.sesc import IdentifySesc
+from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
+from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig
+from moca_drake.human.virtual_torques import VirtualTorques
+from moca_drake.plant import Q_READY, AddMocaPlant, MocaPlant, MocaPlantConfig
+from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
+from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
+from moca_drake.robot.cartesian_impedance_base import pose_vector
+from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
+from moca_drake.robot.robot_model import NUM_ARM, NUM_DOF, RobotModel
+from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
+from moca_drake.rotations import rotation_to_quaternion
+
+
+class ModeToPortIndex(LeafSystem):
+    """The mode (0 Locomotion, 1 Manipulation) as a PortSwitch selector: input 1 or 2 (input 0 of a
+    PortSwitch is the selector itself), and as an ``enabled`` flag per mode."""
+
+    def __init__(self):
+        super().__init__()
+        self._mode = self.DeclareVectorInputPort("mode", 1)
+        self.DeclareAbstractOutputPort("port_index", lambda: AbstractValue.Make(InputPortIndex(1)), self._calc)
+        self.DeclareVectorOutputPort("locomotion_enabled", 1, lambda c, o: o.SetAtIndex(0, 1.0 - self._m(c)))
+        self.DeclareVectorOutputPort("manipulation_enabled", 1, lambda c, o: o.SetAtIndex(0, self._m(c)))
+
+    def _m(self, context) -> float:
+        m = self._mode.Eval(context)[0]
+        return 1.0 if math.isfinite(m) and m >= 0.5 else 0.0
+
+    def _calc(self, context, value):
+        value.set_value(InputPortIndex(2 if self._m(context) else 1))
+
+
+class BaseToWorld(LeafSystem):
+    """A planar (F_x, F_y, τ_z) in the base frame to the world frame, and a 6x6 stiffness likewise
+    (K_W = R K Rᵀ, R = diag(R_z(ψ), R_z(ψ))), with ψ the measured base yaw."""
+
+    def __init__(self):
+        super().__init__()
+        self._base = self.DeclareVectorInputPort("base_state", 6)
+        self._planar = self.DeclareVectorInputPort("planar_in_base", 3)
+        self._stiffness = self.DeclareVectorInputPort("stiffness_in_base", 36)
+        self.DeclareVectorOutputPort("planar_in_world", 3, self._calc_planar)
+        self.DeclareVectorOutputPort("stiffness_in_world", 36, self._calc_stiffness)
+
+    def _R(self, context):
+        psi = float(self._base.Eval(context)[2])
+        c, s = math.cos(psi), math.sin(psi)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def _calc_planar(self, context, output):
+        f = self._planar.Eval(context)
+        R = self._R(context)
+        output.SetFromVector([R[0, 0] * f[0] + R[0, 1] * f[1], R[1, 0] * f[0] + R[1, 1] * f[1], f[2]])
+
+    def _calc_stiffness(self, context, output):
+        R = np.kron(np.eye(2), self._R(context))
+        output.SetFromVector((R @ self._stiffness.Eval(context).reshape(6, 6) @ R.T).ravel())
+
+
+class TcpPose(LeafSystem):
+    """The TCP pose (x, y, z, qw, qx, qy, qz) in the world from the robot state, what the operator's
+    camera view and the motion planner see."""
+
+    def __init__(self, model: RobotModel):
+        super().__init__()
+        self._model = model
+        self._state = self.DeclareVectorInputPort("robot_state", 2 * NUM_DOF)
+        self.DeclareVectorOutputPort("ee_pose", 7, self._calc)
+
+    def _calc(self, context, output):
+        x = self._state.Eval(context)
+        if not math.isfinite(x.sum()):
+            output.SetFromVector(np.full(7, np.nan))
+            return
+        self._model.SetStateVector(x)
+        X = self._model.EndEffectorPose()
+        output.SetFromVector(np.concatenate([X.translation(), rotation_to_quaternion(X.rotation().matrix())]))
+
+
+class TorqueRateLimiter(LeafSystem):
+    """The last stage before the Panda: |Δτ| ≤ rate h per tick and |τ| ≤ τ_max; NaN holds the last
+    command. Starts from its input (gravity) at initialization."""
+
+    def __init__(self, limits, rate: float = 1000.0, period: float = 1e-3):
+        super().__init__()
+        self._tau_max = np.asarray(limits, float)
+        self._step = float(rate) * period
+        self._input = self.DeclareVectorInputPort("torque_in", NUM_ARM)
+        self._state = self.DeclareDiscreteState(NUM_ARM)
+        self.DeclareInitializationDiscreteUpdateEvent(self._init)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("torque_out", NUM_ARM,
+                                     lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()),
+                                     {self.discrete_state_ticket(self._state)})
+
+    def _init(self, context, discrete_state):
+        u = self._input.Eval(context)
+        if math.isfinite(u.sum()):
+            discrete_state.get_mutable_value(self._state)[:] = np.clip(u, -self._tau_max, self._tau_max)
+
+    def _update(self, context, discrete_state):
+        u = self._input.Eval(context)
+        if not math.isfinite(u.sum()):
+            return
+        s = discrete_state.get_mutable_value(self._state)
+        s[:] = np.clip(s + np.clip(u - s, -self._step, self._step), -self._tau_max, self._tau_max)
+
+
+@dataclass
+class TeleoperationConfig:
+    """How MakeTeleoperationDiagram builds the loop."""
+
+    scene: str = "navigation"
+    # "coupled": the whole-body controller in Manipulation; "decoupled": Section VI's baseline.
+    controller: str = "coupled"
+    plant: MocaPlantConfig = field(default_factory=MocaPlantConfig)
+    admittance: AdmittanceConfig = field(default_factory=AdmittanceConfig)
+    whole_body: WholeBodyImpedanceConfig = field(default_factory=WholeBodyImpedanceConfig)
+    arm: ArmImpedanceConfig = field(default_factory=ArmImpedanceConfig)
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
+    mode_switch: ModeSwitchConfig = field(default_factory=ModeSwitchConfig)
+    planner: MotionPlannerConfig = field(default_factory=MotionPlannerConfig)
+    tele_impedance: TeleImpedanceConfig = field(default_factory=TeleImpedanceConfig)
+    # SESC calibration of the operator: number of static postures and force-plate noise (m).
+    calibration_postures: int = 60
+    calibration_noise: float = 0.002
+
+
+@dataclass
+class Teleoperation:
+    diagram: object
+    moca: MocaPlant
+    systems: dict  # name -> system
+
+    def __getitem__(self, name):
+        return self.systems[name]
+
+
+def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -> Teleoperation:
+    """Builds the loop with a synthetic operator working through ``tasks``.
+
+    Every system is added by name (see ``Teleoperation.systems``). The operator's SESC is identified
+    from its own calibration postures and its EMG MVC from its own MVC recording, as an experimenter
+    would calibrate a subject before the session.
+    """
+    if config.controller not in ("coupled", "decoupled"):
+        raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
+    builder = DiagramBuilder()
+    moca = AddMocaPlant(builder, config.scene, config.plant)
+    plant = moca.plant
+    add = builder.AddNamedSystem
+    systems = {}
+
+    def named(name, system):
+        systems[name] = add(name, system)
+        return systems[name]
+
+    # --- robot side ---
+    model = RobotModel()
+    adm_config = config.admittance
+    adm_config.virtual_torque_frame = TorqueFrame.kWorld
+    wb_config = config.whole_body
+    wb_config.coupled = config.controller == "coupled"
+    wb_config.admittance = adm_config
+    whole_body = named("whole_body_impedance", WholeBodyImpedanceController(wb_config, model=model))
+    arm = named("arm_impedance", ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant)))
+    admittance = named("admittance", Admittance(adm_config))
+    observer = named("external_torque_observer", ExternalTorqueObserver(model=RobotModel(model.controller_plant)))
+    limiter = named("torque_rate_limiter", TorqueRateLimiter(moca.arm_effort_limits(),
+                                                             wb_config.limits.torque_rate_limit))
+    selector = named("mode_selector", ModeToPortIndex())
+    tcp = named("tcp_pose", TcpPose(RobotModel(model.controller_plant)))
+    to_world = named("base_to_world", BaseToWorld())
+    zero3 = named("zero3", ConstantVectorSource(np.zeros(3)))
+    zero6 = named("zero6", ConstantVectorSource(np.zeros(6)))
+    base_demux = named("base_state_split", Demultiplexer([3, 3]))
+
+    robot_state = moca.get_robot_state_output_port()
+    base_state = plant.get_state_output_port(moca.summit_xl)
+    for sink in (whole_body.get_robot_state_input_port(), arm.get_robot_state_input_port(),
+                 observer.get_robot_state_input_port(), tcp.GetInputPort("robot_state")):
+        builder.Connect(robot_state, sink)
+    builder.Connect(base_state, base_demux.get_input_port())
+    builder.Connect(base_state, admittance.get_base_state_measured_input_port())
+    builder.Connect(base_state, to_world.GetInputPort("base_state"))
+    builder.Connect(plant.get_net_actuation_output_port(moca.panda), observer.get_arm_torque_measured_input_port())
+    builder.Connect(admittance.get_base_velocity_commanded_output_port(), moca.get_base_velocity_commanded_input_port())
+
+    arm_switch = named("arm_torque_switch", PortSwitch(NUM_ARM))
+    vir_switch = named("virtual_torque_switch", PortSwitch(3))
+    ext_switch = named("external_torque_switch", PortSwitch(3))
+    for switch in (arm_switch, vir_switch, ext_switch):
+        switch.DeclareInputPort("locomotion")
+        switch.DeclareInputPort("manipulation")
+        builder.Connect(selector.GetOutputPort("port_index"), switch.get_port_selector_input_port())
+    builder.Connect(arm.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("locomotion"))
+    builder.Connect(whole_body.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("manipulation"))
+    builder.Connect(arm_switch.get_output_port(), limiter.GetInputPort("torque_in"))
+    builder.Connect(limiter.GetOutputPort("torque_out"), moca.get_arm_actuation_input_port())
+    builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
+    builder.Connect(whole_body.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
+    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
+    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
+    builder.Connect(observer.get_base_external_torque_estimated_output_port() if wb_config.coupled
+                    else zero3.get_output_port(), ext_switch.GetInputPort("manipulation"))
+    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
+    builder.Connect(selector.GetOutputPort("locomotion_enabled"), arm.get_enabled_input_port())
+    builder.Connect(selector.GetOutputPort("manipulation_enabled"), whole_body.get_enabled_input_port())
+
+    # Locomotion references: hold the TCP where q_ready puts it relative to the arm's base.
+    probe = plant.CreateDefaultContext()
+    X_RE = moca.ee_frame.CalcPose(probe, plant.GetFrameByName("panda_link0"))
+    for name, port, value in (("arm_pose_reference", arm.get_ee_pose_desired_input_port(), pose_vector(X_RE)),
+                              ("arm_posture_reference", arm.get_posture_desired_input_port(), Q_READY),
+                              ("arm_stiffness_reference", arm.get_stiffness_desired_input_port(),
+                               arm.initial_stiffness().ravel()),
+                              ("whole_body_posture_reference", whole_body.get_posture_desired_input_port(),
+                               np.concatenate([np.zeros(3), Q_READY]))):
+        source = named(name, ConstantVectorSource(value))
+        builder.Connect(source.get_output_port(), port)
+    for port in (arm.get_ee_twist_desired_input_port(), arm.get_ee_acceleration_desired_input_port(),
+                 whole_body.get_ee_acceleration_desired_input_port()):
+        builder.Connect(zero6.get_output_port(), port)
+
+    # --- human side ---
+    operator = named("operator", SyntheticOperator(tasks, config.operator))
+    sesc = IdentifySesc(*operator.calibration_data(config.calibration_postures, config.calibration_noise),
+                        prior=operator.nominal_body)
+    processor = EmgProcessor(config.tele_impedance.emg)
+    config.tele_impedance.emg.mvc = list(mvc_from_recording(processor, operator.mvc_recording(), percentile=50.0))
+    period = config.operator.period
+    cop = named("cop_estimator", CopEstimator(sesc, operator.body, period=period))
+    virtual = named("virtual_torques", VirtualTorques(virtual_mass=adm_config.mass[0], period=period))
+    switch = named("mode_switch", ModeSwitch(config.mode_switch))
+    planner = named("motion_planner", MotionPlanner(config.planner))
+    tele = named("tele_impedance", TeleImpedance(operator.body, config.tele_impedance))
+    poses = operator.GetOutputPort("segment_poses")
+    for sink in (cop.get_segment_poses_input_port(), switch.get_segment_poses_input_port(),
+                 planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
+        builder.Connect(poses, sink)
+    builder.Connect(operator.GetOutputPort("emg"), tele.get_emg_input_port())
+    builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
+    builder.Connect(virtual.get_virtual_torque_output_port(), to_world.GetInputPort("planar_in_base"))
+    builder.Connect(tele.GetOutputPort("stiffness_desired"), to_world.GetInputPort("stiffness_in_base"))
+    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), whole_body.get_stiffness_desired_input_port())
+    builder.Connect(switch.GetOutputPort("mode"), selector.GetInputPort("mode"))
+    builder.Connect(switch.GetOutputPort("phase"), planner.get_phase_input_port())
+    builder.Connect(tcp.GetOutputPort("ee_pose"), planner.get_ee_pose_measured_input_port())
+    builder.Connect(base_demux.get_output_port(0), planner.get_base_pose_measured_input_port())
+    builder.Connect(planner.GetOutputPort("ee_pose_desired"), whole_body.get_ee_pose_desired_input_port())
+    builder.Connect(planner.GetOutputPort("ee_twist_desired"), whole_body.get_ee_twist_desired_input_port())
+    builder.Connect(operator.GetOutputPort("hand_closure_commanded"), moca.get_hand_closure_commanded_input_port())
+    builder.Connect(base_demux.get_output_port(0), operator.GetInputPort("base_pose_observed"))
+    builder.Connect(tcp.GetOutputPort("ee_pose"), operator.GetInputPort("ee_pose_observed"))
+    builder.Connect(switch.GetOutputPort("phase"), operator.GetInputPort("phase_observed"))
+
+    if meshcat is not None:
+        from moca_drake.visualization import AddMocaVisualizer
+
+        AddMocaVisualizer(builder, moca.scene_graph, meshcat)
+    diagram = builder.Build()
+    diagram.set_name("moca_teleoperation")
+    return Teleoperation(diagram=diagram, moca=moca, systems=systems)
