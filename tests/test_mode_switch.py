@@ -10,7 +10,7 @@ from moca_drake.human.arm_model import ArmSegmentRotations
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, ForwardKinematics, MakeBodyModel
 from moca_drake.human.human_signal import pack_poses
 from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig, Phase
-from moca_drake.human.motion_planner import MotionPlanner
+from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig
 from moca_drake.human.postures import StandingPose
 
 BODY = MakeBodyModel()
@@ -99,7 +99,7 @@ def test_no_chatter_near_the_cylinder():
 
 
 def test_motion_planner_replays_the_hand_in_the_robot_base_frame():
-    planner = MotionPlanner()
+    planner = MotionPlanner(MotionPlannerConfig(filter_cutoff_hz=0.0))  # the mapping itself, unfiltered
     sim = Simulator(planner)
     ctx = sim.get_mutable_context()
     X_WE0 = np.array([1.0, 2.0, 0.9, 1.0, 0.0, 0.0, 0.0])
@@ -133,3 +133,28 @@ def test_motion_planner_replays_the_hand_in_the_robot_base_frame():
     sim.AdvanceTo(0.5)
     np.testing.assert_allclose(planner.GetOutputPort("ee_pose_desired").Eval(ctx), target, atol=1e-12)
     np.testing.assert_array_equal(planner.GetOutputPort("ee_twist_desired").Eval(ctx), 0.0)
+
+
+def test_motion_planner_low_pass_settles_on_the_hand_and_smooths_a_step():
+    """A 5 cm hand step: the target reaches it with the filter's time constant, without a twist spike."""
+    config = MotionPlannerConfig(filter_cutoff_hz=2.0)
+    planner = MotionPlanner(config)
+    sim = Simulator(planner)
+    ctx = sim.get_mutable_context()
+    planner.get_ee_pose_measured_input_port().FixValue(ctx, [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    planner.get_base_pose_measured_input_port().FixValue(ctx, [0.0, 0.0, 0.0])
+    q = np.array([1.2, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0])
+    planner.get_segment_poses_input_port().FixValue(ctx, pose(right_q=q))
+    planner.get_phase_input_port().FixValue(ctx, [0.0])
+    sim.AdvanceTo(0.1)
+    planner.get_phase_input_port().FixValue(ctx, [1.0])
+    sim.AdvanceTo(0.2)
+    p0 = planner.GetOutputPort("hand_position_in_shoulder").Eval(ctx).copy()
+    planner.get_segment_poses_input_port().FixValue(ctx, pose(right_q=q + [0.1, 0, 0, 0, 0, 0, 0]))
+    sim.AdvanceTo(0.2 + 1.0 / (2 * np.pi * 2.0))  # one time constant
+    dp = planner.GetOutputPort("hand_position_in_shoulder").Eval(ctx) - p0
+    x = planner.GetOutputPort("ee_pose_desired").Eval(ctx)[:3] - [0.5, 0.0, 1.0]
+    ratio = (x @ dp) / (dp @ dp)
+    assert 0.55 < ratio < 0.72  # 1 - e^-1 = 0.63, within a frame of discretisation
+    sim.AdvanceTo(2.0)
+    np.testing.assert_allclose(planner.GetOutputPort("ee_pose_desired").Eval(ctx)[:3], [0.5, 0.0, 1.0] + dp, atol=1e-6)

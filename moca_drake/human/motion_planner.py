@@ -20,6 +20,9 @@ class MotionPlannerConfig:
     scale: float = 1.0
     # Track the hand's rotation as well as its position.
     track_orientation: bool = True
+    # Cut-off (Hz) of the first-order low-pass on the target, against tremor and motion-capture
+    # noise (which the frame-to-frame twist would otherwise amplify); 0 disables it.
+    filter_cutoff_hz: float = 2.0
 
 
 class MotionPlanner(LeafSystem):
@@ -34,8 +37,10 @@ class MotionPlanner(LeafSystem):
 
     i.e. the hand's motion relative to the shoulder, in the operator's frame, replayed in the robot's
     base frame at entry (the operator faces the robot's camera view). The desired twist is the
-    frame-to-frame difference over the period. While the operator switches back (phase 2) and in
-    Locomotion the target holds and the twist is zero. A bad frame holds the target too.
+    frame-to-frame difference over the period. The target is low-passed (first order,
+    ``filter_cutoff_hz``) against tremor and capture noise before it is output. While the operator
+    switches back (phase 2) and in Locomotion the target holds and the twist is zero. A bad frame
+    holds the target too.
 
     .. pydrake_system::
 
@@ -58,6 +63,8 @@ class MotionPlanner(LeafSystem):
         super().__init__()
         self._config = config or MotionPlannerConfig()
         self._h = float(self._config.period)
+        fc = float(self._config.filter_cutoff_hz)
+        self._alpha = 1.0 if fc <= 0 else 1.0 - math.exp(-2.0 * math.pi * fc * self._h)
         self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
         self._phase = self.DeclareVectorInputPort("phase", 1)
         self._ee = self.DeclareVectorInputPort("ee_pose_measured", 7)
@@ -130,9 +137,23 @@ class MotionPlanner(LeafSystem):
         else:
             R_WD = R_WE0
         target[3:] = rotation_to_quaternion(R_WD)
-        if target[3] * s[33] + target[4:] @ s[34:37] < 0:  # keep the quaternion on one hemisphere
-            target[3:] = -target[3:]
         previous = s[30:37].copy()
+        R_prev = quaternion_to_rotation(previous[3:])
+        a = self._alpha
+        target[:3] = previous[:3] + a * (target[:3] - previous[:3])
+        w = rotation_log(R_WD @ R_prev.T)
+        R_f = _exp(a * w) @ R_prev
+        target[3:] = rotation_to_quaternion(R_f)
         s[37:40] = (target[:3] - previous[:3]) / self._h
-        s[40:43] = rotation_log(R_WD @ quaternion_to_rotation(previous[3:]).T) / self._h
+        s[40:43] = a * w / self._h
         s[30:37] = target
+
+
+def _exp(w: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a rotation vector (Rodrigues)."""
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = w / theta
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)

@@ -79,6 +79,9 @@ class ReachPose:
 @dataclass
 class FollowPath:
     waypoints: tuple  # world points the target passes through, in order
+    # Optional orientation (w, x, y, z) at each waypoint, interpolated along the path (the door's
+    # handle turns as it opens); None keeps the hand's orientation.
+    orientations_wxyz: tuple | None = None
     speed: float = 0.08
     co_contraction: float = 0.4
     timeout: float = 40.0
@@ -173,6 +176,7 @@ class _State:
     path_s: float = 0.0  # arc length travelled along a FollowPath
     push_start: np.ndarray | None = None
     target_W: np.ndarray | None = None  # the swept target (paths, pushes), or the EE last seen
+    R_path: np.ndarray | None = None  # the path's orientation at the last frame
     poses: np.ndarray = field(default_factory=lambda: np.zeros(POSE_SIZE))
     emg: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
@@ -410,6 +414,7 @@ class SyntheticOperator(LeafSystem):
         st.goal_reached_since = None
         st.path_s = 0.0
         st.push_start = None
+        st.R_path = None
 
     def _drive(self, task: DriveTo, seen, seen_prev):
         c = self._config
@@ -490,8 +495,16 @@ class SyntheticOperator(LeafSystem):
                 i = min(int(np.searchsorted(cum, s_clip)), len(seg) - 1)
                 u = (s_clip - (cum[i] - seg[i])) / seg[i] if seg[i] > 0 else 1.0
                 target = pts[i] + u * (pts[i + 1] - pts[i])
-                if st.path_s <= self._h * task.speed * 1.5:
+                first = st.path_s <= self._h * task.speed * 1.5
+                if first:
                     previous = pts[0]  # the path starts where the person aims first
+                if task.orientations_wxyz is not None:
+                    quats = np.asarray(task.orientations_wxyz, float)
+                    R_now = _slerp_matrix(quats[i], quats[i + 1], u)
+                    if st.R_path is not None and not first:
+                        dR_W = R_now @ st.R_path.T
+                        st.R_hand_cmd = (Rz.T @ dR_W @ Rz) @ st.R_hand_cmd
+                    st.R_path = R_now
                 done = st.path_s >= float(cum[-1]) + 0.5 * task.speed
             else:  # Push
                 if st.push_start is None:
@@ -504,6 +517,15 @@ class SyntheticOperator(LeafSystem):
             st.hand_cmd = st.hand_cmd + Rz.T @ (target - previous)
             st.target_W = target
         return (st.hand_cmd, st.R_hand_cmd), done
+
+
+def _slerp_matrix(q0, q1, u: float) -> np.ndarray:
+    """Rotation matrix of the spherical interpolation from q0 to q1 (w, x, y, z) at u ∈ [0, 1]."""
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    if q0 @ q1 < 0:
+        q1 = -q1
+    R0, R1 = quaternion_to_rotation(q0), quaternion_to_rotation(q1)
+    return _rotvec_matrix(u * rotation_log(R1 @ R0.T)) @ R0
 
 
 def _rotvec_matrix(w: np.ndarray) -> np.ndarray:

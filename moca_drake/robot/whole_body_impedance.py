@@ -24,7 +24,7 @@ class WholeBodyImpedanceConfig(CartesianImpedanceConfig):
     # Null-space stiffness and damping on the base coordinates (x, y, ψ); zero leaves the
     # redundancy of the base to the admittance's own damping.
     base_nullspace_stiffness: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    base_nullspace_damping: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    base_nullspace_damping: list[float] = field(default_factory=lambda: [20.0, 20.0, 10.0])
 
 
 class WholeBodyImpedanceController(CartesianImpedanceBase):
