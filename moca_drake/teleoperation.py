@@ -248,6 +248,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
         builder.Connect(zero6.get_output_port(), port)
 
     # --- human side ---
+    config.operator.planner_scale = config.planner.scale
     operator = named("operator", SyntheticOperator(tasks, config.operator))
     sesc = IdentifySesc(*operator.calibration_data(config.calibration_postures, config.calibration_noise),
                         prior=operator.nominal_body)

@@ -184,3 +184,28 @@ def test_tasks_from_a_scenario_list():
         MakeTasks([{"Wait": {}}, {"Fly": {}}])
     with pytest.raises(ValueError, match=r"tasks\[0\] \(DriveTo\)"):
         MakeTasks([{"DriveTo": {"x": 1.0, "z": 2.0}}])
+
+
+@pytest.mark.parametrize("follows", [True, False])
+def test_follow_path_waits_for_a_lagging_robot(follows):
+    """The person sweeps the target along the path while the end-effector follows; if it does not
+    (a jammed door), they wait and the task times out instead of running the target away."""
+    from moca_drake.human.synthetic_operator import FollowPath
+
+    path = (tuple(EE0[:3]), tuple(EE0[:3] + [0.0, -0.10, 0.0]), tuple(EE0[:3] + [-0.05, -0.15, 0.0]))
+    tasks = [EnterManipulation(), ReachPose(path[0], tolerance=0.01), FollowPath(path, speed=0.05, timeout=8.0),
+             Wait(0.5)]
+    diagram, operator, robot, _, _ = build(tasks)
+    sim = Simulator(diagram)
+    if not follows:
+        index = operator.GetOutputPort("task_index")
+        while index.Eval(operator.GetMyContextFromRoot(sim.get_context()))[0] < 2:  # until the path starts
+            sim.AdvanceTo(sim.get_context().get_time() + 0.1)
+        robot._a = 0.0  # from now on the end-effector does not move (a jammed door)
+    sim.AdvanceTo(20.0)
+    log = operator.task_log(operator.GetMyContextFromRoot(sim.get_context()))
+    follow = [entry for entry in log if entry[1] == "FollowPath"][0]
+    assert follow[4] == follows
+    ee = robot.GetOutputPort("ee_pose").Eval(robot.GetMyContextFromRoot(sim.get_context()))
+    if follows:
+        np.testing.assert_allclose(ee[:3], path[-1], atol=0.02)

@@ -84,6 +84,9 @@ class FollowPath:
     orientations_wxyz: tuple | None = None
     speed: float = 0.08
     co_contraction: float = 0.4
+    # The person only sweeps on while the end-effector they see keeps within this of the target
+    # (they wait for a door that lags, and give up at the timeout if it never follows).
+    lag_limit: float = 0.08
     timeout: float = 40.0
 
 
@@ -134,6 +137,8 @@ class OperatorConfig:
     # Locomotion: the base velocity the person asks for, v = sat(gain e, max_speed).
     drive_gain: float = 0.6
     max_speed: float = 0.2
+    # The motion planner's scale (robot motion per hand motion), which the person has learned.
+    planner_scale: float = 1.0
     # Manipulation: the hand moves at reach_gain times the error the person sees (1/s), an
     # integral action on the seen error (stable with the delay: gain x delay << π/2).
     reach_gain: float = 1.5
@@ -380,6 +385,8 @@ class SyntheticOperator(LeafSystem):
                 self._next(st, t)
             if hand_target is None and st.entry is not None and not isinstance(task, ExitManipulation):
                 hand_target = self._hold_target(st)
+        elif st.entry is not None:
+            hand_target = self._hold_target(st)  # all done, still in Manipulation: keep the hand still
 
         # First-order dynamics of the body towards the targets, plus postural noise.
         a_lean = 1.0 - math.exp(-self._h / c.lean_time_constant)
@@ -467,7 +474,7 @@ class SyntheticOperator(LeafSystem):
             # hand motion onto the target through R_z(ψ0)).
             goal = np.asarray(task.position, float)
             err = goal - ee_seen[:3]
-            rate = c.reach_gain * (Rz.T @ err)
+            rate = c.reach_gain * (Rz.T @ err) / c.planner_scale
             n = np.linalg.norm(rate)
             if n > c.hand_speed:
                 rate *= c.hand_speed / n
@@ -488,7 +495,8 @@ class SyntheticOperator(LeafSystem):
             previous = st.target_W if st.target_W is not None else ee_seen[:3].copy()
             if isinstance(task, FollowPath):
                 pts = np.asarray(task.waypoints, float)
-                st.path_s += task.speed * self._h
+                if st.target_W is None or np.linalg.norm(st.target_W - ee_seen[:3]) < task.lag_limit:
+                    st.path_s += task.speed * self._h
                 seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
                 cum = np.cumsum(seg)
                 s_clip = min(st.path_s, float(cum[-1]))
@@ -514,7 +522,7 @@ class SyntheticOperator(LeafSystem):
                 ramp = min(1.0, elapsed / max(0.5 * task.duration, 1e-3))
                 target = st.push_start + (ramp * task.depth if elapsed <= task.duration else 0.0) * d
                 done = elapsed > task.duration + 1.0
-            st.hand_cmd = st.hand_cmd + Rz.T @ (target - previous)
+            st.hand_cmd = st.hand_cmd + Rz.T @ (target - previous) / c.planner_scale
             st.target_W = target
         return (st.hand_cmd, st.R_hand_cmd), done
 
