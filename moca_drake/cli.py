@@ -14,9 +14,13 @@ RUNNABLE = {
 
 
 def _cmd_list(args) -> int:
+    from moca_drake.scenarios import ScenarioNames
+
     print("Runnable (moca-drake run NAME):")
     for name, text in RUNNABLE.items():
         print(f"  {name:14s} {text}")
+    for name in ScenarioNames():
+        print(f"  {name:14s} scenario examples/scenarios/{name}.yaml (synthetic operator in the loop)")
     print("Scenes (models/scenes/NAME.dmd.yaml):")
     for name in SCENES:
         print(f"  {name}")
@@ -29,6 +33,17 @@ def _cmd_run(args) -> int:
 
         result = run_locomotion(duration=args.duration if args.duration is not None else 12.0, html=args.html)
         print(json.dumps({"scenario": "locomotion", **result.as_dict()}, indent=2))
+        return 0
+    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, ScenarioPath
+
+    if args.name in ScenarioNames():
+        config = LoadScenario(ScenarioPath(args.name))
+        if args.controller is not None:
+            config.controller = args.controller
+        if args.seed is not None:
+            config.seed = args.seed
+        metrics = RunScenario(config, html=args.html, duration=args.duration, metrics_path=args.metrics)
+        print(json.dumps(metrics, indent=2))
         return 0
     print(f"moca-drake: unknown name {args.name!r}; `moca-drake list` shows what can run.", file=sys.stderr)
     return 2
@@ -43,6 +58,10 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("name", help="what to run (see `moca-drake list`)")
     p_run.add_argument("--duration", type=float, default=None, help="simulated time in s")
     p_run.add_argument("--html", default=None, help="write the Meshcat playback to this HTML file")
+    p_run.add_argument("--controller", choices=("coupled", "decoupled"), default=None,
+                       help="the Manipulation-mode controller (scenarios)")
+    p_run.add_argument("--seed", type=int, default=None, help="the synthetic operator's seed (scenarios)")
+    p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
     p_run.set_defaults(func=_cmd_run)
     return parser
 
