@@ -36,3 +36,25 @@ def test_cli_lists_scenarios(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "navigation" in out and "door_opening" in out
+
+
+def test_door_coupled_versus_decoupled():
+    """Section VI: with the whole-body coupling the base backs off as the handle is pulled and the
+    door opens; without it the base stays, the door meets the platform and the forces are larger.
+    (The margins are wide: this checks the qualitative outcome, not the 70° success criterion,
+    which the simulated door does not reach yet.)"""
+    results = {}
+    for controller in ("coupled", "decoupled"):
+        config = LoadScenario(ScenarioPath("door_opening"))
+        config.controller = controller
+        results[controller] = RunScenario(config, duration=35.0)
+    coupled, decoupled = results["coupled"], results["decoupled"]
+    start = (0.12, 0.0)
+    moved = lambda m: ((m["base_final"][0] - start[0]) ** 2 + (m["base_final"][1] - start[1]) ** 2) ** 0.5  # noqa: E731
+    assert coupled["door_angle_deg"] > decoupled["door_angle_deg"] + 20.0
+    assert moved(coupled) > 0.3
+    assert moved(decoupled) < 0.05
+    assert max(decoupled["peak_force_N"].values()) > max(coupled["peak_force_N"].values())
+    for m in results.values():
+        assert m["max_torque_ratio"] <= 1.0 + 1e-9
+        assert any("grasp:closet::closet_handle_grasp" in e for _, e in m["grasp_events"])
