@@ -11,6 +11,7 @@ so switching controllers cannot step the command.
 """
 
 from dataclasses import dataclass, field
+import copy
 import math
 
 import numpy as np
@@ -170,6 +171,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     """
     if config.controller not in ("coupled", "decoupled"):
         raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
+    config = copy.deepcopy(config)  # the settings derived below (frames, MVC, scale) stay local
     builder = DiagramBuilder()
     moca = AddMocaPlant(builder, config.scene, config.plant)
     plant = moca.plant

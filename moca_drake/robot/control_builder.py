@@ -1,5 +1,6 @@
 """Wiring of the robot-side controllers to the MOCA plant."""
 
+import copy
 from dataclasses import dataclass
 import enum
 
@@ -60,7 +61,7 @@ def AddRobotControl(
     if arm_controller is ArmController.kArm:
         controller = ArmImpedanceController(arm_config, model=model)
     else:
-        config = whole_body_config or WholeBodyImpedanceConfig()
+        config = copy.deepcopy(whole_body_config) if whole_body_config is not None else WholeBodyImpedanceConfig()
         config.coupled = arm_controller is ArmController.kWholeBody
         config.admittance = admittance_config
         controller = WholeBodyImpedanceController(config, model=model)
