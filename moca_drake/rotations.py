@@ -47,3 +47,13 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
         return np.array([2.0 * x, 2.0 * y, 2.0 * z])
     k = 2.0 * math.atan2(s, w) / s
     return np.array([k * x, k * y, k * z])
+
+
+def rotation_exp(w: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a rotation vector (Rodrigues' formula)."""
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = np.asarray(w, float) / theta
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)

@@ -10,7 +10,7 @@ from moca_drake.human.body_model import INDEX
 from moca_drake.human.human_signal import POSE_SIZE, unpack_poses
 from moca_drake.human.mode_switch import Phase
 from moca_drake.human.tele_impedance import operator_heading
-from moca_drake.rotations import quaternion_to_rotation, rotation_log, rotation_to_quaternion
+from moca_drake.rotations import quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion
 
 
 @dataclass
@@ -142,18 +142,9 @@ class MotionPlanner(LeafSystem):
         a = self._alpha
         target[:3] = previous[:3] + a * (target[:3] - previous[:3])
         w = rotation_log(R_WD @ R_prev.T)
-        R_f = _exp(a * w) @ R_prev
+        R_f = rotation_exp(a * w) @ R_prev
         target[3:] = rotation_to_quaternion(R_f)
         s[37:40] = (target[:3] - previous[:3]) / self._h
         s[40:43] = a * w / self._h
         s[30:37] = target
 
-
-def _exp(w: np.ndarray) -> np.ndarray:
-    """The rotation matrix of a rotation vector (Rodrigues)."""
-    theta = float(np.linalg.norm(w))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = w / theta
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)

@@ -45,7 +45,7 @@ from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import Phase
 from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture
 from moca_drake.human.support_polygon import MakeDeadZone
-from moca_drake.rotations import quaternion_to_rotation, rotation_log, rotation_to_quaternion
+from moca_drake.rotations import quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion
 
 
 # --- tasks ------------------------------------------------------------------------------------
@@ -482,7 +482,7 @@ class SyntheticOperator(LeafSystem):
             if task.orientation_wxyz is not None:
                 R_goal = quaternion_to_rotation(task.orientation_wxyz)
                 w = c.reach_rotation_gain * (Rz.T @ rotation_log(R_goal @ quaternion_to_rotation(ee_seen[3:]).T))
-                st.R_hand_cmd = _rotvec_matrix(w * self._h) @ st.R_hand_cmd
+                st.R_hand_cmd = rotation_exp(w * self._h) @ st.R_hand_cmd
             reached = np.linalg.norm(err) < task.tolerance
             if reached:
                 st.goal_reached_since = st.goal_reached_since if st.goal_reached_since is not None else elapsed
@@ -533,17 +533,7 @@ def _slerp_matrix(q0, q1, u: float) -> np.ndarray:
     if q0 @ q1 < 0:
         q1 = -q1
     R0, R1 = quaternion_to_rotation(q0), quaternion_to_rotation(q1)
-    return _rotvec_matrix(u * rotation_log(R1 @ R0.T)) @ R0
-
-
-def _rotvec_matrix(w: np.ndarray) -> np.ndarray:
-    """exp of a rotation vector (Rodrigues)."""
-    theta = float(np.linalg.norm(w))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = w / theta
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
+    return rotation_exp(u * rotation_log(R1 @ R0.T)) @ R0
 
 
 def MakeTasks(entries: list[dict], source: str = "tasks") -> list:
