@@ -2,22 +2,23 @@
 
 The real SoftHand wraps its fingers around a handle and holds it through compliant contact. Finger
 contact is not simulated here; instead, each graspable frame of the scene (a frame whose name ends in
-``_grasp``: the door handle, the drill's handle, the valve's knob) has a weld constraint to the hand's
-``softhand_grasp`` frame, added inactive. The grasp engages, i.e. the constraint is switched on, when
+``_grasp``: the door handle, the drill's handle, the valve's knob) has a constraint to the hand's
+``softhand_grasp`` frame, added inactive: a weld for tools (the drill), a ball (point) constraint for
+handles and knobs (``GraspConfig.point_grasps``), about which a soft hand can roll. The grasp engages, i.e. the constraint is switched on, when
 
 - the hand is closed (synergy closure σ at least ``close_threshold``), and
 - the graspable frame is within ``capture_distance`` and ``capture_angle`` of ``softhand_grasp``;
 
-it releases when the hand opens (σ below ``open_threshold``). The weld holds the object at its
-nominal grasp pose in the hand, so an object captured off that pose is pulled onto it when the weld
-engages; the capture tolerances bound that pull.
+it releases when the hand opens (σ below ``open_threshold``). The constraint holds the object at its
+nominal grasp pose (point) in the hand, so an object captured off it is pulled onto it when the
+constraint engages; the capture tolerances bound that pull.
 
 The constraints' active flags live in the plant's Context (they are the grasp state), and only the
 code that drives the Simulator can change them: call :meth:`GraspManager.Initialize` on a new
 context and :meth:`GraspManager.Update` between ``AdvanceTo`` calls (``AdvanceWithGrasp`` does both).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -43,6 +44,10 @@ class GraspConfig:
     open_threshold: float = 0.3
     # How often AdvanceWithGrasp checks the grasp (s).
     update_period: float = 0.01
+    # Graspable frames held by a ball (point) constraint instead of a weld: handles and knobs, about
+    # which a soft hand can roll; the weld's orientation lock would also snap the hand's
+    # orientation onto the frame's at capture. Tools (the drill) keep the weld.
+    point_grasps: list[str] = field(default_factory=lambda: ["closet::closet_handle_grasp", "valve::valve_handle_grasp"])
 
 
 class GraspManager:
@@ -71,9 +76,12 @@ class GraspManager:
         hand_body = hand_frame.body()
         X_BH = hand_frame.GetFixedPoseInBodyFrame()
         for name, frame in self._graspable_frames.items():
-            self._constraint_ids[name] = plant.AddWeldConstraint(
-                hand_body, X_BH, frame.body(), frame.GetFixedPoseInBodyFrame()
-            )
+            X_OG = frame.GetFixedPoseInBodyFrame()
+            if name in self._config.point_grasps:
+                self._constraint_ids[name] = plant.AddBallConstraint(
+                    hand_body, X_BH.translation(), frame.body(), X_OG.translation())
+            else:
+                self._constraint_ids[name] = plant.AddWeldConstraint(hand_body, X_BH, frame.body(), X_OG)
 
     @property
     def config(self) -> GraspConfig:

@@ -123,7 +123,7 @@ def ResolveTasks(entries: list, scene: str, source: str = "tasks") -> list:
             q = tuple(rotation_to_quaternion(X.rotation().matrix()))
             approach = np.asarray(fields.get("approach", [-0.08, 0.0, 0.0]), float)
             tasks += [ReachPose(tuple(X.translation() + approach), q, tolerance=0.015, co_contraction=0.1),
-                      ReachPose(tuple(X.translation()), q, tolerance=fields.get("tolerance", 0.01)), CloseHand()]
+                      ReachPose(tuple(X.translation()), q, tolerance=fields.get("tolerance", 0.004)), CloseHand()]
         elif kind == "PullDoor":
             flush()
             joint = plant.GetJointByName(fields["joint"])

@@ -125,3 +125,29 @@ def test_grasp_releases_when_the_hand_opens(make_rig):
     assert t_release > 0.5
     assert rig.moca.grasp.grasped(rig.plant_context) is None
     assert drill_height(rig) < z_held - 0.3
+
+
+@pytest.mark.parametrize("point", [True, False])
+def test_point_grasp_holds_the_point_and_lets_the_object_turn(make_rig, point):
+    """A ball-constraint grasp (as for handles and knobs) holds the grasp point but not the
+    orientation: a 0.3 N m torque on the held drill turns it about the point; the weld does not let
+    it turn."""
+    from conftest import apply_force
+
+    grasp = GraspConfig(point_grasps=["drill::drill_grasp"] if point else [])
+    config = MocaPlantConfig(arm_pd_gains=(ARM_KP, ARM_KD), grasp=grasp)
+    rig = make_rig("wall_drilling", closure=1.0, arm_posture=Q_READY, config=config,
+                   extra=apply_force("drill_body", lambda t: ((0, 0, 0), (0.0, 0.0, 0.3) if t > 0.3 else (0, 0, 0))))
+    q_max = rig.moca.synergy_joint.position_upper_limit()
+    rig.moca.synergy_joint.set_angle(rig.plant_context, q_max)
+    rig.plant.GetJointByName("softhand_thumb_joint").set_angle(rig.plant_context, 0.8 * q_max)
+    rig.simulator.Initialize()
+    place_drill_in_hand(rig)
+    AdvanceWithGrasp(rig.simulator, 1.5, rig.plant, rig.moca.grasp)
+    assert rig.moca.grasp.grasped(rig.plant_context) == "drill::drill_grasp"
+    distance, angle = rig.moca.grasp.capture_error(rig.plant_context, "drill::drill_grasp")
+    assert distance < 3e-3
+    if point:
+        assert angle > np.radians(10.0)
+    else:
+        assert angle < np.radians(1.0)

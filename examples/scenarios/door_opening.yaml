@@ -1,14 +1,13 @@
 # Fig. 5(a): drive up to the closet, switch to Manipulation, grasp the handle, pull the door open
 # along its hinge's arc while co-contracting, let go. The planner maps hand motion 2:1 so that the
 # handle's arc (0.9 m to 70 degrees) fits a person's reach. The operator does not turn the hand
-# (their forearm cannot follow the handle's 70-degree turn); a low rotational stiffness lets the
-# robot's hand comply with it, as tele-impedance keeps the robot compliant where the task needs it.
+# (their forearm cannot follow the handle's 70-degree turn): the hand holds the handle with a point
+# grasp and rolls about it as the handle turns.
 scene: door_opening
 controller: coupled
 duration: 60.0
 seed: 0
 planner_scale: 2.0
-rotational_stiffness: 5.0
 tasks:
   - DriveTo: {x: 0.12, y: 0.0, tolerance: 0.04}
   - EnterManipulation: {}
