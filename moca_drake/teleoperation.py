@@ -56,30 +56,35 @@ class ModeToPortIndex(LeafSystem):
         value.set_value(InputPortIndex(2 if self._m(context) else 1))
 
 
+def _Rz(psi: float) -> np.ndarray:
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 class BaseToWorld(LeafSystem):
-    """A planar (F_x, F_y, τ_z) in the base frame to the world frame, and a 6x6 stiffness likewise
-    (K_W = R K Rᵀ, R = diag(R_z(ψ), R_z(ψ))), with ψ the measured base yaw."""
+    """Operator-side quantities into the world frame: the virtual torque (F_x, F_y, τ_z), given in
+    the base frame, by the measured base yaw; the tele-impedance stiffness, given in the operator's
+    frame, by the yaw at Manipulation entry, the rotation with which the motion planner maps the
+    hand (K_W = R K Rᵀ, R = diag(R_z(ψ0), R_z(ψ0))). The stiffness output thus changes only when
+    the operator's stiffness does, not with every tick of the base's motion."""
 
     def __init__(self):
         super().__init__()
         self._base = self.DeclareVectorInputPort("base_state", 6)
         self._planar = self.DeclareVectorInputPort("planar_in_base", 3)
+        self._yaw0 = self.DeclareVectorInputPort("stiffness_frame_yaw", 1)
         self._stiffness = self.DeclareVectorInputPort("stiffness_in_base", 36)
         self.DeclareVectorOutputPort("planar_in_world", 3, self._calc_planar)
-        self.DeclareVectorOutputPort("stiffness_in_world", 36, self._calc_stiffness)
-
-    def _R(self, context):
-        psi = float(self._base.Eval(context)[2])
-        c, s = math.cos(psi), math.sin(psi)
-        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.DeclareVectorOutputPort("stiffness_in_world", 36, self._calc_stiffness,
+                                     {self._yaw0.ticket(), self._stiffness.ticket()})
 
     def _calc_planar(self, context, output):
         f = self._planar.Eval(context)
-        R = self._R(context)
+        R = _Rz(float(self._base.Eval(context)[2]))
         output.SetFromVector([R[0, 0] * f[0] + R[0, 1] * f[1], R[1, 0] * f[0] + R[1, 1] * f[1], f[2]])
 
     def _calc_stiffness(self, context, output):
-        R = np.kron(np.eye(2), self._R(context))
+        R = np.kron(np.eye(2), _Rz(float(self._yaw0.Eval(context)[0])))
         output.SetFromVector((R @ self._stiffness.Eval(context).reshape(6, 6) @ R.T).ravel())
 
 
@@ -270,6 +275,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
     builder.Connect(virtual.get_virtual_torque_output_port(), to_world.GetInputPort("planar_in_base"))
     builder.Connect(tele.GetOutputPort("stiffness_desired"), to_world.GetInputPort("stiffness_in_base"))
+    builder.Connect(planner.GetOutputPort("base_yaw_at_entry"), to_world.GetInputPort("stiffness_frame_yaw"))
     builder.Connect(to_world.GetOutputPort("stiffness_in_world"), whole_body.get_stiffness_desired_input_port())
     builder.Connect(switch.GetOutputPort("mode"), selector.GetInputPort("mode"))
     builder.Connect(switch.GetOutputPort("phase"), planner.get_phase_input_port())

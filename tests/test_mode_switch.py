@@ -158,3 +158,23 @@ def test_motion_planner_low_pass_settles_on_the_hand_and_smooths_a_step():
     assert 0.55 < ratio < 0.72  # 1 - e^-1 = 0.63, within a frame of discretisation
     sim.AdvanceTo(2.0)
     np.testing.assert_allclose(planner.GetOutputPort("ee_pose_desired").Eval(ctx)[:3], [0.5, 0.0, 1.0] + dp, atol=1e-6)
+
+
+def test_stiffness_is_rotated_by_the_entry_yaw_not_the_current_one():
+    """The operator-frame stiffness maps onto the world with the yaw at Manipulation entry (as the
+    hand does), so it does not change while the base turns."""
+    from moca_drake.robot.impedance import stiffness_matrix
+    from moca_drake.teleoperation import BaseToWorld
+
+    system = BaseToWorld()
+    ctx = system.CreateDefaultContext()
+    K = stiffness_matrix([2000.0, 300.0, 300.0], 30.0)
+    system.GetInputPort("stiffness_in_base").FixValue(ctx, K.ravel())
+    system.GetInputPort("planar_in_base").FixValue(ctx, [10.0, 0.0, 0.0])
+    system.GetInputPort("stiffness_frame_yaw").FixValue(ctx, [np.pi / 2])
+    for yaw in (0.0, 1.0):
+        system.GetInputPort("base_state").FixValue(ctx, [0, 0, yaw, 0, 0, 0])
+        K_W = system.GetOutputPort("stiffness_in_world").Eval(ctx).reshape(6, 6)
+        np.testing.assert_allclose(np.diag(K_W)[:3], [300.0, 2000.0, 300.0], atol=1e-9)  # x_O became world y
+        np.testing.assert_allclose(system.GetOutputPort("planar_in_world").Eval(ctx)[:2],
+                                   [10 * np.cos(yaw), 10 * np.sin(yaw)], atol=1e-9)  # the current yaw

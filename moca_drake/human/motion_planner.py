@@ -54,9 +54,11 @@ class MotionPlanner(LeafSystem):
         - ee_pose_desired
         - ee_twist_desired
         - hand_position_in_shoulder
+        - base_yaw_at_entry
 
     Poses are (x, y, z, qw, qx, qy, qz) in the world; ``base_pose_measured`` is (x, y, ψ);
-    ``hand_position_in_shoulder`` is p_SH in Σ_O (Fig. 5's x_H^S).
+    ``hand_position_in_shoulder`` is p_SH in Σ_O (Fig. 5's x_H^S); ``base_yaw_at_entry`` is ψ0, the
+    rotation with which the operator's frame maps onto the world (for the stiffness too).
     """
 
     def __init__(self, config: MotionPlannerConfig | None = None):
@@ -79,6 +81,7 @@ class MotionPlanner(LeafSystem):
         self.DeclareVectorOutputPort("ee_pose_desired", 7, lambda c, o: o.SetFromVector(v(c)[30:37]), t)
         self.DeclareVectorOutputPort("ee_twist_desired", 6, lambda c, o: o.SetFromVector(v(c)[37:43]), t)
         self.DeclareVectorOutputPort("hand_position_in_shoulder", 3, lambda c, o: o.SetFromVector(v(c)[43:46]), t)
+        self.DeclareVectorOutputPort("base_yaw_at_entry", 1, lambda c, o: o.SetAtIndex(0, v(c)[8]), t)
 
     def get_segment_poses_input_port(self):
         return self._poses

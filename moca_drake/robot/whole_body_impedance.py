@@ -90,21 +90,6 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
     def coupled(self) -> bool:
         return self._coupled
 
-    def WholeBodyModel(self, q: np.ndarray, v: np.ndarray):
-        """(M, M⁻¹, J, g) of Eq. (6) and (15) at (q, v): 10-DoF if coupled, the arm's 7 otherwise."""
-        model = self._model
-        model.SetState(q, v)
-        M_r = model.MassMatrix()[NUM_BASE:, NUM_BASE:]
-        J = model.WholeBodyJacobian()
-        g = model.Gravity()
-        if self._coupled:
-            M, M_inv = self._M.copy(), self._M_inv.copy()
-            M[NUM_BASE:, NUM_BASE:] = M_r
-            M_inv[NUM_BASE:, NUM_BASE:] = spd_inverse(M_r)
-            g[:NUM_BASE] = 0.0
-            return M, M_inv, J, g
-        return M_r, spd_inverse(M_r), J[:, NUM_BASE:], g[NUM_BASE:]
-
     def CoriolisTimes(self, u: np.ndarray) -> np.ndarray:
         """C u with C = diag(D_adm, C_r) (coupled) or C_r (decoupled), at the model's state."""
         if self._coupled:
