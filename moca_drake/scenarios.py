@@ -34,10 +34,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from moca_drake.grasp import AdvanceWithGrasp
-from moca_drake.human.synthetic_operator import CloseHand, FollowPath, MakeTasks, ReachPose
+from moca_drake.human.synthetic_operator import CloseHand, DriveTo, FollowPath, MakeTasks, Push, ReachPose
+from moca_drake.metrics import (
+    CommonMetrics, DoorMetrics, DrillingDefinition, ForceMetrics, Holes, NavigationMetrics, PhaseMetrics,
+    StiffnessMetrics, ToolWeight, ValveMetrics,
+)
 from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant
 from moca_drake.rotations import rotation_to_quaternion
+from moca_drake.signal_log import ExtractLog, SaveLog
 from moca_drake.teleoperation import MakeTeleoperationDiagram, TeleoperationConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenarios"
@@ -54,9 +59,15 @@ class ScenarioConfig:
     # The robot's rotational stiffness in Manipulation (N m/rad; Eq. 17 gives the translational part).
     rotational_stiffness: float = 30.0
     tasks: list = field(default_factory=list)
-    #: Goal of a navigation scenario: (x, y) the base must reach, and the tolerance (m).
+    #: Goal of a navigation scenario: (x, y) the base must reach (goal_distance_m is measured).
     goal: tuple | None = None
-    goal_tolerance: float = 0.1
+    #: Success criteria on the metrics: {"min": {metric: bound}, "max": {metric: bound},
+    #: "tasks_completed": bool}; every one must hold.
+    success: dict = field(default_factory=dict)
+    #: Names of the phases (stretches of one mode), in order; their metrics are reported.
+    phases: list = field(default_factory=list)
+    #: What counts as a hole (moca_drake.metrics.DrillingDefinition).
+    drilling: DrillingDefinition = field(default_factory=DrillingDefinition)
 
 
 def LoadScenario(path: str | Path) -> ScenarioConfig:
@@ -80,7 +91,14 @@ def LoadScenario(path: str | Path) -> ScenarioConfig:
         raise ValueError(f"{path}: controller must be coupled or decoupled, got {data.get('controller')!r}.")
     if not isinstance(data.get("tasks", []), list):
         raise ValueError(f"{path}: tasks must be a list.")
-    config = ScenarioConfig(name=path.stem, **data)
+    success = data.get("success", {})
+    if not isinstance(success, dict) or set(success) - {"min", "max", "tasks_completed"}:
+        raise ValueError(f"{path}: success is a mapping with min, max (metric: bound) and tasks_completed.")
+    drilling = data.pop("drilling", {}) or {}
+    unknown = set(drilling) - set(DrillingDefinition.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"{path}: drilling has unknown field(s) {', '.join(sorted(unknown))}.")
+    config = ScenarioConfig(name=path.stem, drilling=DrillingDefinition(**drilling), **data)
     if config.goal is not None:
         config.goal = tuple(float(v) for v in config.goal)
     return config
@@ -97,10 +115,16 @@ def ScenarioPath(name: str) -> Path:
     return path
 
 
-def _frame_pose(plant, context, name: str) -> RigidTransform:
+def _frame(plant, name: str):
+    """A frame named ``instance::frame`` or ``frame``."""
     instance, frame = name.split("::") if "::" in name else (None, name)
-    f = plant.GetFrameByName(frame, plant.GetModelInstanceByName(instance)) if instance else plant.GetFrameByName(frame)
-    return f.CalcPoseInWorld(context)
+    if instance is not None:
+        return plant.GetFrameByName(frame, plant.GetModelInstanceByName(instance))
+    return plant.GetFrameByName(frame)
+
+
+def _frame_pose(plant, context, name: str) -> RigidTransform:
+    return _frame(plant, name).CalcPoseInWorld(context)
 
 
 def ResolveTasks(entries: list, scene: str, source: str = "tasks") -> list:
@@ -124,37 +148,74 @@ def ResolveTasks(entries: list, scene: str, source: str = "tasks") -> list:
             approach = np.asarray(fields.get("approach", [-0.08, 0.0, 0.0]), float)
             tasks += [ReachPose(tuple(X.translation() + approach), q, tolerance=0.015, co_contraction=0.1),
                       ReachPose(tuple(X.translation()), q, tolerance=fields.get("tolerance", 0.004)), CloseHand()]
-        elif kind == "PullDoor":
+        elif kind in ("PullDoor", "TurnJoint"):
             flush()
             joint = plant.GetJointByName(fields["joint"])
-            X_WH = joint.frame_on_parent().CalcPoseInWorld(context)  # hinge axis: its z
+            X_WH = joint.frame_on_parent().CalcPoseInWorld(context)  # the joint's axis: its z
             X = _frame_pose(plant, context, fields["frame"])
             points, quats = [], []
-            for theta in np.radians(np.linspace(0.0, float(fields.get("angle_deg", 80.0)), 18)):
+            angle = float(fields.get("angle_deg", 80.0))
+            for theta in np.radians(np.linspace(0.0, angle, max(2, int(abs(angle) / 4.0) + 1))):
                 X_turn = X_WH @ RigidTransform(RotationMatrix.MakeZRotation(theta)) @ X_WH.inverse() @ X
                 points.append(tuple(X_turn.translation()))
                 quats.append(rotation_to_quaternion(X_turn.rotation().matrix()))
             tasks.append(FollowPath(tuple(points), tuple(quats) if fields.get("turn_hand", False) else None,
                                     speed=fields.get("speed", 0.08),
                                     co_contraction=fields.get("co_contraction", 0.5),
+                                    lag_limit=fields.get("lag_limit", 0.08),
                                     timeout=fields.get("timeout", 40.0)))
+        elif kind == "ReachFrame":
+            flush()
+            X = _frame_pose(plant, context, fields["frame"])
+            q = tuple(rotation_to_quaternion(X.rotation().matrix()))
+            offset = np.asarray(fields.get("offset", [0.0, 0.0, 0.0]), float)
+            tasks.append(ReachPose(tuple(X.translation() + offset), q, tolerance=fields.get("tolerance", 0.01),
+                                   co_contraction=fields.get("co_contraction", 0.1),
+                                   timeout=fields.get("timeout", 15.0)))
+        elif kind == "DrillHoles":
+            flush()
+            tasks += _drill_tasks(plant, context, fields)
         else:
             plain.append(entry)
     flush()
     return tasks
 
 
+def _drill_tasks(plant, context, fields: dict) -> list:
+    """For each point (u, v) of the drilling target's plane: bring the bit tip ``standoff`` in
+    front of it, the hand in the drill's grasp orientation (the bit along the target's z), push
+    ``depth`` beyond the wall's surface, and draw back."""
+    grasp = _frame(plant, fields.get("grasp", "drill::drill_grasp"))
+    tip = _frame(plant, fields.get("tool_tip", "drill::drill_bit_tip"))
+    X_WT = _frame_pose(plant, context, fields.get("target", "wall::drill_target"))
+    R_WG = grasp.CalcPoseInWorld(context).rotation()
+    p_GP = tip.CalcPose(context, grasp).translation()
+    q = tuple(rotation_to_quaternion(R_WG.matrix()))
+    standoff = float(fields.get("standoff", 0.04))
+    depth = float(fields.get("depth", 0.02))
+    z = X_WT.rotation().col(2)
+    tasks = []
+    for u, v in fields.get("points", [[0.0, 0.0]]):
+        p_tip = X_WT @ np.array([u, v, -standoff])
+        p_hand = p_tip - R_WG @ p_GP
+        tasks += [ReachPose(tuple(p_hand), q, tolerance=fields.get("tolerance", 0.01), co_contraction=0.2),
+                  Push(tuple(z), standoff + depth, duration=float(fields.get("duration", 3.0)),
+                       co_contraction=float(fields.get("co_contraction", 0.7)))]
+    return tasks
+
+
 def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
-                metrics_path: str | Path | None = None) -> dict:
-    """Runs a scenario; returns the metrics (and writes them, and the HTML playback, if asked)."""
+                metrics_path: str | Path | None = None, log_path: str | Path | None = None,
+                plot_path: str | Path | None = None, meshcat=None, progress=None) -> dict:
+    """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
+    the figures where asked. ``progress(t, T)`` is called as the simulation advances."""
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
     teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller)
     teleop_config.operator.seed = config.seed
     teleop_config.planner.scale = config.planner_scale
     teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness
-    meshcat = None
-    if html is not None:
-        from moca_drake.visualization import MakeMeshcat, SaveRecordingHtml, StartRecording
+    if html is not None and meshcat is None:
+        from moca_drake.visualization import MakeMeshcat
 
         meshcat = MakeMeshcat()
     teleop = MakeTeleoperationDiagram(teleop_config, tasks, meshcat=meshcat)
@@ -164,68 +225,84 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     context = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(context)
     moca.grasp.Initialize(plant_context)
-    if meshcat is not None:
+    if html is not None:
+        from moca_drake.visualization import StartRecording
+
         StartRecording(meshcat)
     simulator.Initialize()
     T = float(duration if duration is not None else config.duration)
     operator = teleop["operator"]
-    observer = teleop["external_torque_observer"]
-    mode_switch = teleop["mode_switch"]
-    limiter = teleop["torque_rate_limiter"]
-    samples = {"t": [], "base": [], "wrench": [], "mode": [], "tau": [], "door": []}
-    door = plant.GetJointByName("closet_door_hinge") if plant.HasJointNamed("closet_door_hinge") else None
+    operator_context = operator.GetMyContextFromRoot(context)
     events, start, t = [], time.perf_counter(), 0.0
-    limits = moca.arm_effort_limits()
     while t < T - 1e-9:
         t = min(t + 0.05, T)
         events += AdvanceWithGrasp(simulator, t, plant, moca.grasp)
-        samples["t"].append(t)
-        samples["base"].append(plant.GetPositions(plant_context, moca.summit_xl).copy())
-        samples["wrench"].append(observer.GetOutputPort("ee_wrench_estimated").Eval(observer.GetMyContextFromRoot(context)).copy())
-        samples["mode"].append(float(mode_switch.GetOutputPort("mode").Eval(mode_switch.GetMyContextFromRoot(context))[0]))
-        samples["tau"].append(limiter.GetOutputPort("torque_out").Eval(limiter.GetMyContextFromRoot(context)).copy())
-        samples["door"].append(math.degrees(door.get_angle(plant_context)) if door is not None else 0.0)
-        if operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(context))[0] >= len(tasks) and t > 1.0:
+        if progress is not None:
+            progress(t, T)
+        if operator.GetOutputPort("task_index").Eval(operator_context)[0] >= len(tasks) and t > 1.0:
             break
     wall = time.perf_counter() - start
-    if meshcat is not None:
+    if html is not None:
+        from moca_drake.visualization import SaveRecordingHtml
+
         SaveRecordingHtml(meshcat, html)
-    base = np.array(samples["base"])
-    wrench = np.array(samples["wrench"])
-    modes = np.array(samples["mode"])
-    log = operator.task_log(operator.GetMyContextFromRoot(context))
-    metrics = {
-        "scenario": config.name,
-        "scene": config.scene,
-        "controller": config.controller,
-        "sim_time_s": round(float(context.get_time()), 3),
-        "wall_time_s": round(wall, 2),
-        "realtime_factor": round(float(context.get_time()) / wall, 3),
-        "mode_switches": int(np.sum(np.abs(np.diff(modes)) > 0.5)),
-        "max_torque_ratio": round(float(np.max(np.abs(np.array(samples["tau"])) / limits)), 4),
-        "tasks": [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}
-                  for _, name, t0, t1, ok in log],
-        "tasks_completed": all(entry[4] for entry in log) and len(log) == len(tasks),
-        "base_final": [round(float(v), 4) for v in base[-1]],
-        "base_travel_m": round(float(np.sum(np.linalg.norm(np.diff(base[:, :2], axis=0), axis=1))), 3),
-        "grasp_events": [(round(t0, 2), e) for t0, e in events],
-    }
-    manip = modes > 0.5
-    if manip.any():
-        metrics["peak_force_N"] = {axis: round(float(np.max(np.abs(wrench[manip, i]))), 2) for i, axis in enumerate("xyz")}
-        metrics["rms_force_N"] = {axis: round(float(np.sqrt(np.mean(wrench[manip, i] ** 2))), 2) for i, axis in enumerate("xyz")}
-    if door is not None:
-        metrics["door_angle_deg"] = round(float(np.max(samples["door"])), 1)
-        metrics["door_angle_final_deg"] = round(float(samples["door"][-1]), 1)
-    success = metrics["tasks_completed"]
-    if config.goal is not None:
-        d = float(np.hypot(base[-1, 0] - config.goal[0], base[-1, 1] - config.goal[1]))
-        metrics["goal_distance_m"] = round(d, 3)
-        success = success and d <= config.goal_tolerance
-    if config.scene == "door_opening":
-        success = metrics["door_angle_deg"] >= 70.0  # the door turned on its hinge far enough
-    metrics["success"] = bool(success)
+    log, columns = ExtractLog(teleop.loggers, context, plant)
+    task_log = operator.task_log(operator_context)
+    metrics = ComputeMetrics(config, log, plant, task_log, events, tasks, moca.arm_effort_limits())
+    metrics["wall_time_s"] = round(wall, 2)
+    metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
     if metrics_path is not None:
         Path(metrics_path).parent.mkdir(parents=True, exist_ok=True)
         Path(metrics_path).write_text(json.dumps(metrics, indent=2))
+    if log_path is not None:
+        SaveLog(log_path, log, columns, metadata=metrics)
+    if plot_path is not None:
+        from moca_drake.figures import PlotRun
+
+        PlotRun(log, metrics, plot_path)
+    return metrics
+
+
+def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
+    """The metrics of a run (moca_drake.metrics) and its success by the scenario's criteria."""
+    metrics = {"scenario": config.name, "scene": config.scene, "controller": config.controller, "seed": config.seed}
+    metrics.update(CommonMetrics(log, effort_limits))
+    metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}
+                        for _, name, t0, t1, ok in task_log]
+    metrics["tasks_completed"] = all(entry[4] for entry in task_log) and len(task_log) == len(tasks)
+    metrics["grasp_events"] = [(round(t0, 2), e) for t0, e in events]
+    metrics.update(ForceMetrics(log))
+    metrics.update(StiffnessMetrics(log))
+    base = log["plant_state"][:, :3]
+    course = [tuple(base[0, :2])] + [(task.x, task.y) for task in tasks if isinstance(task, DriveTo)]
+    if config.scene == "navigation":
+        metrics.update(NavigationMetrics(log, course, task_log))
+    if config.goal is not None:
+        metrics["goal_distance_m"] = round(float(np.hypot(*(base[-1, :2] - np.asarray(config.goal)))), 3)
+    if plant.HasJointNamed("closet_door_hinge"):
+        metrics.update(DoorMetrics(log, plant))
+    if plant.HasJointNamed("valve_joint"):
+        metrics.update(ValveMetrics(log, plant))
+    if plant.HasModelInstanceNamed("drill"):
+        weight = ToolWeight(log, task_log, events)
+        metrics["tool_weight_N"] = None if weight is None else round(weight, 2)
+        holes = Holes(log, plant, config.drilling)
+        metrics["holes"] = len(holes)
+        metrics["hole_list"] = holes
+        if "tool_force" in log:
+            z = plant.GetFrameByName("drill_target").CalcPoseInWorld(plant.CreateDefaultContext()).rotation().col(2)
+            metrics["peak_drill_force_N"] = round(float(np.max(log["tool_force"][:, :3] @ z)), 2)
+    if config.phases:
+        metrics["phases"] = PhaseMetrics(log, plant, config.phases, events, config.drilling)
+    failures = []
+    for key, bound in (config.success.get("min") or {}).items():
+        if metrics.get(key) is None or metrics[key] < bound:
+            failures.append(f"{key} = {metrics.get(key)} < {bound}")
+    for key, bound in (config.success.get("max") or {}).items():
+        if metrics.get(key) is None or metrics[key] > bound:
+            failures.append(f"{key} = {metrics.get(key)} > {bound}")
+    if config.success.get("tasks_completed", False) and not metrics["tasks_completed"]:
+        failures.append("not every task was completed")
+    metrics["success"] = not failures
+    metrics["failures"] = failures
     return metrics

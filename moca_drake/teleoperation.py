@@ -27,6 +27,7 @@ from moca_drake.human.sesc import IdentifySesc
 from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig
 from moca_drake.human.virtual_torques import VirtualTorques
+from moca_drake.monitors import ClearanceMonitor, ContactForceMonitor
 from moca_drake.plant import Q_READY, AddMocaPlant, MocaPlant, MocaPlantConfig
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
@@ -35,6 +36,7 @@ from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
 from moca_drake.robot.robot_model import NUM_ARM, NUM_DOF, RobotModel
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
 from moca_drake.rotations import rotation_to_quaternion
+from moca_drake.signal_log import AddSignalLoggers
 
 
 class ModeToPortIndex(LeafSystem):
@@ -155,6 +157,8 @@ class TeleoperationConfig:
     # SESC calibration of the operator: number of static postures and force-plate noise (m).
     calibration_postures: int = 60
     calibration_noise: float = 0.002
+    # Sampling period of the signal log (moca_drake.signal_log), s; None logs nothing.
+    log_period: float | None = 0.02
 
 
 @dataclass
@@ -162,6 +166,7 @@ class Teleoperation:
     diagram: object
     moca: MocaPlant
     systems: dict  # name -> system
+    loggers: dict = field(default_factory=dict)  # signal name -> VectorLogSink
 
     def __getitem__(self, name):
         return self.systems[name]
@@ -288,10 +293,25 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(tcp.GetOutputPort("ee_pose"), operator.GetInputPort("ee_pose_observed"))
     builder.Connect(switch.GetOutputPort("phase"), operator.GetInputPort("phase_observed"))
 
+    # --- measurements (not part of the loop) ---
+    robot_bodies = [plant.get_body(i) for name in ("summit_xl", "panda", "softhand")
+                    for i in plant.GetBodyIndices(plant.GetModelInstanceByName(name))]
+    if plant.HasModelInstanceNamed("drill") and plant.HasModelInstanceNamed("wall"):
+        tool = named("tool_force_monitor", ContactForceMonitor(
+            plant, [plant.GetBodyByName("drill_body")], [plant.GetBodyByName("wall_body")]))
+        builder.Connect(plant.get_contact_results_output_port(), tool.get_contact_results_input_port())
+    if plant.HasBodyNamed("closet_door"):
+        clearance = named("door_clearance_monitor", ClearanceMonitor(plant, [plant.GetBodyByName("closet_door")],
+                                                                     robot_bodies))
+        builder.Connect(moca.scene_graph.get_query_output_port(), clearance.get_query_object_input_port())
+    loggers = {}
+    if config.log_period is not None:
+        loggers = AddSignalLoggers(builder, systems, plant, config.log_period)
+
     if meshcat is not None:
         from moca_drake.visualization import AddMocaVisualizer
 
         AddMocaVisualizer(builder, moca.scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("moca_teleoperation")
-    return Teleoperation(diagram=diagram, moca=moca, systems=systems)
+    return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers)

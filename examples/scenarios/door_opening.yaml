@@ -8,6 +8,8 @@ controller: coupled
 duration: 60.0
 seed: 0
 planner_scale: 2.0
+success:
+  min: {door_angle_deg: 70}
 tasks:
   - DriveTo: {x: 0.12, y: 0.0, tolerance: 0.04}
   - EnterManipulation: {}

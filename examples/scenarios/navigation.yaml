@@ -6,7 +6,9 @@ controller: coupled
 duration: 45.0
 seed: 0
 goal: [3.0, 0.0]
-goal_tolerance: 0.12
+success:
+  max: {goal_distance_m: 0.12}
+  tasks_completed: true
 tasks:
   - DriveTo: {x: 1.2, y: 0.0, tolerance: 0.08}
   - DriveTo: {x: 3.0, y: 0.0, tolerance: 0.08}

@@ -16,7 +16,7 @@ directives:
     parent: world
     child: closet::closet_body
     X_PC:
-      translation: [3.6, -0.33, 0.0]
+      translation: [3.6, -0.25, 0.0]
 - add_model:
     name: drill
     file: package://moca_models/scene_objects/drill.sdf
@@ -25,7 +25,7 @@ directives:
       # world coordinates: a base_frame here would make the closet the drill's joint parent and
       # filter out their contact.
       drill_body:
-        translation: [3.74, -0.43, 0.9251]
+        translation: [3.74, -0.15, 0.9251]
         rotation: !Rpy { deg: [0.0, 0.0, 90.0] }
 - add_model:
     name: wall
@@ -34,4 +34,4 @@ directives:
     parent: world
     child: wall::wall_body
     X_PC:
-      translation: [3.1, 0.72, 0.0]
+      translation: [3.45, 0.55, 0.0]

@@ -27,7 +27,7 @@ directives:
       # world coordinates: a base_frame here would make the closet the drill's joint parent and
       # filter out their contact.
       drill_body:
-        translation: [0.89, -0.35, 0.9251]
+        translation: [0.89, -0.15, 0.9251]
         rotation: !Rpy { deg: [0.0, 0.0, 90.0] }
 - add_model:
     name: wall
@@ -36,4 +36,4 @@ directives:
     parent: world
     child: wall::wall_body
     X_PC:
-      translation: [0.4, 0.75, 0.0]
+      translation: [0.6, 0.55, 0.0]

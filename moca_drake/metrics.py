@@ -1,0 +1,240 @@
+"""Scenario metrics, computed from the signal log of a run (moca_drake.signal_log) and the plant.
+
+Every number here is read off the simulated physics (joint angles of the scene, contact forces,
+the base's motion) or off the robot's own estimates (the observer's F_ext), never from a flag.
+
+Definitions:
+
+- **Path-tracking error** (navigation): the distance of the base's path from the course, the
+  polyline through the start and the DriveTo goals; max and RMS over the run.
+- **Lean-to-motion angle** (navigation): the angle between the direction of τ_vir (Eq. 16, the
+  lean outside the dead-zone, base frame) and the base's velocity in its own frame, while the
+  operator leans (|τ_vir| > 1 N) and the base moves (> 0.05 m/s); median and 95th percentile.
+- **Dead-zone drift** (navigation): how far the base moves during Wait tasks in Locomotion, while
+  the operator stands and sways inside the dead-zone.
+- **Door clearance**: the smallest signed distance between the door's and the robot's collision
+  geometry over the run (negative: they touched).
+- **Tool weight**: F_z of the observer's wrench while the operator holds the grasped drill still
+  (the first Wait after the grasp), minus F_z just before the hand closed on it (the last 0.5 s
+  of the CloseHand task's start), sign flipped: the weight the robot feels.
+- **Hole**: the drill's bit presses the wall, inside the drilling target's square
+  (``DrillingDefinition.target_half_size`` around ``wall::drill_target``), with a normal force of
+  at least ``hole_force`` for ``hole_duration`` without interruption; the next hole counts once
+  the force has dropped below ``release_force`` (the bit drawn back). The wall is rigid: the
+  simulation measures the thrust and its duration a hole needs, it does not remove material.
+- **Phases** (full mission): the run split where the mode changes; each phase reports its mode,
+  times, base travel, and what happened in it (door angle, grasps, holes, peak force).
+"""
+
+from dataclasses import dataclass
+import numpy as np
+
+
+@dataclass
+class DrillingDefinition:
+    """What counts as a hole (see the module docstring)."""
+
+    # Normal force of the bit on the wall a hole needs (N): a cordless drill's thrust into
+    # plasterboard is some tens of newtons.
+    hole_force: float = 10.0
+    # For how long, without interruption (s).
+    hole_duration: float = 1.0
+    # Below this force the bit counts as withdrawn, and a new hole can start (N).
+    release_force: float = 2.0
+    # Half the side of the drilling target's square on the wall (m), as in wall.sdf.
+    target_half_size: float = 0.15
+
+
+def _round(x, n=3):
+    return round(float(x), n)
+
+
+def _task_windows(task_log, kind: str) -> list[tuple[float, float]]:
+    return [(t0, t1) for _, name, t0, t1, _ in task_log if name == kind]
+
+
+def _window_mean(t, values, t0, t1):
+    mask = (t >= t0) & (t <= t1)
+    return values[mask].mean(axis=0) if mask.any() else None
+
+
+def CommonMetrics(log: dict, effort_limits) -> dict:
+    t = log["t"]
+    modes = log["mode"][:, 0]
+    base = log["plant_state"][:, :3]
+    return {
+        "mode_switches": int(np.sum(np.abs(np.diff(modes)) > 0.5)),
+        "max_torque_ratio": _round(np.max(np.abs(log["arm_torque_commanded"]) / np.asarray(effort_limits)), 4),
+        "base_final": [_round(v, 4) for v in base[-1]],
+        "base_travel_m": _round(np.sum(np.linalg.norm(np.diff(base[:, :2], axis=0), axis=1))),
+        "sim_time_s": _round(t[-1]) if len(t) else 0.0,
+    }
+
+
+def ForceMetrics(log: dict, mask=None) -> dict:
+    """Peak and RMS of the estimated external force per axis, in Manipulation (or under mask)."""
+    if mask is None:
+        mask = log["mode"][:, 0] > 0.5
+    if not mask.any():
+        return {}
+    f = log["ee_wrench_estimated"][mask, :3]
+    return {"peak_force_N": {a: _round(np.max(np.abs(f[:, i])), 2) for i, a in enumerate("xyz")},
+            "rms_force_N": {a: _round(np.sqrt(np.mean(f[:, i] ** 2)), 2) for i, a in enumerate("xyz")}}
+
+
+def StiffnessMetrics(log: dict, mask=None) -> dict:
+    """The stiffness diagonal set to the robot: its median and max per axis in Manipulation."""
+    if mask is None:
+        mask = log["mode"][:, 0] > 0.5
+    if not mask.any():
+        return {}
+    diag = log["stiffness"][mask][:, [0, 7, 14]]
+    return {"stiffness_median_N_per_m": {a: _round(np.median(diag[:, i]), 1) for i, a in enumerate("xyz")},
+            "stiffness_max_N_per_m": {a: _round(np.max(diag[:, i]), 1) for i, a in enumerate("xyz")}}
+
+
+def NavigationMetrics(log: dict, course: list, task_log) -> dict:
+    """Path-tracking error, lean-to-motion angle and dead-zone drift (module docstring)."""
+    t = log["t"]
+    base = log["plant_state"][:, :3]
+    out = {}
+    if len(course) >= 2:
+        pts = np.asarray(course, float)
+        d = np.full(len(base), np.inf)
+        for a, b in zip(pts[:-1], pts[1:]):
+            ab = b - a
+            s = np.clip(((base[:, :2] - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
+            d = np.minimum(d, np.linalg.norm(base[:, :2] - (a + s[:, None] * ab), axis=1))
+        out["path_error_max_m"] = _round(np.max(d))
+        out["path_error_rms_m"] = _round(np.sqrt(np.mean(d ** 2)))
+    # Base velocity in its own frame vs τ_vir (base frame).
+    nq = log["plant_state"].shape[1] // 2
+    v_W = log["plant_state"][:, nq:nq + 2]
+    c, s = np.cos(base[:, 2]), np.sin(base[:, 2])
+    v_B = np.column_stack([c * v_W[:, 0] + s * v_W[:, 1], -s * v_W[:, 0] + c * v_W[:, 1]])
+    tau = log["virtual_torque"][:, :2]
+    loco = log["mode"][:, 0] < 0.5
+    mask = loco & (np.linalg.norm(tau, axis=1) > 1.0) & (np.linalg.norm(v_B, axis=1) > 0.05)
+    if mask.any():
+        cosang = np.sum(tau[mask] * v_B[mask], axis=1) / (np.linalg.norm(tau[mask], axis=1) * np.linalg.norm(v_B[mask], axis=1))
+        ang = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
+        out["lean_motion_angle_deg"] = {"median": _round(np.median(ang), 1), "p95": _round(np.percentile(ang, 95), 1)}
+    drift = 0.0
+    for t0, t1 in _task_windows(task_log, "Wait"):
+        mask = (t >= t0) & (t <= t1) & loco
+        if mask.sum() >= 2:
+            p = base[mask, :2]
+            drift = max(drift, float(np.max(np.linalg.norm(p - p[0], axis=1))))
+    out["dead_zone_drift_m"] = _round(drift, 4)
+    return out
+
+
+def DoorMetrics(log: dict, plant, mask=None) -> dict:
+    joint = plant.GetJointByName("closet_door_hinge")
+    angle = np.degrees(log["plant_state"][:, joint.position_start()])
+    sel = slice(None) if mask is None else mask
+    out = {"door_angle_deg": _round(np.max(angle[sel]), 1), "door_angle_final_deg": _round(angle[sel][-1], 1)}
+    if "door_clearance" in log:
+        out["door_clearance_min_m"] = _round(np.min(log["door_clearance"][sel, 0]), 4)
+    return out
+
+
+def ValveMetrics(log: dict, plant, mask=None) -> dict:
+    joint = plant.GetJointByName("valve_joint")
+    angle = np.degrees(log["plant_state"][:, joint.position_start()])
+    sel = slice(None) if mask is None else mask
+    a = angle[sel] - angle[sel][0]
+    return {"valve_angle_deg": _round(np.max(np.abs(a)), 1), "valve_angle_final_deg": _round(a[-1], 1)}
+
+
+def ToolWeight(log: dict, task_log, grasp_events, prefix: str = "drill::") -> float | None:
+    """The drill's weight felt by the robot (module docstring), or None if not measurable."""
+    t = log["t"]
+    grasps = [t0 for t0, e in grasp_events if e.startswith("grasp:" + prefix)]
+    if not grasps:
+        return None
+    t_g = grasps[0]
+    closes = [t0 for t0, t1 in _task_windows(task_log, "CloseHand") if t0 <= t_g <= t1 + 0.05]
+    waits = [(t0, t1) for t0, t1 in _task_windows(task_log, "Wait") if t0 > t_g]
+    if not closes or not waits:
+        return None
+    fz = log["ee_wrench_estimated"][:, 2]
+    before = _window_mean(t, fz, closes[0] - 0.5, closes[0])
+    held = _window_mean(t, fz, waits[0][0] + 0.3, waits[0][1])
+    if before is None or held is None:
+        return None
+    return float(before - held)
+
+
+def Holes(log: dict, plant, definition: DrillingDefinition, plant_context=None) -> list[dict]:
+    """The holes drilled (module docstring): start time, duration, mean normal force, position on
+    the wall in the target's frame."""
+    if "tool_force" not in log:
+        return []
+    if plant_context is None:
+        plant_context = plant.CreateDefaultContext()
+    X_WT = plant.GetFrameByName("drill_target").CalcPoseInWorld(plant_context)
+    z = X_WT.rotation().col(2)
+    t = log["t"]
+    f = log["tool_force"][:, :3]
+    p = log["tool_force"][:, 3:]
+    f_n = f @ z
+    p_T = (p - X_WT.translation()) @ X_WT.rotation().matrix()
+    inside = np.all(np.abs(p_T[:, :2]) <= definition.target_half_size, axis=1)
+    inside &= np.isfinite(p_T[:, 0])
+    holes, start, armed = [], None, True
+    for k in range(len(t)):
+        pressing = f_n[k] >= definition.hole_force and inside[k]
+        if armed and pressing:
+            if start is None:
+                start = k
+            if t[k] - t[start] >= definition.hole_duration:
+                seg = slice(start, k + 1)
+                holes.append({"start_s": _round(t[start], 2), "force_N": _round(np.mean(f_n[seg]), 1),
+                              "position_m": [_round(v, 3) for v in np.mean(p_T[seg, :2], axis=0)]})
+                armed, start = False, None
+        elif not pressing:
+            start = None
+        if not armed and f_n[k] < definition.release_force:
+            armed = True
+    for h in holes:  # the duration of each press, to its end
+        k0 = int(np.searchsorted(t, h["start_s"] - 1e-9))
+        k1 = k0
+        while k1 + 1 < len(t) and f_n[k1 + 1] >= definition.hole_force:
+            k1 += 1
+        h["duration_s"] = _round(t[k1] - t[k0], 2)
+    return holes
+
+
+def PhaseSegments(log: dict) -> list[tuple[int, int, int]]:
+    """(mode, first sample, last sample) of each stretch of constant mode."""
+    modes = (log["mode"][:, 0] > 0.5).astype(int)
+    segments, start = [], 0
+    for k in range(1, len(modes) + 1):
+        if k == len(modes) or modes[k] != modes[start]:
+            segments.append((int(modes[start]), start, k - 1))
+            start = k
+    return segments
+
+
+def PhaseMetrics(log: dict, plant, names: list | None, grasp_events, definition: DrillingDefinition) -> list[dict]:
+    t = log["t"]
+    base = log["plant_state"][:, :3]
+    phases = []
+    holes = Holes(log, plant, definition)
+    for i, (mode, k0, k1) in enumerate(PhaseSegments(log)):
+        mask = np.zeros(len(t), bool)
+        mask[k0:k1 + 1] = True
+        phase = {"name": names[i] if names and i < len(names) else f"phase_{i}",
+                 "mode": "manipulation" if mode else "locomotion",
+                 "start_s": _round(t[k0], 2), "end_s": _round(t[k1], 2),
+                 "base_travel_m": _round(np.sum(np.linalg.norm(np.diff(base[mask, :2], axis=0), axis=1)))}
+        if mode:
+            phase.update(ForceMetrics(log, mask))
+            phase.update(StiffnessMetrics(log, mask))
+        if plant.HasJointNamed("closet_door_hinge"):
+            phase.update(DoorMetrics(log, plant, mask))
+        phase["grasps"] = [e for t0, e in grasp_events if t[k0] <= t0 <= t[k1] + 0.02]
+        phase["holes"] = sum(1 for h in holes if t[k0] <= h["start_s"] <= t[k1])
+        phases.append(phase)
+    return phases

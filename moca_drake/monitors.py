@@ -1,0 +1,100 @@
+"""Measuring systems: what the scenarios read off the simulated physics.
+
+They are sensors of the simulation, not part of the robot: nothing in the control loop reads them.
+Their outputs are computed only when asked (by a logger at its publish rate).
+"""
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import QueryObject
+from pydrake.multibody.plant import ContactResults, MultibodyPlant
+from pydrake.systems.framework import LeafSystem
+
+
+class ContactForceMonitor(LeafSystem):
+    """The contact force that a set of bodies (a tool) exerts on another set (a wall), from the
+    plant's contact results, summed over contact points: f_W (3, world), and the contact point the
+    force is centred on (the force-weighted mean of the points; NaN without contact). The scene's
+    geometries have no hydroelastic properties, so all their contacts are point contacts.
+
+    .. pydrake_system::
+
+        name: ContactForceMonitor
+        input_ports:
+        - contact_results
+        output_ports:
+        - force_on_target (6: f_W, p_W)
+    """
+
+    def __init__(self, plant: MultibodyPlant, tool_bodies, target_bodies):
+        super().__init__()
+        self._tool = {b.index() for b in tool_bodies}
+        self._target = {b.index() for b in target_bodies}
+        if not self._tool or not self._target:
+            raise ValueError("ContactForceMonitor needs at least one tool body and one target body.")
+        self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
+        self.DeclareVectorOutputPort("force_on_target", 6, self._calc)
+
+    def get_contact_results_input_port(self):
+        return self._contacts
+
+    def _calc(self, context, output):
+        results = self._contacts.Eval(context)
+        f = np.zeros(3)
+        p = np.zeros(3)
+        weight = 0.0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = info.bodyA_index(), info.bodyB_index()
+            # contact_force() is the force on body B, at the contact point.
+            if a in self._tool and b in self._target:
+                f_i = info.contact_force()
+            elif b in self._tool and a in self._target:
+                f_i = -info.contact_force()
+            else:
+                continue
+            f += f_i
+            w = float(np.linalg.norm(f_i))
+            p += w * info.contact_point()
+            weight += w
+        output.SetFromVector(np.concatenate([f, p / weight if weight > 0.0 else np.full(3, math.nan)]))
+
+
+class ClearanceMonitor(LeafSystem):
+    """The smallest distance between two sets of collision geometries (the door and the robot),
+    from SceneGraph's signed-distance query: negative when they penetrate.
+
+    .. pydrake_system::
+
+        name: ClearanceMonitor
+        input_ports:
+        - query_object
+        output_ports:
+        - clearance (1, m)
+    """
+
+    def __init__(self, plant: MultibodyPlant, bodies_a, bodies_b):
+        super().__init__()
+        inspector_pairs = []
+        for a in bodies_a:
+            for b in bodies_b:
+                for ga in plant.GetCollisionGeometriesForBody(a):
+                    for gb in plant.GetCollisionGeometriesForBody(b):
+                        inspector_pairs.append((ga, gb))
+        if not inspector_pairs:
+            raise ValueError("ClearanceMonitor: the bodies have no collision geometry.")
+        self._pairs = inspector_pairs
+        self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
+        self.DeclareVectorOutputPort("clearance", 1, self._calc)
+
+    def get_query_object_input_port(self):
+        return self._query
+
+    def _calc(self, context, output):
+        query = self._query.Eval(context)
+        d = math.inf
+        for ga, gb in self._pairs:
+            d = min(d, query.ComputeSignedDistancePairClosestPoints(ga, gb).distance)
+        output.SetAtIndex(0, d)

@@ -1,0 +1,122 @@
+"""The log of a teleoperation run: every signal of Fig. 2 sampled by Drake VectorLogSinks.
+
+``AddSignalLoggers`` connects one logger per signal of ``SIGNALS`` (those whose system is in the
+diagram); ``ExtractLog`` reads them after the run into ``{name: array (samples x columns)}`` plus
+``t``; ``SaveLog`` writes the log as NPZ (one array per signal, its column names beside it as
+``<name>.columns``) or CSV (one column per signal component, named ``<signal>.<column>``).
+
+The signals, their columns and units (frames: W world, B robot base, S operator's shoulder):
+
+"""
+
+from dataclasses import dataclass
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+_POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
+_WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
+_K = tuple(f"k{r}{c}" for r in range(6) for c in range(6))
+
+
+@dataclass(frozen=True)
+class Signal:
+    system: str  # the diagram's system name
+    port: str  # its output port
+    columns: tuple
+    description: str
+
+
+SIGNALS = {
+    "mode": Signal("mode_switch", "mode", ("mode",), "0 Locomotion, 1 Manipulation"),
+    "phase": Signal("mode_switch", "phase", ("phase",), "the mode switch's phase (moca_drake.human.mode_switch.Phase)"),
+    "cop_displacement": Signal("cop_estimator", "cop_displacement", ("x", "y"),
+                               "ΔCP outside the dead-zone, operator's stance frame (m); Fig. 4 row 1"),
+    "virtual_torque": Signal("virtual_torques", "virtual_torque", ("fx", "fy", "tz"),
+                             "τ_vir of Eq. (16), base frame B (N, N m); Fig. 4 row 2"),
+    "base_velocity_desired": Signal("admittance", "base_velocity_desired", ("vx", "vy", "wz"),
+                                    "q̇_des of Eq. (5), world frame W (m/s, rad/s); Fig. 4 row 3"),
+    "ee_pose": Signal("tcp_pose", "ee_pose", _POSE, "x_EE^W: TCP pose in W (m, unit quaternion); Fig. 4 row 4, Fig. 5 row 2"),
+    "ee_pose_desired": Signal("motion_planner", "ee_pose_desired", _POSE, "the planner's TCP target in W"),
+    "hand_in_shoulder": Signal("motion_planner", "hand_position_in_shoulder", ("x", "y", "z"),
+                               "x_H^S: operator's right hand in the shoulder frame (m); Fig. 5 row 1"),
+    "stiffness": Signal("base_to_world", "stiffness_in_world", _K,
+                        "tele-impedance stiffness K set to the robot, 6x6 row-major in W (N/m, N m/rad); Fig. 5 row 3"),
+    "co_contraction": Signal("tele_impedance", "co_contraction", ("a_cc",), "EMG co-contraction index a_cc ∈ [0, 1]"),
+    "ee_wrench_estimated": Signal("external_torque_observer", "ee_wrench_estimated", _WRENCH,
+                                  "F_ext: external wrench at the TCP from the momentum observer, W (N, N m); Fig. 5 row 4"),
+    "external_torque_estimated": Signal("external_torque_observer", "external_torque_estimated",
+                                        tuple(f"tau{i}" for i in range(1, 8)), "τ_ext of the arm joints (N m)"),
+    "arm_torque_commanded": Signal("torque_rate_limiter", "torque_out", tuple(f"tau{i}" for i in range(1, 8)),
+                                   "joint torques sent to the Panda (N m)"),
+    "hand_closure_commanded": Signal("operator", "hand_closure_commanded", ("sigma",), "SoftHand closure command ∈ [0, 1]"),
+    "task_index": Signal("operator", "task_index", ("task",), "the synthetic operator's current task"),
+    "tool_force": Signal("tool_force_monitor", "force_on_target", ("fx", "fy", "fz", "px", "py", "pz"),
+                         "contact force of the drill on the wall, W (N), and its contact point (m; NaN without contact)"),
+    "door_clearance": Signal("door_clearance_monitor", "clearance", ("d",),
+                             "smallest distance between the door and the robot's collision geometry (m)"),
+}
+
+__doc__ += "\n".join(f"- ``{name}`` ({', '.join(s.columns) if len(s.columns) <= 7 else '36: ' + s.columns[0] + '..' + s.columns[-1]}): "
+                     f"{s.description}" for name, s in SIGNALS.items())
+__doc__ += ("\n- ``plant_state``: the plant's whole state, columns as MultibodyPlant.GetStateNames() "
+            "(positions then velocities of every joint: base, arm, hand, door, valve, drill)\n")
+
+
+def AddSignalLoggers(builder: DiagramBuilder, systems: dict, plant, period: float) -> dict:
+    """One VectorLogSink per signal whose system is in ``systems`` (name -> system), plus the plant's
+    state; returns {signal name: logger}."""
+    loggers = {}
+    for name, signal in SIGNALS.items():
+        system = systems.get(signal.system)
+        if system is None:
+            continue
+        logger = LogVectorOutput(system.GetOutputPort(signal.port), builder, period)
+        logger.set_name(f"log_{name}")
+        loggers[name] = logger
+    logger = LogVectorOutput(plant.get_state_output_port(), builder, period)
+    logger.set_name("log_plant_state")
+    loggers["plant_state"] = logger
+    return loggers
+
+
+def ExtractLog(loggers: dict, root_context, plant) -> tuple[dict, dict]:
+    """The logged samples as ({name: (N x columns) array, "t": (N,)}, {name: column names})."""
+    log, columns = {}, {}
+    t = None
+    for name, logger in loggers.items():
+        data = logger.FindLog(root_context)
+        if t is None:
+            t = data.sample_times().copy()
+        log[name] = data.data().T.copy()
+        columns[name] = tuple(plant.GetStateNames(False)) if name == "plant_state" else SIGNALS[name].columns
+    n = min([len(t)] + [len(v) for v in log.values()])
+    log = {k: v[:n] for k, v in log.items()}
+    log["t"] = t[:n]
+    return log, columns
+
+
+def SaveLog(path: str | Path, log: dict, columns: dict, metadata: dict | None = None) -> Path:
+    """Writes the log: ``.npz`` (arrays, ``<name>.columns``, ``metadata`` as JSON) or ``.csv``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".npz":
+        arrays = dict(log)
+        arrays.update({f"{k}.columns": np.array(v) for k, v in columns.items()})
+        arrays["metadata"] = np.array(json.dumps(metadata or {}))
+        np.savez_compressed(path, **arrays)
+    elif path.suffix == ".csv":
+        names = [n for n in log if n != "t"]
+        header = ["t"] + [f"{n}.{c}" for n in names for c in columns[n]]
+        with path.open("w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(header)
+            table = np.column_stack([log["t"]] + [log[n] for n in names])
+            writer.writerows(table.tolist())
+    else:
+        raise ValueError(f"{path}: the log is written as .npz or .csv, not {path.suffix or 'no suffix'}.")
+    return path
