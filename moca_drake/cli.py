@@ -27,6 +27,45 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _summary(metrics: dict, outputs: dict) -> str:
+    """The one-screen summary of a scenario run."""
+    lines = [f"{metrics['scenario']} ({metrics['controller']}, seed {metrics['seed']}): "
+             f"{'SUCCESS' if metrics['success'] else 'FAILED'}"]
+    for failure in metrics.get("failures", []):
+        lines.append(f"  not met: {failure}")
+    lines.append(f"  simulated {metrics['sim_time_s']:.1f} s in {metrics['wall_time_s']:.1f} s "
+                 f"(real-time factor {metrics['realtime_factor']:.2f}); mode switches {metrics['mode_switches']}; "
+                 f"max |tau|/tau_limit {metrics['max_torque_ratio']:.2f}")
+    done = sum(1 for task in metrics["tasks"] if task["completed"])
+    lines.append(f"  tasks completed {done}/{len(metrics['tasks'])}; base travel {metrics['base_travel_m']:.2f} m")
+    for key, label in (("goal_distance_m", "distance to goal (m)"), ("path_error_max_m", "path error max (m)"),
+                       ("dead_zone_drift_m", "drift in the dead-zone (m)"), ("door_angle_deg", "door angle (deg)"),
+                       ("door_clearance_min_m", "door-robot clearance min (m)"), ("tool_weight_N", "tool weight (N)"),
+                       ("holes", "holes"), ("valve_angle_deg", "valve angle (deg)")):
+        if metrics.get(key) is not None:
+            lines.append(f"  {label}: {metrics[key]}")
+    if "lean_motion_angle_deg" in metrics:
+        lines.append(f"  lean-to-motion angle (deg): median {metrics['lean_motion_angle_deg']['median']}, "
+                     f"p95 {metrics['lean_motion_angle_deg']['p95']}")
+    if "peak_force_N" in metrics:
+        peak, rms = metrics["peak_force_N"], metrics["rms_force_N"]
+        lines.append("  F_ext peak / RMS (N): " + ", ".join(f"{a} {peak[a]:.1f}/{rms[a]:.1f}" for a in "xyz"))
+    for phase in metrics.get("phases", []):
+        extra = []
+        if phase["mode"] == "manipulation" and "peak_force_N" in phase:
+            extra.append("F peak " + "/".join(f"{phase['peak_force_N'][a]:.0f}" for a in "xyz") + " N")
+        if "door_angle_deg" in phase:
+            extra.append(f"door {phase['door_angle_deg']:.0f} deg")
+        if phase["holes"]:
+            extra.append(f"{phase['holes']} holes")
+        lines.append(f"  phase {phase['name']:13s} {phase['mode']:12s} {phase['start_s']:6.1f}-{phase['end_s']:6.1f} s, "
+                     f"base {phase['base_travel_m']:.2f} m" + (", " + ", ".join(extra) if extra else ""))
+    for name, path in outputs.items():
+        if path is not None:
+            lines.append(f"  {name}: {path}")
+    return "\n".join(lines)
+
+
 def _cmd_run(args) -> int:
     if args.name == "locomotion":
         from moca_drake.demo_locomotion import run_locomotion
@@ -35,18 +74,40 @@ def _cmd_run(args) -> int:
         print(json.dumps({"scenario": "locomotion", **result.as_dict()}, indent=2))
         return 0
     from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, ScenarioPath
+    from moca_drake.teleoperation import OperatorSource
 
-    if args.name in ScenarioNames():
-        config = LoadScenario(ScenarioPath(args.name))
-        if args.controller is not None:
-            config.controller = args.controller
-        if args.seed is not None:
-            config.seed = args.seed
-        metrics = RunScenario(config, html=args.html, duration=args.duration, metrics_path=args.metrics)
-        print(json.dumps(metrics, indent=2))
-        return 0
-    print(f"moca-drake: unknown name {args.name!r}; `moca-drake list` shows what can run.", file=sys.stderr)
-    return 2
+    if args.name not in ScenarioNames():
+        print(f"moca-drake: unknown name {args.name!r}; `moca-drake list` shows what can run.", file=sys.stderr)
+        return 2
+    try:
+        source = OperatorSource.Parse(args.operator)
+    except ValueError as e:
+        print(f"moca-drake: {e}", file=sys.stderr)
+        return 2
+    config = LoadScenario(ScenarioPath(args.name))
+    if args.controller is not None:
+        config.controller = args.controller
+    if args.seed is not None:
+        config.seed = args.seed
+    meshcat = None
+    if args.meshcat or source.kind == "gamepad":
+        from moca_drake.visualization import MakeMeshcat
+
+        meshcat = MakeMeshcat()
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    from tqdm import tqdm
+
+    T = args.duration if args.duration is not None else config.duration
+    with tqdm(total=round(T, 2), unit="sim s", desc=args.name, disable=args.quiet,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
+        def progress(t, _T):
+            bar.update(round(t - bar.n, 3))
+
+        metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
+                              plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source)
+    print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
+                             "metrics": args.metrics}))
+    return 0 if metrics["success"] else 1
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -61,7 +122,13 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--controller", choices=("coupled", "decoupled"), default=None,
                        help="the Manipulation-mode controller (scenarios)")
     p_run.add_argument("--seed", type=int, default=None, help="the synthetic operator's seed (scenarios)")
+    p_run.add_argument("--operator", default="synthetic",
+                       help="the operator: synthetic (default), mvnx:FILE[,emg:FILE], stream:PORT or gamepad (scenarios)")
     p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
+    p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this PNG (scenarios)")
+    p_run.add_argument("--log", default=None, help="write every logged signal to this .npz or .csv (scenarios)")
+    p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
+    p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.set_defaults(func=_cmd_run)
     return parser
 

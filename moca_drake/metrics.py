@@ -12,8 +12,8 @@ Definitions:
   operator leans (|τ_vir| > 1 N) and the base moves (> 0.05 m/s); median and 95th percentile.
 - **Dead-zone drift** (navigation): how far the base moves during Wait tasks in Locomotion, while
   the operator stands and sways inside the dead-zone.
-- **Door clearance**: the smallest signed distance between the door's and the robot's collision
-  geometry over the run (negative: they touched).
+- **Door clearance**: the smallest signed distance between the door's collision geometry and the
+  platform's and arm's (not the hand's: it holds the handle) over the run (negative: they touched).
 - **Tool weight**: F_z of the observer's wrench while the operator holds the grasped drill still
   (the first Wait after the grasp), minus F_z just before the hand closed on it (the last 0.5 s
   of the CloseHand task's start), sign flipped: the weight the robot feels.

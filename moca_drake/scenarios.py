@@ -43,7 +43,7 @@ from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant
 from moca_drake.rotations import rotation_to_quaternion
 from moca_drake.signal_log import ExtractLog, SaveLog
-from moca_drake.teleoperation import MakeTeleoperationDiagram, TeleoperationConfig
+from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenarios"
 
@@ -206,11 +206,19 @@ def _drill_tasks(plant, context, fields: dict) -> list:
 
 def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
-                plot_path: str | Path | None = None, meshcat=None, progress=None) -> dict:
+                plot_path: str | Path | None = None, meshcat=None, progress=None,
+                operator: OperatorSource | None = None) -> dict:
     """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
-    the figures where asked. ``progress(t, T)`` is called as the simulation advances."""
+    the figures where asked. ``progress(t, T)`` is called as the simulation advances.
+
+    ``operator`` chooses the operator (default: the synthetic one doing the scenario's tasks). A
+    recorded operator plays until the recording ends (or ``duration``); live operators run in real
+    time until ``duration``.
+    """
+    operator_source = operator or OperatorSource()
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
-    teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller)
+    teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
+                                        operator_source=operator_source)
     teleop_config.operator.seed = config.seed
     teleop_config.planner.scale = config.planner_scale
     teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness
@@ -230,16 +238,24 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
 
         StartRecording(meshcat)
     simulator.Initialize()
-    T = float(duration if duration is not None else config.duration)
     operator = teleop["operator"]
     operator_context = operator.GetMyContextFromRoot(context)
+    synthetic = operator_source.kind == "synthetic"
+    if duration is not None:
+        T = float(duration)
+    elif operator_source.kind == "mvnx":
+        T = float(operator.duration)
+    else:
+        T = float(config.duration)
+    if operator_source.live:
+        simulator.set_target_realtime_rate(1.0)
     events, start, t = [], time.perf_counter(), 0.0
     while t < T - 1e-9:
         t = min(t + 0.05, T)
         events += AdvanceWithGrasp(simulator, t, plant, moca.grasp)
         if progress is not None:
             progress(t, T)
-        if operator.GetOutputPort("task_index").Eval(operator_context)[0] >= len(tasks) and t > 1.0:
+        if synthetic and operator.GetOutputPort("task_index").Eval(operator_context)[0] >= len(tasks) and t > 1.0:
             break
     wall = time.perf_counter() - start
     if html is not None:
@@ -247,8 +263,10 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
 
         SaveRecordingHtml(meshcat, html)
     log, columns = ExtractLog(teleop.loggers, context, plant)
-    task_log = operator.task_log(operator_context)
-    metrics = ComputeMetrics(config, log, plant, task_log, events, tasks, moca.arm_effort_limits())
+    task_log = operator.task_log(operator_context) if synthetic else []
+    metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
+                             moca.arm_effort_limits())
+    metrics["operator"] = operator_source.kind
     metrics["wall_time_s"] = round(wall, 2)
     metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
     if metrics_path is not None:

@@ -58,7 +58,7 @@ SIGNALS = {
     "tool_force": Signal("tool_force_monitor", "force_on_target", ("fx", "fy", "fz", "px", "py", "pz"),
                          "contact force of the drill on the wall, W (N), and its contact point (m; NaN without contact)"),
     "door_clearance": Signal("door_clearance_monitor", "clearance", ("d",),
-                             "smallest distance between the door and the robot's collision geometry (m)"),
+                             "smallest distance between the door and the robot's platform and arm (not the hand, which holds the handle) (m)"),
 }
 
 __doc__ += "\n".join(f"- ``{name}`` ({', '.join(s.columns) if len(s.columns) <= 7 else '36: ' + s.columns[0] + '..' + s.columns[-1]}): "
@@ -73,7 +73,7 @@ def AddSignalLoggers(builder: DiagramBuilder, systems: dict, plant, period: floa
     loggers = {}
     for name, signal in SIGNALS.items():
         system = systems.get(signal.system)
-        if system is None:
+        if system is None or not system.HasOutputPort(signal.port):
             continue
         logger = LogVectorOutput(system.GetOutputPort(signal.port), builder, period)
         logger.set_name(f"log_{name}")

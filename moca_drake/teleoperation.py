@@ -23,7 +23,11 @@ from moca_drake.human.cop_estimator import CopEstimator
 from moca_drake.human.emg import EmgConfig, EmgProcessor, mvc_from_recording
 from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig
 from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig
-from moca_drake.human.sesc import IdentifySesc
+from moca_drake.human.body_model import MakeBodyModel, Subject
+from moca_drake.human.emg_csv import read_emg_csv
+from moca_drake.human.mvnx import BodyModelFromMvnx, read_mvnx
+from moca_drake.human.recorded_operator import RecordedOperator
+from moca_drake.human.sesc import IdentifySesc, SescModel, sesc_from_body
 from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig
 from moca_drake.human.virtual_torques import VirtualTorques
@@ -140,6 +144,58 @@ class TorqueRateLimiter(LeafSystem):
 
 
 @dataclass
+class OperatorSource:
+    """Where the operator's signals come from.
+
+    - ``synthetic``: the SyntheticOperator working through the scenario's tasks (calibrated like a
+      subject: SESC from its static postures on a force plate, EMG MVC from its MVC trial).
+    - ``mvnx``: an Xsens MVNX recording (``mvnx``), optionally with EMG (``emg``, CSV), played back in
+      simulated time. The body model comes from the file's segment points and ``subject_mass``; with
+      no force-plate calibration, the SESC is that body model's (de Leva) parameters. With no MVC
+      trial, the EMG MVC is the 99th percentile of the recording's own envelope.
+      No hand command is recorded: the hand stays open.
+    - ``stream``: a live MVN network stream (MXTP02) on 127.0.0.1:``port``; body model and SESC as
+      for a recording of a ``subject_mass`` subject of default height; no EMG (the stiffness stays
+      at its floor) and no hand command.
+    - ``gamepad``: Meshcat's gamepad (needs ``meshcat``) drives the base in Locomotion through the
+      admittance; a standing synthetic operator supplies the body signals, so the mode stays
+      Locomotion.
+    """
+
+    kind: str = "synthetic"
+    mvnx: str | None = None
+    emg: str | None = None
+    port: int = 9763
+    subject_mass: float = 75.0
+
+    @staticmethod
+    def Parse(text: str) -> "OperatorSource":
+        """From the CLI's form: synthetic | mvnx:FILE[,emg:FILE] | stream:PORT | gamepad."""
+        if text in ("synthetic", "gamepad"):
+            return OperatorSource(kind=text)
+        if text.startswith("mvnx:"):
+            parts = text.split(",")
+            source = OperatorSource(kind="mvnx", mvnx=parts[0][len("mvnx:"):])
+            for part in parts[1:]:
+                if not part.startswith("emg:"):
+                    raise ValueError(f"--operator {text!r}: after the MVNX file only emg:FILE can follow, got {part!r}.")
+                source.emg = part[len("emg:"):]
+            if not source.mvnx:
+                raise ValueError(f"--operator {text!r}: mvnx: needs a file name.")
+            return source
+        if text.startswith("stream:"):
+            try:
+                return OperatorSource(kind="stream", port=int(text[len("stream:"):]))
+            except ValueError:
+                raise ValueError(f"--operator {text!r}: stream: needs a UDP port number.") from None
+        raise ValueError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE], stream:PORT or gamepad.")
+
+    @property
+    def live(self) -> bool:
+        return self.kind in ("stream", "gamepad")
+
+
+@dataclass
 class TeleoperationConfig:
     """How MakeTeleoperationDiagram builds the loop."""
 
@@ -157,6 +213,7 @@ class TeleoperationConfig:
     # SESC calibration of the operator: number of static postures and force-plate noise (m).
     calibration_postures: int = 60
     calibration_noise: float = 0.002
+    operator_source: OperatorSource = field(default_factory=OperatorSource)
     # Sampling period of the signal log (moca_drake.signal_log), s; None logs nothing.
     log_period: float | None = 0.02
 
@@ -173,7 +230,8 @@ class Teleoperation:
 
 
 def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -> Teleoperation:
-    """Builds the loop with a synthetic operator working through ``tasks``.
+    """Builds the loop with the operator of ``config.operator_source``; a synthetic operator works
+    through ``tasks``.
 
     Every system is added by name (see ``Teleoperation.systems``). The operator's SESC is identified
     from its own calibration postures and its EMG MVC from its own MVC recording, as an experimenter
@@ -261,24 +319,51 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
 
     # --- human side ---
     config.operator.planner_scale = config.planner.scale
-    operator = named("operator", SyntheticOperator(tasks, config.operator))
-    sesc = IdentifySesc(*operator.calibration_data(config.calibration_postures, config.calibration_noise),
-                        prior=operator.nominal_body)
+    source = config.operator_source
     processor = EmgProcessor(config.tele_impedance.emg)
-    config.tele_impedance.emg.mvc = list(mvc_from_recording(processor, operator.mvc_recording(), percentile=50.0))
+    if source.kind in ("synthetic", "gamepad"):
+        operator = named("operator", SyntheticOperator(tasks if source.kind == "synthetic" else [], config.operator))
+        body = operator.body
+        sesc = IdentifySesc(*operator.calibration_data(config.calibration_postures, config.calibration_noise),
+                            prior=operator.nominal_body)
+        config.tele_impedance.emg.mvc = list(mvc_from_recording(processor, operator.mvc_recording(), percentile=50.0))
+    elif source.kind == "mvnx":
+        recording = read_mvnx(source.mvnx)
+        emg = read_emg_csv(source.emg) if source.emg else None
+        operator = named("operator", RecordedOperator(recording, emg))
+        body = BodyModelFromMvnx(recording, source.subject_mass)
+        sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
+        if emg is not None:
+            config.tele_impedance.emg.mvc = list(mvc_from_recording(processor, emg.samples, percentile=99.0))
+    elif source.kind == "stream":
+        from moca_drake.human.mvn_stream import LiveOperator, MvnStreamReceiver
+
+        operator = named("operator", LiveOperator(MvnStreamReceiver(source.port)))
+        body = MakeBodyModel(Subject(mass=source.subject_mass))
+        sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
+    else:
+        raise ValueError(f"OperatorSource.kind must be synthetic, mvnx, stream or gamepad, got {source.kind!r}.")
     period = config.operator.period
-    cop = named("cop_estimator", CopEstimator(sesc, operator.body, period=period))
+    cop = named("cop_estimator", CopEstimator(sesc, body, period=period))
     virtual = named("virtual_torques", VirtualTorques(virtual_mass=adm_config.mass[0], period=period))
     switch = named("mode_switch", ModeSwitch(config.mode_switch))
     planner = named("motion_planner", MotionPlanner(config.planner))
-    tele = named("tele_impedance", TeleImpedance(operator.body, config.tele_impedance))
+    tele = named("tele_impedance", TeleImpedance(body, config.tele_impedance))
     poses = operator.GetOutputPort("segment_poses")
     for sink in (cop.get_segment_poses_input_port(), switch.get_segment_poses_input_port(),
                  planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
         builder.Connect(poses, sink)
     builder.Connect(operator.GetOutputPort("emg"), tele.get_emg_input_port())
     builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
-    builder.Connect(virtual.get_virtual_torque_output_port(), to_world.GetInputPort("planar_in_base"))
+    if source.kind == "gamepad":
+        if meshcat is None:
+            raise ValueError("The gamepad operator needs Meshcat (moca-drake run ... --meshcat).")
+        from moca_drake.human.joystick import JoystickVirtualTorque
+
+        joystick = named("gamepad", JoystickVirtualTorque.FromMeshcat(meshcat))
+        builder.Connect(joystick.GetOutputPort("virtual_torque"), to_world.GetInputPort("planar_in_base"))
+    else:
+        builder.Connect(virtual.get_virtual_torque_output_port(), to_world.GetInputPort("planar_in_base"))
     builder.Connect(tele.GetOutputPort("stiffness_desired"), to_world.GetInputPort("stiffness_in_base"))
     builder.Connect(planner.GetOutputPort("base_yaw_at_entry"), to_world.GetInputPort("stiffness_frame_yaw"))
     builder.Connect(to_world.GetOutputPort("stiffness_in_world"), whole_body.get_stiffness_desired_input_port())
@@ -288,13 +373,19 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(base_demux.get_output_port(0), planner.get_base_pose_measured_input_port())
     builder.Connect(planner.GetOutputPort("ee_pose_desired"), whole_body.get_ee_pose_desired_input_port())
     builder.Connect(planner.GetOutputPort("ee_twist_desired"), whole_body.get_ee_twist_desired_input_port())
-    builder.Connect(operator.GetOutputPort("hand_closure_commanded"), moca.get_hand_closure_commanded_input_port())
-    builder.Connect(base_demux.get_output_port(0), operator.GetInputPort("base_pose_observed"))
-    builder.Connect(tcp.GetOutputPort("ee_pose"), operator.GetInputPort("ee_pose_observed"))
-    builder.Connect(switch.GetOutputPort("phase"), operator.GetInputPort("phase_observed"))
+    if operator.HasOutputPort("hand_closure_commanded"):
+        builder.Connect(operator.GetOutputPort("hand_closure_commanded"), moca.get_hand_closure_commanded_input_port())
+    else:
+        hand = named("hand_open", ConstantVectorSource(np.zeros(1)))
+        builder.Connect(hand.get_output_port(), moca.get_hand_closure_commanded_input_port())
+    if isinstance(operator, SyntheticOperator):
+        builder.Connect(base_demux.get_output_port(0), operator.GetInputPort("base_pose_observed"))
+        builder.Connect(tcp.GetOutputPort("ee_pose"), operator.GetInputPort("ee_pose_observed"))
+        builder.Connect(switch.GetOutputPort("phase"), operator.GetInputPort("phase_observed"))
 
     # --- measurements (not part of the loop) ---
-    robot_bodies = [plant.get_body(i) for name in ("summit_xl", "panda", "softhand")
+    # The door's clearance is to the platform and the arm: the hand touches the handle by design.
+    robot_bodies = [plant.get_body(i) for name in ("summit_xl", "panda")
                     for i in plant.GetBodyIndices(plant.GetModelInstanceByName(name))]
     if plant.HasModelInstanceNamed("drill") and plant.HasModelInstanceNamed("wall"):
         tool = named("tool_force_monitor", ContactForceMonitor(

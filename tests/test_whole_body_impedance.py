@@ -153,3 +153,28 @@ def test_torques_stay_within_limits_in_contact():
     assert (np.abs(tau) >= limits[:, None] - 1e-6).any()  # it did saturate: the test exercised the limit
     net = rig.plant.get_net_actuation_output_port(rig.moca.panda).Eval(rig.plant_context)
     assert np.all(np.abs(net) <= limits + 1e-9)
+
+
+def test_saturate_error_keeps_direction_and_caps_norm():
+    from moca_drake.robot.impedance import saturate_error
+
+    limits = ImpedanceLimits(max_position_error=0.1, max_orientation_error=0.5)
+    e = saturate_error(np.array([0.3, -0.4, 0.0, 0.0, 0.0, 0.2]), limits)
+    np.testing.assert_allclose(e[:3], [0.06, -0.08, 0.0], atol=1e-12)  # 0.5 m scaled to 0.1 m
+    np.testing.assert_allclose(e[3:], [0.0, 0.0, 0.2], atol=1e-12)  # within its limit: unchanged
+
+
+@pytest.mark.parametrize("arm_controller", [ArmController.kWholeBody, ArmController.kArm])
+def test_far_target_pulls_no_harder_than_the_error_limit(arm_controller):
+    """A target 0.6 m away calls for the same torque as one at the error limit (0.1 m) in the same
+    direction: the spring is capped at K e_max, whatever the operator commands."""
+    taus = []
+    for distance in (0.6, ImpedanceLimits().max_position_error):
+        rig = ControlRig(arm_controller=arm_controller, stiffness=(1000.0, 30.0))
+        X = RigidTransform(rig.X0.rotation(), rig.X0.translation() + np.array([0.0, distance, 0.0]))
+        rig.set_pose(X)
+        rig.simulator.AdvanceTo(0.002)
+        taus.append(rig.controller.get_arm_torque_commanded_output_port().Eval(rig.controller_context).copy())
+    # The two runs differ only by the 2 ms of motion (1e-4 relative); without the cap the far
+    # target's spring torque would be 6 times the near one's.
+    np.testing.assert_allclose(taus[0], taus[1], atol=1e-3)

@@ -8,6 +8,9 @@ controller: coupled
 duration: 60.0
 seed: 0
 planner_scale: 2.0
+# N m/rad: the handle turns the hand about the vertical as the door opens; at 30 the wrist joint
+# (12 N m) saturates resisting it.
+rotational_stiffness: 15.0
 success:
   min: {door_angle_deg: 70}
 tasks:

@@ -23,6 +23,11 @@ class MotionPlannerConfig:
     # Cut-off (Hz) of the first-order low-pass on the target, against tremor and motion-capture
     # noise (which the frame-to-frame twist would otherwise amplify); 0 disables it.
     filter_cutoff_hz: float = 2.0
+    # Speed limits of the target (m/s, rad/s), after the filter: a safety limit against jumps in
+    # the operator's data (a capture glitch, an arm flung out); a hand moving the target at up to
+    # 0.5 m/s (at scale 2) is not affected.
+    max_speed: float = 1.0
+    max_angular_speed: float = 3.0
 
 
 class MotionPlanner(LeafSystem):
@@ -38,9 +43,11 @@ class MotionPlanner(LeafSystem):
     i.e. the hand's motion relative to the shoulder, in the operator's frame, replayed in the robot's
     base frame at entry (the operator faces the robot's camera view). The desired twist is the
     frame-to-frame difference over the period. The target is low-passed (first order,
-    ``filter_cutoff_hz``) against tremor and capture noise before it is output. While the operator
-    switches back (phase 2) and in Locomotion the target holds and the twist is zero. A bad frame
-    holds the target too.
+    ``filter_cutoff_hz``) against tremor and capture noise, then its speed is limited
+    (``max_speed``, ``max_angular_speed``) before it is output. While the operator
+    switches back (phase 2) the target holds and the twist is zero; in Locomotion the target follows
+    the measured end-effector pose (so that the Manipulation controller never starts on a stale
+    target). A bad frame holds the target.
 
     .. pydrake_system::
 
@@ -124,6 +131,14 @@ class MotionPlanner(LeafSystem):
                 s[21:30] = R_WH.ravel()
                 s[30:37] = ee  # the target starts where the robot is: no jump, no twist spike
         s[0] = phase
+        if phase == Phase.kLocomotion:
+            # The target follows the robot, so that the Manipulation controller, enabled at the
+            # mode switch's tick (the planner latches the entry pose one tick later), starts on a
+            # target within one tick's motion of the end-effector, not on a stale one.
+            ee = self._ee.Eval(context)
+            if math.isfinite(ee.sum()):
+                s[30:37] = ee
+            return
         if phase != Phase.kManipulation:
             return
         R_WO0 = s[9:18].reshape(3, 3)
@@ -143,11 +158,18 @@ class MotionPlanner(LeafSystem):
         previous = s[30:37].copy()
         R_prev = quaternion_to_rotation(previous[3:])
         a = self._alpha
-        target[:3] = previous[:3] + a * (target[:3] - previous[:3])
-        w = rotation_log(R_WD @ R_prev.T)
-        R_f = rotation_exp(a * w) @ R_prev
+        step = a * (target[:3] - previous[:3])
+        n = float(np.linalg.norm(step))
+        if n > self._config.max_speed * self._h:
+            step *= self._config.max_speed * self._h / n
+        target[:3] = previous[:3] + step
+        w = a * rotation_log(R_WD @ R_prev.T)
+        n = float(np.linalg.norm(w))
+        if n > self._config.max_angular_speed * self._h:
+            w *= self._config.max_angular_speed * self._h / n
+        R_f = rotation_exp(w) @ R_prev
         target[3:] = rotation_to_quaternion(R_f)
-        s[37:40] = (target[:3] - previous[:3]) / self._h
-        s[40:43] = a * w / self._h
+        s[37:40] = step / self._h
+        s[40:43] = w / self._h
         s[30:37] = target
 

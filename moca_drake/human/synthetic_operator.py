@@ -304,9 +304,11 @@ class SyntheticOperator(LeafSystem):
         """Wrist position relative to the right shoulder and the hand's orientation (world = Σ_O)."""
         return p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]], R[INDEX["RightHand"]]
 
-    def _ik(self, q, R_T8, wrist_target, R_hand_target, iterations=3, damping=0.05):
+    def _ik(self, q, R_T8, wrist_target, R_hand_target, iterations=3, damping=0.05, max_joint_step=0.05):
         """Damped least-squares IK of the wrist position (relative to the shoulder) and the hand's
-        orientation, from q."""
+        orientation, from q. Each iteration moves the joints by at most ``max_joint_step`` (rad),
+        about 10 rad/s at 80 Hz: near the stretched arm's singularity an unbounded step would flip
+        the arm through a posture no person takes."""
         q = q.copy()
         for _ in range(iterations):
             points, axes, Rs, origins, _ = self._arm.frames(q, R_T8)
@@ -320,6 +322,9 @@ class SyntheticOperator(LeafSystem):
             if R_hand_target is None:
                 J[3:, :] = 0.0
             dq = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), e)
+            largest = float(np.max(np.abs(dq)))
+            if largest > max_joint_step:
+                dq *= max_joint_step / largest
             q = np.clip(q + dq, *Q_LIMITS)
         return q
 

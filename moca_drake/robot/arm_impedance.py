@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import impedance_torque, quaternion_error, spd_inverse
+from moca_drake.robot.impedance import impedance_torque, quaternion_error, saturate_error, spd_inverse
 from moca_drake.robot.robot_model import NUM_BASE, RobotModel
 
 
@@ -70,6 +70,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         x_err[:3] = X_RE.translation() - p_RD
         q_RE = X_RE.rotation().ToQuaternion()
         x_err[3:] = quaternion_error((q_RE.w(), q_RE.x(), q_RE.y(), q_RE.z()), q_RD, self._config.orientation_error)
+        saturate_error(x_err, self._config.limits)
         y = -self._Dn * qd - self._Kn * (q[NUM_BASE:] - posture)
         feedforward = None
         if V_d.any():

@@ -177,6 +177,21 @@ class ImpedanceLimits:
     rotational_stiffness_range: tuple[float, float] = (0.0, 300.0)
     # Largest rate of change of any stiffness entry (N/m/s and N m/rad/s on the diagonal scale).
     stiffness_rate_limit: float = 20000.0
+    # The pose error the spring acts on is saturated to these norms (m, rad), so that a target far
+    # from the end-effector (an obstacle in the way, an operator who keeps pushing) cannot call for
+    # more than K times this: a safety limit, not part of Eq. (10); normal tracking errors are cm.
+    max_position_error: float = 0.10
+    max_orientation_error: float = 0.5
+
+
+def saturate_error(x_err: np.ndarray, limits: "ImpedanceLimits") -> np.ndarray:
+    """Scales the translational and rotational parts of x_err (in place) down to their limits."""
+    for sl, limit in ((slice(0, 3), limits.max_position_error), (slice(3, 6), limits.max_orientation_error)):
+        a, b, c = x_err[sl].tolist()
+        n = math.sqrt(a * a + b * b + c * c)
+        if n > limit:
+            x_err[sl] *= limit / n
+    return x_err
 
 
 def clamp_stiffness(K: np.ndarray, limits: ImpedanceLimits) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 
 from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import impedance_torque, quaternion_error, spd_inverse
+from moca_drake.robot.impedance import impedance_torque, quaternion_error, saturate_error, spd_inverse
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
 
@@ -118,6 +118,7 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         x_err[:3] = X_WE.translation() - p_WD
         q_WE = X_WE.rotation().ToQuaternion()
         x_err[3:] = quaternion_error((q_WE.w(), q_WE.x(), q_WE.y(), q_WE.z()), q_WD, self._config.orientation_error)
+        saturate_error(x_err, self._config.limits)
         xd_err = J_w @ v - V_d  # the actual TCP twist includes the base's motion in both modes
         y = -self._Dn * qd - self._Kn * q_err
         feedforward = None

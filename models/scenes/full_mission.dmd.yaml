@@ -34,4 +34,4 @@ directives:
     parent: world
     child: wall::wall_body
     X_PC:
-      translation: [3.45, 0.55, 0.0]
+      translation: [3.45, 0.65, 0.0]
