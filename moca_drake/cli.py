@@ -37,7 +37,8 @@ def _summary(metrics: dict, outputs: dict) -> str:
                  f"(real-time factor {metrics['realtime_factor']:.2f}); mode switches {metrics['mode_switches']}; "
                  f"max |tau|/tau_limit {metrics['max_torque_ratio']:.2f}")
     done = sum(1 for task in metrics["tasks"] if task["completed"])
-    lines.append(f"  tasks completed {done}/{len(metrics['tasks'])}; base travel {metrics['base_travel_m']:.2f} m")
+    lines.append(f"  operator tasks completed {done}/{metrics.get('tasks_total', len(metrics['tasks']))}; "
+                 f"base travel {metrics['base_travel_m']:.2f} m")
     for key, label in (("goal_distance_m", "distance to goal (m)"), ("path_error_max_m", "path error max (m)"),
                        ("dead_zone_drift_m", "drift in the dead-zone (m)"), ("door_angle_deg", "door angle (deg)"),
                        ("door_clearance_min_m", "door-robot clearance min (m)"), ("tool_weight_N", "tool weight (N)"),
@@ -110,6 +111,28 @@ def _cmd_run(args) -> int:
     return 0 if metrics["success"] else 1
 
 
+def _cmd_claims(args) -> int:
+    from pathlib import Path
+
+    from moca_drake.claims import RUNS, ClaimsTable, LoadRuns
+    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+
+    folder = Path(args.dir)
+    for name, (scenario, controller) in RUNS.items():
+        path = folder / f"{name}.json"
+        if args.run and (args.rerun or not path.is_file()):
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+            config = LoadScenario(ScenarioPath(scenario))
+            config.controller = controller
+            RunScenario(config, metrics_path=path)
+    runs = LoadRuns(folder)
+    missing = [name for name in RUNS if name not in runs]
+    if missing:
+        print(f"moca-drake claims: no metrics for {', '.join(missing)} in {folder} (use --run).", file=sys.stderr)
+    print(ClaimsTable(runs))
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="moca-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -130,6 +153,11 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.set_defaults(func=_cmd_run)
+    p_claims = sub.add_parser("claims", help="the paper's claims beside the measured metrics (Markdown)")
+    p_claims.add_argument("--dir", default="outputs/claims", help="folder of the runs' metrics JSON")
+    p_claims.add_argument("--run", action="store_true", help="run the scenarios whose metrics are missing")
+    p_claims.add_argument("--rerun", action="store_true", help="with --run: run all of them again")
+    p_claims.set_defaults(func=_cmd_claims)
     return parser
 
 

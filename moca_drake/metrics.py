@@ -72,9 +72,12 @@ def CommonMetrics(log: dict, effort_limits) -> dict:
 
 
 def ForceMetrics(log: dict, mask=None) -> dict:
-    """Peak and RMS of the estimated external force per axis, in Manipulation (or under mask)."""
+    """Peak and RMS of the estimated external force per axis, in Manipulation (or under mask);
+    over the whole run if it never was in Manipulation."""
     if mask is None:
         mask = log["mode"][:, 0] > 0.5
+        if not mask.any():
+            mask = np.ones(len(log["t"]), bool)
     if not mask.any():
         return {}
     f = log["ee_wrench_estimated"][mask, :3]
@@ -197,12 +200,15 @@ def Holes(log: dict, plant, definition: DrillingDefinition, plant_context=None) 
             start = None
         if not armed and f_n[k] < definition.release_force:
             armed = True
-    for h in holes:  # the duration of each press, to its end
+    for h in holes:  # the duration of each press, to its end, and the stiffness set meanwhile
         k0 = int(np.searchsorted(t, h["start_s"] - 1e-9))
         k1 = k0
         while k1 + 1 < len(t) and f_n[k1 + 1] >= definition.hole_force:
             k1 += 1
         h["duration_s"] = _round(t[k1] - t[k0], 2)
+        if "stiffness" in log:
+            diag = np.median(log["stiffness"][k0:k1 + 1][:, [0, 7, 14]], axis=0)
+            h["stiffness_N_per_m"] = {a: _round(diag[i], 1) for i, a in enumerate("xyz")}
     return holes
 
 

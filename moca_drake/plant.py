@@ -157,6 +157,22 @@ def _exclude_robot_self_collisions(plant: MultibodyPlant, scene_graph: SceneGrap
     scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(geometries))
 
 
+def _exclude_hand_point_grasp_collisions(plant, scene_graph, hand, graspable_frames, grasp_config) -> None:
+    """The hand does not collide with the bodies it holds by a point grasp (the door with its
+    handle, the valve wheel with its knob). A real soft hand's fingers wrap the handle and let it
+    turn in the hand; here the fingers are not simulated and the palm is rigid, and a handle bar
+    turning with the door would press its ends into the palm and squeeze the door between palm
+    and grasp (the squeeze shut the door when the hand let go)."""
+    hand_geometries = GeometrySet()
+    for body_index in plant.GetBodyIndices(hand):
+        hand_geometries.Add(plant.GetCollisionGeometriesForBody(plant.get_body(body_index)))
+    held = GeometrySet()
+    for name in grasp_config.point_grasps:
+        if name in graspable_frames:
+            held.Add(plant.GetCollisionGeometriesForBody(graspable_frames[name].body()))
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(hand_geometries, held))
+
+
 def AddMocaPlant(
     builder: DiagramBuilder, scene: str = "empty", config: MocaPlantConfig | None = None
 ) -> MocaPlant:
@@ -226,6 +242,7 @@ def AddMocaPlant(
     grasp = GraspManager(plant, ee_frame, synergy_joint, graspable_frames, config.grasp)
     plant.Finalize()
     _exclude_robot_self_collisions(plant, scene_graph, robot)
+    _exclude_hand_point_grasp_collisions(plant, scene_graph, softhand, graspable_frames, grasp.config)
 
     base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(config.base_interface))
     builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())

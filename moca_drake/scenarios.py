@@ -287,6 +287,7 @@ def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, t
     metrics.update(CommonMetrics(log, effort_limits))
     metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}
                         for _, name, t0, t1, ok in task_log]
+    metrics["tasks_total"] = len(tasks)
     metrics["tasks_completed"] = all(entry[4] for entry in task_log) and len(task_log) == len(tasks)
     metrics["grasp_events"] = [(round(t0, 2), e) for t0, e in events]
     metrics.update(ForceMetrics(log))
@@ -304,9 +305,17 @@ def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, t
     if plant.HasModelInstanceNamed("drill"):
         weight = ToolWeight(log, task_log, events)
         metrics["tool_weight_N"] = None if weight is None else round(weight, 2)
+        grasps = [t0 for t0, e in events if e.startswith("grasp:drill::")]
+        if grasps:  # the stiffness the operator set while taking the drill (the second before)
+            window = (log["t"] >= grasps[0] - 1.0) & (log["t"] <= grasps[0])
+            diag = np.median(log["stiffness"][window][:, [0, 7, 14]], axis=0)
+            metrics["stiffness_at_drill_grasp_N_per_m"] = {a: round(float(diag[i]), 1) for i, a in enumerate("xyz")}
         holes = Holes(log, plant, config.drilling)
         metrics["holes"] = len(holes)
         metrics["hole_list"] = holes
+        if holes and "stiffness_N_per_m" in holes[0]:
+            metrics["stiffness_while_drilling_N_per_m"] = {
+                a: round(float(np.median([h["stiffness_N_per_m"][a] for h in holes])), 1) for a in "xyz"}
         if "tool_force" in log:
             z = plant.GetFrameByName("drill_target").CalcPoseInWorld(plant.CreateDefaultContext()).rotation().col(2)
             metrics["peak_drill_force_N"] = round(float(np.max(log["tool_force"][:, :3] @ z)), 2)

@@ -127,11 +127,10 @@ def _collision_ids(plant, body_name):
 @pytest.mark.parametrize(
     "scene, robot_body, scene_body",
     [
-        ("door_opening", "softhand_palm", "closet_door"),
         ("door_opening", "panda_link7", "closet_door"),
         ("door_opening", "base_link", "closet_body"),
         ("door_opening", "base_link", "closet_door"),
-        ("valve_turning", "softhand_palm", "valve_wheel"),
+        ("valve_turning", "softhand_palm", "valve_stand"),
         ("wall_drilling", "softhand_palm", "drill_body"),
         ("wall_drilling", "drill_body", "wall_body"),
         ("wall_drilling", "drill_body", "closet_body"),
@@ -144,6 +143,16 @@ def test_contact_between_robot_tool_and_scene_is_on(scene, robot_body, scene_bod
     pairs = [(a, b) for a in _collision_ids(moca.plant, robot_body) for b in _collision_ids(moca.plant, scene_body)]
     assert pairs
     assert all(not inspector.CollisionFiltered(a, b) for a, b in pairs)
+
+
+@pytest.mark.parametrize("scene, held_body", [("door_opening", "closet_door"), ("valve_turning", "valve_wheel")])
+def test_hand_does_not_collide_with_what_it_holds_by_a_point_grasp(scene, held_body):
+    """The door's handle turns in the (soft) hand as the door opens; only the hand is filtered."""
+    moca = AddMocaPlant(DiagramBuilder(), scene)
+    inspector = moca.scene_graph.model_inspector()
+    held = _collision_ids(moca.plant, held_body)
+    assert all(inspector.CollisionFiltered(a, b) for a in _collision_ids(moca.plant, "softhand_palm") for b in held)
+    assert not any(inspector.CollisionFiltered(a, b) for a in _collision_ids(moca.plant, "panda_link6") for b in held)
 
 
 def test_robot_self_collisions_are_filtered():

@@ -3,6 +3,7 @@ in one loop; outcomes measured on the plant."""
 
 import json
 
+import numpy as np
 import pytest
 
 from moca_drake.cli import main
@@ -11,12 +12,20 @@ from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, Scena
 
 def test_navigation_reaches_the_goal_by_leaning(tmp_path):
     config = LoadScenario(ScenarioPath("navigation"))
-    metrics = RunScenario(config, metrics_path=tmp_path / "m.json")
+    metrics = RunScenario(config, metrics_path=tmp_path / "m.json", log_path=tmp_path / "log.csv")
     assert metrics["success"], metrics
-    assert metrics["goal_distance_m"] <= config.goal_tolerance
+    assert metrics["goal_distance_m"] <= config.success["max"]["goal_distance_m"]
     assert metrics["mode_switches"] == 0  # Locomotion throughout
     assert metrics["max_torque_ratio"] < 1.0
+    # The admittance (Eq. 5) is isotropic in x and y: the base moves along τ_vir, off it only in
+    # transients (M/D = 0.25 s) and through yaw.
+    assert metrics["lean_motion_angle_deg"]["median"] < 15.0
+    # Inside the dead-zone τ_vir = 0: the base coasts to rest (v e^{-tD/M}), it does not drift.
+    assert metrics["dead_zone_drift_m"] < 0.02
     assert json.loads((tmp_path / "m.json").read_text())["scenario"] == "navigation"
+    with (tmp_path / "log.csv").open() as f:
+        header = f.readline().strip().split(",")
+    assert header[0] == "t" and "virtual_torque.fx" in header and "plant_state.base_x_x" in header
 
 
 def test_scenario_files_are_checked(tmp_path):
@@ -57,3 +66,90 @@ def test_door_coupled_versus_decoupled():
     for m in results.values():
         assert m["max_torque_ratio"] <= 1.0 + 1e-9
         assert any("grasp:closet::closet_handle_grasp" in e for _, e in m["grasp_events"])
+
+
+def test_wall_drilling_weighs_the_tool_and_drills_three_holes():
+    """Fig. 5(b): the drill's weight appears in F_ext,z when it is lifted (2 kg: 19.6 N, the
+    observer within 10%), and the bit presses the wall at the three points asked for."""
+    config = LoadScenario(ScenarioPath("wall_drilling"))
+    metrics = RunScenario(config)
+    assert metrics["success"], metrics["failures"]
+    assert metrics["tool_weight_N"] == pytest.approx(2.0 * 9.81, rel=0.10)
+    holes = metrics["hole_list"]
+    assert len(holes) == 3
+    asked = [p for entry in config.tasks if "DrillHoles" in entry for p in entry["DrillHoles"]["points"]]
+    for hole, (u, v) in zip(holes, asked):
+        assert hole["force_N"] >= config.drilling.hole_force
+        assert hole["duration_s"] >= config.drilling.hole_duration
+        assert abs(hole["position_m"][0] - u) < 0.03 and abs(hole["position_m"][1] - v) < 0.03
+    assert metrics["max_torque_ratio"] < 1.0
+
+
+def test_valve_turns_against_its_friction():
+    """The wheel turns a quarter turn; to turn it the hand must push the knob (r = 0.12 m) with at
+    least the friction torque over the radius, 2 N m / 0.12 m = 16.7 N (the observer within 10%)."""
+    metrics = RunScenario(LoadScenario(ScenarioPath("valve_turning")))
+    assert metrics["success"], metrics["failures"]
+    assert metrics["valve_angle_deg"] >= 80.0
+    peak = metrics["peak_force_N"]
+    assert (peak["x"] ** 2 + peak["y"] ** 2) ** 0.5 >= 0.9 * 2.0 / 0.12
+    assert metrics["max_torque_ratio"] < 1.0
+
+
+def test_full_mission(tmp_path):
+    """Section V in one run: four phases switched by gesture, the door opened, the drill taken,
+    three holes; the figures and the log written."""
+    config = LoadScenario(ScenarioPath("full_mission"))
+    metrics = RunScenario(config, plot_path=tmp_path / "fig.png", log_path=tmp_path / "log.npz")
+    assert metrics["success"], metrics["failures"]
+    phases = metrics["phases"]
+    assert [p["mode"] for p in phases] == ["locomotion", "manipulation", "locomotion", "manipulation"]
+    assert metrics["mode_switches"] == 3
+    assert phases[1]["door_angle_deg"] >= 70.0
+    assert phases[3]["holes"] == 3 and phases[1]["holes"] == 0
+    assert any("grasp:closet::closet_handle_grasp" == e for e in phases[1]["grasps"])
+    assert any("grasp:drill::drill_grasp" == e for e in phases[3]["grasps"])
+    assert metrics["tool_weight_N"] == pytest.approx(2.0 * 9.81, rel=0.10)
+    assert metrics["max_torque_ratio"] < 1.0
+    from matplotlib.image import imread
+
+    image = imread(tmp_path / "fig.png")
+    assert image.shape[0] > 500 and image.shape[1] > 1000 and float(image.std()) > 0.05
+    log = np.load(tmp_path / "log.npz")
+    assert log["t"].shape[0] == log["ee_wrench_estimated"].shape[0] > 1000
+    assert list(log["ee_wrench_estimated.columns"]) == ["fx", "fy", "fz", "tx", "ty", "tz"]
+    assert json.loads(str(log["metadata"]))["scenario"] == "full_mission"
+
+
+def test_recorded_operator_drives_the_loop(tmp_path):
+    """An MVNX recording with EMG in place of the synthetic operator: the loop runs for the
+    recording's length; the subject raises the right arm forward, out of the mode switch's
+    cylinder, which switches to Manipulation (the gesture), and the end-effector target follows the
+    hand up from there; nothing non-finite reaches the plant."""
+    from test_recorded_data import write_emg, write_mvnx
+
+    from moca_drake.teleoperation import OperatorSource
+
+    mvnx = write_mvnx(tmp_path / "subject.mvnx", frames=80, rate=80.0)
+    t = np.arange(0, 1.0, 1e-3)
+    write_emg(tmp_path / "emg.csv", [(round(ti, 4), 0.1 * np.sin(300 * ti), 0.05 * np.cos(310 * ti)) for ti in t])
+    metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), log_path=tmp_path / "log.npz",
+                          operator=OperatorSource.Parse(f"mvnx:{mvnx},emg:{tmp_path / 'emg.csv'}"))
+    assert metrics["operator"] == "mvnx"
+    assert metrics["sim_time_s"] == pytest.approx(79 / 80.0, abs=0.03)
+    assert metrics["mode_switches"] == 1
+    log = np.load(tmp_path / "log.npz")
+    manipulation = log["mode"][:, 0] > 0.5
+    hand_rise = log["hand_in_shoulder"][-1, 2] - log["hand_in_shoulder"][manipulation][0, 2]
+    target_rise = log["ee_pose_desired"][-1, 2] - log["ee_pose_desired"][manipulation][0, 2]
+    assert hand_rise > 0.02 and target_rise > 0.5 * hand_rise  # the 2 Hz filter lags the hand
+    assert np.all(np.isfinite(log["arm_torque_commanded"])) and metrics["max_torque_ratio"] < 1.0
+
+
+@pytest.mark.parametrize("text, message", [("mvnx:", "needs a file"), ("stream:abc", "UDP port"),
+                                           ("mvnx:a.mvnx,foo:b", "emg:FILE"), ("joystick", "expected synthetic")])
+def test_operator_option_is_checked(text, message):
+    from moca_drake.teleoperation import OperatorSource
+
+    with pytest.raises(ValueError, match=message):
+        OperatorSource.Parse(text)

@@ -28,9 +28,11 @@ tasks:
   - OpenHand: {}
   - Wait: {duration: 1.0}
   - ExitManipulation: {}
-  # Locomotion to the drilling spot: first sideways, away from the open door's edge (the pull has
-  # drawn the robot beside it), then ahead.
-  - DriveTo: {x: 2.45, y: 0.05, tolerance: 0.08}
+  # Locomotion to the drilling spot, in front of the closet's opening. The pull has drawn the robot
+  # beside the open door, on its outer side, with the hand next to its face: back off until the
+  # hand (0.5 m ahead of the base) is clear of the door's free edge, go round it, then ahead.
+  - DriveTo: {x: 2.05, y: -0.45, tolerance: 0.08}
+  - DriveTo: {x: 2.05, y: 0.05, tolerance: 0.08}
   - DriveTo: {x: 3.1, y: 0.0, tolerance: 0.05}
   # Manipulation: the drill and the wall.
   - EnterManipulation: {}

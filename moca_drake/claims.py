@@ -1,0 +1,118 @@
+"""The paper's claims beside what the simulation measured: a Markdown table made from the metrics
+JSON of the scenario runs (``moca-drake claims``).
+
+Each row names the claim (with its place in the paper), what the paper reports, what the runs
+measured (numbers filled in from the metrics), and how to read the difference. The runs are
+``<name>.json`` files in one folder: navigation, door_opening, door_opening_decoupled,
+wall_drilling, valve_turning, full_mission.
+"""
+
+import json
+from pathlib import Path
+
+#: The runs the table needs: file stem -> (scenario, controller).
+RUNS = {
+    "navigation": ("navigation", "coupled"),
+    "door_opening": ("door_opening", "coupled"),
+    "door_opening_decoupled": ("door_opening", "decoupled"),
+    "wall_drilling": ("wall_drilling", "coupled"),
+    "valve_turning": ("valve_turning", "coupled"),
+    "full_mission": ("full_mission", "coupled"),
+}
+
+
+def _xyz(d: dict | None, unit: str) -> str:
+    if not d:
+        return "n/a"
+    return ", ".join(f"{a} {d[a]:.0f}" for a in "xyz") + f" {unit}"
+
+
+def _status(m: dict) -> str:
+    return "not run" if not m else ("success" if m.get("success") else "FAILED")
+
+
+def _get(m: dict, *keys, default="n/a"):
+    for k in keys:
+        if not isinstance(m, dict) or k not in m or m[k] is None:
+            return default
+        m = m[k]
+    return m
+
+
+def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
+    nav, door, dec = runs.get("navigation", {}), runs.get("door_opening", {}), runs.get("door_opening_decoupled", {})
+    drill, valve, mission = runs.get("wall_drilling", {}), runs.get("valve_turning", {}), runs.get("full_mission", {})
+    phases = {p["name"]: p for p in mission.get("phases", [])}
+    rows = [
+        ("Locomotion by leaning (Sec. IV-A, Fig. 4): ΔCP outside the dead-zone gives τ_vir (Eq. 16, K_S = 300 N/m, "
+         "critical damping) and, through the admittance (Eq. 5), q̇_des along the lean",
+         "the operator drove MOCA to the closet",
+         f"navigation: {_status(nav)}, {_get(nav, 'goal_distance_m')} m from the goal "
+         f"after 3 m; lean-to-motion angle median {_get(nav, 'lean_motion_angle_deg', 'median')}°; drift while "
+         f"swaying in the dead-zone {_get(nav, 'dead_zone_drift_m')} m",
+         "The admittance is isotropic in x and y, so the base moves along τ_vir; the angle is transients and yaw."),
+        ("Door opening (Fig. 5a): stiffness high along x only, compliant along y and z; forces mainly along x",
+         "door opened; K high on x; F_ext mainly on x",
+         f"door to {_get(door, 'door_angle_deg')}° ({_status(door)}, ≥ 70°), "
+         f"{_get(door, 'door_angle_final_deg')}° after letting go; K median {_xyz(door.get('stiffness_median_N_per_m'), 'N/m')}; "
+         f"F_ext RMS {_xyz(door.get('rms_force_N'), 'N')}, peak {_xyz(door.get('peak_force_N'), 'N')}; "
+         f"door–platform clearance min {_get(door, 'door_clearance_min_m')} m",
+         "K along x is highest, as in the paper (the operator's arm points forward). The forces are small: "
+         "our door is frictionless (hinge damping 1.5 N m s only) and light, so pulling it takes a few newtons; "
+         "the paper's door resisted more."),
+        ("Section VI: without whole-body coupling the door hits the platform",
+         "predicted (discussion, not measured)",
+         f"decoupled, same operator and seed: door stops at {_get(dec, 'door_angle_deg')}°, clearance "
+         f"{_get(dec, 'door_clearance_min_m')} m (touching), base moved "
+         f"{_get(dec, 'base_travel_m')} m, F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
+         f"max |τ|/τ_max {_get(dec, 'max_torque_ratio')}",
+         "Reproduced: the door's free edge meets the front bumper and the arm pulls against it at its torque limit."),
+        ("Drilling (Fig. 5b): the 2 kg tool's weight appears as a drop of F_ext,z at the grasp",
+         "≈ −20 N on z",
+         f"wall_drilling: tool weight {_get(drill, 'tool_weight_N')} N; full mission: {_get(mission, 'tool_weight_N')} N "
+         "(m g = 19.6 N)",
+         "The observer (De Luca's momentum residual) sees the drill as an external load at the TCP."),
+        ("Drilling (Fig. 5b): K high along x when reaching into the closet (arm extended forward), high along y "
+         "when piercing the wall on the left, forces along y",
+         "K_x high at the grasp; K_y and F_y high while piercing; several holes",
+         f"K at the grasp {_xyz(drill.get('stiffness_at_drill_grasp_N_per_m'), 'N/m')}; while piercing "
+         f"{_xyz(drill.get('stiffness_while_drilling_N_per_m'), 'N/m')}; holes {_get(drill, 'holes')} "
+         f"(thrust {', '.join(str(h['force_N']) for h in drill.get('hole_list', []))} N)",
+         "K_x is highest at the grasp, as in the paper. While piercing K_y rises (the arm turns left) but K_x stays "
+         "high: our operator keeps the hand ahead of the shoulder (the drill is held 0.3-0.4 m forward), so the "
+         "arm's stiffest direction is between x and y. A hole is a press ≥ 10 N for ≥ 1 s on the target (the wall "
+         "is rigid: no material is removed)."),
+        ("Valve turning (Sec. V, video only)", "done by a second subject; results similar",
+         f"valve turned {_get(valve, 'valve_angle_deg')}° against 2 N m of friction "
+         f"({_status(valve)}, ≥ 80°); F_ext peak {_xyz(valve.get('peak_force_N'), 'N')}",
+         "No numbers in the paper to compare with."),
+        ("The full mission (Sec. V): Locomotion to the closet, Manipulation to open the door, Locomotion, "
+         "Manipulation to take the drill and pierce the wall, modes switched by arm gestures",
+         "completed by the operator",
+         f"full_mission: {_status(mission)}; mode switches "
+         f"{_get(mission, 'mode_switches')}; door {_get(phases, 'door_opening', 'door_angle_deg')}°, holes "
+         f"{_get(phases, 'drilling', 'holes')}; {_get(mission, 'sim_time_s')} s simulated; max |τ|/τ_max "
+         f"{_get(mission, 'max_torque_ratio')}",
+         "Our operator approaches the door 10 cm to the left of the handle, so that the pull does not draw "
+         "the platform into the door's way."),
+        ("Rates (Sec. V): impedance controllers at 1 kHz, admittance at 300 Hz, human interface at 80 Hz",
+         "real time on the robot",
+         f"the same rates in simulation; real-time factor of the whole loop {_get(mission, 'realtime_factor')} "
+         "(full mission)",
+         "Slower than real time on two cores: the plant step (160-245 µs) and the Python controllers "
+         "(~90 µs per whole-body tick) share each 1 ms; the 5x goal is not met."),
+    ]
+    return rows
+
+
+def ClaimsTable(runs: dict) -> str:
+    lines = ["| claim | paper | this simulation | notes |", "|---|---|---|---|"]
+    for row in ClaimsRows(runs):
+        lines.append("| " + " | ".join(cell.replace("|", "/") for cell in row) + " |")
+    return "\n".join(lines)
+
+
+def LoadRuns(folder: str | Path) -> dict:
+    folder = Path(folder)
+    return {name: json.loads((folder / f"{name}.json").read_text())
+            for name in RUNS if (folder / f"{name}.json").is_file()}
