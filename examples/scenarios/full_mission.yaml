@@ -40,6 +40,8 @@ tasks:
   - ReachFrame: {frame: "drill::drill_grasp", offset: [0.0, 0.0, 0.05], co_contraction: 0.3}
   - Wait: {duration: 1.5}
   - ReachFrame: {frame: "drill::drill_grasp", offset: [-0.35, 0.0, 0.05], co_contraction: 0.3}
+  # The hand moves the target 3 cm beyond the wall's surface while co-contracting: with the
+  # stiffness it sets along the wall's normal (about 1000 N/m) a thrust of some 20 N.
   - DrillHoles: {target: "wall::drill_target", points: [[0.0, 0.0], [0.08, 0.0], [-0.08, 0.0]],
-                 standoff: 0.04, depth: 0.02, duration: 3.0, co_contraction: 0.7}
+                 standoff: 0.04, depth: 0.03, duration: 3.0, co_contraction: 0.7}
   - ReachFrame: {frame: "drill::drill_grasp", offset: [-0.45, 0.35, 0.0], co_contraction: 0.2}
