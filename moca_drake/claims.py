@@ -27,6 +27,12 @@ def _xyz(d: dict | None, unit: str) -> str:
     return ", ".join(f"{a} {d[a]:.0f}" for a in "xyz") + f" {unit}"
 
 
+def _mm(value) -> str:
+    if not isinstance(value, (int, float)):
+        return "n/a"
+    return f"{value * 1000:.1f} mm" + (" (touching)" if value <= 0.0005 else "")
+
+
 def _status(m: dict) -> str:
     return "not run" if not m else ("success" if m.get("success") else "FAILED")
 
@@ -48,24 +54,27 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          "critical damping) and, through the admittance (Eq. 5), q̇_des along the lean",
          "the operator drove MOCA to the closet",
          f"navigation: {_status(nav)}, {_get(nav, 'goal_distance_m')} m from the goal "
-         f"after 3 m; lean-to-motion angle median {_get(nav, 'lean_motion_angle_deg', 'median')}°; drift while "
-         f"swaying in the dead-zone {_get(nav, 'dead_zone_drift_m')} m",
-         "The admittance is isotropic in x and y, so the base moves along τ_vir; the angle is transients and yaw."),
+         f"after 3 m, path error max {_get(nav, 'path_error_max_m')} m (RMS {_get(nav, 'path_error_rms_m')}); "
+         f"angle between τ_vir and the base's motion: median {_get(nav, 'lean_motion_angle_deg', 'median')}°, "
+         f"{_get(nav, 'lean_motion_angle_deg', 'braking_share')} of the samples > 90° (leaning back to stop); "
+         f"drift while swaying in the dead-zone {_get(nav, 'dead_zone_drift_m')} m",
+         "The admittance is isotropic in x and y, so the base moves along τ_vir; it leaves that direction while "
+         "the operator brakes, leaning back against the motion."),
         ("Door opening (Fig. 5a): stiffness high along x only, compliant along y and z; forces mainly along x",
          "door opened; K high on x; F_ext mainly on x",
          f"door to {_get(door, 'door_angle_deg')}° ({_status(door)}, ≥ 70°), "
          f"{_get(door, 'door_angle_final_deg')}° after letting go; K median {_xyz(door.get('stiffness_median_N_per_m'), 'N/m')}; "
          f"F_ext RMS {_xyz(door.get('rms_force_N'), 'N')}, peak {_xyz(door.get('peak_force_N'), 'N')}; "
-         f"door–platform clearance min {_get(door, 'door_clearance_min_m')} m",
+         f"door–platform clearance min {_mm(_get(door, 'door_clearance_min_m'))}",
          "K along x is highest, as in the paper (the operator's arm points forward). The forces are small: "
          "our door is frictionless (hinge damping 1.5 N m s only) and light, so pulling it takes a few newtons; "
          "the paper's door resisted more."),
         ("Section VI: without whole-body coupling the door hits the platform",
          "predicted (discussion, not measured)",
          f"decoupled, same operator and seed: door stops at {_get(dec, 'door_angle_deg')}°, clearance "
-         f"{_get(dec, 'door_clearance_min_m')} m (touching), base moved "
+         f"{_mm(_get(dec, 'door_clearance_min_m'))}, base moved "
          f"{_get(dec, 'base_travel_m')} m, F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
-         f"max |τ|/τ_max {_get(dec, 'max_torque_ratio')}",
+         f"max torque ratio {_get(dec, 'max_torque_ratio')}",
          "Reproduced: the door's free edge meets the front bumper and the arm pulls against it at its torque limit."),
         ("Drilling (Fig. 5b): the 2 kg tool's weight appears as a drop of F_ext,z at the grasp",
          "≈ −20 N on z",
@@ -91,7 +100,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          "completed by the operator",
          f"full_mission: {_status(mission)}; mode switches "
          f"{_get(mission, 'mode_switches')}; door {_get(phases, 'door_opening', 'door_angle_deg')}°, holes "
-         f"{_get(phases, 'drilling', 'holes')}; {_get(mission, 'sim_time_s')} s simulated; max |τ|/τ_max "
+         f"{_get(phases, 'drilling', 'holes')}; {_get(mission, 'sim_time_s')} s simulated; max torque ratio "
          f"{_get(mission, 'max_torque_ratio')}",
          "Our operator approaches the door 10 cm to the left of the handle, so that the pull does not draw "
          "the platform into the door's way."),

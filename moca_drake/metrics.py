@@ -9,7 +9,8 @@ Definitions:
   polyline through the start and the DriveTo goals; max and RMS over the run.
 - **Lean-to-motion angle** (navigation): the angle between the direction of τ_vir (Eq. 16, the
   lean outside the dead-zone, base frame) and the base's velocity in its own frame, while the
-  operator leans (|τ_vir| > 1 N) and the base moves (> 0.05 m/s); median and 95th percentile.
+  operator leans (|τ_vir| > 1 N) and the base moves (> 0.05 m/s); median, 95th percentile, and the
+  share of samples above 90° (the operator leaning back to brake).
 - **Dead-zone drift** (navigation): how far the base moves during Wait tasks in Locomotion, while
   the operator stands and sways inside the dead-zone.
 - **Door clearance**: the smallest signed distance between the door's collision geometry and the
@@ -121,7 +122,8 @@ def NavigationMetrics(log: dict, course: list, task_log) -> dict:
     if mask.any():
         cosang = np.sum(tau[mask] * v_B[mask], axis=1) / (np.linalg.norm(tau[mask], axis=1) * np.linalg.norm(v_B[mask], axis=1))
         ang = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
-        out["lean_motion_angle_deg"] = {"median": _round(np.median(ang), 1), "p95": _round(np.percentile(ang, 95), 1)}
+        out["lean_motion_angle_deg"] = {"median": _round(np.median(ang), 1), "p95": _round(np.percentile(ang, 95), 1),
+                                        "braking_share": _round(np.mean(ang > 90.0), 3)}
     drift = 0.0
     for t0, t1 in _task_windows(task_log, "Wait"):
         mask = (t >= t0) & (t <= t1) & loco

@@ -402,7 +402,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     if meshcat is not None:
         from moca_drake.visualization import AddMocaVisualizer
 
-        AddMocaVisualizer(builder, moca.scene_graph, meshcat)
+        AddMocaVisualizer(builder, moca.scene_graph, meshcat, scene=config.scene)
     diagram = builder.Build()
     diagram.set_name("moca_teleoperation")
     return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers)

@@ -13,14 +13,26 @@ def MakeMeshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
     return Meshcat(MeshcatParams(host=host, port=port))
 
 
+#: Where the playback's camera starts (camera position, target; world frame, m), per scene: the
+#: whole task in view.
+SCENE_CAMERAS = {
+    "full_mission": ((-0.2, -4.6, 3.4), (2.2, 0.0, 0.6)),
+    "navigation": ((-1.6, -3.6, 2.8), (1.6, 0.0, 0.4)),
+}
+DEFAULT_CAMERA = ((-2.2, -2.6, 2.2), (1.0, 0.0, 0.6))
+
+
 def AddMocaVisualizer(
-    builder: DiagramBuilder, scene_graph: SceneGraph, meshcat: Meshcat, publish_period: float = 1.0 / 32.0
+    builder: DiagramBuilder, scene_graph: SceneGraph, meshcat: Meshcat, publish_period: float = 1.0 / 32.0,
+    scene: str | None = None,
 ) -> MeshcatVisualizer:
-    """Adds a MeshcatVisualizer of the illustration geometry, named "meshcat_visualizer"."""
+    """Adds a MeshcatVisualizer of the illustration geometry, named "meshcat_visualizer", and points
+    the camera at the scene."""
     params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period, prefix="moca")
     visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
     visualizer.set_name("meshcat_visualizer")
-    meshcat.SetCameraPose(np.array([-2.2, -2.6, 2.2]), np.array([1.0, 0.0, 0.6]))
+    camera, target = SCENE_CAMERAS.get(scene, DEFAULT_CAMERA)
+    meshcat.SetCameraPose(np.array(camera), np.array(target))
     return visualizer
 
 
