@@ -99,13 +99,15 @@ def _cmd_run(args) -> int:
     from tqdm import tqdm
 
     T = args.duration if args.duration is not None else config.duration
-    with tqdm(total=round(T, 2), unit="sim s", desc=args.name, disable=args.quiet,
+    with tqdm(total=round(T, 2), unit="sim s", desc=args.name, disable=args.quiet, mininterval=0.5,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
         def progress(t, _T):
             bar.update(round(t - bar.n, 3))
 
         metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
                               plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source)
+        bar.total = bar.n  # the operator may finish before the scenario's duration
+        bar.refresh()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
                              "metrics": args.metrics}))
     return 0 if metrics["success"] else 1
