@@ -400,7 +400,15 @@ class SyntheticOperator(LeafSystem):
         if hand_target is not None:
             p, R = self._pose(st.lean, st.q_right, st.left)
             wrist, R_H = self._wrist_and_hand(p, R)
-            step = hand_target[0] - wrist
+            # A person does not reach for a point beyond the arm's length: the wrist goal is kept on
+            # the sphere the arm can reach (chasing one beyond it drove the IK through postures no
+            # one takes, the hand flung over the head).
+            goal = hand_target[0]
+            reach = self._arm.geometry.upper_arm + self._arm.geometry.forearm
+            n_goal = float(np.linalg.norm(goal))
+            if n_goal > reach:
+                goal = goal * (reach / n_goal)
+            step = goal - wrist
             n = np.linalg.norm(step)
             max_step = c.hand_speed * self._h
             wrist_goal = wrist + (step * min(1.0, max_step / n) if n > 0 else step) * 1.0
