@@ -222,6 +222,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     teleop_config.operator.seed = config.seed
     teleop_config.planner.scale = config.planner_scale
     teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness
+    live_view = meshcat is not None  # the caller shows it: keep it updating while recording
     if html is not None and meshcat is None:
         from moca_drake.visualization import MakeMeshcat
 
@@ -236,7 +237,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     if html is not None:
         from moca_drake.visualization import StartRecording
 
-        StartRecording(meshcat)
+        StartRecording(meshcat, live=live_view)
     simulator.Initialize()
     operator = teleop["operator"]
     operator_context = operator.GetMyContextFromRoot(context)
