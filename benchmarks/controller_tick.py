@@ -1,8 +1,8 @@
 """Per-tick wall time of the robot-side systems, and of a Drake C++ controller on the same plant.
 
 Each system is built alone with its inputs fixed; every tick the measured state changes a little (so
-nothing is served from Drake's caches) and the system's periodic update (or, for the C++ controller,
-its output) is evaluated. Prints one JSON object with the median and p99 per tick in µs:
+nothing is served from Drake's caches) and the system's periodic update is evaluated and applied to
+its state, as the Simulator does (for the C++ controller, its output is evaluated). Prints one JSON object with the median and p99 per tick in µs:
 
 - whole_body: WholeBodyImpedanceController (Eq. 6-15), with ẋ_d = 0 and with ẋ_d ≠ 0 (which adds
   the μ ẋ_d feed-forward: C u and J̇ u);
@@ -45,7 +45,8 @@ def _time_updates(system, context, state_port, x0, ticks: int) -> dict:
         x[3 % x.size] += 1e-6 * (k % 11)  # a new measurement every tick
         state_port.FixValue(context, x)
         start = time.perf_counter()
-        system.EvalUniquePeriodicDiscreteUpdate(context)
+        # Applied, as the Simulator does: the controllers hold some terms from tick to tick.
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
         samples.append(time.perf_counter() - start)
     return _stats(samples)
 

@@ -178,3 +178,30 @@ def test_far_target_pulls_no_harder_than_the_error_limit(arm_controller):
     # The two runs differ only by the 2 ms of motion (1e-4 relative); without the cap the far
     # target's spring torque would be 6 times the near one's.
     np.testing.assert_allclose(taus[0], taus[1], atol=1e-3)
+
+
+@pytest.mark.parametrize("arm_controller", [ArmController.kWholeBody, ArmController.kArm])
+def test_held_dynamics_terms_follow_the_exact_controller(arm_controller):
+    """Λ, M_r⁻¹ and D_d held for 4 ticks (the default) against recomputed every tick: the TCP's
+    response to a 5 cm step differs by less than 2% of the step, the difference the 3 ms lag of
+    Λ(q) can make while the arm moves at a few tenths of a rad/s."""
+    from moca_drake.robot.arm_impedance import ArmImpedanceConfig
+
+    traces = []
+    for ticks in (1, 4):
+        if arm_controller is ArmController.kWholeBody:
+            kwargs = {"whole_body_config": WholeBodyImpedanceConfig(dynamics_update_ticks=ticks)}
+        else:
+            kwargs = {"arm_config": ArmImpedanceConfig(dynamics_update_ticks=ticks)}
+        rig = ControlRig("empty", arm_controller, (1000.0, 50.0), **kwargs)
+        rig.simulator.Initialize()
+        rig.simulator.AdvanceTo(0.1)
+        X0 = rig.tcp_pose()
+        rig.set_pose(RigidTransform(X0.rotation(), X0.translation() + [0.05, 0.0, 0.0]))
+        xs = []
+        for k in range(1, 61):
+            rig.simulator.AdvanceTo(0.1 + 0.01 * k)
+            xs.append(rig.tcp_pose().translation() - X0.translation())
+        traces.append(np.array(xs))
+    assert traces[0][-1, 0] > 0.045  # the step happened
+    assert np.max(np.abs(traces[1] - traces[0])) < 0.02 * 0.05

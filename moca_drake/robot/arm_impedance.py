@@ -5,7 +5,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import impedance_torque, quaternion_error, saturate_error, spd_inverse
+from moca_drake.robot.impedance import (
+    impedance_dynamics, impedance_torque, quaternion_error, saturate_error, spd_inverse,
+)
 from moca_drake.robot.robot_model import NUM_BASE, RobotModel
 
 
@@ -57,13 +59,18 @@ class ArmImpedanceController(CartesianImpedanceBase):
         self._Dn = np.asarray(config.nullspace_damping, float)
         self.set_name("arm_impedance")
 
-    def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r):
-        M_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
+    def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r, cache=None):
         R_WR = model.ArmBasePose().rotation().matrix()
         J_W = model.WholeBodyJacobian()[:, NUM_BASE:]
         J = np.empty_like(J_W)
         J[:3] = R_WR.T @ J_W[:3]
         J[3:] = R_WR.T @ J_W[3:]
+
+        def compute():
+            M_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
+            return (M_inv, *impedance_dynamics(J, M_inv, K, self._zeta))
+
+        M_inv, Lambda, D = self._held_dynamics(cache, compute)
         X_RE = model.EndEffectorPoseInArmBase()
         qd = v[NUM_BASE:]
         x_err = np.empty(6)
@@ -84,5 +91,6 @@ class ArmImpedanceController(CartesianImpedanceBase):
                 model.SetState(q, v)
                 Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
                 return Lambda @ (Minv_JT.T @ Cu - Jdot_u)
-        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, J @ qd - V_d, y, A_d, feedforward)
+        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, J @ qd - V_d, y, A_d, feedforward,
+                               dynamics=(Lambda, D))
         return g_r + tau, self._zero_base

@@ -36,6 +36,12 @@ class CartesianImpedanceConfig:
     # The stiffness used until the stiffness input says otherwise (N/m, N m/rad).
     initial_translational_stiffness: float = 500.0
     initial_rotational_stiffness: float = 30.0
+    # The inertia-dependent terms, M_r⁻¹, Λ (Eq. 8) and the damping D_d, are recomputed every this
+    # many ticks (and on the first tick after idle or a fault) and held in between; kinematics,
+    # errors, stiffness, gravity and the torque are computed every tick. At 4 (250 Hz) and joint
+    # speeds up to 1 rad/s the configuration moves at most 3 mrad between updates, and Λ by well
+    # under 1%; it saves some 40 µs per tick (benchmarks/controller_tick.py). 1: every tick.
+    dynamics_update_ticks: int = 4
 
 
 # Layout of the discrete state.
@@ -44,7 +50,11 @@ _TAU_ARM = slice(NUM_ARM, 2 * NUM_ARM)  # commanded arm torque τ_r = g_r + τ_d
 _TAU_BASE = slice(2 * NUM_ARM, 2 * NUM_ARM + NUM_BASE)  # base virtual torque
 _K = slice(2 * NUM_ARM + NUM_BASE, 2 * NUM_ARM + NUM_BASE + 36)  # applied stiffness, row-major
 _FAULT = 2 * NUM_ARM + NUM_BASE + 36
-_STATE_SIZE = _FAULT + 1
+_TICK = _FAULT + 1  # ticks since the dynamics terms were computed (modulo dynamics_update_ticks)
+_MINV = slice(_TICK + 1, _TICK + 1 + NUM_ARM * NUM_ARM)  # held M_r⁻¹, row-major
+_LAMBDA = slice(_MINV.stop, _MINV.stop + 36)  # held Λ
+_DAMP = slice(_LAMBDA.stop, _LAMBDA.stop + 36)  # held D_d
+_STATE_SIZE = _DAMP.stop
 
 
 class CartesianImpedanceBase(LeafSystem):
@@ -58,7 +68,8 @@ class CartesianImpedanceBase(LeafSystem):
     τ_d = τ_r - g_r, changes by at most ``torque_rate_limit`` h per tick (so a stiffness step
     can never violate Franka's 1000 N m/s); τ_r is saturated at the effort limits.
 
-    Subclasses implement ``_control(q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r)``, with the
+    Subclasses implement ``_control(q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None)``
+    (``cache`` is passed to ``_held_dynamics``; None computes everything afresh), with the
     desired orientation q_WD as a (w, x, y, z) tuple, returning (τ_r, τ_base), τ_r including gravity.
     """
 
@@ -76,6 +87,9 @@ class CartesianImpedanceBase(LeafSystem):
         self._limits = limits
         self._zeta = np.asarray(config.damping_ratio, float)
         self._safe_damping = np.asarray(config.safe_joint_damping, float)
+        self._dynamics_ticks = int(config.dynamics_update_ticks)
+        if self._dynamics_ticks < 1:
+            raise ValueError(f"dynamics_update_ticks must be at least 1, got {config.dynamics_update_ticks}.")
         K0 = stiffness_matrix(config.initial_translational_stiffness, config.initial_rotational_stiffness)
         self._K0 = clamp_stiffness(K0, limits)
         self._memo_key, self._memo_K = None, None
@@ -166,6 +180,20 @@ class CartesianImpedanceBase(LeafSystem):
             self._memo_K = clamp_stiffness(K_des.reshape(6, 6), self._limits).ravel()
         return self._memo_K
 
+    def _held_dynamics(self, cache, compute):
+        """(M_r⁻¹, Λ, D_d): from ``compute()`` when ``cache`` is None or asks for a refresh (then
+        stored in the state), else the values held in the state (see dynamics_update_ticks)."""
+        if cache is None:
+            return compute()
+        refresh, s, out = cache
+        if refresh:
+            M_r_inv, Lambda, D = compute()
+            out[_MINV] = M_r_inv.ravel()
+            out[_LAMBDA] = Lambda.ravel()
+            out[_DAMP] = D.ravel()
+            return M_r_inv, Lambda, D
+        return s[_MINV].reshape(NUM_ARM, NUM_ARM), s[_LAMBDA].reshape(6, 6), s[_DAMP].reshape(6, 6)
+
     def _initialize(self, context, discrete_state):
         """Start as Franka's torque interface does: τ_d = 0, so the command is gravity alone."""
         out = discrete_state.get_mutable_value(self._state_index)
@@ -179,7 +207,7 @@ class CartesianImpedanceBase(LeafSystem):
         out = discrete_state.get_mutable_value(self._state_index)  # starts as a copy of s
         x = self._state_port.Eval(context)
         q, v = x[:NUM_DOF], x[NUM_DOF:]
-        if not math.isfinite(x.sum()):
+        if not math.isfinite(x.dot(x)):  # NaN/Inf anywhere (a dot product is cheaper than sum())
             # Nothing can be computed from a broken measurement: hold the last command.
             out[_FAULT] = 1.0
             return
@@ -193,8 +221,11 @@ class CartesianImpedanceBase(LeafSystem):
         g_r = model.Gravity()[NUM_BASE:]
         fault = 1.0
         idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
-        # A NaN or Inf in any reference makes the sum non-finite; the orientation must be a quaternion.
-        references = pose.sum() + K_des.sum() + V_d.sum() + A_d.sum() + posture.sum()
+        # A NaN or Inf in any reference makes the sum of squares non-finite (so would an entry beyond
+        # 1e150, no reference a robot can follow); the orientation must be a quaternion.
+        references = pose.dot(pose) + K_des.dot(K_des) + V_d.dot(V_d) + A_d.dot(A_d) + posture.dot(posture)
+        tick = int(s[_TICK])
+        out[_TICK] = 0.0  # idle or faulty ticks: the next good tick recomputes the dynamics terms
         if idle:
             tau_r, tau_base, fault = g_r, self._zero_base, 0.0
         elif math.isfinite(references) and quaternion_norm(pose[3:]) > 1e-9:
@@ -203,9 +234,10 @@ class CartesianImpedanceBase(LeafSystem):
             out[_K] = K
             tau_r, tau_base = self._control(
                 q, v, model, pose[:3], pose[3:].tolist(), V_d, A_d,
-                K.reshape(6, 6), posture, g_r)
-            if math.isfinite(tau_r.sum() + tau_base.sum()):
+                K.reshape(6, 6), posture, g_r, (tick == 0, s, out))
+            if math.isfinite(tau_r.dot(tau_r) + tau_base.dot(tau_base)):
                 fault = 0.0
+                out[_TICK] = (tick + 1) % self._dynamics_ticks
         if fault:
             tau_r = g_r - self._safe_damping * v[NUM_BASE:]
             tau_base = self._zero_base

@@ -120,6 +120,14 @@ def double_diagonalization_damping(
     return (FU * (2.0 * zeta * np.sqrt(np.abs(lam)))) @ FU.T
 
 
+def impedance_dynamics(J: np.ndarray, M_inv: np.ndarray, K: np.ndarray, zeta: np.ndarray,
+                       min_eigenvalue: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """(Λ, D_d): the Cartesian inertia of Eq. (8) (damped near singularities) and the
+    double-diagonalisation damping for K and the damping ratios ζ."""
+    Lambda, F, F_inv = _spd_factor(J @ (M_inv @ J.T), min_eigenvalue)
+    return Lambda, double_diagonalization_damping(Lambda, K, zeta, (F, F_inv))
+
+
 def impedance_torque(
     J: np.ndarray,
     M_inv: np.ndarray,
@@ -131,6 +139,7 @@ def impedance_torque(
     A_d: np.ndarray,
     coriolis_feedforward=None,
     min_eigenvalue: float = 1e-6,
+    dynamics: tuple | None = None,
 ) -> np.ndarray:
     """The torque of Eq. (10) plus the null-space torque of Eq. (11), without gravity:
 
@@ -138,11 +147,15 @@ def impedance_torque(
 
     with Λ and N of Eq. (8) and (12) and D_d from the double-diagonalisation design. N y is
     evaluated as y - Jᵀ Λ J M⁻¹ y. ``coriolis_feedforward(Lambda, Minv_JT)``, if given, returns
-    μ ẋ_d (see WholeBodyImpedanceController.CartesianCoriolisFeedforward).
+    μ ẋ_d (see WholeBodyImpedanceController.CartesianCoriolisFeedforward). ``dynamics`` = (Λ, D_d)
+    held from an earlier tick (impedance_dynamics); None computes them here.
     """
     Minv_JT = M_inv @ J.T
-    Lambda, F, F_inv = _spd_factor(J @ Minv_JT, min_eigenvalue)
-    D = double_diagonalization_damping(Lambda, K, zeta, (F, F_inv))
+    if dynamics is None:
+        Lambda, F, F_inv = _spd_factor(J @ Minv_JT, min_eigenvalue)
+        D = double_diagonalization_damping(Lambda, K, zeta, (F, F_inv))
+    else:
+        Lambda, D = dynamics
     wrench = K @ x_err
     wrench += D @ xd_err
     wrench += Lambda @ (Minv_JT.T @ y_null)

@@ -6,7 +6,9 @@ import numpy as np
 
 from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import impedance_torque, quaternion_error, saturate_error, spd_inverse
+from moca_drake.robot.impedance import (
+    impedance_dynamics, impedance_torque, quaternion_error, saturate_error, spd_inverse,
+)
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
 
@@ -90,6 +92,13 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
     def coupled(self) -> bool:
         return self._coupled
 
+    def _whole_body_M_inv(self, M_r_inv: np.ndarray) -> np.ndarray:
+        """M⁻¹ of Eq. (6): diag(M_adm⁻¹, M_r⁻¹) (coupled) or M_r⁻¹ (decoupled)."""
+        if not self._coupled:
+            return M_r_inv
+        self._M_inv[NUM_BASE:, NUM_BASE:] = M_r_inv
+        return self._M_inv
+
     def CoriolisTimes(self, u: np.ndarray) -> np.ndarray:
         """C u with C = diag(D_adm, C_r) (coupled) or C_r (decoupled), at the model's state."""
         if self._coupled:
@@ -103,17 +112,20 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
         return Lambda @ (Minv_JT.T @ Cu - self._model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
 
-    def _control(self, q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r):
-        M_r_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
+    def _control(self, q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None):
         J_w = self._J_w = model.WholeBodyJacobian()
         X_WE = model.EndEffectorPose()
         if self._coupled:
-            M_inv = self._M_inv
-            M_inv[NUM_BASE:, NUM_BASE:] = M_r_inv
             J, qd, q_err = J_w, v, q - posture
         else:
-            M_inv = M_r_inv
             J, qd, q_err = J_w[:, NUM_BASE:], v[NUM_BASE:], q[NUM_BASE:] - posture[NUM_BASE:]
+
+        def compute():
+            M_r_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
+            return (M_r_inv, *impedance_dynamics(J, self._whole_body_M_inv(M_r_inv), K, self._zeta))
+
+        M_r_inv, Lambda, D = self._held_dynamics(cache, compute)
+        M_inv = self._whole_body_M_inv(M_r_inv)
         x_err = np.empty(6)
         x_err[:3] = X_WE.translation() - p_WD
         q_WE = X_WE.rotation().ToQuaternion()
@@ -125,7 +137,7 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         if V_d.any():
             def feedforward(Lambda, Minv_JT):
                 return self.CartesianCoriolisFeedforward(J, V_d, Lambda, Minv_JT)
-        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, xd_err, y, A_d, feedforward)
+        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, xd_err, y, A_d, feedforward, dynamics=(Lambda, D))
         if self._coupled:
             return g_r + tau[NUM_BASE:], tau[:NUM_BASE]
         return g_r + tau, self._zero_base
