@@ -38,9 +38,9 @@ def _stats(samples) -> dict:
     return {"median_us": round(float(np.median(samples)), 1), "p99_us": round(float(np.percentile(samples, 99)), 1)}
 
 
-def _time_updates(system, context, state_port, x0, ticks: int) -> dict:
+def _time_updates(system, context, state_port, x0, ticks: int, warmup: int = 1000) -> dict:
     samples = []
-    for k in range(ticks):
+    for k in range(warmup + ticks):
         x = x0.copy()
         x[3 % x.size] += 1e-6 * (k % 11)  # a new measurement every tick
         state_port.FixValue(context, x)
@@ -48,7 +48,7 @@ def _time_updates(system, context, state_port, x0, ticks: int) -> dict:
         # Applied, as the Simulator does: the controllers hold some terms from tick to tick.
         context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
         samples.append(time.perf_counter() - start)
-    return _stats(samples)
+    return _stats(samples[warmup:])  # the first ticks warm caches and the CPU's clock up
 
 
 def impedance(system, twist: float, ticks: int) -> dict:
