@@ -109,7 +109,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"the same rates in simulation; real-time factor of the whole loop {_get(mission, 'realtime_factor')} "
          "(full mission)",
          "Slower than real time on two cores: the plant step (160-245 µs) and the Python controllers "
-         "(~90 µs per whole-body tick) share each 1 ms; the 5x goal is not met."),
+         "(~70 µs per whole-body tick) share each 1 ms; the 5x goal is not met."),
     ]
     return rows
 

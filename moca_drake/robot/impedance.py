@@ -199,11 +199,10 @@ class ImpedanceLimits:
 
 def saturate_error(x_err: np.ndarray, limits: "ImpedanceLimits") -> np.ndarray:
     """Scales the translational and rotational parts of x_err (in place) down to their limits."""
-    for sl, limit in ((slice(0, 3), limits.max_position_error), (slice(3, 6), limits.max_orientation_error)):
-        a, b, c = x_err[sl].tolist()
-        n = math.sqrt(a * a + b * b + c * c)
-        if n > limit:
-            x_err[sl] *= limit / n
+    for part, limit in ((x_err[:3], limits.max_position_error), (x_err[3:], limits.max_orientation_error)):
+        n2 = part.dot(part)
+        if n2 > limit * limit:
+            part *= limit / math.sqrt(n2)
     return x_err
 
 
