@@ -8,6 +8,12 @@ Scenario YAML (``examples/scenarios/<name>.yaml``)::
     duration: 50.0             # s of simulated time
     seed: 0                    # the synthetic operator's seed
     planner_scale: 2.0         # robot motion per hand motion
+    rotational_stiffness: 15.0 # N m/rad, beside the tele-impedance's translational stiffness
+    success:                   # every criterion must hold; metric names as in ComputeMetrics
+      min: {door_angle_deg: 70}
+      tasks_completed: false
+    phases: [approach, door]   # names of the stretches of one mode (optional)
+    drilling: {hole_force: 10} # what counts as a hole (optional; DrillingDefinition)
     tasks:                     # the synthetic operator's tasks, in order
       - DriveTo: {x: 0.12, y: 0.0, tolerance: 0.04}
       - EnterManipulation: {}
@@ -15,10 +21,13 @@ Scenario YAML (``examples/scenarios/<name>.yaml``)::
       - PullDoor: {joint: closet_door_hinge, frame: closet::closet_handle_grasp, angle_deg: 75}
       - OpenHand: {}
 
-Besides the operator's own tasks (moca_drake.human.synthetic_operator), two tasks are resolved
-against the scene: GraspFrame (reach ``approach`` off the frame, reach the frame, close the hand)
-and PullDoor (sweep the grasped handle along the hinge's arc; with ``turn_hand: true`` the hand also
-turns with the handle, otherwise the robot's rotational compliance lets it follow).
+Besides the operator's own tasks (moca_drake.human.synthetic_operator), these are resolved
+against the scene's layout: GraspFrame (reach ``approach`` off the frame, reach the frame, close
+the hand); ReachFrame (reach a frame's initial pose plus a world ``offset``); PullDoor or TurnJoint
+(sweep the grasped handle or knob along the arc of a revolute joint by ``angle_deg``; with
+``turn_hand: true`` the hand also turns with it, otherwise the grasp lets it turn in the hand);
+DrillHoles (for each of ``points`` on the drilling target's plane, bring the bit tip ``standoff``
+in front of it and push ``depth`` beyond the wall's surface, co-contracting).
 """
 
 from dataclasses import dataclass, field
