@@ -61,6 +61,9 @@ def test_door_coupled_versus_decoupled():
     moved = lambda m: ((m["base_final"][0] - start[0]) ** 2 + (m["base_final"][1] - start[1]) ** 2) ** 0.5  # noqa: E731
     assert coupled["success"] and coupled["door_angle_deg"] >= 70.0
     assert not decoupled["success"] and decoupled["door_angle_deg"] < 30.0
+    # It stops because it meets the platform: the door-robot clearance reaches contact (SAP's
+    # penetration is sub-millimetre at these forces).
+    assert decoupled["door_clearance_min_m"] <= 0.002
     assert moved(coupled) > 0.3
     assert moved(decoupled) < 0.05
     for m in results.values():
