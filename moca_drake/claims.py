@@ -33,6 +33,10 @@ def _mm(value) -> str:
     return f"{value * 1000:.1f} mm" + (" (touching)" if value <= 0.0005 else "")
 
 
+def _largest_axis(d: dict | None) -> str | None:
+    return max("xyz", key=lambda a: d[a]) if d else None
+
+
 def _status(m: dict) -> str:
     return "not run" if not m else ("success" if m.get("success") else "FAILED")
 
@@ -49,6 +53,25 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
     nav, door, dec = runs.get("navigation", {}), runs.get("door_opening", {}), runs.get("door_opening_decoupled", {})
     drill, valve, mission = runs.get("wall_drilling", {}), runs.get("valve_turning", {}), runs.get("full_mission", {})
     phases = {p["name"]: p for p in mission.get("phases", [])}
+    # The verdicts below are read off the metrics, not written in advance.
+    door_axis = _largest_axis(door.get("stiffness_median_N_per_m"))
+    door_note = (f"K is highest along {door_axis}" + (", as in the paper (the operator's arm points forward)."
+                                                      if door_axis == "x" else ", unlike the paper (x).")
+                 if door_axis else "Not run.")
+    blocked = (dec.get("door_angle_deg") is not None and dec["door_angle_deg"] < 70.0
+               and dec.get("door_clearance_min_m") is not None and dec["door_clearance_min_m"] <= 0.002)
+    dec_note = ("Reproduced: the door's free edge meets the platform (clearance at contact) and stops short of 70°."
+                if blocked else "Not reproduced in this run: the door did not stop against the platform.")
+    K_grasp, K_drill = drill.get("stiffness_at_drill_grasp_N_per_m"), drill.get("stiffness_while_drilling_N_per_m")
+    if K_grasp and K_drill:
+        drill_note = (f"At the grasp K is highest along {_largest_axis(K_grasp)} (the paper: x). While piercing K_y "
+                      f"{'rises' if K_drill['y'] > K_grasp['y'] else 'does not rise'} ({K_grasp['y']:.0f} → "
+                      f"{K_drill['y']:.0f} N/m) and the largest axis is {_largest_axis(K_drill)} (the paper: y)"
+                      + ("; our operator keeps the hand ahead of the shoulder (the drill is held 0.3-0.4 m forward), "
+                         "so the arm's stiffest direction lies between x and y." if _largest_axis(K_drill) != "y" else ".")
+                      + " A hole is a press ≥ 10 N for ≥ 1 s on the target (the wall is rigid: no material is removed).")
+    else:
+        drill_note = "Not run."
     rows = [
         ("Locomotion by leaning (Sec. IV-A, Fig. 4): ΔCP outside the dead-zone gives τ_vir (Eq. 16, K_S = 300 N/m, "
          "critical damping) and, through the admittance (Eq. 5), q̇_des along the lean",
@@ -66,8 +89,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"{_get(door, 'door_angle_final_deg')}° after letting go; K median {_xyz(door.get('stiffness_median_N_per_m'), 'N/m')}; "
          f"F_ext RMS {_xyz(door.get('rms_force_N'), 'N')}, peak {_xyz(door.get('peak_force_N'), 'N')}; "
          f"door–platform clearance min {_mm(_get(door, 'door_clearance_min_m'))}",
-         "K along x is highest, as in the paper (the operator's arm points forward). The forces are small: "
-         "our door is frictionless (hinge damping 1.5 N m s only) and light, so pulling it takes a few newtons; "
+         door_note + " The forces are small: our door is frictionless (hinge damping 1.5 N m s only) and light, so pulling it takes a few newtons; "
          "the paper's door resisted more."),
         ("Section VI: without whole-body coupling the door hits the platform",
          "predicted (discussion, not measured)",
@@ -75,7 +97,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"{_mm(_get(dec, 'door_clearance_min_m'))}, base moved "
          f"{_get(dec, 'base_travel_m')} m, F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
          f"max torque ratio {_get(dec, 'max_torque_ratio')}",
-         "Reproduced: the door's free edge meets the front bumper and the arm pulls against it at its torque limit."),
+         dec_note),
         ("Drilling (Fig. 5b): the 2 kg tool's weight appears as a drop of F_ext,z at the grasp",
          "≈ −20 N on z",
          f"wall_drilling: tool weight {_get(drill, 'tool_weight_N')} N; full mission: {_get(mission, 'tool_weight_N')} N "
@@ -87,10 +109,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"K at the grasp {_xyz(drill.get('stiffness_at_drill_grasp_N_per_m'), 'N/m')}; while piercing "
          f"{_xyz(drill.get('stiffness_while_drilling_N_per_m'), 'N/m')}; holes {_get(drill, 'holes')} "
          f"(thrust {', '.join(str(h['force_N']) for h in drill.get('hole_list', []))} N)",
-         "K_x is highest at the grasp, as in the paper. While piercing K_y rises (the arm turns left) but K_x stays "
-         "high: our operator keeps the hand ahead of the shoulder (the drill is held 0.3-0.4 m forward), so the "
-         "arm's stiffest direction is between x and y. A hole is a press ≥ 10 N for ≥ 1 s on the target (the wall "
-         "is rigid: no material is removed)."),
+         drill_note),
         ("Valve turning (Sec. V, video only)", "done by a second subject; results similar",
          f"valve turned {_get(valve, 'valve_angle_deg')}° against 2 N m of friction "
          f"({_status(valve)}, ≥ 80°); F_ext peak {_xyz(valve.get('peak_force_N'), 'N')}",

@@ -42,6 +42,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         - ee_acceleration_desired
         - stiffness_desired
         - posture_desired
+        - enabled (optional)
         output_ports:
         - arm_torque_commanded
         - base_virtual_torque

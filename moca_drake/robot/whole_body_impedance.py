@@ -57,6 +57,7 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         - ee_acceleration_desired
         - stiffness_desired
         - posture_desired
+        - enabled (optional)
         output_ports:
         - arm_torque_commanded
         - base_virtual_torque
