@@ -16,6 +16,13 @@ from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # Chromium's own background services (time sync, updates, accounts), not the page.
 BROWSER_HOSTS = ("google.com/", "googleapis.com/", "gstatic.com/", "gvt1.com/")
+# Under --virtual-time-budget the screenshot comes after every animation frame of the budget has
+# been drawn, and with software WebGL (SwiftShader) each 60 Hz frame of the playing recording
+# costs real time: 8 s of virtual time at 800x600 took 3-16 s here and over 180 s on a slower
+# 2-core machine. One virtual second is enough for the page's scripts to build the scene and draw.
+VIRTUAL_TIME_MS = 1000
+WINDOW = "640,480"
+TIMEOUT_S = 240
 
 
 def _screenshot(url: str, png, tmp_path) -> list[str]:
@@ -23,13 +30,18 @@ def _screenshot(url: str, png, tmp_path) -> list[str]:
     assert CHROMIUM, "Chromium is needed for this test: apt-get install chromium (as .ci/run does)."
     profile = tmp_path / f"profile_{png.stem}"
     netlog = tmp_path / f"netlog_{png.stem}.json"
-    result = subprocess.run(
-        [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
-         "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", f"--user-data-dir={profile}", f"--log-net-log={netlog}",
-         "--host-resolver-rules=MAP * ~NOTFOUND", "--window-size=800,600",
-         "--virtual-time-budget=8000", f"--screenshot={png}", url],
-        capture_output=True, text=True, timeout=180)
+    try:
+        result = subprocess.run(
+            [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
+             "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", f"--user-data-dir={profile}",
+             f"--log-net-log={netlog}", "--host-resolver-rules=MAP * ~NOTFOUND",
+             f"--window-size={WINDOW}", f"--virtual-time-budget={VIRTUAL_TIME_MS}", f"--screenshot={png}", url],
+            capture_output=True, text=True, timeout=TIMEOUT_S)
+    except subprocess.TimeoutExpired as error:
+        stderr = error.stderr.decode(errors="replace") if isinstance(error.stderr, bytes) else error.stderr or ""
+        raise AssertionError(f"Chromium did not finish {url} within {TIMEOUT_S} s (virtual time "
+                             f"{VIRTUAL_TIME_MS} ms, window {WINDOW}); stderr:\n{stderr[-2000:]}") from error
     assert png.is_file(), f"Chromium wrote no screenshot:\n{result.stderr[-2000:]}"
     return _failed_requests(json.loads(netlog.read_text()))
 
