@@ -65,9 +65,22 @@ def test_stall_is_reported_within_100_ms(link):
         time.sleep(1 / 60)
     assert wait_for(lambda: rx.received >= 15)
     assert not rx.stalled()
-    last = time.monotonic()
-    assert wait_for(rx.stalled, timeout=1.0)
-    assert time.monotonic() - last <= 0.1 + 0.03  # the 100 ms timeout plus polling slack
+    # Polled while the stream is silent: the stall is reported exactly when the newest pose is
+    # older than 100 ms. Each poll reads the age before and after asking, so the age stalled()
+    # saw lies between the two, whatever the scheduler does in between.
+    seen = {False: 0, True: 0}
+    end = time.monotonic() + 0.4
+    while time.monotonic() < end:
+        age_before = rx.latest()[2]
+        stalled = rx.stalled()
+        age_after = rx.latest()[2]
+        if age_after <= rx.stall_timeout:
+            assert not stalled, (age_before, age_after)
+        if age_before > rx.stall_timeout:
+            assert stalled, (age_before, age_after)
+        seen[stalled] += 1
+        time.sleep(0.002)
+    assert seen[True]  # the stall was reported within the polling window
     # The system's poses turn NaN: downstream takes its safe path.
     live = LiveOperator(rx)
     ctx = live.CreateDefaultContext()
