@@ -134,6 +134,28 @@ def test_cartesian_coriolis_feedforward(controller, q, v):
     np.testing.assert_allclose(S, -S.T, atol=1e-6)
 
 
+def test_damped_inverse_at_a_singularity():
+    """A Jacobian that lost a rank: Λ stays finite, exact on the directions the robot can move
+    (J M⁻¹ Jᵀ Λ = I there) and floored at 1/min_eigenvalue on the lost one; the projector still
+    satisfies J M⁻¹ N = 0 on the remaining directions."""
+    rng = np.random.default_rng(5)
+    B = rng.normal(size=(10, 10))
+    M_inv = np.linalg.inv(B @ B.T + np.eye(10))
+    J = rng.normal(size=(6, 10))
+    J[5] = 0.7 * J[4] - 0.2 * J[0]  # row 5 dependent: one task direction lost
+    min_eigenvalue = 1e-6
+    Lambda, J_bar, N, F, F_inv = operational_space(J, M_inv, min_eigenvalue)
+    assert np.isfinite(Lambda).all()
+    A = J @ M_inv @ J.T
+    e, V = np.linalg.eigh(A)
+    assert e[0] < 1e-12 < 1e-3 < e[1]  # the test matrix is singular in exactly one direction
+    lost, kept = V[:, 0], V[:, 1:]
+    np.testing.assert_allclose(lost @ Lambda @ lost, 1.0 / min_eigenvalue, rtol=1e-6)
+    np.testing.assert_allclose(kept.T @ A @ Lambda @ kept, np.eye(5), atol=1e-8)
+    np.testing.assert_allclose(F @ F.T, Lambda, rtol=1e-9, atol=1e-6)
+    assert np.abs(kept.T @ J @ M_inv @ N).max() < 1e-8
+
+
 def test_double_diagonalization_damping():
     rng = np.random.default_rng(2)
     B = rng.normal(size=(6, 6))

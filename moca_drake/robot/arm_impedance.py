@@ -5,10 +5,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import (
-    impedance_dynamics, impedance_torque, quaternion_error, saturate_error, spd_inverse,
-)
-from moca_drake.robot.robot_model import NUM_BASE, RobotModel
+from moca_drake.robot.impedance import _arm_dynamics, _impedance_tick
+from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel
 
 
 @dataclass
@@ -58,6 +56,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         super().__init__(config, posture_size=7, model=model)
         self._Kn = np.asarray(config.nullspace_stiffness, float)
         self._Dn = np.asarray(config.nullspace_damping, float)
+        self._M_inv = np.zeros((NUM_ARM, NUM_ARM))
         self.set_name("arm_impedance")
 
     def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r, cache=None):
@@ -66,32 +65,27 @@ class ArmImpedanceController(CartesianImpedanceBase):
         J = np.empty_like(J_W)
         J[:3] = R_WR.T @ J_W[:3]
         J[3:] = R_WR.T @ J_W[3:]
-
-        def compute():
-            M_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
-            return (M_inv, *impedance_dynamics(J, M_inv, K, self._zeta))
-
-        M_inv, Lambda, D = self._held_dynamics(cache, compute)
+        M_inv = self._M_inv  # scratch, set from the held M_r⁻¹ below
+        M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: _arm_dynamics(
+            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, self._min_eigenvalue))
+        M_inv[:] = M_r_inv
         X_RE = model.EndEffectorPoseInArmBase()
         qd = v[NUM_BASE:]
-        x_err = np.empty(6)
-        x_err[:3] = X_RE.translation() - p_RD
-        q_RE = X_RE.rotation().ToQuaternion()
-        x_err[3:] = quaternion_error((q_RE.w(), q_RE.x(), q_RE.y(), q_RE.z()), q_RD, self._config.orientation_error)
-        saturate_error(x_err, self._config.limits)
-        y = -self._Dn * qd - self._Kn * (q[NUM_BASE:] - posture)
-        feedforward = None
-        if V_d.any():
-            def feedforward(Lambda, Minv_JT):
-                # μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d, with the arm's own J̇ (base held still),
-                # rotated into ΣR.
-                u = Minv_JT @ (Lambda @ V_d)
-                Cu = model.ArmCoriolisTimes(u)
-                model.SetState(q, np.concatenate([np.zeros(NUM_BASE), qd]))
-                Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]))
-                model.SetState(q, v)
-                Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
-                return Lambda @ (Minv_JT.T @ Cu - Jdot_u)
-        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, J @ qd - V_d, y, A_d, feedforward,
-                               dynamics=(Lambda, D))
+        feedforward = self._zero_wrench
+        if V_d.dot(V_d) > 0.0:
+            # μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d, with the arm's own J̇ (base held still),
+            # rotated into ΣR.
+            Minv_JT = M_inv @ J.T
+            u = Minv_JT @ (Lambda @ V_d)
+            Cu = model.ArmCoriolisTimes(u)
+            model.SetState(q, np.concatenate([np.zeros(NUM_BASE), qd]))
+            Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]))
+            model.SetState(q, v)
+            Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
+            feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
+        tau = np.empty(NUM_ARM)
+        _impedance_tick(J, M_inv, K, Lambda, D, X_RE.translation(), X_RE.rotation().ToQuaternion().wxyz(),
+                        p_RD, np.asarray(q_RD, float), self._angle_axis, self._max_position_error,
+                        self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd, q[NUM_BASE:], posture,
+                        self._Kn, self._Dn, tau)
         return g_r + tau, self._zero_base

@@ -5,14 +5,15 @@ state, the 1 kHz update with its limits and fault handling. The control laws are
 
 from dataclasses import dataclass, field
 import math
+
+from numba import njit
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from moca_drake.robot.impedance import (
     ImpedanceLimits,
     OrientationError,
     clamp_stiffness,
-    quaternion_norm,
     stiffness_matrix,
 )
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
@@ -57,6 +58,29 @@ _DAMP = slice(_LAMBDA.stop, _LAMBDA.stop + 36)  # held D_d
 _STATE_SIZE = _DAMP.stop
 
 
+@njit(cache=True)
+def _references_valid(pose, K_des, V_d, A_d, posture) -> bool:
+    """No NaN or Inf in any reference, and the desired orientation is a quaternion (norm > 1e-9).
+    (A sum of squares is non-finite also for an entry beyond 1e150, no reference a robot can follow.)"""
+    total = pose.dot(pose) + K_des.dot(K_des) + V_d.dot(V_d) + A_d.dot(A_d) + posture.dot(posture)
+    return math.isfinite(total) and pose[3:].dot(pose[3:]) > 1e-18
+
+
+@njit(cache=True)
+def _rate_limited(current, target, max_step, out):
+    """out = current + clip(target - current, -max_step, max_step), elementwise."""
+    for i in range(current.shape[0]):
+        out[i] = current[i] + min(max(target[i] - current[i], -max_step), max_step)
+
+
+@njit(cache=True)
+def _limit_torque(tau_r, g_r, tau_d_prev, max_step, tau_max, tau_d_out, tau_out):
+    """τ_d = τ_r - g_r moved from τ_d_prev by at most max_step; τ_out = g_r + τ_d saturated at ±τ_max."""
+    _rate_limited(tau_d_prev, tau_r - g_r, max_step, tau_d_out)
+    for i in range(tau_out.shape[0]):
+        tau_out[i] = min(max(g_r[i] + tau_d_out[i], -tau_max[i]), tau_max[i])
+
+
 class CartesianImpedanceBase(LeafSystem):
     """Base of the impedance LeafSystems.
 
@@ -70,7 +94,7 @@ class CartesianImpedanceBase(LeafSystem):
 
     Subclasses implement ``_control(q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None)``
     (``cache`` is passed to ``_held_dynamics``; None computes everything afresh), with the
-    desired orientation q_WD as a (w, x, y, z) tuple, returning (τ_r, τ_base), τ_r including gravity.
+    desired orientation q_WD as (w, x, y, z), returning (τ_r, τ_base), τ_r including gravity.
     """
 
     def __init__(self, config: CartesianImpedanceConfig, posture_size: int, model: RobotModel | None):
@@ -94,6 +118,12 @@ class CartesianImpedanceBase(LeafSystem):
         self._K0 = clamp_stiffness(K0, limits)
         self._memo_key, self._memo_K = None, None
         self._zero_base = np.zeros(NUM_BASE)
+        self._zero_wrench = np.zeros(6)
+        self._angle_axis = config.orientation_error is OrientationError.kAngleAxis
+        self._max_position_error = float(limits.max_position_error)
+        self._max_orientation_error = float(limits.max_orientation_error)
+        # Eigenvalue floor of J M⁻¹ Jᵀ before its inversion near singularities (impedance.py).
+        self._min_eigenvalue = 1e-6
         if self._zeta.shape != (6,):
             raise ValueError("CartesianImpedanceConfig.damping_ratio needs 6 values.")
 
@@ -221,32 +251,25 @@ class CartesianImpedanceBase(LeafSystem):
         g_r = model.Gravity()[NUM_BASE:]
         fault = 1.0
         idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
-        # A NaN or Inf in any reference makes the sum of squares non-finite (so would an entry beyond
-        # 1e150, no reference a robot can follow); the orientation must be a quaternion.
-        references = pose.dot(pose) + K_des.dot(K_des) + V_d.dot(V_d) + A_d.dot(A_d) + posture.dot(posture)
         tick = int(s[_TICK])
         out[_TICK] = 0.0  # idle or faulty ticks: the next good tick recomputes the dynamics terms
         if idle:
             tau_r, tau_base, fault = g_r, self._zero_base, 0.0
-        elif math.isfinite(references) and quaternion_norm(pose[3:]) > 1e-9:
-            s_K = s[_K]
-            K = s_K + np.minimum(np.maximum(self._target_stiffness(K_des) - s_K, -self._dK_max), self._dK_max)
-            out[_K] = K
+        elif _references_valid(pose, K_des, V_d, A_d, posture):
+            K = out[_K]
+            _rate_limited(s[_K], self._target_stiffness(K_des), self._dK_max, K)
             tau_r, tau_base = self._control(
-                q, v, model, pose[:3], pose[3:].tolist(), V_d, A_d,
-                K.reshape(6, 6), posture, g_r, (tick == 0, s, out))
+                q, v, model, pose[:3], pose[3:], V_d, A_d, K.reshape(6, 6), posture, g_r, (tick == 0, s, out))
             if math.isfinite(tau_r.dot(tau_r) + tau_base.dot(tau_base)):
                 fault = 0.0
                 out[_TICK] = (tick + 1) % self._dynamics_ticks
         if fault:
             tau_r = g_r - self._safe_damping * v[NUM_BASE:]
             tau_base = self._zero_base
-        tau_d_prev = s[_TAU_D]
-        tau_d = tau_d_prev + np.minimum(np.maximum(tau_r - g_r - tau_d_prev, -self._dtau_max), self._dtau_max)
-        out[_TAU_D] = tau_d
-        out[_TAU_ARM] = np.minimum(np.maximum(g_r + tau_d, -self._tau_max), self._tau_max)
+        _limit_torque(tau_r, g_r, s[_TAU_D], self._dtau_max, self._tau_max, out[_TAU_D], out[_TAU_ARM])
         out[_TAU_BASE] = tau_base
         out[_FAULT] = fault
+
 
 def pose_vector(X) -> np.ndarray:
     """The 7-vector (x, y, z, qw, qx, qy, qz) of a RigidTransform, the layout of ee_pose_desired."""

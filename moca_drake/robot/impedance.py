@@ -20,10 +20,15 @@ from dataclasses import dataclass, field
 import enum
 import math
 
+from numba import njit
 import numpy as np
-from scipy.linalg.lapack import dpotrf as _dpotrf, dsyevd as _dsyevd, dtrtri as _dtrtri
 
 from moca_drake.rotations import quaternion_to_rotation, rotation_to_quaternion  # noqa: F401 (re-exported)
+
+# The mathematics below runs at 1 kHz on matrices of at most 10 x 10, where each numpy or LAPACK
+# call costs about a microsecond of Python overhead and the arithmetic itself far less; numba
+# compiles each law into one native call (the result is cached on disk after the first run).
+_kernel = njit(cache=True)
 
 
 class OrientationError(enum.Enum):
@@ -31,14 +36,12 @@ class OrientationError(enum.Enum):
     kQuaternion = "quaternion"
 
 
-def quaternion_error(q_WE, q_WD, kind: OrientationError = OrientationError.kAngleAxis) -> np.ndarray:
-    """Rotational part of x̃ from the actual and desired orientations as quaternions (w, x, y, z):
-    the rotation q_WE q_WD⁻¹ from the desired to the actual orientation, in the world frame, as an
-    angle-axis vector θk (or 2 sgn(w) (x, y, z) for ``kQuaternion``). q_WD need not be normalized."""
-    aw, ax, ay, az = q_WE
-    bw, bx, by, bz = q_WD
-    n = math.sqrt(bw * bw + bx * bx + by * by + bz * bz)
-    bw, bx, by, bz = bw / n, -bx / n, -by / n, -bz / n  # conjugate, normalized
+@_kernel
+def _orientation_error(q_WE, q_WD, angle_axis, out):
+    """Writes into out (3) the rotation q_WE q_WD⁻¹ as θk (angle_axis) or 2 sgn(w) (x, y, z)."""
+    aw, ax, ay, az = q_WE[0], q_WE[1], q_WE[2], q_WE[3]
+    n = math.sqrt(q_WD[0] * q_WD[0] + q_WD[1] * q_WD[1] + q_WD[2] * q_WD[2] + q_WD[3] * q_WD[3])
+    bw, bx, by, bz = q_WD[0] / n, -q_WD[1] / n, -q_WD[2] / n, -q_WD[3] / n  # conjugate, normalized
     w = aw * bw - ax * bx - ay * by - az * bz
     x = aw * bx + ax * bw + ay * bz - az * by
     y = aw * by - ax * bz + ay * bw + az * bx
@@ -46,10 +49,17 @@ def quaternion_error(q_WE, q_WD, kind: OrientationError = OrientationError.kAngl
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
-    if kind is OrientationError.kQuaternion or s < 1e-12:
-        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
-    k = 2.0 * math.atan2(s, w) / s
-    return np.array([k * x, k * y, k * z])
+    k = 2.0 if not angle_axis or s < 1e-12 else 2.0 * math.atan2(s, w) / s
+    out[0], out[1], out[2] = k * x, k * y, k * z
+
+
+def quaternion_error(q_WE, q_WD, kind: OrientationError = OrientationError.kAngleAxis) -> np.ndarray:
+    """Rotational part of x̃ from the actual and desired orientations as quaternions (w, x, y, z):
+    the rotation q_WE q_WD⁻¹ from the desired to the actual orientation, in the world frame, as an
+    angle-axis vector θk (or 2 sgn(w) (x, y, z) for ``kQuaternion``). q_WD need not be normalized."""
+    out = np.empty(3)
+    _orientation_error(np.asarray(q_WE, float), np.asarray(q_WD, float), kind is OrientationError.kAngleAxis, out)
+    return out
 
 
 def rotation_error(R_WE: np.ndarray, R_WD: np.ndarray, kind: OrientationError = OrientationError.kAngleAxis) -> np.ndarray:
@@ -57,32 +67,42 @@ def rotation_error(R_WE: np.ndarray, R_WD: np.ndarray, kind: OrientationError = 
     return quaternion_error(rotation_to_quaternion(R_WE), rotation_to_quaternion(R_WD), kind)
 
 
-def _spd_factor(A: np.ndarray, min_eigenvalue: float):
+@_kernel
+def _spd_factor(A, min_eigenvalue):
     """(A⁻¹, F, F⁻¹) with A⁻¹ = F Fᵀ, for a symmetric positive (semi)definite A.
 
     Cholesky A = L Lᵀ gives F = L⁻ᵀ, F⁻¹ = Lᵀ. If A is (nearly) singular, i.e. the Cholesky fails or
     a pivot falls below √min_eigenvalue, the eigenvalues of A are floored at ``min_eigenvalue``
     instead: A = V diag(e) Vᵀ, F = V diag(e)^-½, F⁻¹ = diag(e)^½ Vᵀ (a damped inverse).
     """
-    L, info = _dpotrf(A, lower=1, clean=1)
-    if info == 0 and min(L.diagonal().tolist()) ** 2 > min_eigenvalue:
-        L_inv, info = _dtrtri(L, lower=1)
-        if info == 0:
-            return L_inv.T @ L_inv, L_inv.T, L.T
-    e, V, _ = _dsyevd(A)
-    e = np.maximum(e, min_eigenvalue)
-    r = np.sqrt(e)
+    factored = True
+    try:
+        L = np.linalg.cholesky(A)
+    except Exception:  # not positive definite
+        factored = False
+        L = np.zeros_like(A)
+    if factored and np.min(np.diag(L)) ** 2 > min_eigenvalue:
+        L_inv = np.linalg.inv(L)
+        return L_inv.T @ L_inv, np.ascontiguousarray(L_inv.T), np.ascontiguousarray(L.T)
+    e, V = np.linalg.eigh(A)
+    r = np.sqrt(np.maximum(e, min_eigenvalue))
     F = V / r
-    return F @ F.T, F, (V * r).T
+    return F @ F.T, np.ascontiguousarray(F), np.ascontiguousarray((V * r).T)
+
+
+@_kernel
+def _spd_inverse(A):
+    L = np.linalg.cholesky(A)  # raises LinAlgError if A is not positive definite
+    L_inv = np.linalg.inv(L)
+    return L_inv.T @ L_inv
 
 
 def spd_inverse(A: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive definite matrix (e.g. M_r) by Cholesky."""
-    L, info = _dpotrf(A, lower=1, clean=1)
-    if info != 0:
-        raise np.linalg.LinAlgError("spd_inverse: the matrix is not positive definite.")
-    L_inv, _ = _dtrtri(L, lower=1)
-    return L_inv.T @ L_inv
+    try:
+        return _spd_inverse(np.ascontiguousarray(A, dtype=float))
+    except np.linalg.LinAlgError as error:
+        raise np.linalg.LinAlgError("spd_inverse: the matrix is not positive definite.") from error
 
 
 def operational_space(J: np.ndarray, M_inv: np.ndarray, min_eigenvalue: float = 1e-6):
@@ -99,6 +119,15 @@ def operational_space(J: np.ndarray, M_inv: np.ndarray, min_eigenvalue: float = 
     return Lambda, J_bar, N, F, F_inv
 
 
+@_kernel
+def _double_diagonalization(K, zeta, F, F_inv):
+    K_tilde = F_inv @ K @ F_inv.T
+    lam, U = np.linalg.eigh(0.5 * (K_tilde + K_tilde.T))
+    FU = F @ U
+    # K̃ is PSD: |λ| only removes roundoff below zero.
+    return (FU * (2.0 * zeta * np.sqrt(np.abs(lam)))) @ FU.T
+
+
 def double_diagonalization_damping(
     Lambda: np.ndarray, K: np.ndarray, zeta: np.ndarray, factor: tuple | None = None
 ) -> np.ndarray:
@@ -110,22 +139,65 @@ def double_diagonalization_damping(
     """
     if factor is None:
         L = np.linalg.cholesky(Lambda)
-        F, F_inv = L, np.linalg.inv(L)
-    else:
-        F, F_inv = factor
-    # dsyevd reads one triangle only, so K̃ needs no explicit symmetrization.
-    lam, U, _ = _dsyevd(F_inv @ K @ F_inv.T)
-    FU = F @ U
-    # K̃ is PSD: |λ| only removes roundoff below zero.
-    return (FU * (2.0 * zeta * np.sqrt(np.abs(lam)))) @ FU.T
+        factor = (L, np.linalg.inv(L))
+    F, F_inv = (np.ascontiguousarray(a, dtype=float) for a in factor)
+    return _double_diagonalization(np.ascontiguousarray(K, dtype=float), np.asarray(zeta, float), F, F_inv)
+
+
+@_kernel
+def _impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue):
+    Lambda, F, F_inv = _spd_factor(J @ (M_inv @ J.T), min_eigenvalue)
+    return Lambda, _double_diagonalization(K, zeta, F, F_inv)
 
 
 def impedance_dynamics(J: np.ndarray, M_inv: np.ndarray, K: np.ndarray, zeta: np.ndarray,
                        min_eigenvalue: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """(Λ, D_d): the Cartesian inertia of Eq. (8) (damped near singularities) and the
     double-diagonalisation damping for K and the damping ratios ζ."""
-    Lambda, F, F_inv = _spd_factor(J @ (M_inv @ J.T), min_eigenvalue)
-    return Lambda, double_diagonalization_damping(Lambda, K, zeta, (F, F_inv))
+    return _impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue)
+
+
+@_kernel
+def _arm_dynamics(M_r, J, M_inv, K, zeta, min_eigenvalue):
+    """M_r⁻¹ written into the arm block M_inv[-7:, -7:] (the whole of M_inv for the arm alone), and
+    (M_r⁻¹, Λ, D_d) for the Jacobian J over M_inv's coordinates: what the controllers hold."""
+    M_r_inv = _spd_inverse(M_r)
+    M_inv[-7:, -7:] = M_r_inv
+    Lambda, D = _impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue)
+    return M_r_inv, Lambda, D
+
+
+@_kernel
+def _impedance_law(J, M_inv, K, Lambda, D, x_err, xd_err, y_null, A_d, wrench_feedforward, tau):
+    """τ = Jᵀ (Λ ẍ_d + μ ẋ_d - K x̃ - D_d x̃̇ - Λ J M⁻¹ y) + y, written into tau."""
+    wrench = Lambda @ (A_d - J @ (M_inv @ y_null)) + wrench_feedforward - K @ x_err - D @ xd_err
+    tau[:] = J.T @ wrench + y_null
+
+
+@_kernel
+def _saturate(x_err, max_position_error, max_orientation_error):
+    for start, limit in ((0, max_position_error), (3, max_orientation_error)):
+        n2 = x_err[start] ** 2 + x_err[start + 1] ** 2 + x_err[start + 2] ** 2
+        if n2 > limit * limit:
+            scale = limit / math.sqrt(n2)
+            for i in range(start, start + 3):
+                x_err[i] *= scale
+
+
+@_kernel
+def _impedance_tick(J, M_inv, K, Lambda, D, p_E, q_E, p_D, q_D, angle_axis, max_position_error,
+                    max_orientation_error, J_twist, v_twist, V_d, A_d, wrench_feedforward,
+                    qd, q, posture, K_n, D_n, tau):
+    """One tick of Eq. (10) + (11) from the measured and desired poses: x̃ (position and
+    orientation error, saturated), x̃̇ = J_twist v_twist - ẋ_d, y = -D_n q̇ - K_n (q - q_d,0); τ
+    without gravity written into tau."""
+    x_err = np.empty(6)
+    x_err[:3] = p_E - p_D
+    _orientation_error(q_E, q_D, angle_axis, x_err[3:])
+    _saturate(x_err, max_position_error, max_orientation_error)
+    xd_err = J_twist @ v_twist - V_d
+    y = -D_n * qd - K_n * (q - posture)
+    _impedance_law(J, M_inv, K, Lambda, D, x_err, xd_err, y, A_d, wrench_feedforward, tau)
 
 
 def impedance_torque(
@@ -150,21 +222,11 @@ def impedance_torque(
     μ ẋ_d (see WholeBodyImpedanceController.CartesianCoriolisFeedforward). ``dynamics`` = (Λ, D_d)
     held from an earlier tick (impedance_dynamics); None computes them here.
     """
-    Minv_JT = M_inv @ J.T
-    if dynamics is None:
-        Lambda, F, F_inv = _spd_factor(J @ Minv_JT, min_eigenvalue)
-        D = double_diagonalization_damping(Lambda, K, zeta, (F, F_inv))
-    else:
-        Lambda, D = dynamics
-    wrench = K @ x_err
-    wrench += D @ xd_err
-    wrench += Lambda @ (Minv_JT.T @ y_null)
-    wrench = -wrench
-    if A_d.any():
-        wrench += Lambda @ A_d
-    if coriolis_feedforward is not None:
-        wrench += coriolis_feedforward(Lambda, Minv_JT)
-    return J.T @ wrench + y_null
+    Lambda, D = impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue) if dynamics is None else dynamics
+    feedforward = np.zeros(6) if coriolis_feedforward is None else coriolis_feedforward(Lambda, M_inv @ J.T)
+    tau = np.empty(J.shape[1])
+    _impedance_law(J, M_inv, K, Lambda, D, x_err, xd_err, y_null, A_d, feedforward, tau)
+    return tau
 
 
 def stiffness_matrix(translational, rotational) -> np.ndarray:
@@ -199,10 +261,7 @@ class ImpedanceLimits:
 
 def saturate_error(x_err: np.ndarray, limits: "ImpedanceLimits") -> np.ndarray:
     """Scales the translational and rotational parts of x_err (in place) down to their limits."""
-    for part, limit in ((x_err[:3], limits.max_position_error), (x_err[3:], limits.max_orientation_error)):
-        n2 = part.dot(part)
-        if n2 > limit * limit:
-            part *= limit / math.sqrt(n2)
+    _saturate(x_err, float(limits.max_position_error), float(limits.max_orientation_error))
     return x_err
 
 
@@ -216,8 +275,3 @@ def clamp_stiffness(K: np.ndarray, limits: ImpedanceLimits) -> np.ndarray:
         e, V = np.linalg.eigh(0.5 * (B + B.T))
         out[block, block] = (V * np.clip(e, lo, hi)) @ V.T
     return out
-
-
-def quaternion_norm(q_wxyz: np.ndarray) -> float:
-    w, x, y, z = q_wxyz.tolist()
-    return math.sqrt(w * w + x * x + y * y + z * z)

@@ -6,9 +6,7 @@ import numpy as np
 
 from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import (
-    impedance_dynamics, impedance_torque, quaternion_error, saturate_error, spd_inverse,
-)
+from moca_drake.robot.impedance import _arm_dynamics, _impedance_tick
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
 
@@ -85,6 +83,7 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         self._M_inv = np.zeros((NUM_DOF, NUM_DOF))
         self._M[:NUM_BASE, :NUM_BASE] = np.diag(self._m_adm)
         self._M_inv[:NUM_BASE, :NUM_BASE] = np.diag(1.0 / self._m_adm)
+        self._M_r_inv = np.zeros((NUM_ARM, NUM_ARM))
         self._zero_base = np.zeros(NUM_BASE)
         self._J_w = None  # the Jacobian of the tick in progress (recomputed every tick)
         self.set_name("whole_body_impedance" if self._coupled else "decoupled_impedance")
@@ -92,13 +91,6 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
     @property
     def coupled(self) -> bool:
         return self._coupled
-
-    def _whole_body_M_inv(self, M_r_inv: np.ndarray) -> np.ndarray:
-        """M⁻¹ of Eq. (6): diag(M_adm⁻¹, M_r⁻¹) (coupled) or M_r⁻¹ (decoupled)."""
-        if not self._coupled:
-            return M_r_inv
-        self._M_inv[NUM_BASE:, NUM_BASE:] = M_r_inv
-        return self._M_inv
 
     def CoriolisTimes(self, u: np.ndarray) -> np.ndarray:
         """C u with C = diag(D_adm, C_r) (coupled) or C_r (decoupled), at the model's state."""
@@ -117,28 +109,22 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         J_w = self._J_w = model.WholeBodyJacobian()
         X_WE = model.EndEffectorPose()
         if self._coupled:
-            J, qd, q_err = J_w, v, q - posture
+            J, qd, q_now, q_d0 = J_w, v, q, posture
         else:
-            J, qd, q_err = J_w[:, NUM_BASE:], v[NUM_BASE:], q[NUM_BASE:] - posture[NUM_BASE:]
-
-        def compute():
-            M_r_inv = spd_inverse(model.MassMatrix()[NUM_BASE:, NUM_BASE:])
-            return (M_r_inv, *impedance_dynamics(J, self._whole_body_M_inv(M_r_inv), K, self._zeta))
-
-        M_r_inv, Lambda, D = self._held_dynamics(cache, compute)
-        M_inv = self._whole_body_M_inv(M_r_inv)
-        x_err = np.empty(6)
-        x_err[:3] = X_WE.translation() - p_WD
-        q_WE = X_WE.rotation().ToQuaternion()
-        x_err[3:] = quaternion_error((q_WE.w(), q_WE.x(), q_WE.y(), q_WE.z()), q_WD, self._config.orientation_error)
-        saturate_error(x_err, self._config.limits)
-        xd_err = J_w @ v - V_d  # the actual TCP twist includes the base's motion in both modes
-        y = -self._Dn * qd - self._Kn * q_err
-        feedforward = None
-        if V_d.any():
-            def feedforward(Lambda, Minv_JT):
-                return self.CartesianCoriolisFeedforward(J, V_d, Lambda, Minv_JT)
-        tau = impedance_torque(J, M_inv, K, self._zeta, x_err, xd_err, y, A_d, feedforward, dynamics=(Lambda, D))
+            J, qd, q_now, q_d0 = np.ascontiguousarray(J_w[:, NUM_BASE:]), v[NUM_BASE:], q[NUM_BASE:], posture[NUM_BASE:]
+        M_inv = self._M_inv if self._coupled else self._M_r_inv  # scratch: the arm block is set below
+        M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: _arm_dynamics(
+            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, self._min_eigenvalue))
+        M_inv[-NUM_ARM:, -NUM_ARM:] = M_r_inv
+        feedforward = self._zero_wrench
+        if V_d.dot(V_d) > 0.0:
+            feedforward = self.CartesianCoriolisFeedforward(J, V_d, Lambda, M_inv @ J.T)
+        tau = np.empty(J.shape[1])
+        # The actual TCP twist J_w q̇ includes the base's motion in both modes.
+        _impedance_tick(J, M_inv, K, Lambda, D, X_WE.translation(), X_WE.rotation().ToQuaternion().wxyz(),
+                        p_WD, np.asarray(q_WD, float), self._angle_axis, self._max_position_error,
+                        self._max_orientation_error, J_w, v, V_d, A_d, feedforward, qd, q_now, q_d0,
+                        self._Kn, self._Dn, tau)
         if self._coupled:
             return g_r + tau[NUM_BASE:], tau[:NUM_BASE]
         return g_r + tau, self._zero_base
