@@ -37,6 +37,13 @@ def _largest_axis(d: dict | None) -> str | None:
     return max("xyz", key=lambda a: d[a]) if d else None
 
 
+def _pace(m: dict) -> str:
+    factor = m.get("realtime_factor") if m else None
+    if not isinstance(factor, (int, float)):
+        return "Pace not measured (no full_mission run)"
+    return f"{'Slower' if factor < 1.0 else 'Faster'} than real time on two cores"
+
+
 def _status(m: dict) -> str:
     return "not run" if not m else ("success" if m.get("success") else "FAILED")
 
@@ -127,8 +134,9 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          "real time on the robot",
          f"the same rates in simulation; real-time factor of the whole loop {_get(mission, 'realtime_factor')} "
          "(full mission)",
-         "Slower than real time on two cores: the plant step (160-245 µs) and the Python controllers "
-         "(~70 µs per whole-body tick) share each 1 ms; the 5x goal is not met."),
+         f"{_pace(mission)}: the plant step (160-245 µs) and the Python "
+         "systems at 1 kHz (whole-body controller about 46 µs per tick, observer, torque limiter, base "
+         "interface) share each 1 ms; the 5x goal is not met."),
     ]
     return rows
 

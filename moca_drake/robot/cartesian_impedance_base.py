@@ -41,7 +41,7 @@ class CartesianImpedanceConfig:
     # many ticks (and on the first tick after idle or a fault) and held in between; kinematics,
     # errors, stiffness, gravity and the torque are computed every tick. At 4 (250 Hz) and joint
     # speeds up to 1 rad/s the configuration moves at most 3 mrad between updates, and Λ by well
-    # under 1%; it saves some 40 µs per tick (benchmarks/controller_tick.py). 1: every tick.
+    # under 1%; it saves some 15 µs per tick (benchmarks/controller_tick.py). 1: every tick.
     dynamics_update_ticks: int = 4
 
 
