@@ -45,6 +45,10 @@ def _summary(metrics: dict, outputs: dict) -> str:
                        ("holes", "holes"), ("valve_angle_deg", "valve angle (deg)")):
         if metrics.get(key) is not None:
             lines.append(f"  {label}: {metrics[key]}")
+    if "reflex_tripped" in metrics:
+        lines.append("  collision reflex: " + (f"TRIPPED at {metrics['reflex_time_s']} s on joint {metrics['reflex_joint']}"
+                                              if metrics["reflex_tripped"] else "not tripped")
+                     + f" (largest |tau_ext|/threshold {metrics['reflex_peak_ratio']})")
     if "lean_motion_angle_deg" in metrics:
         lines.append(f"  lean-to-motion angle (deg): median {metrics['lean_motion_angle_deg']['median']}, "
                      f"p95 {metrics['lean_motion_angle_deg']['p95']}")
@@ -105,7 +109,8 @@ def _cmd_run(args) -> int:
             bar.update(round(t - bar.n, 3))
 
         metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
-                              plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source)
+                              plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source,
+                              reflex=args.reflex)
         bar.total = bar.n  # the operator may finish before the scenario's duration
         bar.refresh()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
@@ -152,6 +157,8 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
     p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this PNG (scenarios)")
     p_run.add_argument("--log", default=None, help="write every logged signal to this .npz or .csv (scenarios)")
+    p_run.add_argument("--reflex", action="store_true",
+                       help="add the collision reflex (Franka's joint thresholds on the observer's estimate)")
     p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.set_defaults(func=_cmd_run)

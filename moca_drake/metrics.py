@@ -69,7 +69,18 @@ def CommonMetrics(log: dict, effort_limits) -> dict:
         "base_final": [_round(v, 4) for v in base[-1]],
         "base_travel_m": _round(np.sum(np.linalg.norm(np.diff(base[:, :2], axis=0), axis=1))),
         "sim_time_s": _round(t[-1]) if len(t) else 0.0,
+        **ReflexMetrics(log),
     }
+
+
+def ReflexMetrics(log: dict) -> dict:
+    """Whether the collision reflex tripped (and when, on which joint) and the largest ratio of an
+    estimated external joint torque to its threshold over the run (tracked at 1 kHz)."""
+    if "collision_reflex" not in log or not len(log["t"]):
+        return {}
+    tripped, joint, time, peak = log["collision_reflex"][-1]
+    return {"reflex_tripped": bool(tripped > 0.5), "reflex_peak_ratio": _round(peak, 3),
+            **({"reflex_joint": int(joint), "reflex_time_s": _round(time)} if tripped > 0.5 else {})}
 
 
 def ForceMetrics(log: dict, mask=None) -> dict:

@@ -52,6 +52,7 @@ from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant
 from moca_drake.rotations import rotation_to_quaternion
 from moca_drake.signal_log import ExtractLog, SaveLog
+from moca_drake.robot.collision_reflex import CollisionReflexConfig
 from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenarios"
@@ -216,18 +217,20 @@ def _drill_tasks(plant, context, fields: dict) -> list:
 def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
-                operator: OperatorSource | None = None) -> dict:
+                operator: OperatorSource | None = None, reflex: bool = False) -> dict:
     """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
     the figures where asked. ``progress(t, T)`` is called as the simulation advances.
 
     ``operator`` chooses the operator (default: the synthetic one doing the scenario's tasks). A
     recorded operator plays until the recording ends (or ``duration``); live operators run in real
-    time until ``duration``.
+    time until ``duration``. ``reflex`` adds the collision reflex (TeleoperationConfig.reflex).
     """
     operator_source = operator or OperatorSource()
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
     teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
                                         operator_source=operator_source)
+    if reflex:
+        teleop_config.reflex = CollisionReflexConfig()
     teleop_config.operator.seed = config.seed
     teleop_config.planner.scale = config.planner_scale
     teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness

@@ -57,6 +57,9 @@ SIGNALS = {
     "task_index": Signal("operator", "task_index", ("task",), "the synthetic operator's current task"),
     "tool_force": Signal("tool_force_monitor", "force_on_target", ("fx", "fy", "fz", "px", "py", "pz"),
                          "contact force of the drill on the wall, W (N), and its contact point (m; NaN without contact)"),
+    "collision_reflex": Signal("collision_reflex", "status", ("tripped", "joint", "time", "peak_ratio"),
+                               "collision reflex: tripped (0/1), joint that tripped it, time of the trip (s), "
+                               "largest |τ_ext,i|/threshold_i so far (at 1 kHz)"),
     "door_clearance": Signal("door_clearance_monitor", "clearance", ("d",),
                              "smallest distance between the door and the robot's platform and arm (not the hand, which holds the handle) (m)"),
 }

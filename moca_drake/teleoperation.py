@@ -7,7 +7,9 @@ virtual torque and the observer's τ_ext,v drive the admittance, the motion plan
 and the tele-impedance interface the stiffness. Drake PortSwitches select the arm torque, the
 virtual torque and the external torque; the idle controller is told so (its ``enabled`` input) and
 only holds gravity. The selected arm torque passes one last torque-rate limiter and saturation,
-so switching controllers cannot step the command.
+so switching controllers cannot step the command. An optional collision reflex on the observer's
+τ̂_ext (``TeleoperationConfig.reflex``) stops both controllers and the base when a joint's external
+torque exceeds Franka's collision threshold.
 """
 
 from dataclasses import dataclass, field
@@ -36,6 +38,7 @@ from moca_drake.plant import Q_READY, AddMocaPlant, MocaPlant, MocaPlantConfig
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
 from moca_drake.robot.cartesian_impedance_base import pose_vector
+from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
 from moca_drake.robot.robot_model import NUM_ARM, NUM_DOF, RobotModel
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
@@ -214,6 +217,12 @@ class TeleoperationConfig:
     calibration_postures: int = 60
     calibration_noise: float = 0.002
     operator_source: OperatorSource = field(default_factory=OperatorSource)
+    # The collision reflex on the observer's τ̂_ext (robot/collision_reflex.py); None (the default)
+    # leaves it out. It is off in the scenarios because the grasp model trips it: a grasp constraint
+    # engages within one 1 ms step, pulling the handle the last few millimetres onto the hand, and
+    # the observer sees that as an impulse of up to ~90 N m on joint 4 (door_opening at 5.84 s), where
+    # a real SoftHand closes over about a second.
+    reflex: CollisionReflexConfig | None = None
     # Sampling period of the signal log (moca_drake.signal_log), s; None logs nothing.
     log_period: float | None = 0.02
 
@@ -301,6 +310,12 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
     builder.Connect(selector.GetOutputPort("locomotion_enabled"), arm.get_enabled_input_port())
     builder.Connect(selector.GetOutputPort("manipulation_enabled"), whole_body.get_enabled_input_port())
+    if config.reflex is not None:
+        reflex = named("collision_reflex", CollisionReflex(config.reflex))
+        builder.Connect(observer.get_external_torque_estimated_output_port(),
+                        reflex.get_external_torque_estimated_input_port())
+        for port in (whole_body.get_stop_input_port(), arm.get_stop_input_port(), admittance.get_stop_input_port()):
+            builder.Connect(reflex.get_reflex_output_port(), port)
 
     # Locomotion references: hold the TCP where q_ready puts it relative to the arm's base.
     probe = plant.CreateDefaultContext()

@@ -51,7 +51,8 @@ class Admittance(LeafSystem):
 
     then limited in acceleration (|Δq̇| ≤ a_max h) and velocity. The output for the base's velocity
     interface is the same velocity in ΣM: v_M = R_z(ψ)ᵀ (ẋ, ẏ), ω = ψ̇. A NaN or Inf input stops the
-    base (the desired velocity ramps to zero at the acceleration limit) and sets ``fault``.
+    base (the desired velocity ramps to zero at the acceleration limit) and sets ``fault``; so does
+    the optional ``stop`` input (at or above 0.5), without ``fault``.
 
     .. pydrake_system::
 
@@ -60,6 +61,7 @@ class Admittance(LeafSystem):
         - virtual_torque
         - external_torque
         - base_state_measured
+        - stop (optional)
         output_ports:
         - base_velocity_commanded
         - base_velocity_desired
@@ -85,6 +87,8 @@ class Admittance(LeafSystem):
         self._virtual_port = self.DeclareVectorInputPort("virtual_torque", 3)
         self._external_port = self.DeclareVectorInputPort("external_torque", 3)
         self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
+        # Optional: at or above 0.5 (or NaN) the base is brought to rest (collision reflex).
+        self._stop_port = self.DeclareVectorInputPort("stop", 1)
         self._state_index = self.DeclareDiscreteState(4)  # q̇_des (3, world), fault
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
@@ -108,6 +112,9 @@ class Admittance(LeafSystem):
     def get_base_state_measured_input_port(self):
         return self._state_port
 
+    def get_stop_input_port(self):
+        return self._stop_port
+
     def get_base_velocity_commanded_output_port(self):
         return self._commanded_out
 
@@ -127,7 +134,8 @@ class Admittance(LeafSystem):
         tau_ext = self._external_port.Eval(context)
         x = self._state_port.Eval(context)
         ok = np.all(np.isfinite(tau_vir)) and np.all(np.isfinite(tau_ext)) and np.all(np.isfinite(x[:3]))
-        if ok:
+        stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
+        if ok and not stop:
             if self._base_frame:
                 c, sn = math.cos(x[2]), math.sin(x[2])
                 tau_vir = np.array([c * tau_vir[0] - sn * tau_vir[1], sn * tau_vir[0] + c * tau_vir[1], tau_vir[2]])

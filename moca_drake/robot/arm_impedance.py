@@ -41,6 +41,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         - stiffness_desired
         - posture_desired
         - enabled (optional)
+        - stop (optional)
         output_ports:
         - arm_torque_commanded
         - base_virtual_torque

@@ -84,8 +84,8 @@ def _limit_torque(tau_r, g_r, tau_d_prev, max_step, tau_max, tau_d_out, tau_out)
 class CartesianImpedanceBase(LeafSystem):
     """Base of the impedance LeafSystems.
 
-    Every ``period`` the update reads the inputs; if any is NaN or Inf (or the desired orientation is
-    not a quaternion) it commands the safe action instead (gravity compensation plus joint damping
+    Every ``period`` the update reads the inputs; if ``stop`` is set, or any input is NaN or Inf (or
+    the desired orientation is not a quaternion), it commands the safe action instead (gravity compensation plus joint damping
     on the arm, zero on the base) and sets ``fault``; otherwise the subclass's control law gives the
     arm torque τ_r and the base virtual torque. Then the limits: the stiffness moves towards the
     (clamped) desired stiffness at most ``stiffness_rate_limit``; the torque without gravity,
@@ -137,6 +137,10 @@ class CartesianImpedanceBase(LeafSystem):
         # it commands gravity compensation only, its τ_d ramping to zero at the rate limit, so that it
         # takes over smoothly when enabled.
         self._enabled_port = self.DeclareVectorInputPort("enabled", 1)
+        # Optional: when connected and at or above 0.5 (or NaN) the controller stops, e.g. on a collision
+        # reflex (collision_reflex.py): the safe command (gravity compensation plus joint damping, zero
+        # base torque) whatever the references, without raising ``fault``.
+        self._stop_port = self.DeclareVectorInputPort("stop", 1)
 
         initial = np.zeros(_STATE_SIZE)
         initial[_K] = self._K0.ravel()
@@ -174,6 +178,9 @@ class CartesianImpedanceBase(LeafSystem):
 
     def get_enabled_input_port(self):
         return self._enabled_port
+
+    def get_stop_input_port(self):
+        return self._stop_port
 
     def get_arm_torque_commanded_output_port(self):
         return self._torque_out
@@ -251,9 +258,12 @@ class CartesianImpedanceBase(LeafSystem):
         g_r = model.Gravity()[NUM_BASE:]
         fault = 1.0
         idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
+        stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
         tick = int(s[_TICK])
-        out[_TICK] = 0.0  # idle or faulty ticks: the next good tick recomputes the dynamics terms
-        if idle:
+        out[_TICK] = 0.0  # stopped, idle or faulty ticks: the next good tick recomputes the dynamics terms
+        if stop:
+            tau_r, tau_base, fault = g_r - self._safe_damping * v[NUM_BASE:], self._zero_base, 0.0
+        elif idle:
             tau_r, tau_base, fault = g_r, self._zero_base, 0.0
         elif _references_valid(pose, K_des, V_d, A_d, posture):
             K = out[_K]

@@ -10,6 +10,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from moca_drake.plant import MocaPlant
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
+from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver, ExternalTorqueObserverConfig
 from moca_drake.robot.robot_model import RobotModel
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
@@ -28,6 +29,7 @@ class RobotControl:
     controller: WholeBodyImpedanceController | ArmImpedanceController
     admittance: Admittance
     observer: ExternalTorqueObserver
+    reflex: CollisionReflex | None = None
 
 
 def AddRobotControl(
@@ -40,6 +42,7 @@ def AddRobotControl(
     admittance_config: AdmittanceConfig | None = None,
     observer_config: ExternalTorqueObserverConfig | None = None,
     connect_virtual_torque: bool = True,
+    collision_reflex: CollisionReflexConfig | None = None,
 ) -> RobotControl:
     """Adds one impedance controller, the base admittance and the external-torque observer, and
     connects them to the plant:
@@ -50,7 +53,9 @@ def AddRobotControl(
     - with the whole-body controller: observer.base_external_torque_estimated → admittance
       external_torque (τ_ext,v of Eq. 5-6); otherwise that input is zero (no coupling);
     - if ``connect_virtual_torque``: controller.base_virtual_torque → admittance virtual_torque
-      (leave it False to route the virtual torque yourself, e.g. from the operator's CoP).
+      (leave it False to route the virtual torque yourself, e.g. from the operator's CoP);
+    - with ``collision_reflex``: a CollisionReflex on the observer's τ̂_ext, its ``reflex`` output
+      to the ``stop`` inputs of the controller and the admittance.
 
     The controller's reference inputs (pose, twist, acceleration, stiffness, posture) are left for
     the caller to connect or fix.
@@ -84,4 +89,11 @@ def AddRobotControl(
         builder.Connect(zero.get_output_port(), admittance.get_external_torque_input_port())
     if connect_virtual_torque:
         builder.Connect(controller.get_base_virtual_torque_output_port(), admittance.get_virtual_torque_input_port())
-    return RobotControl(controller=controller, admittance=admittance, observer=observer)
+    reflex = None
+    if collision_reflex is not None:
+        reflex = builder.AddNamedSystem("collision_reflex", CollisionReflex(collision_reflex))
+        builder.Connect(observer.get_external_torque_estimated_output_port(),
+                        reflex.get_external_torque_estimated_input_port())
+        builder.Connect(reflex.get_reflex_output_port(), controller.get_stop_input_port())
+        builder.Connect(reflex.get_reflex_output_port(), admittance.get_stop_input_port())
+    return RobotControl(controller=controller, admittance=admittance, observer=observer, reflex=reflex)

@@ -56,6 +56,7 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         - stiffness_desired
         - posture_desired
         - enabled (optional)
+        - stop (optional)
         output_ports:
         - arm_torque_commanded
         - base_virtual_torque

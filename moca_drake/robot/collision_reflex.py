@@ -1,0 +1,101 @@
+"""Collision detection and reaction on the momentum observer's estimate, as Franka's reflex."""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from moca_drake.robot.robot_model import NUM_ARM
+
+
+@dataclass
+class CollisionReflexConfig:
+    """Thresholds of the collision reflex.
+
+    The default joint thresholds are the collision thresholds libfranka's examples set
+    (examples_common.cpp, setDefaultBehavior: 20, 20, 18, 18, 16, 14, 12 N m). The Cartesian
+    thresholds set there (20 N, 25 N m) are not applied: the paper's tasks load the end-effector on
+    purpose beyond them (the drill's thrust on the wall is 20-24 N here, the valve takes 17 N at its
+    rim), so a Cartesian limit would stop the tasks themselves; the joint torques they cause stay
+    below the joint thresholds (largest ratio of a run: the ``reflex_peak_ratio`` metric).
+    """
+
+    # Update period (s): 1 kHz, as the observer it reads.
+    period: float = 1e-3
+    # |τ̂_ext,i| above this on any arm joint i is a collision (N m).
+    joint_torque_thresholds: list[float] = field(default_factory=lambda: [20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0])
+
+
+class CollisionReflex(LeafSystem):
+    """Collision detection by thresholds on the estimated external joint torques τ̂_ext (the
+    momentum residual of De Luca et al., ExternalTorqueObserver), and a latched stop.
+
+    Every period: a collision is |τ̂_ext,i| > threshold_i for any arm joint i (a non-finite τ̂_ext
+    counts as one). It latches ``reflex`` at 1 until ``reset`` (optional input) reads ≥ 0.5; wired to
+    the ``stop`` inputs of the impedance controllers and the admittance (teleoperation.py), the arm
+    then holds gravity compensation plus joint damping and the base decelerates to rest at its
+    acceleration limit, as Franka's reflex stops the arm instead of letting the controller keep
+    pushing into what it hit. ``status`` is (tripped, joint that tripped it (1-7, 0 for a
+    non-finite estimate, -1 none), time of the trip (s, NaN none), largest |τ̂_ext,i|/threshold_i
+    seen so far).
+
+    .. pydrake_system::
+
+        name: CollisionReflex
+        input_ports:
+        - external_torque_estimated
+        - reset (optional)
+        output_ports:
+        - reflex
+        - status
+    """
+
+    def __init__(self, config: CollisionReflexConfig | None = None):
+        super().__init__()
+        self._config = config = config or CollisionReflexConfig()
+        thresholds = np.asarray(config.joint_torque_thresholds, float)
+        if thresholds.shape != (NUM_ARM,) or not np.all(thresholds > 0.0):
+            raise ValueError(f"CollisionReflexConfig.joint_torque_thresholds needs {NUM_ARM} positive values, "
+                             f"got {config.joint_torque_thresholds}.")
+        self._inverse_thresholds = 1.0 / thresholds
+        self._tau_port = self.DeclareVectorInputPort("external_torque_estimated", NUM_ARM)
+        self._reset_port = self.DeclareVectorInputPort("reset", 1)
+        self._state_index = self.DeclareDiscreteState(np.array([0.0, -1.0, math.nan, 0.0]))
+        self.DeclarePeriodicDiscreteUpdateEvent(float(config.period), 0.0, self._update)
+        ticket = {self.discrete_state_ticket(self._state_index)}
+        self._reflex_out = self.DeclareVectorOutputPort(
+            "reflex", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[0]), ticket)
+        self._status_out = self.DeclareVectorOutputPort(
+            "status", 4, lambda c, o: o.SetFromVector(self._s(c)), ticket)
+
+    @property
+    def config(self) -> CollisionReflexConfig:
+        return self._config
+
+    def get_external_torque_estimated_input_port(self):
+        return self._tau_port
+
+    def get_reset_input_port(self):
+        return self._reset_port
+
+    def get_reflex_output_port(self):
+        return self._reflex_out
+
+    def get_status_output_port(self):
+        return self._status_out
+
+    def _s(self, context) -> np.ndarray:
+        return context.get_discrete_state(self._state_index).value()
+
+    def _update(self, context, discrete_state):
+        out = discrete_state.get_mutable_value(self._state_index)  # starts as a copy of the state
+        if self._reset_port.HasValue(context) and self._reset_port.Eval(context)[0] >= 0.5:
+            out[0], out[1], out[2] = 0.0, -1.0, math.nan
+        ratios = np.abs(self._tau_port.Eval(context)) * self._inverse_thresholds
+        peak = ratios.max()
+        finite = math.isfinite(peak)
+        if finite:
+            out[3] = max(out[3], peak)
+        if out[0] == 0.0 and (not finite or peak > 1.0):
+            out[0], out[1], out[2] = 1.0, (float(np.argmax(ratios)) + 1.0 if finite else 0.0), context.get_time()
