@@ -219,9 +219,9 @@ class TeleoperationConfig:
     operator_source: OperatorSource = field(default_factory=OperatorSource)
     # The collision reflex on the observer's τ̂_ext (robot/collision_reflex.py); None (the default)
     # leaves it out. It is off in the scenarios because the grasp model trips it: a grasp constraint
-    # engages within one 1 ms step, pulling the handle the last few millimetres onto the hand, and
-    # the observer sees that as an impulse of up to ~90 N m on joint 4 (door_opening at 5.84 s), where
-    # a real SoftHand closes over about a second.
+    # engages within one 1 ms step, pulling the object the last millimetres onto the hand, and the
+    # observer sees a transient above the thresholds (door handle: 2 ms, 86 N m on joint 4; the
+    # drill's weld: 9 ms at twice the threshold), where a real SoftHand closes over about a second.
     reflex: CollisionReflexConfig | None = None
     # Sampling period of the signal log (moca_drake.signal_log), s; None logs nothing.
     log_period: float | None = 0.02

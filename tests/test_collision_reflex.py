@@ -4,6 +4,7 @@ what the stop does to the controllers, the admittance and a robot pushing into a
 import math
 
 import numpy as np
+import pytest
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
@@ -40,7 +41,7 @@ def test_trips_on_the_joint_above_its_threshold_and_latches():
     simulator.AdvanceTo(0.06)
     tripped, joint, t_trip, peak = status.Eval(context)
     assert tripped == 1.0 and joint == 3
-    assert 0.05 <= t_trip <= 0.05 + 1.5e-3  # within one 1 kHz period of the push
+    assert 0.05 - 1e-9 <= t_trip <= 0.05 + 1.5e-3  # within one 1 kHz period of the push
     np.testing.assert_allclose(peak, 1.02, rtol=1e-12)
     tau_port.FixValue(context, np.zeros(7))  # the contact is gone: the reflex stays latched
     simulator.AdvanceTo(0.2)
@@ -49,6 +50,21 @@ def test_trips_on_the_joint_above_its_threshold_and_latches():
     simulator.AdvanceTo(0.21)
     assert reflex.get_reflex_output_port().Eval(context)[0] == 0.0
     assert status.Eval(context)[3] == peak  # the largest ratio seen is kept across a reset
+
+
+@pytest.mark.parametrize("min_duration, trips", [(0.005, False), (0.0, True)])
+def test_a_spike_shorter_than_min_duration_does_not_trip_it(min_duration, trips):
+    reflex = CollisionReflex(CollisionReflexConfig(min_duration=min_duration))
+    simulator = Simulator(reflex)
+    context = simulator.get_mutable_context()
+    port = reflex.get_external_torque_estimated_input_port()
+    spike = np.zeros(7)
+    spike[3] = 4.8 * THRESHOLDS[3]  # as the door handle's grasp engagement: 2 ms at 4.8 times
+    for t, tau in ((0.0105, np.zeros(7)), (0.0125, spike), (0.05, np.zeros(7))):
+        port.FixValue(context, tau)
+        simulator.AdvanceTo(t)
+    assert reflex.get_reflex_output_port().Eval(context)[0] == (1.0 if trips else 0.0)
+    np.testing.assert_allclose(reflex.get_status_output_port().Eval(context)[3], 4.8)
 
 
 def test_a_non_finite_estimate_trips_it():

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import _arm_dynamics, _impedance_tick
+from moca_drake.robot.impedance import dynamics_terms, impedance_tick
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel
 
 
@@ -67,7 +67,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         J[:3] = R_WR.T @ J_W[:3]
         J[3:] = R_WR.T @ J_W[3:]
         M_inv = self._M_inv  # scratch, set from the held M_r⁻¹ below
-        M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: _arm_dynamics(
+        M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: dynamics_terms(
             np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, self._min_eigenvalue))
         M_inv[:] = M_r_inv
         X_RE = model.EndEffectorPoseInArmBase()
@@ -85,7 +85,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
             Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
             feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
         tau = np.empty(NUM_ARM)
-        _impedance_tick(J, M_inv, K, Lambda, D, X_RE.translation(), X_RE.rotation().ToQuaternion().wxyz(),
+        impedance_tick(J, M_inv, K, Lambda, D, X_RE.translation(), X_RE.rotation().ToQuaternion().wxyz(),
                         p_RD, np.asarray(q_RD, float), self._angle_axis, self._max_position_error,
                         self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd, q[NUM_BASE:], posture,
                         self._Kn, self._Dn, tau)

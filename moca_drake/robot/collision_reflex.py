@@ -23,16 +23,22 @@ class CollisionReflexConfig:
 
     # Update period (s): 1 kHz, as the observer it reads.
     period: float = 1e-3
-    # |τ̂_ext,i| above this on any arm joint i is a collision (N m).
+    # |τ̂_ext,i| above this on any arm joint i is a collision (N m)...
     joint_torque_thresholds: list[float] = field(default_factory=lambda: [20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0])
+    # ... on every tick for at least this long (s); 0 (the default) trips on the first tick
+    # above. A longer window rejects short transients at the cost of missing impacts
+    # that are over within it. Our grasp model's engagement transients last 1-2 ms (door handle,
+    # point grasp, up to 4.8 times joint 4's threshold) and 9 ms (the drill's weld, 2 times).
+    min_duration: float = 0.0
 
 
 class CollisionReflex(LeafSystem):
     """Collision detection by thresholds on the estimated external joint torques τ̂_ext (the
     momentum residual of De Luca et al., ExternalTorqueObserver), and a latched stop.
 
-    Every period: a collision is |τ̂_ext,i| > threshold_i for any arm joint i (a non-finite τ̂_ext
-    counts as one). It latches ``reflex`` at 1 until ``reset`` (optional input) reads ≥ 0.5; wired to
+    Every period: a collision is |τ̂_ext,i| > threshold_i for any arm joint i, on every tick for
+    ``min_duration`` (a non-finite τ̂_ext counts at once). It latches ``reflex`` at 1 until
+    ``reset`` (optional input) reads ≥ 0.5; wired to
     the ``stop`` inputs of the impedance controllers and the admittance (teleoperation.py), the arm
     then holds gravity compensation plus joint damping and the base decelerates to rest at its
     acceleration limit, as Franka's reflex stops the arm instead of letting the controller keep
@@ -59,15 +65,19 @@ class CollisionReflex(LeafSystem):
             raise ValueError(f"CollisionReflexConfig.joint_torque_thresholds needs {NUM_ARM} positive values, "
                              f"got {config.joint_torque_thresholds}.")
         self._inverse_thresholds = 1.0 / thresholds
+        if not config.min_duration >= 0.0:
+            raise ValueError(f"CollisionReflexConfig.min_duration must be at least 0, got {config.min_duration}.")
+        self._ticks_needed = max(1, round(config.min_duration / config.period))
         self._tau_port = self.DeclareVectorInputPort("external_torque_estimated", NUM_ARM)
         self._reset_port = self.DeclareVectorInputPort("reset", 1)
-        self._state_index = self.DeclareDiscreteState(np.array([0.0, -1.0, math.nan, 0.0]))
+        # (tripped, joint, time of the trip, largest ratio, consecutive ticks above a threshold)
+        self._state_index = self.DeclareDiscreteState(np.array([0.0, -1.0, math.nan, 0.0, 0.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(float(config.period), 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
         self._reflex_out = self.DeclareVectorOutputPort(
             "reflex", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[0]), ticket)
         self._status_out = self.DeclareVectorOutputPort(
-            "status", 4, lambda c, o: o.SetFromVector(self._s(c)), ticket)
+            "status", 4, lambda c, o: o.SetFromVector(self._s(c)[:4]), ticket)
 
     @property
     def config(self) -> CollisionReflexConfig:
@@ -97,5 +107,6 @@ class CollisionReflex(LeafSystem):
         finite = math.isfinite(peak)
         if finite:
             out[3] = max(out[3], peak)
-        if out[0] == 0.0 and (not finite or peak > 1.0):
+        out[4] = out[4] + 1.0 if finite and peak > 1.0 else 0.0
+        if out[0] == 0.0 and (not finite or out[4] >= self._ticks_needed):
             out[0], out[1], out[2] = 1.0, (float(np.argmax(ratios)) + 1.0 if finite else 0.0), context.get_time()

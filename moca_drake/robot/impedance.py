@@ -158,9 +158,11 @@ def impedance_dynamics(J: np.ndarray, M_inv: np.ndarray, K: np.ndarray, zeta: np
 
 
 @_kernel
-def _arm_dynamics(M_r, J, M_inv, K, zeta, min_eigenvalue):
-    """M_r⁻¹ written into the arm block M_inv[-7:, -7:] (the whole of M_inv for the arm alone), and
-    (M_r⁻¹, Λ, D_d) for the Jacobian J over M_inv's coordinates: what the controllers hold."""
+def dynamics_terms(M_r, J, M_inv, K, zeta, min_eigenvalue):
+    """The inertia-dependent terms the controllers hold (dynamics_update_ticks): M_r⁻¹ (Cholesky),
+    written into the arm block M_inv[-7:, -7:] (the whole of M_inv for the arm alone), Λ of Eq. (8)
+    for the Jacobian J over M_inv's coordinates and the double-diagonalisation damping D_d for K
+    and ζ; returns (M_r⁻¹, Λ, D_d)."""
     M_r_inv = _spd_inverse(M_r)
     M_inv[-7:, -7:] = M_r_inv
     Lambda, D = _impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue)
@@ -185,9 +187,9 @@ def _saturate(x_err, max_position_error, max_orientation_error):
 
 
 @_kernel
-def _impedance_tick(J, M_inv, K, Lambda, D, p_E, q_E, p_D, q_D, angle_axis, max_position_error,
-                    max_orientation_error, J_twist, v_twist, V_d, A_d, wrench_feedforward,
-                    qd, q, posture, K_n, D_n, tau):
+def impedance_tick(J, M_inv, K, Lambda, D, p_E, q_E, p_D, q_D, angle_axis, max_position_error,
+                   max_orientation_error, J_twist, v_twist, V_d, A_d, wrench_feedforward,
+                   qd, q, posture, K_n, D_n, tau):
     """One tick of Eq. (10) + (11) from the measured and desired poses: x̃ (position and
     orientation error, saturated), x̃̇ = J_twist v_twist - ẋ_d, y = -D_n q̇ - K_n (q - q_d,0); τ
     without gravity written into tau."""
