@@ -9,6 +9,8 @@ in the world frame, panda_joint1..7); Cartesian 6-vectors are [translation; rota
 frame (the paper's order), i.e. twists [v; ω] and wrenches [f; τ].
 """
 
+import math
+
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
@@ -134,7 +136,7 @@ class RobotModel:
         h = ε/|q̇|; ``J_now`` is J_w(q) if already computed. (J̇u is bilinear but not symmetric in
         (q̇, u), so the bias acceleration J̇q̇ cannot give it.)
         """
-        speed = float(np.linalg.norm(self._v))
+        speed = math.sqrt(self._v.dot(self._v))
         if speed == 0.0:
             return np.zeros(6)
         h = epsilon / speed
