@@ -256,24 +256,24 @@ class CartesianImpedanceBase(LeafSystem):
         model = self._model
         model.SetStateVector(x)
         g_r = model.Gravity()[NUM_BASE:]
-        fault = 1.0
+        fault, safe = 1.0, True  # safe: command gravity plus joint damping
         idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
         stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
         tick = int(s[_TICK])
         out[_TICK] = 0.0  # stopped, idle or faulty ticks: the next good tick recomputes the dynamics terms
         if stop:
-            tau_r, tau_base, fault = g_r - self._safe_damping * v[NUM_BASE:], self._zero_base, 0.0
+            fault = 0.0  # stopped on request (collision reflex), not an input fault
         elif idle:
-            tau_r, tau_base, fault = g_r, self._zero_base, 0.0
+            tau_r, tau_base, fault, safe = g_r, self._zero_base, 0.0, False
         elif _references_valid(pose, K_des, V_d, A_d, posture):
             K = out[_K]
             _rate_limited(s[_K], self._target_stiffness(K_des), self._dK_max, K)
             tau_r, tau_base = self._control(
                 q, v, model, pose[:3], pose[3:], V_d, A_d, K.reshape(6, 6), posture, g_r, (tick == 0, s, out))
             if math.isfinite(tau_r.dot(tau_r) + tau_base.dot(tau_base)):
-                fault = 0.0
+                fault, safe = 0.0, False
                 out[_TICK] = (tick + 1) % self._dynamics_ticks
-        if fault:
+        if safe:
             tau_r = g_r - self._safe_damping * v[NUM_BASE:]
             tau_base = self._zero_base
         _limit_torque(tau_r, g_r, s[_TAU_D], self._dtau_max, self._tau_max, out[_TAU_D], out[_TAU_ARM])
