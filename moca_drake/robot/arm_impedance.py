@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import dynamics_terms, impedance_tick
+from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel
 
 
@@ -68,7 +68,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         J[3:] = R_WR.T @ J_W[3:]
         M_inv = self._M_inv  # scratch, set from the held M_r⁻¹ below
         M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: dynamics_terms(
-            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, self._min_eigenvalue))
+            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, MIN_EIGENVALUE))
         M_inv[:] = M_r_inv
         X_RE = model.EndEffectorPoseInArmBase()
         qd = v[NUM_BASE:]
@@ -86,7 +86,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
             feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
         tau = np.empty(NUM_ARM)
         impedance_tick(J, M_inv, K, Lambda, D, X_RE.translation(), X_RE.rotation().ToQuaternion().wxyz(),
-                        p_RD, np.asarray(q_RD, float), self._angle_axis, self._max_position_error,
-                        self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd, q[NUM_BASE:], posture,
-                        self._Kn, self._Dn, tau)
+                       p_RD, np.asarray(q_RD, float), self._angle_axis, self._max_position_error,
+                       self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd, q[NUM_BASE:], posture,
+                       self._Kn, self._Dn, tau)
         return g_r + tau, self._zero_base

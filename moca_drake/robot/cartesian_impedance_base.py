@@ -84,9 +84,10 @@ def _limit_torque(tau_r, g_r, tau_d_prev, max_step, tau_max, tau_d_out, tau_out)
 class CartesianImpedanceBase(LeafSystem):
     """Base of the impedance LeafSystems.
 
-    Every ``period`` the update reads the inputs; if ``stop`` is set, or any input is NaN or Inf (or
-    the desired orientation is not a quaternion), it commands the safe action instead (gravity compensation plus joint damping
-    on the arm, zero on the base) and sets ``fault``; otherwise the subclass's control law gives the
+    Every ``period`` the update reads the inputs; if any is NaN or Inf (or the desired orientation is
+    not a quaternion) it commands the safe action instead (gravity compensation plus joint damping
+    on the arm, zero on the base) and sets ``fault``; if ``stop`` is set it commands the same without
+    ``fault``; otherwise the subclass's control law gives the
     arm torque τ_r and the base virtual torque. Then the limits: the stiffness moves towards the
     (clamped) desired stiffness at most ``stiffness_rate_limit``; the torque without gravity,
     τ_d = τ_r - g_r, changes by at most ``torque_rate_limit`` h per tick (so a stiffness step
@@ -122,8 +123,6 @@ class CartesianImpedanceBase(LeafSystem):
         self._angle_axis = config.orientation_error is OrientationError.kAngleAxis
         self._max_position_error = float(limits.max_position_error)
         self._max_orientation_error = float(limits.max_orientation_error)
-        # Eigenvalue floor of J M⁻¹ Jᵀ before its inversion near singularities (impedance.py).
-        self._min_eigenvalue = 1e-6
         if self._zeta.shape != (6,):
             raise ValueError("CartesianImpedanceConfig.damping_ratio needs 6 values.")
 

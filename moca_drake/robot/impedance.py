@@ -30,6 +30,9 @@ from moca_drake.rotations import quaternion_to_rotation, rotation_to_quaternion 
 # compiles each law into one native call (the result is cached on disk after the first run).
 _kernel = njit(cache=True)
 
+#: Eigenvalue floor of J M⁻¹ Jᵀ before its inversion (a damped inverse near singularities).
+MIN_EIGENVALUE = 1e-6
+
 
 class OrientationError(enum.Enum):
     kAngleAxis = "angle_axis"
@@ -92,20 +95,13 @@ def _spd_factor(A, min_eigenvalue):
 
 @_kernel
 def _spd_inverse(A):
+    """Inverse of a symmetric positive definite matrix (M_r) by Cholesky."""
     L = np.linalg.cholesky(A)  # raises LinAlgError if A is not positive definite
     L_inv = np.linalg.inv(L)
     return L_inv.T @ L_inv
 
 
-def spd_inverse(A: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive definite matrix (e.g. M_r) by Cholesky."""
-    try:
-        return _spd_inverse(np.ascontiguousarray(A, dtype=float))
-    except np.linalg.LinAlgError as error:
-        raise np.linalg.LinAlgError("spd_inverse: the matrix is not positive definite.") from error
-
-
-def operational_space(J: np.ndarray, M_inv: np.ndarray, min_eigenvalue: float = 1e-6):
+def operational_space(J: np.ndarray, M_inv: np.ndarray, min_eigenvalue: float = MIN_EIGENVALUE):
     """Λ (Eq. 8), J̄ = M⁻¹JᵀΛ, the torque projector N (Eq. 12) and a factor F of Λ = F Fᵀ with F⁻¹,
     for Jacobian J and M⁻¹.
 
@@ -146,15 +142,9 @@ def double_diagonalization_damping(
 
 @_kernel
 def _impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue):
+    """(Λ, D_d): Eq. (8) (damped near singularities) and the double-diagonalisation damping."""
     Lambda, F, F_inv = _spd_factor(J @ (M_inv @ J.T), min_eigenvalue)
     return Lambda, _double_diagonalization(K, zeta, F, F_inv)
-
-
-def impedance_dynamics(J: np.ndarray, M_inv: np.ndarray, K: np.ndarray, zeta: np.ndarray,
-                       min_eigenvalue: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    """(Λ, D_d): the Cartesian inertia of Eq. (8) (damped near singularities) and the
-    double-diagonalisation damping for K and the damping ratios ζ."""
-    return _impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue)
 
 
 @_kernel
@@ -200,35 +190,6 @@ def impedance_tick(J, M_inv, K, Lambda, D, p_E, q_E, p_D, q_D, angle_axis, max_p
     xd_err = J_twist @ v_twist - V_d
     y = -D_n * qd - K_n * (q - posture)
     _impedance_law(J, M_inv, K, Lambda, D, x_err, xd_err, y, A_d, wrench_feedforward, tau)
-
-
-def impedance_torque(
-    J: np.ndarray,
-    M_inv: np.ndarray,
-    K: np.ndarray,
-    zeta: np.ndarray,
-    x_err: np.ndarray,
-    xd_err: np.ndarray,
-    y_null: np.ndarray,
-    A_d: np.ndarray,
-    coriolis_feedforward=None,
-    min_eigenvalue: float = 1e-6,
-    dynamics: tuple | None = None,
-) -> np.ndarray:
-    """The torque of Eq. (10) plus the null-space torque of Eq. (11), without gravity:
-
-        τ = Jᵀ (Λ ẍ_d + μ ẋ_d - K x̃ - D_d x̃̇) + N y,    y = -D_n q̇ - K_n (q - q_d,0),
-
-    with Λ and N of Eq. (8) and (12) and D_d from the double-diagonalisation design. N y is
-    evaluated as y - Jᵀ Λ J M⁻¹ y. ``coriolis_feedforward(Lambda, Minv_JT)``, if given, returns
-    μ ẋ_d (see WholeBodyImpedanceController.CartesianCoriolisFeedforward). ``dynamics`` = (Λ, D_d)
-    held from an earlier tick (impedance_dynamics); None computes them here.
-    """
-    Lambda, D = impedance_dynamics(J, M_inv, K, zeta, min_eigenvalue) if dynamics is None else dynamics
-    feedforward = np.zeros(6) if coriolis_feedforward is None else coriolis_feedforward(Lambda, M_inv @ J.T)
-    tau = np.empty(J.shape[1])
-    _impedance_law(J, M_inv, K, Lambda, D, x_err, xd_err, y_null, A_d, feedforward, tau)
-    return tau
 
 
 def stiffness_matrix(translational, rotational) -> np.ndarray:

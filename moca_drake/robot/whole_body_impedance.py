@@ -6,7 +6,7 @@ import numpy as np
 
 from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import dynamics_terms, impedance_tick
+from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
 
@@ -115,7 +115,7 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
             J, qd, q_now, q_d0 = np.ascontiguousarray(J_w[:, NUM_BASE:]), v[NUM_BASE:], q[NUM_BASE:], posture[NUM_BASE:]
         M_inv = self._M_inv if self._coupled else self._M_r_inv  # scratch: the arm block is set below
         M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: dynamics_terms(
-            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, self._min_eigenvalue))
+            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, MIN_EIGENVALUE))
         M_inv[-NUM_ARM:, -NUM_ARM:] = M_r_inv
         feedforward = self._zero_wrench
         if V_d.dot(V_d) > 0.0:
@@ -123,9 +123,9 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         tau = np.empty(J.shape[1])
         # The actual TCP twist J_w q̇ includes the base's motion in both modes.
         impedance_tick(J, M_inv, K, Lambda, D, X_WE.translation(), X_WE.rotation().ToQuaternion().wxyz(),
-                        p_WD, np.asarray(q_WD, float), self._angle_axis, self._max_position_error,
-                        self._max_orientation_error, J_w, v, V_d, A_d, feedforward, qd, q_now, q_d0,
-                        self._Kn, self._Dn, tau)
+                       p_WD, np.asarray(q_WD, float), self._angle_axis, self._max_position_error,
+                       self._max_orientation_error, J_w, v, V_d, A_d, feedforward, qd, q_now, q_d0,
+                       self._Kn, self._Dn, tau)
         if self._coupled:
             return g_r + tau[NUM_BASE:], tau[:NUM_BASE]
         return g_r + tau, self._zero_base
