@@ -33,7 +33,7 @@ from pydrake.multibody.tree import (
 )
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer, Saturation
 
 from moca_drake.grasp import GRASPABLE_SUFFIX, GraspConfig, GraspManager
 from moca_drake.models import ConfigureParser, robot_directives_path, scene_directives_path
@@ -58,6 +58,11 @@ class BaseGains:
     With about 70 kg moving in x and y and about 10 kg m² in yaw, the defaults give a critically
     damped loop at 30 rad/s: Kp = m ω², Kd = 2 m ω. A constant push F then deflects the base by F/Kp
     (0.8 mm for 50 N) and a commanded twist is tracked with no steady-state error.
+
+    The PD is explicit (evaluated from the state at the start of each plant step, like a wheel
+    servo sampled at the plant's rate), not one of the plant's implicit SAP PD constraints: at
+    ω h = 0.03 and Kd h / m ≤ 0.09 (h = 1 ms, m ≥ 7 kg m² in yaw) the explicit loop is far inside
+    its stability bound (ω h < 2), and the plant step is cheaper without the constraints.
     """
 
     kp_xy: float = 63000.0  # N/m
@@ -173,6 +178,24 @@ def _exclude_hand_point_grasp_collisions(plant, scene_graph, hand, graspable_fra
     scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(hand_geometries, held))
 
 
+def _AddBaseServo(builder, plant, summit_xl, base_joints, gains: BaseGains, base_interface) -> None:
+    """The base joints' explicit PD, u = clamp(Kp (q_d - q) + Kd (v_d - v), ±effort), from the
+    velocity interface's desired state and the measured base state, in Drake's C++ primitives
+    (a Multiplexer, a MatrixGain and a Saturation, "base_servo_*")."""
+    kp = np.array([gains.kp_xy, gains.kp_xy, gains.kp_yaw])
+    kd = np.array([gains.kd_xy, gains.kd_xy, gains.kd_yaw])
+    effort = np.array([_actuator_of(plant, j).effort_limit() for j in base_joints])
+    stack = builder.AddNamedSystem("base_servo_states", Multiplexer([6, 6]))
+    gain = builder.AddNamedSystem("base_servo_pd", MatrixGain(
+        np.hstack([np.diag(kp), np.diag(kd), -np.diag(kp), -np.diag(kd)])))
+    limit = builder.AddNamedSystem("base_servo_effort_limit", Saturation(-effort, effort))
+    builder.Connect(base_interface.get_base_desired_state_output_port(), stack.get_input_port(0))
+    builder.Connect(plant.get_state_output_port(summit_xl), stack.get_input_port(1))
+    builder.Connect(stack.get_output_port(), gain.get_input_port())
+    builder.Connect(gain.get_output_port(), limit.get_input_port())
+    builder.Connect(limit.get_output_port(), plant.get_actuation_input_port(summit_xl))
+
+
 def AddMocaPlant(
     builder: DiagramBuilder, scene: str = "empty", config: MocaPlantConfig | None = None
 ) -> MocaPlant:
@@ -180,9 +203,9 @@ def AddMocaPlant(
 
     The plant is discrete (``config.time_step``, 1 ms by default) with the SAP solver, point contact
     between the robot (chassis, arm, hand, held tool) and the scene. Robot self-collisions are
-    filtered out. The base joints are PD-controlled and driven by a BaseVelocityInterface
-    (``base_interface``, input ``base_velocity_commanded``); the hand's synergy joint is
-    PD-controlled and driven by a SoftHandDriver (``hand_driver``, input ``closure_commanded``);
+    filtered out. The base joints are driven by an explicit PD (``BaseGains``) tracking the desired
+    state of a BaseVelocityInterface (``base_interface``, input ``base_velocity_commanded``); the
+    hand's synergy joint is PD-controlled by the plant (SAP) and driven by a SoftHandDriver (``hand_driver``, input ``closure_commanded``);
     the valve's friction actuator, if the scene has one, gets a zero velocity target. The arm's
     actuation input (7 joint torques) is left for a controller to connect. Call
     ``grasp.Initialize(plant_context)`` on every new context (see moca_drake.grasp).
@@ -194,8 +217,13 @@ def AddMocaPlant(
     config = config or MocaPlantConfig()
     directives_path = scene_directives_path(scene)
     directives = _load_directives(directives_path)
+    # Point contact: no geometry of the models has hydroelastic properties, so "point" gives the
+    # contacts "hydroelastic_with_fallback" would, without the hydroelastic query. Output ports
+    # are live (not sampled): the step is then a plain discrete update, and nothing in the loop
+    # reads the plant's force outputs at the step rate (the observer takes the commanded torque).
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap"), builder
+        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap",
+                             contact_model="point", use_sampled_output_ports=False), builder
     )
     plant.set_name("plant")
     parser = ConfigureParser(Parser(plant))
@@ -208,9 +236,6 @@ def AddMocaPlant(
     ee_frame = plant.GetFrameByName(EE_FRAME, softhand)
     flange_frame = plant.GetFrameByName(FLANGE_FRAME, panda)
 
-    g = config.base_gains
-    for joint, kp, kd in zip(base_joints, (g.kp_xy, g.kp_xy, g.kp_yaw), (g.kd_xy, g.kd_xy, g.kd_yaw)):
-        _actuator_of(plant, joint).set_controller_gains(PdControllerGains(p=kp, d=kd))
     _actuator_of(plant, synergy_joint).set_controller_gains(PdControllerGains(p=config.hand_kp, d=config.hand_kd))
     if config.arm_pd_gains is not None:
         kp, kd = config.arm_pd_gains
@@ -246,7 +271,7 @@ def AddMocaPlant(
 
     base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(config.base_interface))
     builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())
-    builder.Connect(base_interface.get_base_desired_state_output_port(), plant.get_desired_state_input_port(summit_xl))
+    _AddBaseServo(builder, plant, summit_xl, base_joints, config.base_gains, base_interface)
 
     hand_driver = builder.AddNamedSystem(
         "softhand_driver", SoftHandDriver(closed_position=synergy_joint.position_upper_limit())

@@ -39,10 +39,10 @@ from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFram
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
 from moca_drake.robot.cartesian_impedance_base import pose_vector
 from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
+from moca_drake.robot.controller_model import NUM_TERMS, ControllerModel, ModelTerms
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
-from moca_drake.robot.robot_model import NUM_ARM, NUM_DOF, RobotModel
+from moca_drake.robot.robot_model import NUM_ARM, RobotModel
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
-from moca_drake.rotations import rotation_to_quaternion
 from moca_drake.signal_log import AddSignalLoggers
 
 
@@ -53,9 +53,10 @@ class ModeToPortIndex(LeafSystem):
     def __init__(self):
         super().__init__()
         self._mode = self.DeclareVectorInputPort("mode", 1)
-        self.DeclareAbstractOutputPort("port_index", lambda: AbstractValue.Make(InputPortIndex(1)), self._calc)
-        self.DeclareVectorOutputPort("locomotion_enabled", 1, lambda c, o: o.SetAtIndex(0, 1.0 - self._m(c)))
-        self.DeclareVectorOutputPort("manipulation_enabled", 1, lambda c, o: o.SetAtIndex(0, self._m(c)))
+        mode = {self._mode.ticket()}  # recomputed when the mode changes, not every tick
+        self.DeclareAbstractOutputPort("port_index", lambda: AbstractValue.Make(InputPortIndex(1)), self._calc, mode)
+        self.DeclareVectorOutputPort("locomotion_enabled", 1, lambda c, o: o.SetAtIndex(0, 1.0 - self._m(c)), mode)
+        self.DeclareVectorOutputPort("manipulation_enabled", 1, lambda c, o: o.SetAtIndex(0, self._m(c)), mode)
 
     def _m(self, context) -> float:
         m = self._mode.Eval(context)[0]
@@ -98,52 +99,54 @@ class BaseToWorld(LeafSystem):
 
 
 class TcpPose(LeafSystem):
-    """The TCP pose (x, y, z, qw, qx, qy, qz) in the world from the robot state, what the operator's
-    camera view and the motion planner see."""
+    """The TCP pose (x, y, z, qw, qx, qy, qz) in the world, what the operator's camera view and the
+    motion planner see, read off the ControllerModel's terms (NaN for a broken measurement)."""
 
-    def __init__(self, model: RobotModel):
+    def __init__(self):
         super().__init__()
-        self._model = model
-        self._state = self.DeclareVectorInputPort("robot_state", 2 * NUM_DOF)
-        self.DeclareVectorOutputPort("ee_pose", 7, self._calc)
+        self._terms = self.DeclareVectorInputPort("model_terms", NUM_TERMS)
+        self.DeclareVectorOutputPort("ee_pose", 7, self._calc, {self._terms.ticket()})
 
     def _calc(self, context, output):
-        x = self._state.Eval(context)
-        if not math.isfinite(x.sum()):
-            output.SetFromVector(np.full(7, np.nan))
-            return
-        self._model.SetStateVector(x)
-        X = self._model.EndEffectorPose()
-        output.SetFromVector(np.concatenate([X.translation(), rotation_to_quaternion(X.rotation().matrix())]))
+        p_WE, q_WE = ModelTerms(self._terms.Eval(context), None).EndEffectorPositionQuaternion()
+        out = output.get_mutable_value()
+        out[:3] = p_WE
+        out[3:] = q_WE if q_WE[0] >= 0.0 else -q_WE  # w ≥ 0
 
 
 class TorqueRateLimiter(LeafSystem):
     """The last stage before the Panda: |Δτ| ≤ rate h per tick and |τ| ≤ τ_max; NaN holds the last
-    command. Starts from its input (gravity) at initialization."""
+    command. The output is this tick's command, from its input and the last command (the state,
+    which the periodic update sets to what the output computed); the first tick starts from its
+    input (gravity)."""
 
     def __init__(self, limits, rate: float = 1000.0, period: float = 1e-3):
         super().__init__()
         self._tau_max = np.asarray(limits, float)
         self._step = float(rate) * period
         self._input = self.DeclareVectorInputPort("torque_in", NUM_ARM)
-        self._state = self.DeclareDiscreteState(NUM_ARM)
-        self.DeclareInitializationDiscreteUpdateEvent(self._init)
+        # The last command (7) and whether there is one (1).
+        self._state = self.DeclareDiscreteState(NUM_ARM + 1)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("torque_out", NUM_ARM,
-                                     lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()),
-                                     {self.discrete_state_ticket(self._state)})
+        self._output = self.DeclareVectorOutputPort(
+            "torque_out", NUM_ARM, self._calc, {self.discrete_state_ticket(self._state), self._input.ticket()})
 
-    def _init(self, context, discrete_state):
+    def _calc(self, context, output):
+        s = context.get_discrete_state(self._state).value()
         u = self._input.Eval(context)
-        if math.isfinite(u.sum()):
-            discrete_state.get_mutable_value(self._state)[:] = np.clip(u, -self._tau_max, self._tau_max)
+        out = output.get_mutable_value()
+        if not math.isfinite(u.dot(u)):
+            out[:] = s[:NUM_ARM]
+        elif s[NUM_ARM] == 0.0:
+            out[:] = np.clip(u, -self._tau_max, self._tau_max)
+        else:
+            last = s[:NUM_ARM]
+            out[:] = np.clip(last + np.clip(u - last, -self._step, self._step), -self._tau_max, self._tau_max)
 
     def _update(self, context, discrete_state):
-        u = self._input.Eval(context)
-        if not math.isfinite(u.sum()):
-            return
         s = discrete_state.get_mutable_value(self._state)
-        s[:] = np.clip(s + np.clip(u - s, -self._step, self._step), -self._tau_max, self._tau_max)
+        s[:NUM_ARM] = self._output.Eval(context)
+        s[NUM_ARM] = 1.0 if math.isfinite(s[:NUM_ARM].dot(s[:NUM_ARM])) else 0.0
 
 
 @dataclass
@@ -261,6 +264,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
 
     # --- robot side ---
     model = RobotModel()
+    controller_model = named("controller_model", ControllerModel(RobotModel(model.controller_plant)))
     adm_config = config.admittance
     adm_config.virtual_torque_frame = TorqueFrame.kWorld
     wb_config = config.whole_body
@@ -273,7 +277,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     limiter = named("torque_rate_limiter", TorqueRateLimiter(moca.arm_effort_limits(),
                                                              wb_config.limits.torque_rate_limit))
     selector = named("mode_selector", ModeToPortIndex())
-    tcp = named("tcp_pose", TcpPose(RobotModel(model.controller_plant)))
+    tcp = named("tcp_pose", TcpPose())
     to_world = named("base_to_world", BaseToWorld())
     zero3 = named("zero3", ConstantVectorSource(np.zeros(3)))
     zero6 = named("zero6", ConstantVectorSource(np.zeros(6)))
@@ -282,12 +286,15 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     robot_state = moca.get_robot_state_output_port()
     base_state = plant.get_state_output_port(moca.summit_xl)
     for sink in (whole_body.get_robot_state_input_port(), arm.get_robot_state_input_port(),
-                 observer.get_robot_state_input_port(), tcp.GetInputPort("robot_state")):
+                 observer.get_robot_state_input_port(), controller_model.get_robot_state_input_port()):
         builder.Connect(robot_state, sink)
+    terms = controller_model.get_model_terms_output_port()
+    for sink in (whole_body.get_model_terms_input_port(), arm.get_model_terms_input_port(),
+                 observer.get_model_terms_input_port(), tcp.GetInputPort("model_terms")):
+        builder.Connect(terms, sink)
     builder.Connect(base_state, base_demux.get_input_port())
     builder.Connect(base_state, admittance.get_base_state_measured_input_port())
     builder.Connect(base_state, to_world.GetInputPort("base_state"))
-    builder.Connect(plant.get_net_actuation_output_port(moca.panda), observer.get_arm_torque_measured_input_port())
     builder.Connect(admittance.get_base_velocity_commanded_output_port(), moca.get_base_velocity_commanded_input_port())
 
     arm_switch = named("arm_torque_switch", PortSwitch(NUM_ARM))
@@ -301,6 +308,8 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(whole_body.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("manipulation"))
     builder.Connect(arm_switch.get_output_port(), limiter.GetInputPort("torque_in"))
     builder.Connect(limiter.GetOutputPort("torque_out"), moca.get_arm_actuation_input_port())
+    # The Panda's joint-torque sensing: the command within the effort limits is what the arm applies.
+    builder.Connect(limiter.GetOutputPort("torque_out"), observer.get_arm_torque_measured_input_port())
     builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
     builder.Connect(whole_body.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
     builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())

@@ -177,7 +177,7 @@ def test_far_target_pulls_no_harder_than_the_error_limit(arm_controller):
         taus.append(rig.controller.get_arm_torque_commanded_output_port().Eval(rig.controller_context).copy())
     # The two runs differ only by the 2 ms of motion (1e-4 relative); without the cap the far
     # target's spring torque would be 6 times the near one's.
-    np.testing.assert_allclose(taus[0], taus[1], atol=1e-3)
+    np.testing.assert_allclose(taus[0], taus[1], rtol=1e-4, atol=1e-3)
 
 
 @pytest.mark.parametrize("arm_controller", [ArmController.kWholeBody, ArmController.kArm])

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick
+from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick, quaternion_conjugate_product
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel
 
 
@@ -42,6 +42,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         - posture_desired
         - enabled (optional)
         - stop (optional)
+        - model_terms (optional)
         output_ports:
         - arm_torque_commanded
         - base_virtual_torque
@@ -61,16 +62,18 @@ class ArmImpedanceController(CartesianImpedanceBase):
         self.set_name("arm_impedance")
 
     def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r, cache=None):
-        R_WR = model.ArmBasePose().rotation().matrix()
+        R_WR = model.ArmBaseRotation()
         J_W = model.WholeBodyJacobian()[:, NUM_BASE:]
-        J = np.empty_like(J_W)
+        J = np.empty((6, NUM_ARM))
         J[:3] = R_WR.T @ J_W[:3]
         J[3:] = R_WR.T @ J_W[3:]
         M_inv = self._M_inv  # scratch, set from the held M_r⁻¹ below
         M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: dynamics_terms(
             np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, MIN_EIGENVALUE))
         M_inv[:] = M_r_inv
-        X_RE = model.EndEffectorPoseInArmBase()
+        p_WE, q_WE = model.EndEffectorPositionQuaternion()
+        p_RE = R_WR.T @ (p_WE - model.ArmBasePosition())
+        q_RE = quaternion_conjugate_product(model.ArmBaseQuaternion(), q_WE)
         qd = v[NUM_BASE:]
         feedforward = self._zero_wrench
         if V_d.dot(V_d) > 0.0:
@@ -85,8 +88,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
             Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
             feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
         tau = np.empty(NUM_ARM)
-        impedance_tick(J, M_inv, K, Lambda, D, X_RE.translation(), X_RE.rotation().ToQuaternion().wxyz(),
-                       p_RD, np.asarray(q_RD, float), self._angle_axis, self._max_position_error,
-                       self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd, q[NUM_BASE:], posture,
-                       self._Kn, self._Dn, tau)
+        impedance_tick(J, M_inv, K, Lambda, D, p_RE, q_RE, p_RD, np.asarray(q_RD, float), self._angle_axis,
+                       self._max_position_error, self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd,
+                       q[NUM_BASE:], posture, self._Kn, self._Dn, tau)
         return g_r + tau, self._zero_base

@@ -8,7 +8,8 @@ import math
 
 from numba import njit
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from moca_drake.robot.impedance import (
     ImpedanceLimits,
@@ -16,6 +17,7 @@ from moca_drake.robot.impedance import (
     clamp_stiffness,
     stiffness_matrix,
 )
+from moca_drake.robot.controller_model import NUM_TERMS, ModelTerms, ModelTermsAt
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
 
@@ -84,7 +86,12 @@ def _limit_torque(tau_r, g_r, tau_d_prev, max_step, tau_max, tau_d_out, tau_out)
 class CartesianImpedanceBase(LeafSystem):
     """Base of the impedance LeafSystems.
 
-    Every ``period`` the update reads the inputs; if any is NaN or Inf (or the desired orientation is
+    The command of a tick is computed from the measured state of that tick and sent at once, as a
+    torque controller on the Panda's 1 kHz interface does: the outputs are direct feedthrough of
+    ``robot_state`` (or of ``model_terms``, the ControllerModel's evaluation of that state, when it
+    is connected), computed once per tick in a cache entry, and the periodic update stores what
+    the tick computed (the rate-limited torque and stiffness, the held dynamics terms) as the
+    memory of the next tick. The tick reads the inputs; if any is NaN or Inf (or the desired orientation is
     not a quaternion) it commands the safe action instead (gravity compensation plus joint damping
     on the arm, zero on the base) and sets ``fault``; if ``stop`` is set it commands the same without
     ``fault``; otherwise the subclass's control law gives the
@@ -94,8 +101,9 @@ class CartesianImpedanceBase(LeafSystem):
     can never violate Franka's 1000 N m/s); τ_r is saturated at the effort limits.
 
     Subclasses implement ``_control(q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None)``
-    (``cache`` is passed to ``_held_dynamics``; None computes everything afresh), with the
-    desired orientation q_WD as (w, x, y, z), returning (τ_r, τ_base), τ_r including gravity.
+    (``model`` a ModelTerms or a RobotModel set to the state; ``cache`` is passed to
+    ``_held_dynamics``; None computes everything afresh), with the desired orientation q_WD as
+    (w, x, y, z), returning (τ_r, τ_base), τ_r including gravity.
     """
 
     def __init__(self, config: CartesianImpedanceConfig, posture_size: int, model: RobotModel | None):
@@ -140,21 +148,27 @@ class CartesianImpedanceBase(LeafSystem):
         # reflex (collision_reflex.py): the safe command (gravity compensation plus joint damping, zero
         # base torque) whatever the references, without raising ``fault``.
         self._stop_port = self.DeclareVectorInputPort("stop", 1)
+        # Optional: the ControllerModel's terms at the measured state (then ``robot_state`` is not
+        # read); without it the controller evaluates its own model.
+        self._terms_port = self.DeclareVectorInputPort("model_terms", NUM_TERMS)
 
         initial = np.zeros(_STATE_SIZE)
         initial[_K] = self._K0.ravel()
         self._state_index = self.DeclareDiscreteState(initial)
-        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        # The tick: this tick's command and next memory, from the memory and the inputs.
+        self._tick = self.DeclareCacheEntry(
+            "tick", ValueProducer(allocate=lambda: AbstractValue.Make(BasicVector(_STATE_SIZE)), calc=self._calc_tick),
+            {self.all_input_ports_ticket(), self.discrete_state_ticket(self._state_index)})
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
-        ticket = {self.discrete_state_ticket(self._state_index)}
+        ticket = {self.cache_entry_ticket(self._tick.cache_index())}
         self._torque_out = self.DeclareVectorOutputPort(
-            "arm_torque_commanded", NUM_ARM, lambda c, o: o.SetFromVector(self._s(c)[_TAU_ARM]), ticket)
+            "arm_torque_commanded", NUM_ARM, lambda c, o: o.SetFromVector(self._t(c)[_TAU_ARM]), ticket)
         self._fault_out = self.DeclareVectorOutputPort(
-            "fault", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[_FAULT]), ticket)
+            "fault", 1, lambda c, o: o.SetAtIndex(0, self._t(c)[_FAULT]), ticket)
         self._stiffness_out = self.DeclareVectorOutputPort(
-            "stiffness", 36, lambda c, o: o.SetFromVector(self._s(c)[_K]), ticket)
+            "stiffness", 36, lambda c, o: o.SetFromVector(self._t(c)[_K]), ticket)
         self._base_out = self.DeclareVectorOutputPort(
-            "base_virtual_torque", NUM_BASE, lambda c, o: o.SetFromVector(self._s(c)[_TAU_BASE]), ticket)
+            "base_virtual_torque", NUM_BASE, lambda c, o: o.SetFromVector(self._t(c)[_TAU_BASE]), ticket)
 
     # --- ports ----------------------------------------------------------------------------------
     def get_robot_state_input_port(self):
@@ -180,6 +194,9 @@ class CartesianImpedanceBase(LeafSystem):
 
     def get_stop_input_port(self):
         return self._stop_port
+
+    def get_model_terms_input_port(self):
+        return self._terms_port
 
     def get_arm_torque_commanded_output_port(self):
         return self._torque_out
@@ -230,20 +247,25 @@ class CartesianImpedanceBase(LeafSystem):
             return M_r_inv, Lambda, D
         return s[_MINV].reshape(NUM_ARM, NUM_ARM), s[_LAMBDA].reshape(6, 6), s[_DAMP].reshape(6, 6)
 
-    def _initialize(self, context, discrete_state):
-        """Start as Franka's torque interface does: τ_d = 0, so the command is gravity alone."""
-        out = discrete_state.get_mutable_value(self._state_index)
-        x = self._state_port.Eval(context)
-        if math.isfinite(x.sum()):
-            self._model.SetStateVector(x)
-            out[_TAU_ARM] = np.minimum(np.maximum(self._model.Gravity()[NUM_BASE:], -self._tau_max), self._tau_max)
+    def _t(self, context) -> np.ndarray:
+        """This tick's values (command and next memory), in the layout of the state."""
+        return self._tick.Eval(context).value()
 
     def _update(self, context, discrete_state):
+        discrete_state.set_value(self._state_index, self._t(context))
+
+    def _terms(self, context):
+        if self._terms_port.HasValue(context):
+            return ModelTerms(self._terms_port.Eval(context), self._model)
+        return ModelTermsAt(self._model, self._state_port.Eval(context))
+
+    def _calc_tick(self, context, value):
         s = self._s(context)
-        out = discrete_state.get_mutable_value(self._state_index)  # starts as a copy of s
-        x = self._state_port.Eval(context)
-        q, v = x[:NUM_DOF], x[NUM_DOF:]
-        if not math.isfinite(x.dot(x)):  # NaN/Inf anywhere (a dot product is cheaper than sum())
+        out = value.get_mutable_value().get_mutable_value()
+        out[:] = s
+        model = self._terms(context)
+        q, v = model.q, model.v
+        if not math.isfinite(q.dot(q) + v.dot(v)):  # NaN/Inf anywhere (a dot product is cheaper than sum())
             # Nothing can be computed from a broken measurement: hold the last command.
             out[_FAULT] = 1.0
             return
@@ -252,8 +274,6 @@ class CartesianImpedanceBase(LeafSystem):
         V_d = self._twist_port.Eval(context)
         A_d = self._accel_port.Eval(context)
         posture = self._posture_port.Eval(context)
-        model = self._model
-        model.SetStateVector(x)
         g_r = model.Gravity()[NUM_BASE:]
         fault, safe = 1.0, True  # safe: command gravity plus joint damping
         idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5

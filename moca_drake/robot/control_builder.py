@@ -11,6 +11,7 @@ from moca_drake.plant import MocaPlant
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
 from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
+from moca_drake.robot.controller_model import ControllerModel
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver, ExternalTorqueObserverConfig
 from moca_drake.robot.robot_model import RobotModel
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
@@ -29,6 +30,7 @@ class RobotControl:
     controller: WholeBodyImpedanceController | ArmImpedanceController
     admittance: Admittance
     observer: ExternalTorqueObserver
+    model: ControllerModel
     reflex: CollisionReflex | None = None
 
 
@@ -44,10 +46,11 @@ def AddRobotControl(
     connect_virtual_torque: bool = True,
     collision_reflex: CollisionReflexConfig | None = None,
 ) -> RobotControl:
-    """Adds one impedance controller, the base admittance and the external-torque observer, and
-    connects them to the plant:
+    """Adds one impedance controller, the base admittance, the external-torque observer and the
+    ControllerModel they share, and connects them to the plant:
 
-    - robot_state → controller, observer; plant net actuation (panda) → observer;
+    - robot_state → ControllerModel, controller, observer; its model_terms → controller, observer;
+      the controller's arm torque (the command the arm applies) → observer;
     - controller.arm_torque_commanded → the Panda's actuation input;
     - admittance.base_velocity_commanded → the base velocity interface; base state → admittance;
     - with the whole-body controller: observer.base_external_torque_estimated → admittance
@@ -74,10 +77,14 @@ def AddRobotControl(
     admittance = builder.AddNamedSystem("admittance", Admittance(admittance_config))
     observer = builder.AddNamedSystem("external_torque_observer", ExternalTorqueObserver(observer_config, model=RobotModel(model.controller_plant)))
 
+    evaluator = builder.AddNamedSystem("controller_model", ControllerModel(RobotModel(model.controller_plant)))
     robot_state = moca.get_robot_state_output_port()
-    builder.Connect(robot_state, controller.get_robot_state_input_port())
-    builder.Connect(robot_state, observer.get_robot_state_input_port())
-    builder.Connect(plant.get_net_actuation_output_port(moca.panda), observer.get_arm_torque_measured_input_port())
+    for sink in (controller.get_robot_state_input_port(), observer.get_robot_state_input_port(),
+                 evaluator.get_robot_state_input_port()):
+        builder.Connect(robot_state, sink)
+    for sink in (controller.get_model_terms_input_port(), observer.get_model_terms_input_port()):
+        builder.Connect(evaluator.get_model_terms_output_port(), sink)
+    builder.Connect(controller.get_arm_torque_commanded_output_port(), observer.get_arm_torque_measured_input_port())
     builder.Connect(controller.get_arm_torque_commanded_output_port(), moca.get_arm_actuation_input_port())
     builder.Connect(plant.get_state_output_port(moca.summit_xl), admittance.get_base_state_measured_input_port())
     builder.Connect(admittance.get_base_velocity_commanded_output_port(), moca.get_base_velocity_commanded_input_port())
@@ -96,4 +103,5 @@ def AddRobotControl(
                         reflex.get_external_torque_estimated_input_port())
         builder.Connect(reflex.get_reflex_output_port(), controller.get_stop_input_port())
         builder.Connect(reflex.get_reflex_output_port(), admittance.get_stop_input_port())
-    return RobotControl(controller=controller, admittance=admittance, observer=observer, reflex=reflex)
+    return RobotControl(controller=controller, admittance=admittance, observer=observer, model=evaluator,
+                        reflex=reflex)

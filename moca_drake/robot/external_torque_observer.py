@@ -7,7 +7,16 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from moca_drake.robot.controller_model import NUM_TERMS, ModelTerms, ModelTermsAt
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
+
+
+# Layout of the state.
+_P0 = slice(0, NUM_ARM)  # p_r(0)
+_SIGMA = slice(NUM_ARM, 2 * NUM_ARM)  # σ
+_R = slice(2 * NUM_ARM, 3 * NUM_ARM)  # the residual r = τ̂_ext
+_MPREV = slice(3 * NUM_ARM, 3 * NUM_ARM + NUM_DOF * NUM_DOF)  # M of the last tick, row-major
+_W = slice(_MPREV.stop, _MPREV.stop + NUM_ARM)  # the integrand of the last tick
 
 
 @dataclass
@@ -29,12 +38,17 @@ class ExternalTorqueObserver(LeafSystem):
 
         r = K_O [ p_r(t) - p_r(0) - ∫ (τ_r - g_r - (C q̇)_r + (Ṁ q̇)_r + r) dt ]
 
-    obeys ṙ = K_O (τ_ext,r - r). Discretised at the period h, with Ṁ q̇ ≈ (M_k - M_{k-1}) q̇_k / h.
+    obeys ṙ = K_O (τ_ext,r - r). Discretised at the period h with explicit Euler, the integrand of
+    tick k evaluated at the state of tick k and with the torque commanded for [t_k, t_k+1]:
+    σ_n = σ_n-1 + h w_n-1, r_n = K_O (p_n - p_0 - σ_n), w_n = τ_n - g_n - (C q̇)_n + (Ṁ q̇)_n + r_n,
+    with Ṁ q̇ ≈ (M_n - M_n-1) q̇_n / h.
     Counting the base's measured velocity in p_r and C q̇ keeps the base's motion from showing as an
     external torque (up to its acceleration coupling, which is in ṗ_r). The wrench at the TCP, in the
     world frame, is the damped least-squares F̂ = (J_r J_rᵀ + λ²I)⁻¹ J_r τ̂ with J_r = W J_r the arm's
     world-frame Jacobian; the base's external torque for the admittance's τ_ext,v (Eq. 5-6) is
-    J_mᵀ F̂, the wrench as the whole body feels it.
+    J_mᵀ F̂, the wrench as the whole body feels it. M, g, C q̇ and J come from ``model_terms`` (the
+    ControllerModel's evaluation of the measured state) when it is connected, else from the
+    observer's own model.
 
     .. pydrake_system::
 
@@ -42,13 +56,14 @@ class ExternalTorqueObserver(LeafSystem):
         input_ports:
         - robot_state
         - arm_torque_measured
+        - model_terms (optional)
         output_ports:
         - external_torque_estimated
         - ee_wrench_estimated
         - base_external_torque_estimated
 
-    ``arm_torque_measured`` is the torque the arm's actuators apply (the plant's net actuation of the
-    panda instance, the Panda's joint-torque sensing). ``ee_wrench_estimated`` is [f; τ] in the world
+    ``arm_torque_measured`` is the torque the arm's actuators apply during the coming step (the
+    command sent to the arm, within its effort limits: the Panda's joint-torque sensing). ``ee_wrench_estimated`` is [f; τ] in the world
     frame; ``base_external_torque_estimated`` is (F_x, F_y, τ_z) in the world frame.
     """
 
@@ -61,20 +76,21 @@ class ExternalTorqueObserver(LeafSystem):
         self._lambda2 = float(config.wrench_damping) ** 2
         self._state_port = self.DeclareVectorInputPort("robot_state", 2 * NUM_DOF)
         self._tau_port = self.DeclareVectorInputPort("arm_torque_measured", NUM_ARM)
-        # State: p_0 (7), σ (7), r (7), M_prev (100).
-        self._n = 3 * NUM_ARM + NUM_DOF * NUM_DOF
+        self._terms_port = self.DeclareVectorInputPort("model_terms", NUM_TERMS)
+        # State: p_0 (7), σ (7), r (7), M_prev (100), w (7, the integrand of the last tick).
+        self._n = 4 * NUM_ARM + NUM_DOF * NUM_DOF
         self._state_index = self.DeclareDiscreteState(self._n)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
         self._tau_out = self.DeclareVectorOutputPort(
-            "external_torque_estimated", NUM_ARM, lambda c, o: o.SetFromVector(self._s(c)[14:21]), ticket)
+            "external_torque_estimated", NUM_ARM, lambda c, o: o.SetFromVector(self._s(c)[_R]), ticket)
         # The wrench is computed when asked for (the admittance reads it at 300 Hz), from the residual
         # and the Jacobian at the measured state; Drake caches it until either changes.
         self._wrench_cache = self.DeclareCacheEntry(
             "wrench_and_base_torque",
             ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(9)), calc=self._calc_wrench),
-            {self.discrete_state_ticket(self._state_index), self.input_port_ticket(self._state_port.get_index())})
+            {self.discrete_state_ticket(self._state_index), self._state_port.ticket(), self._terms_port.ticket()})
         deps = {self.cache_entry_ticket(self._wrench_cache.cache_index())}
         self._wrench_out = self.DeclareVectorOutputPort(
             "ee_wrench_estimated", 6, lambda c, o: o.SetFromVector(self._wrench(c)[:6]), deps)
@@ -86,6 +102,9 @@ class ExternalTorqueObserver(LeafSystem):
 
     def get_arm_torque_measured_input_port(self):
         return self._tau_port
+
+    def get_model_terms_input_port(self):
+        return self._terms_port
 
     def get_external_torque_estimated_output_port(self):
         return self._tau_out
@@ -99,45 +118,46 @@ class ExternalTorqueObserver(LeafSystem):
     def _s(self, context):
         return context.get_discrete_state(self._state_index).value()
 
+    def _terms(self, context) -> ModelTerms:
+        if self._terms_port.HasValue(context):
+            return ModelTerms(self._terms_port.Eval(context), self._model)
+        return ModelTermsAt(self._model, self._state_port.Eval(context))
+
     def _initialize(self, context, discrete_state):
-        x = self._state_port.Eval(context)
+        terms = self._terms(context)
         out = np.zeros(self._n)
-        if np.all(np.isfinite(x)):
-            self._model.SetState(x[:NUM_DOF], x[NUM_DOF:])
-            M = self._model.MassMatrix()
-            out[0:7] = (M @ x[NUM_DOF:])[NUM_BASE:]
-            out[21:21 + NUM_DOF * NUM_DOF] = M.ravel()
+        v = terms.v
+        if math.isfinite(v.dot(v) + terms.q.dot(terms.q)):
+            M = terms.MassMatrix()
+            out[_P0] = (M @ v)[NUM_BASE:]
+            out[_MPREV] = M.ravel()
         discrete_state.set_value(self._state_index, out)
 
     def _update(self, context, discrete_state):
         s = self._s(context)
-        x = self._state_port.Eval(context)
+        terms = self._terms(context)
         tau = self._tau_port.Eval(context)
-        if not math.isfinite(x.sum() + tau.sum()):
+        v = terms.v
+        if not math.isfinite(v.dot(v) + terms.q.dot(terms.q) + tau.dot(tau)):
             return  # keep the last estimate; nothing sound can be integrated
-        v = x[NUM_DOF:]
-        model = self._model
-        model.SetStateVector(x)
-        M = model.MassMatrix()
-        M_prev = s[21:21 + NUM_DOF * NUM_DOF].reshape(NUM_DOF, NUM_DOF)
+        M = terms.MassMatrix()
         arm = slice(NUM_BASE, NUM_DOF)
-        p = (M @ v)[arm]
-        Mdot_v = ((M - M_prev) @ v)[arm] / self._h
-        r_prev = s[14:21]
-        sigma = s[7:14] + self._h * (tau - model.Gravity()[arm] - model.Bias()[arm] + Mdot_v + r_prev)
-        r = self._K_O * (p - s[0:7] - sigma)
+        p = M[arm] @ v
+        sigma = s[_SIGMA] + self._h * s[_W]
+        r = self._K_O * (p - s[_P0] - sigma)
+        Mdot_v = (M[arm] - s[_MPREV].reshape(NUM_DOF, NUM_DOF)[arm]) @ v / self._h
         out = discrete_state.get_mutable_value(self._state_index)
-        out[7:14] = sigma
-        out[14:21] = r
-        out[21:] = M.ravel()
+        out[_SIGMA] = sigma
+        out[_R] = r
+        out[_MPREV] = M.ravel()
+        out[_W] = tau - terms.Gravity()[arm] - terms.Bias()[arm] + Mdot_v + r
 
     def _calc_wrench(self, context, value):
-        x = self._state_port.Eval(context)
-        r = self._s(context)[14:21]
+        terms = self._terms(context)
+        r = self._s(context)[_R]
         out = np.zeros(9)
-        if np.all(np.isfinite(x)):
-            self._model.SetStateVector(x)
-            J = self._model.WholeBodyJacobian()
+        J = terms.WholeBodyJacobian()
+        if math.isfinite(J.ravel().dot(J.ravel())):
             J_r = J[:, NUM_BASE:]
             F = np.linalg.solve(J_r @ J_r.T + self._lambda2 * np.eye(6), J_r @ r)
             out[:6] = F

@@ -167,6 +167,19 @@ def _impedance_law(J, M_inv, K, Lambda, D, x_err, xd_err, y_null, A_d, wrench_fe
 
 
 @_kernel
+def quaternion_conjugate_product(q_A, q_B):
+    """The quaternion (w, x, y, z) of conj(q_A) ⊗ q_B: R_A⁻¹ R_B, e.g. q_RE from q_WR and q_WE."""
+    aw, ax, ay, az = q_A[0], -q_A[1], -q_A[2], -q_A[3]
+    bw, bx, by, bz = q_B[0], q_B[1], q_B[2], q_B[3]
+    out = np.empty(4)
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
+@_kernel
 def _saturate(x_err, max_position_error, max_orientation_error):
     for start, limit in ((0, max_position_error), (3, max_orientation_error)):
         n2 = x_err[start] ** 2 + x_err[start + 1] ** 2 + x_err[start + 2] ** 2

@@ -114,6 +114,21 @@ class RobotModel:
         """X_WR: ΣR (panda_link0) in the world frame."""
         return self._arm_base_frame.CalcPoseInWorld(self._context)
 
+    # The same quantities as arrays, as moca_drake.robot.controller_model.ModelTerms gives them.
+    def EndEffectorPositionQuaternion(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p_WE, (w, x, y, z) of R_WE)."""
+        X = self.EndEffectorPose()
+        return X.translation(), X.rotation().ToQuaternion().wxyz()
+
+    def ArmBaseRotation(self) -> np.ndarray:
+        return self.ArmBasePose().rotation().matrix()
+
+    def ArmBasePosition(self) -> np.ndarray:
+        return self.ArmBasePose().translation()
+
+    def ArmBaseQuaternion(self) -> np.ndarray:
+        return self.ArmBasePose().rotation().ToQuaternion().wxyz()
+
     def WholeBodyJacobian(self) -> np.ndarray:
         """J_w = [J_m, W J_r] of Eq. (15): 6 x 10, rows [v; ω] of the TCP in the world frame.
 

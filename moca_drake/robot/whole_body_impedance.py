@@ -57,6 +57,7 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         - posture_desired
         - enabled (optional)
         - stop (optional)
+        - model_terms (optional)
         output_ports:
         - arm_torque_commanded
         - base_virtual_torque
@@ -93,22 +94,24 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
     def coupled(self) -> bool:
         return self._coupled
 
-    def CoriolisTimes(self, u: np.ndarray) -> np.ndarray:
+    def CoriolisTimes(self, u: np.ndarray, model=None) -> np.ndarray:
         """C u with C = diag(D_adm, C_r) (coupled) or C_r (decoupled), at the model's state."""
+        model = model or self._model
         if self._coupled:
-            return np.concatenate([self._d_adm * u[:NUM_BASE], self._model.ArmCoriolisTimes(u[NUM_BASE:])])
-        return self._model.ArmCoriolisTimes(u)
+            return np.concatenate([self._d_adm * u[:NUM_BASE], model.ArmCoriolisTimes(u[NUM_BASE:])])
+        return model.ArmCoriolisTimes(u)
 
-    def CartesianCoriolisFeedforward(self, J, V_d, Lambda, Minv_JT) -> np.ndarray:
+    def CartesianCoriolisFeedforward(self, J, V_d, Lambda, Minv_JT, model=None) -> np.ndarray:
         """μ ẋ_d of Eq. (9)-(10) at the model's state: μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d."""
+        model = model or self._model
         u = Minv_JT @ (Lambda @ V_d)
-        Cu = self.CoriolisTimes(u)
+        Cu = self.CoriolisTimes(u, model)
         u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
-        return Lambda @ (Minv_JT.T @ Cu - self._model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
+        return Lambda @ (Minv_JT.T @ Cu - model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
 
     def _control(self, q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None):
         J_w = self._J_w = model.WholeBodyJacobian()
-        X_WE = model.EndEffectorPose()
+        p_WE, q_WE = model.EndEffectorPositionQuaternion()
         if self._coupled:
             J, qd, q_now, q_d0 = J_w, v, q, posture
         else:
@@ -119,13 +122,12 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         M_inv[-NUM_ARM:, -NUM_ARM:] = M_r_inv
         feedforward = self._zero_wrench
         if V_d.dot(V_d) > 0.0:
-            feedforward = self.CartesianCoriolisFeedforward(J, V_d, Lambda, M_inv @ J.T)
+            feedforward = self.CartesianCoriolisFeedforward(J, V_d, Lambda, M_inv @ J.T, model)
         tau = np.empty(J.shape[1])
         # The actual TCP twist J_w q̇ includes the base's motion in both modes.
-        impedance_tick(J, M_inv, K, Lambda, D, X_WE.translation(), X_WE.rotation().ToQuaternion().wxyz(),
-                       p_WD, np.asarray(q_WD, float), self._angle_axis, self._max_position_error,
-                       self._max_orientation_error, J_w, v, V_d, A_d, feedforward, qd, q_now, q_d0,
-                       self._Kn, self._Dn, tau)
+        impedance_tick(J, M_inv, K, Lambda, D, p_WE, q_WE, p_WD, np.asarray(q_WD, float), self._angle_axis,
+                       self._max_position_error, self._max_orientation_error, J_w, v, V_d, A_d, feedforward, qd,
+                       q_now, q_d0, self._Kn, self._Dn, tau)
         if self._coupled:
             return g_r + tau[NUM_BASE:], tau[:NUM_BASE]
         return g_r + tau, self._zero_base
