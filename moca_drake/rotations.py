@@ -39,6 +39,32 @@ def rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
+def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
+    """(n, 4) quaternions (w, x, y, z), w ≥ 0, of (n, 3, 3) rotation matrices: rotation_to_quaternion
+    for each, with the branches chosen by masks."""
+    R = np.asarray(R, float)
+    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    tr = r00 + r11 + r22
+    q = np.empty((R.shape[0], 4))
+    c0 = tr > 0.0
+    c1 = ~c0 & (r00 > r11) & (r00 > r22)
+    c2 = ~c0 & ~c1 & (r11 > r22)
+    c3 = ~c0 & ~c1 & ~c2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = 2.0 * np.sqrt(np.maximum(tr + 1.0, 0.0))
+        q[c0] = np.stack([0.25 * s, d21 / s, d02 / s, d10 / s], axis=1)[c0]
+        s = 2.0 * np.sqrt(np.maximum(1.0 + r00 - r11 - r22, 0.0))
+        q[c1] = np.stack([d21 / s, 0.25 * s, s01 / s, s02 / s], axis=1)[c1]
+        s = 2.0 * np.sqrt(np.maximum(1.0 + r11 - r00 - r22, 0.0))
+        q[c2] = np.stack([d02 / s, s01 / s, 0.25 * s, s12 / s], axis=1)[c2]
+        s = 2.0 * np.sqrt(np.maximum(1.0 + r22 - r00 - r11, 0.0))
+        q[c3] = np.stack([d10 / s, s02 / s, s12 / s, 0.25 * s], axis=1)[c3]
+    q[q[:, 0] < 0.0] *= -1.0
+    return q
+
+
 def rotation_log(R: np.ndarray) -> np.ndarray:
     """The rotation vector θk of a rotation matrix."""
     w, x, y, z = rotation_to_quaternion(R)

@@ -22,6 +22,7 @@ the points distal to joint i.
 from dataclasses import dataclass
 import math
 
+from numba import njit
 import numpy as np
 
 from moca_drake.human.body_model import INDEX, BodyModel
@@ -62,8 +63,9 @@ REFERENCE_HEIGHT = 1.75
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rotation by ``angle`` about a principal axis (±x, ±y or ±z), in closed form."""
-    k = int(np.argmax(np.abs(axis)))
-    c, s = math.cos(angle), math.sin(angle) * float(np.sign(axis[k]))
+    a0, a1, a2 = abs(axis[0]), abs(axis[1]), abs(axis[2])
+    k = 0 if a0 >= a1 and a0 >= a2 else (1 if a1 >= a2 else 2)
+    c, s = math.cos(angle), math.sin(angle) if axis[k] > 0 else -math.sin(angle)
     if k == 0:
         return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
     if k == 1:
@@ -112,6 +114,65 @@ def ArmSegmentRotations(q: np.ndarray, R_T8: np.ndarray = np.eye(3)):
     R_FA = R_UA @ _rot(_AXES[3], q[3]) @ _rot(_AXES[4], q[4])
     R_H = R_FA @ _rot(_AXES[5], q[5]) @ _rot(_AXES[6], q[6])
     return R_UA, R_FA, R_H
+
+
+@njit(cache=True)
+def _axis_rotation(axis, angle):
+    """Rotation by ``angle`` about a unit axis (Rodrigues), for the kernel below."""
+    c, s = math.cos(angle), math.sin(angle)
+    x, y, z = axis[0], axis[1], axis[2]
+    C = 1.0 - c
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+    R[1, 0], R[1, 1], R[1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+    R[2, 0], R[2, 1], R[2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+    return R
+
+
+@njit(cache=True)
+def _endpoint_stiffness(q, a_cc, R_T8, p_sh, lengths, axes_local, origin_seg, origin, insert_seg, insert,
+                        muscle_stiffness, moves_origin, moves_insert, rcond):
+    """Eq. (17) in one native call: the arm's frames (ArmModel.frames), J_a, J_musc
+    (ArmModel.muscle_lengths_and_jacobian) and K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺."""
+    # Frames: the rotation after each joint, the joint axes in the world and the joint points.
+    Rj = np.empty((8, 3, 3))
+    Rj[0] = R_T8
+    axes = np.empty((7, 3))
+    for j in range(7):
+        axes[j] = Rj[j] @ axes_local[j]
+        Rj[j + 1] = Rj[j] @ _axis_rotation(axes_local[j], q[j])
+    seg_R = np.empty((4, 3, 3))
+    seg_R[0], seg_R[1], seg_R[2], seg_R[3] = R_T8, Rj[3], Rj[5], Rj[7]
+    down = np.zeros(3)
+    down[2] = -lengths[0]
+    p_elbow = p_sh + Rj[3] @ down
+    down[2] = -lengths[1]
+    p_wrist = p_elbow + Rj[5] @ down
+    down[2] = -lengths[2]
+    p_end = p_wrist + Rj[7] @ down
+    points = np.empty((7, 3))
+    for j in range(7):
+        points[j] = p_sh if j < 3 else (p_elbow if j < 5 else p_wrist)
+    seg_O = np.empty((4, 3))
+    seg_O[0], seg_O[1], seg_O[2], seg_O[3] = p_sh, p_sh, p_elbow, p_wrist
+    J_a = np.empty((3, 7))
+    for j in range(7):
+        J_a[:, j] = np.cross(axes[j], p_end - points[j])
+    m = origin.shape[0]
+    J_m = np.empty((m, 7))
+    for k in range(m):
+        p_o = seg_O[origin_seg[k]] + seg_R[origin_seg[k]] @ origin[k]
+        p_i = seg_O[insert_seg[k]] + seg_R[insert_seg[k]] @ insert[k]
+        d = p_i - p_o
+        u = d / math.sqrt(d.dot(d))
+        for j in range(7):
+            w = axes[j]
+            J_m[k, j] = (u.dot(np.cross(w, p_i - points[j])) * moves_insert[j, k]
+                         - u.dot(np.cross(w, p_o - points[j])) * moves_origin[j, k])
+    K_joint = J_m.T @ (np.expand_dims(a_cc * muscle_stiffness, 1) * J_m)
+    J_pinv = np.linalg.pinv(J_a, rcond)
+    K = J_pinv.T @ K_joint @ J_pinv
+    return 0.5 * (K + K.T)
 
 
 class ArmModel:
@@ -179,7 +240,18 @@ class ArmModel:
 
     def endpoint_stiffness(self, q, a_cc: float, R_T8=np.eye(3), p_shoulder=np.zeros(3),
                            pinv_rcond: float = 1e-6) -> np.ndarray:
-        """Eq. (17): K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺, 3 x 3, in the world frame."""
+        """Eq. (17): K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺, 3 x 3, in the world frame
+        (computed by a compiled kernel; ``endpoint_stiffness_reference`` is the same in numpy)."""
+        g = self.geometry
+        return _endpoint_stiffness(
+            np.asarray(q, float), float(a_cc), np.ascontiguousarray(R_T8, dtype=float),
+            np.asarray(p_shoulder, float), np.array([g.upper_arm, g.forearm, g.hand_center]), _AXES,
+            self._origin_seg, self._origin, self._insert_seg, self._insert, self.muscle_stiffness,
+            self._moves_origin, self._moves_insert, pinv_rcond)
+
+    def endpoint_stiffness_reference(self, q, a_cc: float, R_T8=np.eye(3), p_shoulder=np.zeros(3),
+                                     pinv_rcond: float = 1e-6) -> np.ndarray:
+        """Eq. (17) assembled from ``frames``, ``jacobian`` and ``muscle_lengths_and_jacobian``."""
         frames = self.frames(q, R_T8, p_shoulder)
         points, axes, _, _, p_end = frames
         J_a = np.einsum("jab,jb->aj", _skew(axes), p_end - points)

@@ -16,8 +16,29 @@ frame); the state is a plain array a LeafSystem keeps in its Context.
 
 from dataclasses import dataclass, field
 
+from numba import njit
 import numpy as np
 from scipy.signal import butter, sosfilt
+
+
+@njit(cache=True)
+def _sosfilt_block(sos, x, zi, rectify_input):
+    """scipy.signal.sosfilt(sos, x, axis=0, zi=zi) for a short block (transposed direct form II,
+    section by section), in one native call; zi (sections, 2, channels) is updated in place. With
+    ``rectify_input`` the filter runs on |x| (full-wave rectification)."""
+    y = np.empty_like(x)
+    n, channels = x.shape
+    for c in range(channels):
+        for i in range(n):
+            v = abs(x[i, c]) if rectify_input else x[i, c]
+            for k in range(sos.shape[0]):
+                b0, b1, b2, a1, a2 = sos[k, 0], sos[k, 1], sos[k, 2], sos[k, 4], sos[k, 5]
+                out = b0 * v + zi[k, 0, c]
+                zi[k, 0, c] = b1 * v - a1 * out + zi[k, 1, c]
+                zi[k, 1, c] = b2 * v - a2 * out
+                v = out
+            y[i, c] = v
+    return y
 
 
 @dataclass
@@ -58,8 +79,9 @@ class EmgProcessor:
         # State layout: band-pass zi (sections, 2, channels), then low-pass zi, flattened.
         zi_bp = state[:self._bp_size * self.num_channels].reshape(-1, 2, self.num_channels)
         zi_lp = state[self._bp_size * self.num_channels:].reshape(-1, 2, self.num_channels)
-        y, zf_bp = sosfilt(self._bp, x, axis=0, zi=zi_bp)
-        e, zf_lp = sosfilt(self._lp, np.abs(y), axis=0, zi=zi_lp)
+        zf_bp, zf_lp = zi_bp.copy(), zi_lp.copy()
+        y = _sosfilt_block(self._bp, np.ascontiguousarray(x), zf_bp, False)
+        e = _sosfilt_block(self._lp, y, zf_lp, True)
         out = np.clip(e / self._mvc, 0.0, 1.0)
         return out, np.concatenate([zf_bp.ravel(), zf_lp.ravel()])
 

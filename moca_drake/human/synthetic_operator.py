@@ -45,7 +45,9 @@ from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import Phase
 from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture
 from moca_drake.human.support_polygon import MakeDeadZone
-from moca_drake.rotations import quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion
+from moca_drake.rotations import (
+    quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion, rotations_to_quaternions,
+)
 
 
 # --- tasks ------------------------------------------------------------------------------------
@@ -185,6 +187,14 @@ class _State:
     poses: np.ndarray = field(default_factory=lambda: np.zeros(POSE_SIZE))
     emg: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
+    def __deepcopy__(self, memo):
+        """A copy that shares the arrays: the update replaces them and never writes into one, so
+        only the lists it appends to are copied (Drake clones the state on every update)."""
+        other = copy.copy(self)
+        other.delay = list(self.delay)
+        other.log = list(self.log)
+        return other
+
 
 class SyntheticOperator(LeafSystem):
     """A seeded, closed-loop synthetic operator producing the human-frame signal.
@@ -236,7 +246,7 @@ class SyntheticOperator(LeafSystem):
                         self.DeclareVectorInputPort("ee_pose_observed", 7),
                         self.DeclareVectorInputPort("phase_observed", 1))
         initial = _State()
-        initial.poses = pack_poses(p, np.array([rotation_to_quaternion(r) for r in R]))
+        initial.poses = pack_poses(p, rotations_to_quaternions(R))
         self._state = self.DeclareAbstractState(AbstractValue.Make(initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._h, 0.0, self._update)
         s = lambda ctx: ctx.get_abstract_state(self._state).get_value()  # noqa: E731
@@ -314,8 +324,10 @@ class SyntheticOperator(LeafSystem):
             points, axes, Rs, origins, _ = self._arm.frames(q, R_T8)
             wrist = origins[3]
             J = np.zeros((6, 7))
-            for j in range(5):
-                J[:3, j] = np.cross(axes[j], wrist - points[j])
+            a, r = axes[:5], wrist - points[:5]  # the wrist moves with ω_j × (p_wrist - p_j), j < 5
+            J[0, :5] = a[:, 1] * r[:, 2] - a[:, 2] * r[:, 1]
+            J[1, :5] = a[:, 2] * r[:, 0] - a[:, 0] * r[:, 2]
+            J[2, :5] = a[:, 0] * r[:, 1] - a[:, 1] * r[:, 0]
             J[3:, :] = axes.T
             e = np.concatenate([wrist_target - wrist, rotation_log(R_hand_target @ Rs[3].T) if R_hand_target is not None
                                 else np.zeros(3)])
@@ -419,7 +431,7 @@ class SyntheticOperator(LeafSystem):
         st.a_cc += a_arm * (a_cc - st.a_cc)
         noise = rng.normal(0.0, c.motor_noise, 9)
         p, R = self._pose(st.lean + noise[:2], np.clip(st.q_right + noise[2:], *Q_LIMITS), st.left)
-        st.poses = pack_poses(p, np.array([rotation_to_quaternion(r) for r in R]))
+        st.poses = pack_poses(p, rotations_to_quaternions(R))
         # EMG of this frame: white noise scaled by the activation (EMG processing band-passes it).
         n_emg = int(round((st.k + 1) * self._h * c.emg_rate)) - int(round(st.k * self._h * c.emg_rate))
         activation = np.clip(np.array(c.tonic_activation) + st.a_cc, 0.0, 1.0)

@@ -3,6 +3,7 @@
 from dataclasses import dataclass, field
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -29,6 +30,27 @@ class BaseVelocityInterfaceConfig:
     # pushes with at most Kp times this (630 N, 180 N m with the default gains), within the
     # actuators' traction-like effort limits.
     max_following_error: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.02])
+
+
+@njit(cache=True)
+def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, out):
+    """One tick: out = (q_ref, q̇_ref, fault) from the last (s), the commanded twist in ΣM and the
+    measured base pose (see BaseVelocityInterface)."""
+    vx, vy, wz = cmd[0], cmd[1], cmd[2]
+    fault = 0.0
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        vx = vy = wz = 0.0
+        fault = 1.0
+    vx = min(max(vx, -v_max[0]), v_max[0])
+    vy = min(max(vy, -v_max[1]), v_max[1])
+    wz = min(max(wz, -v_max[2]), v_max[2])
+    cos_psi, sin_psi = math.cos(s[2]), math.sin(s[2])
+    target = (cos_psi * vx - sin_psi * vy, sin_psi * vx + cos_psi * vy, wz)
+    for i in range(3):
+        v = s[3 + i] + min(max(target[i] - s[3 + i], -dv_max[i]), dv_max[i])
+        out[i] = min(max(s[i] + h * v, q_meas[i] - e_max[i]), q_meas[i] + e_max[i])
+        out[3 + i] = v
+    out[6] = fault
 
 
 class BaseVelocityInterface(LeafSystem):
@@ -66,14 +88,11 @@ class BaseVelocityInterface(LeafSystem):
         self._config = config or BaseVelocityInterfaceConfig()
         c = self._config
         self._h = float(c.period)
-        self._v_max = (float(c.max_linear_speed), float(c.max_linear_speed), float(c.max_yaw_rate))
-        self._dv_max = (
-            float(c.max_linear_acceleration) * self._h,
-            float(c.max_linear_acceleration) * self._h,
-            float(c.max_yaw_acceleration) * self._h,
-        )
-        self._e_max = tuple(float(e) for e in c.max_following_error)
-        if len(self._e_max) != 3:
+        self._v_max = np.array([c.max_linear_speed, c.max_linear_speed, c.max_yaw_rate], float)
+        self._dv_max = np.array([c.max_linear_acceleration, c.max_linear_acceleration, c.max_yaw_acceleration],
+                                float) * self._h
+        self._e_max = np.array(c.max_following_error, float)
+        if self._e_max.shape != (3,):
             raise ValueError("BaseVelocityInterfaceConfig.max_following_error needs 3 values (x, y, yaw).")
 
         self._command_port = self.DeclareVectorInputPort("base_velocity_commanded", 3)
@@ -108,31 +127,9 @@ class BaseVelocityInterface(LeafSystem):
         discrete_state.set_value(self._state_index, value)
 
     def _update(self, context, discrete_state):
-        s = context.get_discrete_state(self._state_index).value()
-        cmd = self._command_port.Eval(context)
-        q_meas = self._state_port.Eval(context)
-        fault = 0.0
-        vx, vy, wz = float(cmd[0]), float(cmd[1]), float(cmd[2])
-        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
-            vx = vy = wz = 0.0
-            fault = 1.0
-        vx = min(max(vx, -self._v_max[0]), self._v_max[0])
-        vy = min(max(vy, -self._v_max[1]), self._v_max[1])
-        wz = min(max(wz, -self._v_max[2]), self._v_max[2])
-        psi = float(s[2])
-        cos_psi, sin_psi = math.cos(psi), math.sin(psi)
-        target = (cos_psi * vx - sin_psi * vy, sin_psi * vx + cos_psi * vy, wz)
-        out = np.empty(7)
-        for i in range(3):
-            dv = min(max(target[i] - s[3 + i], -self._dv_max[i]), self._dv_max[i])
-            v = s[3 + i] + dv
-            q = s[i] + self._h * v
-            lo, hi = q_meas[i] - self._e_max[i], q_meas[i] + self._e_max[i]
-            q = min(max(q, lo), hi)
-            out[i] = q
-            out[3 + i] = v
-        out[6] = fault
-        discrete_state.set_value(self._state_index, out)
+        _step(context.get_discrete_state(self._state_index).value(), self._command_port.Eval(context),
+              self._state_port.Eval(context), self._v_max, self._dv_max, self._e_max, self._h,
+              discrete_state.get_mutable_value(self._state_index))
 
     def _calc_desired(self, context, output: BasicVector):
         output.SetFromVector(context.get_discrete_state(self._state_index).value()[:6])

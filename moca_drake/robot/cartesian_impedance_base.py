@@ -269,11 +269,6 @@ class CartesianImpedanceBase(LeafSystem):
             # Nothing can be computed from a broken measurement: hold the last command.
             out[_FAULT] = 1.0
             return
-        pose = self._pose_port.Eval(context)
-        K_des = self._stiffness_port.Eval(context)
-        V_d = self._twist_port.Eval(context)
-        A_d = self._accel_port.Eval(context)
-        posture = self._posture_port.Eval(context)
         g_r = model.Gravity()[NUM_BASE:]
         fault, safe = 1.0, True  # safe: command gravity plus joint damping
         idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
@@ -284,7 +279,9 @@ class CartesianImpedanceBase(LeafSystem):
             fault = 0.0  # stopped on request (collision reflex), not an input fault
         elif idle:
             tau_r, tau_base, fault, safe = g_r, self._zero_base, 0.0, False
-        elif _references_valid(pose, K_des, V_d, A_d, posture):
+        elif _references_valid(pose := self._pose_port.Eval(context), K_des := self._stiffness_port.Eval(context),
+                               V_d := self._twist_port.Eval(context), A_d := self._accel_port.Eval(context),
+                               posture := self._posture_port.Eval(context)):
             K = out[_K]
             _rate_limited(s[_K], self._target_stiffness(K_des), self._dK_max, K)
             tau_r, tau_base = self._control(
