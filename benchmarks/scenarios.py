@@ -1,46 +1,58 @@
-"""Scenario benchmark: each scenario's real-time factor and where its wall time goes.
+"""Scenario benchmark: each scenario's real-time factor, against the plant-only cost of its scene
+measured in the same run.
 
-Prints JSON: per scenario, the simulated and wall time and the real-time factor of a plain run,
-then, from a second run under cProfile, the share of the simulation's time (inside Simulator.AdvanceTo) spent in the plant (Drake's
-C++ step, contact solver and framework: the time not spent in Python callbacks), in the robot
-controllers (moca_drake.robot: impedance controllers, admittance, observer, base interface,
-hand driver), in the human interface (moca_drake.human: the operator, CoP, virtual torques,
-mode switch, planner, tele-impedance) and in the rest of the project's Python (the loop's glue,
-grasp updates, monitors and loggers). Python callbacks are those Drake calls from C++; cProfile
-slows Python down, so the shares are an upper bound for Python and the plain run's factor is the
-one to quote.
+For each scenario the whole loop runs as ``moca-drake run`` runs it (no outputs). Interleaved with
+it, every 50 ms of simulated time, the scene's plant alone (the arm held by a C++ joint PD plus
+gravity, no controller: benchmarks/plant_only.py) advances 10 ms, so that both see the same machine:
+on a shared machine the speed of the cores changes by tens of percent within minutes, and a ratio
+measured this way does not. The loop's wall time excludes the interleaved plant steps.
+
+Prints JSON: per scenario, the simulated time, the loop's wall time and real-time factor, the
+plant-only real-time factor and µs per step, the loop's µs per step and the ratio loop / plant-only
+(how many plant steps' worth of time one loop step costs), and the scenario's success.
 
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
 """
 
 import argparse
-import cProfile
+import importlib.metadata
 import json
-import pstats
+import platform
+import time
 
 from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, ScenarioPath
+from plant_only import HeldPlant
 
-CATEGORIES = (("controllers", "moca_drake/robot/"), ("human_interface", "moca_drake/human/"),
-              ("other_python", "moca_drake/"))
+PLANT_CHUNK_S = 0.01  # plant-only simulated time per 50 ms of the loop
+GOAL_REALTIME_FACTOR = 2.0
 
 
-def _shares(profile: cProfile.Profile) -> dict:
-    """Shares of the time inside Simulator.AdvanceTo: the project's callbacks Drake calls from
-    C++ during the step (their cumulative time, nested calls included), and the rest."""
-    stats = pstats.Stats(profile).stats
-    advance = next(v for k, v in stats.items() if k[0] == "~" and "AdvanceTo" in k[2])
-    total = advance[3]
-    totals = {name: 0.0 for name, _ in CATEGORIES}
-    for (filename, _line, _func), (_cc, _nc, _tt, _ct, callers) in stats.items():
-        category = next((name for name, marker in CATEGORIES if marker in filename.replace("\\", "/")), None)
-        if category is None:
-            continue
-        for (caller_file, _l, caller), (_n, _c, _t, ct) in callers.items():
-            if caller_file == "~" and "AdvanceTo" in caller:  # called by the Simulator's step itself
-                totals[category] += ct
-    shares = {name: round(value / total, 3) for name, value in totals.items()}
-    shares["plant_and_framework"] = round(max(total - sum(totals.values()), 0.0) / total, 3)
-    return shares
+class Interleaved:
+    """The progress callback of RunScenario: advances the plant-only simulation between the loop's
+    50 ms chunks and keeps the loop's own wall time apart from the plant's. The loop is timed from
+    its first chunk's end (so building the diagram is not counted) to its last."""
+
+    def __init__(self, scene: str):
+        self.held = HeldPlant(scene)
+        self.held.advance(0.1)  # warm up
+        self.loop_wall = 0.0
+        self.loop_sim = 0.0
+        self.plant_wall = 0.0
+        self.plant_sim = 0.0
+        self._resumed = None
+        self._t = None
+
+    def __call__(self, t: float, T: float) -> None:
+        now = time.perf_counter()
+        if self._resumed is not None:
+            self.loop_wall += now - self._resumed
+            self.loop_sim += t - self._t
+        self._t = t
+        self.held.advance(PLANT_CHUNK_S)
+        end = time.perf_counter()
+        self.plant_wall += end - now
+        self.plant_sim += PLANT_CHUNK_S
+        self._resumed = end
 
 
 def main() -> None:
@@ -48,18 +60,30 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="*", default=None, help="default: all")
     parser.add_argument("--duration", type=float, default=None, help="simulated time per scenario (default: its own)")
     args = parser.parse_args()
-    results = {}
+    results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
+               "python": platform.python_version(), "machine": platform.machine()}
     for name in args.scenarios or ScenarioNames():
         config = LoadScenario(ScenarioPath(name))
-        metrics = RunScenario(config, duration=args.duration)
-        profile = cProfile.Profile()
-        profile.enable()
-        RunScenario(LoadScenario(ScenarioPath(name)), duration=metrics["sim_time_s"])
-        profile.disable()
-        results[name] = {"sim_time_s": metrics["sim_time_s"], "wall_time_s": metrics["wall_time_s"],
-                         "realtime_factor": metrics["realtime_factor"], "success": metrics["success"],
-                         "time_shares_profiled": _shares(profile)}
-    results["goal"] = "full_mission at least 5 times faster than real time (realtime_factor >= 5)"
+        probe = Interleaved(config.scene)
+        start = time.perf_counter()
+        metrics = RunScenario(config, duration=args.duration, progress=probe)
+        total = time.perf_counter() - start
+        loop_us = probe.loop_wall / probe.loop_sim * 1e3  # per 1 ms step
+        plant_us = probe.plant_wall / probe.plant_sim * 1e3
+        results[name] = {
+            "sim_time_s": metrics["sim_time_s"],
+            "loop_wall_time_s": round(probe.loop_wall, 2),
+            "realtime_factor": round(probe.loop_sim / probe.loop_wall, 3),
+            "loop_us_per_step": round(loop_us, 1),
+            "plant_only_us_per_step": round(plant_us, 1),
+            "plant_only_realtime_factor": round(1e3 / plant_us, 3),
+            "loop_over_plant_only": round(loop_us / plant_us, 2),
+            "success": metrics["success"],
+            "benchmark_wall_time_s": round(total, 1),
+        }
+    factors = [v["realtime_factor"] for k, v in results.items() if isinstance(v, dict)]
+    results["goal"] = f"every scenario at least {GOAL_REALTIME_FACTOR}x real time"
+    results["goal_met"] = bool(factors) and min(factors) >= GOAL_REALTIME_FACTOR
     print(json.dumps(results, indent=2))
 
 

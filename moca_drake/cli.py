@@ -36,6 +36,8 @@ def _summary(metrics: dict, outputs: dict) -> str:
     lines.append(f"  simulated {metrics['sim_time_s']:.1f} s in {metrics['wall_time_s']:.1f} s "
                  f"(real-time factor {metrics['realtime_factor']:.2f}); mode switches {metrics['mode_switches']}; "
                  f"max |tau|/tau_limit {metrics['max_torque_ratio']:.2f}")
+    if "realtime_lag_max_s" in metrics:
+        lines.append(f"  paced to the live operator: largest lag behind the wall clock {metrics['realtime_lag_max_s']:.2f} s")
     done = sum(1 for task in metrics["tasks"] if task["completed"])
     lines.append(f"  operator tasks completed {done}/{metrics.get('tasks_total', len(metrics['tasks']))}; "
                  f"base travel {metrics['base_travel_m']:.2f} m")
@@ -110,7 +112,7 @@ def _cmd_run(args) -> int:
 
         metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
                               plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source,
-                              reflex=args.reflex)
+                              reflex=args.reflex, warn=lambda message: tqdm.write(message, file=sys.stderr))
         bar.total = bar.n  # the operator may finish before the scenario's duration
         bar.refresh()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,

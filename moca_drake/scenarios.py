@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import json
 import math
 from pathlib import Path
+import sys
 import time
 
 import numpy as np
@@ -56,6 +57,8 @@ from moca_drake.robot.collision_reflex import CollisionReflexConfig
 from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenarios"
+#: With a live operator, the lag of the simulation behind the wall clock (s) that draws a warning.
+LIVE_LAG_WARNING_S = 0.1
 
 
 @dataclass
@@ -217,13 +220,17 @@ def _drill_tasks(plant, context, fields: dict) -> list:
 def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
-                operator: OperatorSource | None = None, reflex: bool = False) -> dict:
+                operator: OperatorSource | None = None, reflex: bool = False, warn=None) -> dict:
     """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
     the figures where asked. ``progress(t, T)`` is called as the simulation advances.
 
     ``operator`` chooses the operator (default: the synthetic one doing the scenario's tasks). A
     recorded operator plays until the recording ends (or ``duration``); live operators run in real
-    time until ``duration``. ``reflex`` adds the collision reflex (TeleoperationConfig.reflex).
+    time until ``duration``: the Simulator is paced to the wall clock, the largest lag of the
+    simulation behind it is reported (metric ``realtime_lag_max_s``) and ``warn(message)`` (default:
+    print on stderr) is called when the lag first exceeds LIVE_LAG_WARNING_S and each time it has
+    doubled since, since a live operator's motion is then no longer replayed in real time.
+    ``reflex`` adds the collision reflex (TeleoperationConfig.reflex).
     """
     operator_source = operator or OperatorSource()
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
@@ -262,10 +269,21 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
         T = float(config.duration)
     if operator_source.live:
         simulator.set_target_realtime_rate(1.0)
+        simulator.ResetStatistics()  # pace from now, not from Initialize()
+    warn = warn or (lambda message: print(message, file=sys.stderr, flush=True))
+    lag_max, lag_warned = 0.0, LIVE_LAG_WARNING_S / 2.0
     events, start, t = [], time.perf_counter(), 0.0
     while t < T - 1e-9:
         t = min(t + 0.05, T)
         events += AdvanceWithGrasp(simulator, t, plant, moca.grasp)
+        if operator_source.live:
+            lag = (time.perf_counter() - start) - t  # wall clock minus simulated time since the start
+            lag_max = max(lag_max, lag)
+            if lag > 2.0 * lag_warned:
+                lag_warned = lag
+                warn(f"moca-drake: warning: the simulation is {lag:.2f} s behind the live operator at "
+                     f"t = {t:.1f} s (the loop runs slower than real time; the operator's motion is "
+                     "compressed in simulated time).")
         if progress is not None:
             progress(t, T)
         if synthetic and operator.GetOutputPort("task_index").Eval(operator_context)[0] >= len(tasks) and t > 1.0:
@@ -282,6 +300,8 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     metrics["operator"] = operator_source.kind
     metrics["wall_time_s"] = round(wall, 2)
     metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
+    if operator_source.live:
+        metrics["realtime_lag_max_s"] = round(lag_max, 3)
     if metrics_path is not None:
         Path(metrics_path).parent.mkdir(parents=True, exist_ok=True)
         Path(metrics_path).write_text(json.dumps(metrics, indent=2))

@@ -111,3 +111,50 @@ def test_joystick(axes, expected):
     sim = Simulator(js)
     sim.AdvanceTo(0.05)
     np.testing.assert_allclose(js.GetOutputPort("virtual_torque").Eval(sim.get_context()), expected, atol=1e-9)
+
+
+def test_a_live_stream_paces_the_loop_to_the_wall_clock():
+    """The whole loop with the MVN stream as its operator (a sender on loopback streaming a standing
+    person at 60 Hz) runs paced to the wall clock: 1.5 s of simulated time take at least 1.5 s,
+    the reported largest lag is at least the lag at the end of the run, and the lag warning is
+    given exactly when that lag exceeds its threshold."""
+    import threading
+
+    from moca_drake.human.synthetic_operator import SyntheticOperator
+    from moca_drake.scenarios import LIVE_LAG_WARNING_S, LoadScenario, RunScenario, ScenarioPath
+    from moca_drake.teleoperation import OperatorSource
+
+    standing = SyntheticOperator([])
+    x = standing.GetOutputPort("segment_poses").Eval(standing.CreateDefaultContext()).reshape(NUM_SEGMENTS, 7)
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    stop = threading.Event()
+
+    def stream():
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            k = 0
+            while not stop.is_set():
+                sender.sendto(pack_mxtp02(k, int(k * 1000 / 60), x[:, :3], x[:, 3:]), ("127.0.0.1", port))
+                k += 1
+                time.sleep(1.0 / 60.0)
+
+    thread = threading.Thread(target=stream, daemon=True)
+    thread.start()
+    warnings = []
+    try:
+        start = time.perf_counter()
+        metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), duration=1.5,
+                              operator=OperatorSource(kind="stream", port=port), warn=warnings.append)
+        wall = time.perf_counter() - start
+    finally:
+        stop.set()
+        thread.join(timeout=1.0)
+    assert metrics["sim_time_s"] == pytest.approx(1.5, abs=1e-6)
+    assert metrics["wall_time_s"] >= 1.5 - 0.01  # never ahead of the wall clock
+    assert metrics["realtime_factor"] <= 1.0 + 0.01
+    lag = metrics["realtime_lag_max_s"]
+    assert lag >= metrics["wall_time_s"] - metrics["sim_time_s"] - 0.01
+    assert lag <= wall
+    assert bool(warnings) == (lag > LIVE_LAG_WARNING_S)
