@@ -1,4 +1,16 @@
-"""Per-tick wall time of the robot-side systems, and of a Drake C++ controller on the same plant.
+"""Per-tick wall time of the robot side, and of a Drake C++ controller on the same plant.
+
+``robot_side_*``: everything robot-side that runs per 1 ms tick, as one figure: the ControllerModel,
+both impedance controllers (the one of the mode active, the other idle), the mode's PortSwitch, the
+final torque-rate limiter, the observer, the admittance (300 Hz) and the base's velocity interface
+and servo, wired as in the loop (moca_drake.teleoperation) and stepped by a Simulator; the measured
+state comes from a C++ TrajectorySource that moves every tick (so nothing is served from a cache),
+and C++ zero-order holds sample the arm torque and the base actuation every tick, as the plant's
+step does. Per mode: Locomotion (arm controller active) and Manipulation (whole-body controller,
+with a moving target, which adds μ ẋ_d). ``drake_idc_loop``: Drake's C++ InverseDynamicsController
+on the same 10-DoF controller plant in the same harness, for scale (the ratio).
+
+The other figures time one system alone, inputs fixed:
 
 Each system is built alone with its inputs fixed; every tick the measured state changes a little (so
 nothing is served from Drake's caches) and the system's periodic update is evaluated and applied to
@@ -18,9 +30,18 @@ import json
 import time
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamicsController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import (
+    ConstantVectorSource, MatrixGain, Multiplexer, PortSwitch, Saturation, TrajectorySource, ZeroOrderHold,
+)
+from pydrake.trajectories import PiecewisePolynomial
 
-from moca_drake.plant import Q_READY, MakeMocaControllerPlant
+from moca_drake.plant import Q_READY, BaseGains, MakeMocaControllerPlant
+from moca_drake.robot.controller_model import ControllerModel
+from moca_drake.robot.robot_model import RobotModel
+from moca_drake.teleoperation import ModeToPortIndex, TorqueRateLimiter
 from moca_drake.robot.admittance import Admittance
 from moca_drake.robot.arm_impedance import ArmImpedanceController
 from moca_drake.robot.base_velocity_interface import BaseVelocityInterface
@@ -31,6 +52,7 @@ from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, Whol
 
 Q = np.concatenate([[0.4, -0.3, 0.6], Q_READY + [0.1, 0.2, -0.1, 0.2, 0.1, -0.2, 0.1]])
 V = np.array([0.05, -0.04, 0.1, 0.2, -0.1, 0.15, 0.1, -0.2, 0.1, 0.05])
+ROBOT_SIDE_GOAL_US = 150.0  # everything robot-side per 1 ms tick (issue: keep up with a live operator)
 
 
 def _stats(samples) -> dict:
@@ -109,12 +131,144 @@ def drake_inverse_dynamics(ticks: int) -> dict:
     return _stats(samples)
 
 
+def _moving_state_source(builder):
+    """A C++ source of robot states (q, v) that change every tick (a slow sweep about Q, V)."""
+    times = np.linspace(0.0, 20.0, 81)
+    states = np.array([np.concatenate([Q + 0.05 * np.sin(0.7 * t + np.arange(10)), V * np.cos(0.3 * t)])
+                       for t in times]).T
+    return builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, states)))
+
+
+def _time_loop(diagram, ticks: int, warmup: int = 500, chunk: int = 50, fixed=None) -> dict:
+    simulator = Simulator(diagram)
+    for name, value in (fixed or {}).items():
+        diagram.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
+    simulator.Initialize()
+    simulator.AdvanceTo(warmup * 1e-3)
+    samples = []
+    t = simulator.get_context().get_time()
+    for _ in range(max(1, ticks // chunk)):
+        start = time.perf_counter()
+        t += chunk * 1e-3
+        simulator.AdvanceTo(t)
+        samples.append((time.perf_counter() - start) / chunk)
+    return _stats(samples)
+
+
+def robot_side(manipulation: bool, ticks: int) -> dict:
+    """The robot side of the loop per 1 ms tick (see the module docstring)."""
+    builder = DiagramBuilder()
+    state = _moving_state_source(builder)
+    model = RobotModel()
+    evaluator = builder.AddSystem(ControllerModel(RobotModel(model.controller_plant)))
+    whole_body = builder.AddSystem(WholeBodyImpedanceController(model=model))
+    arm = builder.AddSystem(ArmImpedanceController(model=RobotModel(model.controller_plant)))
+    observer = builder.AddSystem(ExternalTorqueObserver(model=RobotModel(model.controller_plant)))
+    admittance = builder.AddSystem(Admittance())
+    base = builder.AddSystem(BaseVelocityInterface())
+    limiter = builder.AddSystem(TorqueRateLimiter(model.arm_effort_limits))
+    selector = builder.AddSystem(ModeToPortIndex())
+    select_base = np.zeros((6, 20))
+    select_base[:3, :3] = np.eye(3)
+    select_base[3:, 10:13] = np.eye(3)
+    base_state = builder.AddSystem(MatrixGain(select_base))
+    builder.Connect(state.get_output_port(), base_state.get_input_port())
+    for sink in (evaluator.get_robot_state_input_port(), whole_body.get_robot_state_input_port(),
+                 arm.get_robot_state_input_port(), observer.get_robot_state_input_port()):
+        builder.Connect(state.get_output_port(), sink)
+    for sink in (whole_body.get_model_terms_input_port(), arm.get_model_terms_input_port(),
+                 observer.get_model_terms_input_port()):
+        builder.Connect(evaluator.get_model_terms_output_port(), sink)
+    model.SetState(Q, V)
+    constants = [(whole_body.get_ee_pose_desired_input_port(), pose_vector(model.EndEffectorPose())),
+                 (whole_body.get_ee_twist_desired_input_port(), np.full(6, 0.05 if manipulation else 0.0)),
+                 (whole_body.get_ee_acceleration_desired_input_port(), np.zeros(6)),
+                 (whole_body.get_stiffness_desired_input_port(), stiffness_matrix(800.0, 30.0).ravel()),
+                 (whole_body.get_posture_desired_input_port(), Q),
+                 (arm.get_ee_pose_desired_input_port(), pose_vector(model.EndEffectorPoseInArmBase())),
+                 (arm.get_ee_twist_desired_input_port(), np.zeros(6)),
+                 (arm.get_ee_acceleration_desired_input_port(), np.zeros(6)),
+                 (arm.get_stiffness_desired_input_port(), arm.initial_stiffness().ravel()),
+                 (arm.get_posture_desired_input_port(), Q[3:])]
+    # The mode is fixed on an exported input: in the loop it comes from the mode switch's state and
+    # changes only at a gesture (a ConstantVectorSource's output would count as changing every tick).
+    builder.ExportInput(selector.GetInputPort("mode"), "mode")
+    for port, value in constants:
+        builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float))).get_output_port(), port)
+    arm_switch, vir_switch, ext_switch = (builder.AddSystem(PortSwitch(n)) for n in (7, 3, 3))
+    for switch in (arm_switch, vir_switch, ext_switch):
+        switch.DeclareInputPort("locomotion")
+        switch.DeclareInputPort("manipulation")
+        builder.Connect(selector.GetOutputPort("port_index"), switch.get_port_selector_input_port())
+    builder.Connect(arm.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("locomotion"))
+    builder.Connect(whole_body.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("manipulation"))
+    builder.Connect(arm_switch.get_output_port(), limiter.GetInputPort("torque_in"))
+    builder.Connect(limiter.GetOutputPort("torque_out"), observer.get_arm_torque_measured_input_port())
+    builder.Connect(selector.GetOutputPort("locomotion_enabled"), arm.get_enabled_input_port())
+    builder.Connect(selector.GetOutputPort("manipulation_enabled"), whole_body.get_enabled_input_port())
+    lean = builder.AddSystem(ConstantVectorSource(np.array([20.0, 5.0, 0.0])))
+    zero3 = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
+    builder.Connect(lean.get_output_port(), vir_switch.GetInputPort("locomotion"))
+    builder.Connect(whole_body.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
+    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
+    builder.Connect(observer.get_base_external_torque_estimated_output_port(), ext_switch.GetInputPort("manipulation"))
+    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
+    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
+    builder.Connect(base_state.get_output_port(), admittance.get_base_state_measured_input_port())
+    builder.Connect(admittance.get_base_velocity_commanded_output_port(), base.get_base_velocity_commanded_input_port())
+    builder.Connect(base_state.get_output_port(), base.get_base_state_measured_input_port())
+    # The base servo of AddMocaPlant (Drake primitives) and the samples the plant's step takes.
+    g = BaseGains()
+    kp, kd = np.array([g.kp_xy, g.kp_xy, g.kp_yaw]), np.array([g.kd_xy, g.kd_xy, g.kd_yaw])
+    stack = builder.AddSystem(Multiplexer([6, 6]))
+    pd = builder.AddSystem(MatrixGain(np.hstack([np.diag(kp), np.diag(kd), -np.diag(kp), -np.diag(kd)])))
+    effort = builder.AddSystem(Saturation(-np.array([700.0, 700.0, 250.0]), np.array([700.0, 700.0, 250.0])))
+    builder.Connect(base.get_base_desired_state_output_port(), stack.get_input_port(0))
+    builder.Connect(base_state.get_output_port(), stack.get_input_port(1))
+    builder.Connect(stack.get_output_port(), pd.get_input_port())
+    builder.Connect(pd.get_output_port(), effort.get_input_port())
+    for port, n in ((limiter.GetOutputPort("torque_out"), 7), (effort.get_output_port(), 3)):
+        hold = builder.AddSystem(ZeroOrderHold(1e-3, n))
+        builder.Connect(port, hold.get_input_port())
+    return _time_loop(builder.Build(), ticks, fixed={"mode": [1.0 if manipulation else 0.0]})
+
+
+def drake_idc_loop(ticks: int) -> dict:
+    """Drake's C++ InverseDynamicsController in the robot_side harness."""
+    builder = DiagramBuilder()
+    state = _moving_state_source(builder)
+    plant = MakeMocaControllerPlant().plant
+    n = plant.num_positions()
+    controller = builder.AddSystem(InverseDynamicsController(
+        plant, kp=np.full(n, 100.0), ki=np.zeros(n), kd=np.full(n, 20.0), has_reference_acceleration=False))
+    desired = builder.AddSystem(ConstantVectorSource(np.concatenate([Q, np.zeros(n)])))
+    builder.Connect(state.get_output_port(), controller.get_input_port_estimated_state())
+    builder.Connect(desired.get_output_port(), controller.get_input_port_desired_state())
+    hold = builder.AddSystem(ZeroOrderHold(1e-3, n))
+    builder.Connect(controller.get_output_port_control(), hold.get_input_port())
+    return _time_loop(builder.Build(), ticks)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ticks", type=int, default=5000)
     args = parser.parse_args()
     n = args.ticks
     result = {"benchmark": "controller_tick", "ticks": n}
+    # The whole robot side per tick, and Drake's C++ controller in the same harness, in turns.
+    loops = {"robot_side_locomotion": [], "robot_side_manipulation": [], "drake_idc_loop": []}
+    for _ in range(3):
+        loops["robot_side_locomotion"].append(robot_side(False, n // 3))
+        loops["robot_side_manipulation"].append(robot_side(True, n // 3))
+        loops["drake_idc_loop"].append(drake_idc_loop(n // 3))
+    for name, runs in loops.items():
+        result[f"{name}_us_median"] = round(float(np.median([r["median_us"] for r in runs])), 1)
+    result["robot_side_goal_us"] = ROBOT_SIDE_GOAL_US
+    result["robot_side_goal_met"] = max(result["robot_side_locomotion_us_median"],
+                                        result["robot_side_manipulation_us_median"]) <= ROBOT_SIDE_GOAL_US
+    for mode in ("locomotion", "manipulation"):
+        result[f"robot_side_{mode}_over_drake_idc"] = round(
+            result[f"robot_side_{mode}_us_median"] / result["drake_idc_loop_us_median"], 1)
     wb = WholeBodyImpedanceController()
     for name, value in (("whole_body", impedance(wb, 0.0, n)), ("whole_body_moving_target", impedance(wb, 0.05, n)),
                         ("decoupled", impedance(WholeBodyImpedanceController(WholeBodyImpedanceConfig(coupled=False)), 0.0, n)),

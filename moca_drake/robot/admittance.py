@@ -68,7 +68,8 @@ class Admittance(LeafSystem):
         - fault
 
     ``base_velocity_desired`` is q̇_v,des in the world frame (Fig. 4's q̇_des); ``base_velocity_commanded``
-    is the same twist in ΣM; ``base_state_measured`` is (x, y, ψ, ẋ, ẏ, ψ̇).
+    is the same twist in ΣM, rotated by the yaw measured at the update (so it is sent at the
+    admittance's 300 Hz, as the robot's admittance sends it to the base); ``base_state_measured`` is (x, y, ψ, ẋ, ẏ, ψ̇).
     """
 
     def __init__(self, config: AdmittanceConfig | None = None):
@@ -89,13 +90,15 @@ class Admittance(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
         # Optional: at or above 0.5 (or NaN) the base is brought to rest (collision reflex).
         self._stop_port = self.DeclareVectorInputPort("stop", 1)
-        self._state_index = self.DeclareDiscreteState(4)  # q̇_des (3, world), fault
+        # q̇_des (3, world), fault, and the commanded twist in ΣM (3): q̇_des rotated by the yaw
+        # measured at the update, sent to the base at the admittance's rate as on the robot.
+        self._state_index = self.DeclareDiscreteState(7)
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
         self._desired_out = self.DeclareVectorOutputPort(
             "base_velocity_desired", 3, lambda c, o: o.SetFromVector(self._s(c)[:3]), ticket)
         self._commanded_out = self.DeclareVectorOutputPort(
-            "base_velocity_commanded", 3, self._calc_commanded, ticket | {self.input_port_ticket(self._state_port.get_index())})
+            "base_velocity_commanded", 3, lambda c, o: o.SetFromVector(self._s(c)[4:7]), ticket)
         self._fault_out = self.DeclareVectorOutputPort(
             "fault", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[3]), ticket)
 
@@ -143,16 +146,11 @@ class Admittance(LeafSystem):
         else:
             target = np.zeros(3)
         v_new = np.clip(v + np.clip(target - v, -self._dv_max, self._dv_max), -self._v_max, self._v_max)
-        out = np.empty(4)
+        out = np.zeros(7)
         out[:3] = v_new
         out[3] = 0.0 if ok else 1.0
+        psi = float(x[2])
+        if math.isfinite(psi):  # else the base is told to stand still
+            c, sn = math.cos(psi), math.sin(psi)
+            out[4:7] = (c * v_new[0] + sn * v_new[1], -sn * v_new[0] + c * v_new[1], v_new[2])
         discrete_state.set_value(self._state_index, out)
-
-    def _calc_commanded(self, context, output):
-        v = self._s(context)
-        psi = float(self._state_port.Eval(context)[2])
-        if not math.isfinite(psi):
-            output.SetFromVector(np.zeros(3))
-            return
-        c, sn = math.cos(psi), math.sin(psi)
-        output.SetFromVector([c * v[0] + sn * v[1], -sn * v[0] + c * v[1], v[2]])
