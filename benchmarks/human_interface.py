@@ -1,9 +1,13 @@
-"""Per-frame cost of the human interface: CoP estimation (SESC + dead-zone), virtual torques,
-tele-impedance (with 13 EMG samples per frame), the mode switch and the motion planner.
+"""Per-frame cost of the human interface: the synthetic operator, CoP estimation (SESC +
+dead-zone), virtual torques, tele-impedance (with 13 EMG samples per frame), the mode switch and the
+motion planner.
 
-Each system is built alone with a moving posture fixed on its input every frame; its periodic
-update is timed. Prints one JSON object: per system and in total, median and p99 in µs per frame.
-Target: under 1 ms in total, far inside the 12.5 ms frame at 80 Hz.
+Each interface system is built alone with a moving posture fixed on its input every frame; its
+periodic update is timed. The synthetic operator runs in a Simulator of its own with the robot it
+watches fixed, in two regimes: leaning to drive the base (a DriveTo task) and reaching with the arm
+(a ReachPose task, which adds the human arm's IK). Prints one JSON object: per system, median and
+p99 in µs per frame, and the total per frame (interface plus the costlier operator regime).
+Target: the whole human interface, operator included, under 1 ms per 80 Hz frame.
 """
 
 import argparse
@@ -11,6 +15,7 @@ import json
 import time
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
 from scipy.spatial.transform import Rotation
 
 from moca_drake.human.body_model import ForwardKinematics, MakeBodyModel
@@ -20,6 +25,27 @@ from moca_drake.human.mode_switch import ModeSwitch
 from moca_drake.human.motion_planner import MotionPlanner
 from moca_drake.human.postures import RandomStaticPosture
 from moca_drake.human.sesc import SescModel, sesc_from_body
+from moca_drake.human.synthetic_operator import DriveTo, EnterManipulation, ReachPose, SyntheticOperator
+
+GOAL_US = 1000.0
+
+
+def operator(tasks, phase: float, frames: int) -> list:
+    """Per-frame wall times (s) of the synthetic operator working on ``tasks`` while the robot it
+    sees stands still (so the task never ends) and the interface shows ``phase``."""
+    system = SyntheticOperator(tasks)
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    system.GetInputPort("base_pose_observed").FixValue(context, [0.0, 0.0, 0.0])
+    system.GetInputPort("ee_pose_observed").FixValue(context, [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    system.GetInputPort("phase_observed").FixValue(context, [phase])
+    simulator.Initialize()
+    samples = []
+    for k in range(1, frames + 1):
+        start = time.perf_counter()
+        simulator.AdvanceTo(k / 80.0)
+        samples.append(time.perf_counter() - start)
+    return samples[20:]
 from moca_drake.human.tele_impedance import TeleImpedance
 from moca_drake.human.virtual_torques import VirtualTorques
 
@@ -64,11 +90,18 @@ def main() -> None:
             ctx.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(ctx).value())
             samples[name].append(time.perf_counter() - start)
     result = {"benchmark": "human_interface", "frames": args.frames}
-    total = np.sum([np.asarray(v) for v in samples.values()], axis=0)
-    for name, v in list(samples.items()) + [("total", total)]:
+    interface = np.sum([np.asarray(v) for v in samples.values()], axis=0)
+    samples["operator_leaning"] = operator([DriveTo(x=3.0, y=0.0)], 0.0, args.frames)
+    samples["operator_reaching"] = operator([EnterManipulation(), ReachPose(position=(0.9, 0.3, 1.2))], 1.0,
+                                            args.frames)
+    for name, v in list(samples.items()) + [("interface_total", interface)]:
         v = np.asarray(v) * 1e6
         result[f"{name}_us_median"] = round(float(np.median(v)), 1)
         result[f"{name}_us_p99"] = round(float(np.percentile(v, 99)), 1)
+    result["total_us_median"] = round(result["interface_total_us_median"] + max(
+        result["operator_leaning_us_median"], result["operator_reaching_us_median"]), 1)
+    result["goal_us"] = GOAL_US
+    result["goal_met"] = result["total_us_median"] <= GOAL_US
     result["frame_budget_us"] = 12500.0
     print(json.dumps(result, indent=2))
 
