@@ -134,9 +134,10 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          "real time on the robot",
          f"the same rates in simulation; real-time factor of the whole loop {_get(mission, 'realtime_factor')} "
          "(full mission)",
-         f"{_pace(mission)}: the plant step (160-245 µs) and the Python "
-         "systems at 1 kHz (whole-body controller about 46 µs per tick, observer, torque limiter, base "
-         "interface) share each 1 ms; the 5x goal is not met."),
+         f"{_pace(mission)}: the plant's contact step and the Python systems at 1 kHz (the "
+         "controllers' model, the impedance controllers, observer, torque limiter, base interface) "
+         "share each 1 ms; one loop step costs about four plant-only steps (benchmarks/scenarios.py; "
+         "README, Speed). The 2x goal of a live operator is not met."),
     ]
     return rows
 
