@@ -45,9 +45,7 @@ from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import Phase
 from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture
 from moca_drake.human.support_polygon import MakeDeadZone
-from moca_drake.rotations import (
-    quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion, rotations_to_quaternions,
-)
+from moca_drake.rotations import quaternion_to_rotation, rotation_exp, rotation_log, rotations_to_quaternions
 
 
 # --- tasks ------------------------------------------------------------------------------------
