@@ -54,7 +54,7 @@ class HeldPlant:
 
     def constraint_counts(self) -> dict:
         """What the SAP problem of the next step holds at the current state: PD-controlled
-        actuators, coupler constraints (from <mimic>), active grasp constraints, joint-limit
+        actuators, coupler constraints (from a <mimic>), active grasp constraints, joint-limit
         constraints (SAP adds one for a joint whose limit lies within 2 h |v| of its position,
         estimated here with the current velocity) and point-contact pairs."""
         plant, ctx = self.moca.plant, self.plant_context

@@ -72,6 +72,28 @@ class BaseGains:
 
 
 @dataclass
+class HandGains:
+    """The SoftHand's servo: the synergy joint's PD on the driver's target, and the thumb's PD on
+    ``thumb_ratio`` times the synergy joint's measured angle and velocity (the single tendon's
+    coupling of the thumb to the fingers).
+
+    Explicit, like the base's (``BaseGains``): with the links' inertias about their joints
+    (fingers 1.23e-4 kg m², thumb 2.46e-5 kg m², from softhand.urdf) both loops have
+    ω = sqrt(Kp / I) = 403 rad/s and ζ = 0.7. Sampled at h = 1 ms with the plant's semi-implicit
+    Euler step, a PD loop is stable iff b = Kd h / I < 2 and a = Kp h² / I < 4 - 2b; here a = 0.16,
+    b = 0.57 (a < 2.86). The targets stay ``joint_margin`` inside the joint limits, so that the
+    resting hand is off its stops and the plant's step carries no constraint for the hand.
+    """
+
+    synergy_kp: float = 20.0  # N m/rad
+    synergy_kd: float = 0.07  # N m s/rad
+    thumb_kp: float = 4.0
+    thumb_kd: float = 0.014
+    thumb_ratio: float = 0.8  # thumb angle per synergy angle
+    joint_margin: float = 0.02  # rad
+
+
+@dataclass
 class MocaPlantConfig:
     """How AddMocaPlant builds the plant."""
 
@@ -79,9 +101,7 @@ class MocaPlantConfig:
     time_step: float = 1e-3
     base_gains: BaseGains = field(default_factory=BaseGains)
     base_interface: BaseVelocityInterfaceConfig = field(default_factory=BaseVelocityInterfaceConfig)
-    # PD gains of the SoftHand's synergy joint (N m/rad, N m s/rad).
-    hand_kp: float = 20.0
-    hand_kd: float = 0.3
+    hand_gains: HandGains = field(default_factory=HandGains)
     # Viscous gain of the valve's friction actuator (N m s/rad); its effort limit (the valve's
     # Coulomb friction torque) is the model file's.
     valve_friction_kd: float = 500.0
@@ -196,6 +216,32 @@ def _AddBaseServo(builder, plant, summit_xl, base_joints, gains: BaseGains, base
     builder.Connect(limit.get_output_port(), plant.get_actuation_input_port(summit_xl))
 
 
+def _AddHandServo(builder, plant, softhand, synergy_joint, gains: HandGains, hand_driver) -> None:
+    """The SoftHand's explicit servo (``HandGains``) in Drake's C++ primitives ("softhand_servo_*"):
+    u_syn = Kp (q_d - q_syn) + Kd (v_d - v_syn), u_thumb = Kp' (r q_syn - q_thumb) + Kd' (r v_syn - v_thumb),
+    each clamped at its actuator's effort limit."""
+    thumb_joint = plant.GetJointByName("softhand_thumb_joint", softhand)
+    joints = [synergy_joint, thumb_joint]
+    if plant.num_positions(softhand) != 2 or [j.position_start() for j in joints] != sorted(j.position_start() for j in joints):
+        raise RuntimeError("softhand: expected the synergy joint and then the thumb joint.")
+    actuators = [_actuator_of(plant, j) for j in joints]
+    if [a.input_start() for a in actuators] != sorted(a.input_start() for a in actuators):
+        raise RuntimeError("softhand: the actuators are not in the order of their joints.")
+    r, g = gains.thumb_ratio, gains
+    # Columns: q_d, v_d (driver), q_syn, q_thumb, v_syn, v_thumb (the hand's state).
+    K = np.array([[g.synergy_kp, g.synergy_kd, -g.synergy_kp, 0.0, -g.synergy_kd, 0.0],
+                  [0.0, 0.0, r * g.thumb_kp, -g.thumb_kp, r * g.thumb_kd, -g.thumb_kd]])
+    effort = np.array([a.effort_limit() for a in actuators])
+    stack = builder.AddNamedSystem("softhand_servo_states", Multiplexer([2, 4]))
+    gain = builder.AddNamedSystem("softhand_servo_pd", MatrixGain(K))
+    limit = builder.AddNamedSystem("softhand_servo_effort_limit", Saturation(-effort, effort))
+    builder.Connect(hand_driver.get_hand_desired_state_output_port(), stack.get_input_port(0))
+    builder.Connect(plant.get_state_output_port(softhand), stack.get_input_port(1))
+    builder.Connect(stack.get_output_port(), gain.get_input_port())
+    builder.Connect(gain.get_output_port(), limit.get_input_port())
+    builder.Connect(limit.get_output_port(), plant.get_actuation_input_port(softhand))
+
+
 def AddMocaPlant(
     builder: DiagramBuilder, scene: str = "empty", config: MocaPlantConfig | None = None
 ) -> MocaPlant:
@@ -205,7 +251,8 @@ def AddMocaPlant(
     between the robot (chassis, arm, hand, held tool) and the scene. Robot self-collisions are
     filtered out. The base joints are driven by an explicit PD (``BaseGains``) tracking the desired
     state of a BaseVelocityInterface (``base_interface``, input ``base_velocity_commanded``); the
-    hand's synergy joint is PD-controlled by the plant (SAP) and driven by a SoftHandDriver (``hand_driver``, input ``closure_commanded``);
+    hand's synergy and thumb joints by an explicit servo (``HandGains``) on the target of a
+    SoftHandDriver (``hand_driver``, input ``closure_commanded``);
     the valve's friction actuator, if the scene has one, gets a zero velocity target. The arm's
     actuation input (7 joint torques) is left for a controller to connect. Call
     ``grasp.Initialize(plant_context)`` on every new context (see moca_drake.grasp).
@@ -236,7 +283,6 @@ def AddMocaPlant(
     ee_frame = plant.GetFrameByName(EE_FRAME, softhand)
     flange_frame = plant.GetFrameByName(FLANGE_FRAME, panda)
 
-    _actuator_of(plant, synergy_joint).set_controller_gains(PdControllerGains(p=config.hand_kp, d=config.hand_kd))
     if config.arm_pd_gains is not None:
         kp, kd = config.arm_pd_gains
         for joint, p, d in zip(arm_joints, kp, kd, strict=True):
@@ -273,10 +319,11 @@ def AddMocaPlant(
     builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())
     _AddBaseServo(builder, plant, summit_xl, base_joints, config.base_gains, base_interface)
 
-    hand_driver = builder.AddNamedSystem(
-        "softhand_driver", SoftHandDriver(closed_position=synergy_joint.position_upper_limit())
-    )
-    builder.Connect(hand_driver.get_hand_desired_state_output_port(), plant.get_desired_state_input_port(softhand))
+    margin = config.hand_gains.joint_margin
+    hand_driver = builder.AddNamedSystem("softhand_driver", SoftHandDriver(
+        closed_position=synergy_joint.position_upper_limit() - margin,
+        open_position=synergy_joint.position_lower_limit() + margin))
+    _AddHandServo(builder, plant, softhand, synergy_joint, config.hand_gains, hand_driver)
 
     for instance in friction_instances:
         n = plant.num_actuated_dofs(instance)

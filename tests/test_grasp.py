@@ -6,7 +6,7 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
 from moca_drake.grasp import AdvanceWithGrasp, GraspConfig
-from moca_drake.plant import Q_READY, MocaPlantConfig
+from moca_drake.plant import Q_READY, HandGains, MocaPlantConfig
 
 ARM_KP = [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
 ARM_KD = [50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0]
@@ -20,7 +20,7 @@ def make_drill_rig(make_rig, closure):
     if closure > 0.5:  # start with the hand already closed (no closing transient)
         q_max = rig.moca.synergy_joint.position_upper_limit()
         rig.moca.synergy_joint.set_angle(rig.plant_context, q_max)
-        rig.plant.GetJointByName("softhand_thumb_joint").set_angle(rig.plant_context, 0.8 * q_max)
+        rig.plant.GetJointByName("softhand_thumb_joint").set_angle(rig.plant_context, HandGains().thumb_ratio * q_max)
     return rig
 
 
@@ -140,7 +140,7 @@ def test_point_grasp_holds_the_point_and_lets_the_object_turn(make_rig, point):
                    extra=apply_force("drill_body", lambda t: ((0, 0, 0), (0.0, 0.0, 0.3) if t > 0.3 else (0, 0, 0))))
     q_max = rig.moca.synergy_joint.position_upper_limit()
     rig.moca.synergy_joint.set_angle(rig.plant_context, q_max)
-    rig.plant.GetJointByName("softhand_thumb_joint").set_angle(rig.plant_context, 0.8 * q_max)
+    rig.plant.GetJointByName("softhand_thumb_joint").set_angle(rig.plant_context, HandGains().thumb_ratio * q_max)
     rig.simulator.Initialize()
     place_drill_in_hand(rig)
     AdvanceWithGrasp(rig.simulator, 1.5, rig.plant, rig.moca.grasp)

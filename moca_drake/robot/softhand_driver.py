@@ -9,13 +9,12 @@ class SoftHandDriver(LeafSystem):
     """Maps a closure command σ ∈ [0, 1] to the desired state of the hand's synergy joint.
 
     The SoftHand has one motor pulling one tendon: the first postural synergy. Here the synergy
-    joint (whose finger joints follow it through coupler constraints) is PD-controlled to
+    joint (which the thumb follows, moca_drake.plant.HandGains) is servoed to
 
         q_syn,d = q_open + σ (q_closed - q_open),    q̇_syn,d = 0,
 
-    with σ clamped to [0, 1]. q_closed is the synergy joint's upper limit; q_open lies a little
-    below its lower limit (0), so that an open hand rests on its open stop with a preload, as the
-    real hand's elastic ligaments hold it open, and its fingers do not sag under gravity.
+    with σ clamped to [0, 1]. AddMocaPlant sets q_open and q_closed a small margin inside the
+    synergy joint's limits (the servo holds the open hand against gravity, off its stop).
 
     The command is sampled every ``period`` seconds into the driver's state; a NaN or Inf sample is
     ignored (the last finite command is kept), so bad input neither opens a closed hand nor closes
@@ -30,7 +29,7 @@ class SoftHandDriver(LeafSystem):
         - hand_desired_state
     """
 
-    def __init__(self, closed_position: float, open_position: float = -0.05, period: float = 0.005):
+    def __init__(self, closed_position: float, open_position: float = 0.0, period: float = 0.005):
         super().__init__()
         if not closed_position > open_position:
             raise ValueError(
@@ -44,6 +43,14 @@ class SoftHandDriver(LeafSystem):
         self._desired_port = self.DeclareVectorOutputPort(
             "hand_desired_state", 2, self._calc_desired, {self.discrete_state_ticket(self._sigma_index)}
         )
+
+    @property
+    def open_position(self) -> float:
+        return self._q_open
+
+    @property
+    def closed_position(self) -> float:
+        return self._q_closed
 
     def get_closure_commanded_input_port(self):
         return self._closure_port

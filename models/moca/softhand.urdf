@@ -2,8 +2,10 @@
 <!-- Pisa/IIT SoftHand stand-in for MOCA-Drake (see models/README.md).
   One actuator drives one synergy coordinate (softhand_synergy_joint, 0 = open, 1.4 rad = closed):
   the first postural synergy, which closes all fingers together as the real hand's single tendon
-  does. The four fingers flex as one link on the synergy joint; the thumb is tied to it by <mimic>
-  (Drake turns this into a SAP coupler constraint) and closes across the palm. Total mass 0.48 kg
+  does. The four fingers flex as one link on the synergy joint; the thumb follows it at 0.8 times
+  its angle and closes across the palm. The tendon's coupling is a stiff servo of the thumb joint on
+  0.8 times the synergy joint's angle (moca_drake.plant, "softhand_servo"), not a <mimic> coupler:
+  the plant's step is then free of constraints on the hand. Total mass 0.48 kg
   (the commercial qb SoftHand weighs 0.48 kg). The fingers are visual only: grasping is done by
   the grasp weld (moca_drake.grasp), the stand-in for the adaptive soft grasp.
   softhand_grasp is where a grasped handle's axis sits: along y, 4 cm in front of the palm. -->
@@ -45,8 +47,10 @@
     <parent link="softhand_palm"/><child link="softhand_thumb"/>
     <origin xyz="0.012 0.045 0.055" rpy="0 0 0"/><axis xyz="0 0 -1"/>
     <limit lower="0" upper="1.120" velocity="3.0" effort="2.0"/>
-    <mimic joint="softhand_synergy_joint" multiplier="0.8" offset="0"/>
   </joint>
   <transmission name="softhand_tran"><type>transmission_interface/SimpleTransmission</type>
     <joint name="softhand_synergy_joint"/><actuator name="softhand_synergy_motor"/></transmission>
+  <!-- The tendon's pull on the thumb (see the header): driven by the servo on 0.8 x the synergy. -->
+  <transmission name="softhand_thumb_tran"><type>transmission_interface/SimpleTransmission</type>
+    <joint name="softhand_thumb_joint"/><actuator name="softhand_thumb_tendon"/></transmission>
 </robot>
