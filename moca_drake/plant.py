@@ -79,16 +79,20 @@ class HandGains:
 
     Explicit, like the base's (``BaseGains``): with the links' inertias about their joints
     (fingers 1.23e-4 kg m², thumb 2.46e-5 kg m², from softhand.urdf) both loops have
-    ω = sqrt(Kp / I) = 403 rad/s and ζ = 0.7. Sampled at h = 1 ms with the plant's semi-implicit
-    Euler step, a PD loop is stable iff b = Kd h / I < 2 and a = Kp h² / I < 4 - 2b; here a = 0.16,
-    b = 0.57 (a < 2.86). The targets stay ``joint_margin`` inside the joint limits, so that the
+    ω = sqrt(Kp / I) = 800 rad/s and ζ = 0.7. Sampled at h = 1 ms with the plant's semi-implicit
+    Euler step, a PD loop is stable iff b = Kd h / I < 2 and a = Kp h² / I < 4 - 2b; here a = 0.65,
+    b = 1.14 (a < 1.72). The stiffness keeps the open fingers' sag under gravity (their weight's
+    moment over Kp) below 0.29 mrad (thumb 0.37 mrad), so the hand's centre of mass stays within
+    15 µm of where the controllers' lumped hand model has it: a gravity mismatch of at most
+    (m g d)² / Kp summed over fingers and thumb, 9e-6 N m (at the softer gains a mismatch of 4e-5 N m
+    showed as a drift of an arm under pure gravity compensation). The targets stay ``joint_margin`` inside the joint limits, so that the
     resting hand is off its stops and the plant's step carries no constraint for the hand.
     """
 
-    synergy_kp: float = 20.0  # N m/rad
-    synergy_kd: float = 0.07  # N m s/rad
-    thumb_kp: float = 4.0
-    thumb_kd: float = 0.014
+    synergy_kp: float = 80.0  # N m/rad
+    synergy_kd: float = 0.14  # N m s/rad
+    thumb_kp: float = 16.0
+    thumb_kd: float = 0.028
     thumb_ratio: float = 0.8  # thumb angle per synergy angle
     joint_margin: float = 0.02  # rad
 
@@ -310,6 +314,10 @@ def AddMocaPlant(
             if actuator.model_instance() not in friction_instances:
                 friction_instances.append(actuator.model_instance())
 
+    # The hand starts open and at rest on the servo's open target (no transient at t = 0).
+    q_open = synergy_joint.position_lower_limit() + config.hand_gains.joint_margin
+    synergy_joint.set_default_angle(q_open)
+    plant.GetJointByName("softhand_thumb_joint", softhand).set_default_angle(config.hand_gains.thumb_ratio * q_open)
     grasp = GraspManager(plant, ee_frame, synergy_joint, graspable_frames, config.grasp)
     plant.Finalize()
     _exclude_robot_self_collisions(plant, scene_graph, robot)
@@ -370,9 +378,11 @@ class MocaControllerPlant:
     hand_inertia: SpatialInertia
 
 
-def _hand_lumped_inertia() -> tuple[SpatialInertia, RigidTransform]:
-    """The SoftHand's composite spatial inertia about its palm frame (fingers open), and the pose
-    of its grasp frame in the palm frame."""
+def _hand_lumped_inertia(gains: HandGains | None = None) -> tuple[SpatialInertia, RigidTransform]:
+    """The SoftHand's composite spatial inertia about its palm frame (fingers open, at the servo's
+    open target: AddMocaPlant's default hand posture), and the pose of its grasp frame in the palm
+    frame."""
+    gains = gains or HandGains()
     hand_plant = MultibodyPlant(0.0)
     parser = ConfigureParser(Parser(hand_plant))
     (hand,) = parser.AddModels(url="package://moca_models/moca/softhand.urdf")
@@ -380,6 +390,10 @@ def _hand_lumped_inertia() -> tuple[SpatialInertia, RigidTransform]:
     hand_plant.WeldFrames(hand_plant.world_frame(), palm)
     hand_plant.Finalize()
     context = hand_plant.CreateDefaultContext()
+    synergy = hand_plant.GetJointByName(SYNERGY_JOINT, hand)
+    q_open = synergy.position_lower_limit() + gains.joint_margin
+    synergy.set_angle(context, q_open)
+    hand_plant.GetJointByName("softhand_thumb_joint", hand).set_angle(context, gains.thumb_ratio * q_open)
     M = hand_plant.CalcSpatialInertia(context, palm, hand_plant.GetBodyIndices(hand))
     X_PG = hand_plant.GetFrameByName(EE_FRAME, hand).CalcPose(context, palm)
     return M, X_PG

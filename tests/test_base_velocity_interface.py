@@ -68,8 +68,11 @@ def test_blocked_base_does_not_wind_up(make_rig):
     desired = interface.get_base_desired_state_output_port().Eval(interface.GetMyContextFromRoot(rig.context))
     # The bumper (0.40 m ahead of the base centre) stopped at the closet front (x = 0.85).
     assert 0.40 < x < 0.46
-    assert abs(rig.plant.GetVelocities(rig.plant_context, rig.moca.summit_xl)[0]) < 0.01
-    assert desired[0] - x <= BaseVelocityInterfaceConfig().max_following_error[0] + 1e-9
+    v = rig.plant.GetVelocities(rig.plant_context, rig.moca.summit_xl)[0]
+    assert abs(v) < 0.01
+    # The interface bounds the reference against the position it measured at its update, one
+    # plant step (h = 1 ms) before this one: x may have moved by |v| h since.
+    assert desired[0] - x <= BaseVelocityInterfaceConfig().max_following_error[0] + 0.01 * 1e-3
 
 
 def test_non_finite_command_stops_the_base_and_reports_a_fault(make_rig):

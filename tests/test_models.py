@@ -20,11 +20,11 @@ def test_scene_parses_with_the_robot(scene):
     assert isinstance(moca.base_joints[0], PrismaticJoint) and isinstance(moca.base_joints[1], PrismaticJoint)
     assert isinstance(moca.base_joints[2], RevoluteJoint)
     assert all(isinstance(j, RevoluteJoint) for j in moca.arm_joints)
-    # 3 base + 7 arm DoF, plus the hand: the synergy joint (the four fingers) and the thumb tied to it.
+    # 3 base + 7 arm DoF, plus the hand: the synergy joint (the four fingers) and the thumb servoed to it.
     assert plant.num_positions(moca.summit_xl) == 3
     assert plant.num_positions(moca.panda) == 7
     assert plant.num_positions(moca.softhand) == 2
-    assert plant.num_actuators(moca.softhand) == 1
+    assert plant.num_actuators(moca.softhand) == 2  # the synergy motor and the thumb's tendon servo
     for i in range(9):
         assert plant.HasFrameNamed(f"panda_link{i}", moca.panda)
     X_78 = plant.GetFrameByName("panda_link8").CalcPose(plant.CreateDefaultContext(),

@@ -82,9 +82,8 @@ class ArmImpedanceController(CartesianImpedanceBase):
             Minv_JT = M_inv @ J.T
             u = Minv_JT @ (Lambda @ V_d)
             Cu = model.ArmCoriolisTimes(u)
-            model.SetState(q, np.concatenate([np.zeros(NUM_BASE), qd]))
-            Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]))
-            model.SetState(q, v)
+            Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]),
+                                                       v=np.concatenate([np.zeros(NUM_BASE), qd]))
             Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
             feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
         tau = np.empty(NUM_ARM)

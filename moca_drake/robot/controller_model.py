@@ -12,7 +12,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.robot.robot_model import NUM_DOF, RobotModel
+from moca_drake.robot.robot_model import NUM_BASE, NUM_DOF, RobotModel
 
 # Layout of the model_terms vector.
 _Q = slice(0, NUM_DOF)
@@ -29,11 +29,16 @@ _Q_WR = slice(_R_WR.stop, _R_WR.stop + 4)  # (w, x, y, z)
 NUM_TERMS = _Q_WR.stop
 
 
-def CalcModelTerms(model: RobotModel, x: np.ndarray, out: np.ndarray) -> None:
+def CalcModelTerms(model: RobotModel, x: np.ndarray, out: np.ndarray, compiled: bool = False) -> None:
     """Fills ``out`` (NUM_TERMS) with the model's terms at the state x = (q, v); NaN everywhere if
-    x is not finite (nothing can be computed from a broken measurement)."""
+    x is not finite (nothing can be computed from a broken measurement). ``compiled``: from the
+    model's CompiledChain (one compiled call, equal to the plant's to round-off) instead of the
+    MultibodyPlant's queries."""
     if not math.isfinite(x.dot(x)):
         out[:] = np.nan
+        return
+    if compiled:
+        model.compiled.CalcTerms(x, out)
         return
     model.SetStateVector(x)
     out[_Q] = x[:NUM_DOF]
@@ -55,14 +60,14 @@ class ModelTerms:
     """Read access to a model_terms vector, with RobotModel's names (views, no copies).
 
     The terms are those of one state; ``ArmCoriolisTimes`` and ``WholeBodyJacobianDotTimes``, which
-    need the plant at other velocities or positions, are delegated to ``model`` (a RobotModel),
-    which is set to this state on first use.
+    need the model at other velocities, are computed by ``model``'s compiled chain
+    (moca_drake.robot.compiled_model) at this state.
     """
 
-    def __init__(self, terms: np.ndarray, model: RobotModel):
+    def __init__(self, terms: np.ndarray, model: RobotModel | None):
         self._t = terms
         self._model = model
-        self._model_set = False
+        self._w = None
 
     @property
     def q(self) -> np.ndarray:
@@ -98,22 +103,20 @@ class ModelTerms:
     def ArmBaseQuaternion(self) -> np.ndarray:
         return self._t[_Q_WR]
 
-    def _set(self) -> RobotModel:
-        if not self._model_set:
-            self._model.SetState(self.q, self.v)
-            self._model_set = True
-        return self._model
-
     def ArmCoriolisTimes(self, u_arm: np.ndarray) -> np.ndarray:
-        return self._set().ArmCoriolisTimes(u_arm)
+        """C_r(q_r, q̇_r) u (7) with the base's motion left out, as RobotModel.ArmCoriolisTimes."""
+        if self._w is None:
+            self._w = np.zeros(NUM_DOF)
+            self._w[NUM_BASE:] = self.v[NUM_BASE:]
+        u = np.zeros(NUM_DOF)
+        u[NUM_BASE:] = u_arm
+        return self._model.compiled.CoriolisTimes(self.q, self._w, u)[NUM_BASE:]
 
-    def WholeBodyJacobianDotTimes(self, u: np.ndarray, J_now: np.ndarray | None = None) -> np.ndarray:
-        return self._set().WholeBodyJacobianDotTimes(u, J_now=J_now)
-
-    def SetState(self, q: np.ndarray, v: np.ndarray) -> None:
-        """Sets the delegate model to another state (the arm controller's J̇ with the base still)."""
-        self._model.SetState(q, v)
-        self._model_set = True
+    def WholeBodyJacobianDotTimes(self, u: np.ndarray, J_now: np.ndarray | None = None,
+                                  v: np.ndarray | None = None) -> np.ndarray:
+        """J̇_w(q, v) u (6), exact; v is this state's q̇ unless given (the arm controller's J̇ with
+        the base still). ``J_now`` is accepted for RobotModel's signature and not needed."""
+        return self._model.compiled.JacobianDotTimes(self.q, self.v if v is None else v, u)
 
 
 def ModelTermsAt(model: RobotModel, x: np.ndarray) -> ModelTerms:
@@ -132,7 +135,9 @@ class ControllerModel(LeafSystem):
     base frame ΣR (position, rotation matrix and quaternion), all in the world frame. Its only prerequisite is the
     ``robot_state`` input, so Drake recomputes it once per plant step and every reader (the
     impedance controllers, the observer, the TCP pose) gets the cached value. A non-finite state
-    gives NaN terms.
+    gives NaN terms. ``compiled`` (default): the terms come from the model's CompiledChain in one
+    compiled call (about 6 µs; the MultibodyPlant's queries from Python take about 45 µs), equal to
+    the plant's to round-off (tests/test_compiled_model.py); False: from the plant's queries.
 
     .. pydrake_system::
 
@@ -143,9 +148,10 @@ class ControllerModel(LeafSystem):
         - model_terms
     """
 
-    def __init__(self, model: RobotModel | None = None):
+    def __init__(self, model: RobotModel | None = None, compiled: bool = True):
         super().__init__()
         self._model = model or RobotModel()
+        self._compiled = bool(compiled)
         self._state_port = self.DeclareVectorInputPort("robot_state", 2 * NUM_DOF)
         self._terms_port = self.DeclareVectorOutputPort(
             "model_terms", NUM_TERMS, self._calc, {self._state_port.ticket()})
@@ -161,5 +167,5 @@ class ControllerModel(LeafSystem):
         return self._terms_port
 
     def _calc(self, context, output):
-        CalcModelTerms(self._model, self._state_port.Eval(context), output.get_mutable_value())
+        CalcModelTerms(self._model, self._state_port.Eval(context), output.get_mutable_value(), self._compiled)
 

@@ -49,6 +49,18 @@ class RobotModel:
     def controller_plant(self) -> MocaControllerPlant:
         return self._cp
 
+    @property
+    def compiled(self):
+        """The same model's compiled evaluation (moca_drake.robot.compiled_model.CompiledChain),
+        built on first use and shared by every RobotModel of this controller plant."""
+        chain = getattr(self._cp, "_compiled_chain", None)
+        if chain is None:
+            from moca_drake.robot.compiled_model import CompiledChain
+
+            chain = CompiledChain(self._cp)
+            self._cp._compiled_chain = chain
+        return chain
+
     def SetState(self, q: np.ndarray, v: np.ndarray) -> None:
         self._q[:] = q
         self._v[:] = v
@@ -146,17 +158,20 @@ class RobotModel:
         )
         return J[TRANSLATION_FIRST]
 
-    def WholeBodyJacobianDotTimes(self, u: np.ndarray, J_now: np.ndarray | None = None, epsilon: float = 1e-7) -> np.ndarray:
-        """J̇_w(q, q̇) u (6) by a forward difference of J_w along q̇: (J(q + h q̇) - J(q)) u / h,
-        h = ε/|q̇|; ``J_now`` is J_w(q) if already computed. (J̇u is bilinear but not symmetric in
-        (q̇, u), so the bias acceleration J̇q̇ cannot give it.)
+    def WholeBodyJacobianDotTimes(self, u: np.ndarray, J_now: np.ndarray | None = None, epsilon: float = 1e-7,
+                                  v: np.ndarray | None = None) -> np.ndarray:
+        """J̇_w(q, v) u (6) by a forward difference of J_w along v (the state's q̇ unless given):
+        (J(q + h v) - J(q)) u / h, h = ε/|v|; ``J_now`` is J_w(q) if already computed. (J̇u is
+        bilinear but not symmetric in (v, u), so the bias acceleration J̇q̇ cannot give it; the
+        compiled chain computes it exactly, moca_drake.robot.compiled_model.)
         """
-        speed = math.sqrt(self._v.dot(self._v))
+        v = self._v if v is None else np.asarray(v, float)
+        speed = math.sqrt(v.dot(v))
         if speed == 0.0:
             return np.zeros(6)
         h = epsilon / speed
         s = self._scratch
-        self.plant.SetPositions(s, self._q + h * self._v)
+        self.plant.SetPositions(s, self._q + h * v)
         J_plus = self._jacobian_at(s)
         J0 = self.WholeBodyJacobian() if J_now is None else J_now
         return (J_plus - J0) @ u / h
