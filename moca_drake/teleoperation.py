@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import copy
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder, InputPortIndex, LeafSystem
@@ -114,6 +115,18 @@ class TcpPose(LeafSystem):
         out[3:] = q_WE if q_WE[0] >= 0.0 else -q_WE  # w ≥ 0
 
 
+@njit(cache=True)
+def _limit_rate(s, u, step, tau_max, out):
+    """TorqueRateLimiter's output from its state s = (last command, has one) and its input u."""
+    n = out.shape[0]
+    if not math.isfinite(u.dot(u)):
+        out[:] = s[:n]
+        return
+    for i in range(n):
+        target = u[i] if s[n] == 0.0 else s[i] + min(max(u[i] - s[i], -step), step)
+        out[i] = min(max(target, -tau_max[i]), tau_max[i])
+
+
 class TorqueRateLimiter(LeafSystem):
     """The last stage before the Panda: |Δτ| ≤ rate h per tick and |τ| ≤ τ_max; NaN holds the last
     command. The output is this tick's command, from its input and the last command (the state,
@@ -132,16 +145,8 @@ class TorqueRateLimiter(LeafSystem):
             "torque_out", NUM_ARM, self._calc, {self.discrete_state_ticket(self._state), self._input.ticket()})
 
     def _calc(self, context, output):
-        s = context.get_discrete_state(self._state).value()
-        u = self._input.Eval(context)
-        out = output.get_mutable_value()
-        if not math.isfinite(u.dot(u)):
-            out[:] = s[:NUM_ARM]
-        elif s[NUM_ARM] == 0.0:
-            out[:] = np.clip(u, -self._tau_max, self._tau_max)
-        else:
-            last = s[:NUM_ARM]
-            out[:] = np.clip(last + np.clip(u - last, -self._step, self._step), -self._tau_max, self._tau_max)
+        _limit_rate(context.get_discrete_state(self._state).value(), self._input.Eval(context), self._step,
+                    self._tau_max, output.get_mutable_value())
 
     def _update(self, context, discrete_state):
         s = discrete_state.get_mutable_value(self._state)

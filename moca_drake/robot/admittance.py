@@ -4,6 +4,7 @@ from dataclasses import dataclass, field
 import enum
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
@@ -37,6 +38,33 @@ class AdmittanceConfig:
     max_acceleration: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.5])
     # Frame of the virtual_torque input (the external_torque input is always in the world frame).
     virtual_torque_frame: TorqueFrame = TorqueFrame.kWorld
+
+
+@njit(cache=True)
+def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_max, v_max, out):
+    """One update of Admittance: out = (q̇_des (3), fault, q̇_des in ΣM (3)) from the last q̇_des s[:3]."""
+    ok = math.isfinite(tau_vir.dot(tau_vir) + tau_ext.dot(tau_ext) + x[:3].dot(x[:3]))
+    tau = np.empty(3)
+    if base_frame and ok:
+        c, sn = math.cos(x[2]), math.sin(x[2])
+        tau[0] = c * tau_vir[0] - sn * tau_vir[1]
+        tau[1] = sn * tau_vir[0] + c * tau_vir[1]
+        tau[2] = tau_vir[2]
+    else:
+        tau[:] = tau_vir
+    for i in range(3):
+        v = s[i]
+        target = decay[i] * v + gain[i] * (tau[i] + tau_ext[i]) if ok and not stop else 0.0
+        out[i] = min(max(v + min(max(target - v, -dv_max[i]), dv_max[i]), -v_max[i]), v_max[i])
+    out[3] = 0.0 if ok else 1.0
+    psi = x[2]
+    if math.isfinite(psi):  # else the base is told to stand still
+        c, sn = math.cos(psi), math.sin(psi)
+        out[4] = c * out[0] + sn * out[1]
+        out[5] = -sn * out[0] + c * out[1]
+        out[6] = out[2]
+    else:
+        out[4:7] = 0.0
 
 
 class Admittance(LeafSystem):
@@ -131,26 +159,7 @@ class Admittance(LeafSystem):
         return context.get_discrete_state(self._state_index).value()
 
     def _update(self, context, discrete_state):
-        s = self._s(context)
-        v = s[:3]
-        tau_vir = self._virtual_port.Eval(context)
-        tau_ext = self._external_port.Eval(context)
-        x = self._state_port.Eval(context)
-        ok = np.all(np.isfinite(tau_vir)) and np.all(np.isfinite(tau_ext)) and np.all(np.isfinite(x[:3]))
         stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
-        if ok and not stop:
-            if self._base_frame:
-                c, sn = math.cos(x[2]), math.sin(x[2])
-                tau_vir = np.array([c * tau_vir[0] - sn * tau_vir[1], sn * tau_vir[0] + c * tau_vir[1], tau_vir[2]])
-            target = self._decay * v + self._gain * (tau_vir + tau_ext)
-        else:
-            target = np.zeros(3)
-        v_new = np.clip(v + np.clip(target - v, -self._dv_max, self._dv_max), -self._v_max, self._v_max)
-        out = np.zeros(7)
-        out[:3] = v_new
-        out[3] = 0.0 if ok else 1.0
-        psi = float(x[2])
-        if math.isfinite(psi):  # else the base is told to stand still
-            c, sn = math.cos(psi), math.sin(psi)
-            out[4:7] = (c * v_new[0] + sn * v_new[1], -sn * v_new[0] + c * v_new[1], v_new[2])
-        discrete_state.set_value(self._state_index, out)
+        _admittance_step(self._s(context), self._virtual_port.Eval(context), self._external_port.Eval(context),
+                         self._state_port.Eval(context), stop, self._base_frame, self._decay, self._gain,
+                         self._dv_max, self._v_max, discrete_state.get_mutable_value(self._state_index))

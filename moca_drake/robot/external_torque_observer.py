@@ -3,6 +3,7 @@
 from dataclasses import dataclass, field
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
@@ -17,6 +18,7 @@ _SIGMA = slice(NUM_ARM, 2 * NUM_ARM)  # σ
 _R = slice(2 * NUM_ARM, 3 * NUM_ARM)  # the residual r = τ̂_ext
 _MPREV = slice(3 * NUM_ARM, 3 * NUM_ARM + NUM_DOF * NUM_DOF)  # M of the last tick, row-major
 _W = slice(_MPREV.stop, _MPREV.stop + NUM_ARM)  # the integrand of the last tick
+_SIGMA_START, _R_START, _MPREV_START, _W_START = _SIGMA.start, _R.start, _MPREV.start, _W.start
 
 
 @dataclass
@@ -27,6 +29,39 @@ class ExternalTorqueObserverConfig:
     gains: list[float] = field(default_factory=lambda: [50.0] * 7)
     # Damping λ of the least-squares wrench estimate F = (J Jᵀ + λ² I)⁻¹ J τ̂.
     wrench_damping: float = 1e-3
+
+
+@njit(cache=True)
+def _observer_step(s, M, g, b, v, q, tau, h, K_O, out):
+    """One tick of the observer (see ExternalTorqueObserver) from the state s into out (a copy of
+    s on entry); a non-finite state or torque leaves out unchanged (the last estimate is kept)."""
+    if not math.isfinite(v.dot(v) + q.dot(q) + tau.dot(tau)):
+        return
+    n = v.shape[0]
+    for i in range(NUM_ARM):
+        row = NUM_BASE + i
+        p = 0.0
+        Mdot_v = 0.0
+        for j in range(n):
+            p += M[row, j] * v[j]
+            Mdot_v += (M[row, j] - s[_MPREV_START + row * n + j]) * v[j]
+        sigma = s[_SIGMA_START + i] + h * s[_W_START + i]
+        r = K_O[i] * (p - s[i] - sigma)
+        out[_SIGMA_START + i] = sigma
+        out[_R_START + i] = r
+        out[_W_START + i] = tau[i] - g[row] - b[row] + Mdot_v / h + r
+    out[_MPREV_START:_MPREV_START + n * n] = M.ravel()
+
+
+@njit(cache=True)
+def _wrench_estimate(J, r, lambda2, out):
+    """out = (F̂ (6), J_mᵀ F̂ (3)), F̂ = (J_r J_rᵀ + λ² I)⁻¹ J_r r; zero for a non-finite J."""
+    if not math.isfinite(J.ravel().dot(J.ravel())):
+        return
+    J_r = np.ascontiguousarray(J[:, NUM_BASE:])
+    F = np.linalg.solve(J_r @ J_r.T + lambda2 * np.eye(6), J_r @ r)
+    out[:6] = F
+    out[6:] = J[:, :NUM_BASE].T @ F
 
 
 class ExternalTorqueObserver(LeafSystem):
@@ -134,34 +169,14 @@ class ExternalTorqueObserver(LeafSystem):
         discrete_state.set_value(self._state_index, out)
 
     def _update(self, context, discrete_state):
-        s = self._s(context)
         terms = self._terms(context)
-        tau = self._tau_port.Eval(context)
-        v = terms.v
-        if not math.isfinite(v.dot(v) + terms.q.dot(terms.q) + tau.dot(tau)):
-            return  # keep the last estimate; nothing sound can be integrated
-        M = terms.MassMatrix()
-        arm = slice(NUM_BASE, NUM_DOF)
-        p = M[arm] @ v
-        sigma = s[_SIGMA] + self._h * s[_W]
-        r = self._K_O * (p - s[_P0] - sigma)
-        Mdot_v = (M[arm] - s[_MPREV].reshape(NUM_DOF, NUM_DOF)[arm]) @ v / self._h
-        out = discrete_state.get_mutable_value(self._state_index)
-        out[_SIGMA] = sigma
-        out[_R] = r
-        out[_MPREV] = M.ravel()
-        out[_W] = tau - terms.Gravity()[arm] - terms.Bias()[arm] + Mdot_v + r
+        _observer_step(self._s(context), terms.MassMatrix(), terms.Gravity(), terms.Bias(), terms.v, terms.q,
+                       self._tau_port.Eval(context), self._h, self._K_O, discrete_state.get_mutable_value(self._state_index))
 
     def _calc_wrench(self, context, value):
         terms = self._terms(context)
-        r = self._s(context)[_R]
         out = np.zeros(9)
-        J = terms.WholeBodyJacobian()
-        if math.isfinite(J.ravel().dot(J.ravel())):
-            J_r = J[:, NUM_BASE:]
-            F = np.linalg.solve(J_r @ J_r.T + self._lambda2 * np.eye(6), J_r @ r)
-            out[:6] = F
-            out[6:] = J[:, :NUM_BASE].T @ F
+        _wrench_estimate(terms.WholeBodyJacobian(), self._s(context)[_R], self._lambda2, out)
         value.set_value(out)
 
     def _wrench(self, context) -> np.ndarray:
