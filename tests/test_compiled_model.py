@@ -65,3 +65,35 @@ def test_non_finite_state_gives_nan_terms(model):
     out = np.zeros(NUM_TERMS)
     CalcModelTerms(model, x, out, compiled=True)
     assert np.isnan(out).all()
+
+
+@pytest.mark.parametrize("x", STATES[:3])
+@pytest.mark.parametrize("kind", ["coupled", "decoupled", "arm"])
+def test_controllers_compute_the_same_torque_on_both_paths(x, kind):
+    """The impedance controllers' law (μ ẋ_d included: ẋ_d ≠ 0) from the compiled terms and from
+    the plant's queries (RobotModel): the same torque to the forward difference's error in J̇u."""
+    from moca_drake.robot.arm_impedance import ArmImpedanceController
+    from moca_drake.robot.impedance import stiffness_matrix
+    from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
+
+    if kind == "arm":
+        controller = ArmImpedanceController()
+    else:
+        controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(coupled=kind == "coupled"))
+    model = controller.model
+    q, v = x[:NUM_DOF], 0.3 * x[NUM_DOF:]
+    model.SetState(q, v)
+    terms = np.empty(NUM_TERMS)
+    CalcModelTerms(model, np.concatenate([q, v]), terms, compiled=True)
+    view = ModelTerms(terms, model)
+    p_D = view.EndEffectorPositionQuaternion()[0] + [0.01, -0.02, 0.015]
+    q_D = np.array([0.9, 0.1, -0.3, 0.2])
+    V_d = np.array([0.05, 0.02, -0.03, 0.1, 0.0, -0.05])
+    A_d = np.array([0.3, -0.2, 0.1, 0.0, 0.5, 0.2])
+    K = stiffness_matrix([600.0, 900.0, 400.0], [25.0, 30.0, 20.0])
+    posture = q + 0.1 if kind != "arm" else q[NUM_BASE:] + 0.1
+    g_r = view.Gravity()[NUM_BASE:]
+    tau = [controller._control(q, v, m, p_D, q_D, V_d, A_d, K, posture, g_r) for m in (view, model)]
+    np.testing.assert_allclose(tau[0][0], tau[1][0], rtol=0.0, atol=1e-5)
+    np.testing.assert_allclose(tau[0][1], tau[1][1], rtol=0.0, atol=1e-5)
+    assert np.abs(tau[0][0] - g_r).max() > 0.1  # the law did something

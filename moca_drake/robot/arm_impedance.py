@@ -6,6 +6,7 @@ import numpy as np
 
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
 from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick, quaternion_conjugate_product
+from moca_drake.robot.controller_model import ModelTerms
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel
 
 
@@ -80,12 +81,15 @@ class ArmImpedanceController(CartesianImpedanceBase):
             # μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d, with the arm's own J̇ (base held still),
             # rotated into ΣR.
             Minv_JT = M_inv @ J.T
-            u = Minv_JT @ (Lambda @ V_d)
-            Cu = model.ArmCoriolisTimes(u)
-            Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]),
-                                                       v=np.concatenate([np.zeros(NUM_BASE), qd]))
-            Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
-            feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
+            v_arm = np.concatenate([np.zeros(NUM_BASE), qd])
+            if isinstance(model, ModelTerms):  # the 1 kHz path: one compiled call
+                feedforward = model.CartesianCoriolisFeedforward(J, V_d, Lambda, Minv_JT, self._zero_base, v=v_arm, R=R_WR.T)
+            else:
+                u = Minv_JT @ (Lambda @ V_d)
+                Cu = model.ArmCoriolisTimes(u)
+                Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]), v=v_arm)
+                Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
+                feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
         tau = np.empty(NUM_ARM)
         impedance_tick(J, M_inv, K, Lambda, D, p_RE, q_RE, p_RD, np.asarray(q_RD, float), self._angle_axis,
                        self._max_position_error, self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd,

@@ -387,6 +387,38 @@ def _jacobian_dot_times(P, parent, kind, frames, frame_body, q, v, u, out):
         out[3 + i] = Sdot_u[i]
 
 
+@njit(cache=True)
+def _cartesian_coriolis_feedforward(P, parent, kind, frames, frame_body, q, v, J, V_d, Lambda, Minv_JT, d_adm, R,
+                                    out):
+    """μ ẋ_d of Eq. (9)-(10) in one call: out = Λ (J M⁻¹ C u - R J̇_w(q, v) u_full), u = J̄ ẋ_d =
+    M⁻¹Jᵀ Λ ẋ_d, for J over the whole body (10 columns: C = diag(D_adm, C_r), u_full = u) or over
+    the arm alone (7 columns: C = C_r, u_full = (0, u)). C_r is at the arm's velocity with the
+    base's motion left out (Eq. 6); R rotates J̇u's translation and rotation rows (the arm
+    controller's ΣR; else the identity)."""
+    n = q.shape[0]
+    m = J.shape[1]
+    arm = n - 7
+    u = Minv_JT @ (Lambda @ V_d)
+    u_full = np.zeros(n)
+    u_full[n - m:] = u
+    w = np.zeros(n)
+    w[arm:] = v[arm:]
+    u_arm = np.zeros(n)
+    u_arm[arm:] = u_full[arm:]
+    Cu_arm = np.empty(n)
+    _coriolis_times(P, parent, kind, q, w, u_arm, Cu_arm)
+    Cu = np.empty(m)
+    Cu[m - 7:] = Cu_arm[arm:]
+    if m == n:
+        Cu[:arm] = d_adm * u[:arm]
+    Jdot_u = np.empty(6)
+    _jacobian_dot_times(P, parent, kind, frames, frame_body, q, v, u_full, Jdot_u)
+    rhs = Minv_JT.T @ Cu
+    rhs[:3] -= R @ Jdot_u[:3]
+    rhs[3:] -= R @ Jdot_u[3:]
+    out[:] = Lambda @ rhs
+
+
 class CompiledChain:
     """The controller plant's joints and bodies as arrays, and the compiled evaluations.
 
@@ -466,6 +498,7 @@ class CompiledChain:
             self._frame_body[f] = k
         self._a0 = np.concatenate([np.zeros(3), -plant.gravity_field().gravity_vector()])
         self.num_dofs = n
+        self._identity = np.eye(3)
 
     def CalcTerms(self, x: np.ndarray, out: np.ndarray) -> None:
         """Fills ``out`` with the model_terms layout (controller_model.py) at the state x = (q, v)."""
@@ -475,6 +508,15 @@ class CompiledChain:
         """C(q, w)u (n), the Christoffel-consistent Coriolis matrix at velocities w."""
         out = np.empty(self.num_dofs)
         _coriolis_times(self._P, self._parent, self._kind, q, w, u, out)
+        return out
+
+    def CartesianCoriolisFeedforward(self, q, v, J, V_d, Lambda, Minv_JT, d_adm, R=None) -> np.ndarray:
+        """μ ẋ_d of Eq. (9)-(10) (see _cartesian_coriolis_feedforward): J over 10 or 7 columns,
+        J̇ at velocity v, rows rotated by R (identity if None)."""
+        out = np.empty(6)
+        _cartesian_coriolis_feedforward(self._P, self._parent, self._kind, self._frames, self._frame_body, q, v,
+                                        np.ascontiguousarray(J), V_d, Lambda, np.ascontiguousarray(Minv_JT),
+                                        d_adm, self._identity if R is None else np.ascontiguousarray(R), out)
         return out
 
     def JacobianDotTimes(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -112,6 +112,12 @@ class ModelTerms:
         u[NUM_BASE:] = u_arm
         return self._model.compiled.CoriolisTimes(self.q, self._w, u)[NUM_BASE:]
 
+    def CartesianCoriolisFeedforward(self, J, V_d, Lambda, Minv_JT, d_adm, v=None, R=None) -> np.ndarray:
+        """μ ẋ_d of Eq. (9)-(10) at this state in one compiled call (CompiledChain), J̇ at v (this
+        state's q̇ unless given), its rows rotated by R (identity if None)."""
+        return self._model.compiled.CartesianCoriolisFeedforward(
+            self.q, self.v if v is None else v, J, V_d, Lambda, Minv_JT, d_adm, R)
+
     def WholeBodyJacobianDotTimes(self, u: np.ndarray, J_now: np.ndarray | None = None,
                                   v: np.ndarray | None = None) -> np.ndarray:
         """J̇_w(q, v) u (6), exact; v is this state's q̇ unless given (the arm controller's J̇ with

@@ -7,6 +7,7 @@ import numpy as np
 from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
 from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick
+from moca_drake.robot.controller_model import ModelTerms
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
 
@@ -102,8 +103,12 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         return model.ArmCoriolisTimes(u)
 
     def CartesianCoriolisFeedforward(self, J, V_d, Lambda, Minv_JT, model=None) -> np.ndarray:
-        """μ ẋ_d of Eq. (9)-(10) at the model's state: μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d."""
+        """μ ẋ_d of Eq. (9)-(10) at the model's state: μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d.
+        With a ModelTerms (the 1 kHz path) in one compiled call; with a RobotModel from the plant's
+        queries (the reference the tests hold the compiled call to)."""
         model = model or self._model
+        if isinstance(model, ModelTerms):
+            return model.CartesianCoriolisFeedforward(J, V_d, Lambda, Minv_JT, self._d_adm)
         u = Minv_JT @ (Lambda @ V_d)
         Cu = self.CoriolisTimes(u, model)
         u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
