@@ -97,3 +97,61 @@ def test_controllers_compute_the_same_torque_on_both_paths(x, kind):
     np.testing.assert_allclose(tau[0][0], tau[1][0], rtol=0.0, atol=1e-5)
     np.testing.assert_allclose(tau[0][1], tau[1][1], rtol=0.0, atol=1e-5)
     assert np.abs(tau[0][0] - g_r).max() > 0.1  # the law did something
+
+
+def _tick_runs(controller, x0, case, ticks=6):
+    """The controller's state after each tick, from the compiled path (model_terms connected) and
+    from the reference path (its own RobotModel, step by step in Python), same inputs."""
+    from moca_drake.robot.cartesian_impedance_base import pose_vector
+    from moca_drake.robot.impedance import stiffness_matrix
+
+    model = controller.model
+    arm = controller.get_posture_desired_input_port().size() == 7
+    runs = []
+    for compiled in (True, False):
+        context = controller.CreateDefaultContext()
+        model.SetState(x0[:NUM_DOF], x0[NUM_DOF:])
+        X = model.EndEffectorPoseInArmBase() if arm else model.EndEffectorPose()
+        pose = pose_vector(X) + np.array([0.02, -0.01, 0.015, 0.0, 0.0, 0.0, 0.0])
+        if case == "nan":
+            pose[4] = np.nan
+        controller.get_ee_pose_desired_input_port().FixValue(context, pose)
+        controller.get_ee_twist_desired_input_port().FixValue(context, [0.05, 0.02, -0.03, 0.1, 0.0, -0.05])
+        controller.get_ee_acceleration_desired_input_port().FixValue(context, [0.3, -0.2, 0.1, 0.0, 0.5, 0.2])
+        controller.get_stiffness_desired_input_port().FixValue(context, stiffness_matrix(800.0, 40.0).ravel())
+        controller.get_posture_desired_input_port().FixValue(context, x0[NUM_BASE:NUM_DOF] + 0.1 if arm
+                                                             else x0[:NUM_DOF] + 0.1)
+        controller.get_enabled_input_port().FixValue(context, [0.0 if case == "idle" else 1.0])
+        controller.get_stop_input_port().FixValue(context, [1.0 if case == "stop" else 0.0])
+        states = []
+        for k in range(ticks):
+            x = x0.copy()
+            x[:NUM_DOF] += 0.002 * k * x0[NUM_DOF:]
+            controller.get_robot_state_input_port().FixValue(context, x)
+            if compiled:
+                terms = np.empty(NUM_TERMS)
+                CalcModelTerms(model, x, terms, compiled=True)
+                controller.get_model_terms_input_port().FixValue(context, terms)
+            context.SetDiscreteState(controller.EvalUniquePeriodicDiscreteUpdate(context))
+            states.append(context.get_discrete_state_vector().CopyToVector())
+        runs.append(np.array(states))
+    return runs
+
+
+@pytest.mark.parametrize("case", ["track", "idle", "stop", "nan"])
+@pytest.mark.parametrize("kind", ["coupled", "decoupled", "arm"])
+def test_compiled_tick_equals_the_reference_tick(kind, case):
+    """CartesianImpedanceBase's compiled tick and its Python reference give the same command,
+    stiffness, fault flag and held terms over six ticks (the dynamics terms refreshed on the first
+    and fifth, held in between): to the J̇u forward difference's error."""
+    from moca_drake.robot.arm_impedance import ArmImpedanceController
+    from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
+
+    if kind == "arm":
+        controller = ArmImpedanceController()
+    else:
+        controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(coupled=kind == "coupled"))
+    x0 = np.concatenate([STATES[1][:NUM_DOF] * 0.5, 0.3 * STATES[1][NUM_DOF:]])
+    compiled, reference = _tick_runs(controller, x0, case)
+    np.testing.assert_allclose(compiled, reference, rtol=0.0, atol=1e-6 * max(1.0, np.abs(reference).max()))
+    assert np.abs(compiled[-1]).max() > 0.0

@@ -4,7 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
+from moca_drake.robot.cartesian_impedance_base import LAW_ARM, CartesianImpedanceBase, CartesianImpedanceConfig
 from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick, quaternion_conjugate_product
 from moca_drake.robot.controller_model import ModelTerms
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel
@@ -60,6 +60,7 @@ class ArmImpedanceController(CartesianImpedanceBase):
         self._Kn = np.asarray(config.nullspace_stiffness, float)
         self._Dn = np.asarray(config.nullspace_damping, float)
         self._M_inv = np.zeros((NUM_ARM, NUM_ARM))
+        self._law_id = LAW_ARM
         self.set_name("arm_impedance")
 
     def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r, cache=None):

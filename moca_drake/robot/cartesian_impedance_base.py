@@ -11,10 +11,15 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
+from moca_drake.robot.compiled_model import _cartesian_coriolis_feedforward
 from moca_drake.robot.impedance import (
+    MIN_EIGENVALUE,
     ImpedanceLimits,
     OrientationError,
     clamp_stiffness,
+    dynamics_terms,
+    impedance_tick,
+    quaternion_conjugate_product,
     stiffness_matrix,
 )
 from moca_drake.robot.controller_model import NUM_TERMS, ModelTerms, ModelTermsAt
@@ -58,6 +63,7 @@ _MINV = slice(_TICK + 1, _TICK + 1 + NUM_ARM * NUM_ARM)  # held M_r⁻¹, row-ma
 _LAMBDA = slice(_MINV.stop, _MINV.stop + 36)  # held Λ
 _DAMP = slice(_LAMBDA.stop, _LAMBDA.stop + 36)  # held D_d
 _STATE_SIZE = _DAMP.stop
+_K_START, _MINV_START, _LAMBDA_START, _DAMP_START = _K.start, _MINV.start, _LAMBDA.start, _DAMP.start
 
 
 @njit(cache=True)
@@ -81,6 +87,121 @@ def _limit_torque(tau_r, g_r, tau_d_prev, max_step, tau_max, tau_d_out, tau_out)
     _rate_limited(tau_d_prev, tau_r - g_r, max_step, tau_d_out)
     for i in range(tau_out.shape[0]):
         tau_out[i] = min(max(g_r[i] + tau_d_out[i], -tau_max[i]), tau_max[i])
+
+
+# The control laws of the subclasses, for the compiled tick.
+LAW_WHOLE_BODY, LAW_DECOUPLED, LAW_ARM = 0, 1, 2
+# Offsets in the model_terms vector (controller_model.py).
+_T_Q, _T_V, _T_M, _T_G = 0, NUM_DOF, 2 * NUM_DOF, 2 * NUM_DOF + NUM_DOF * NUM_DOF
+_T_J = _T_G + 2 * NUM_DOF
+_T_P_WE = _T_J + 6 * NUM_DOF
+_T_Q_WE, _T_P_WR = _T_P_WE + 3, _T_P_WE + 7
+_T_R_WR, _T_Q_WR = _T_P_WR + 3, _T_P_WR + 12
+
+
+@njit(cache=True)
+def _law(law, terms, chain, p_D, q_D, V_d, A_d, K, posture, refresh, s, out, zeta, angle_axis, max_position_error,
+         max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue, tau_base):
+    """The subclasses' control laws (WholeBodyImpedanceController._control, ArmImpedanceController.
+    _control) on the compiled path: returns τ_r (with gravity) and writes the base virtual torque
+    into tau_base; the held dynamics terms are recomputed when ``refresh`` and stored in ``out``."""
+    P, parent, kind, frames, frame_body = chain
+    n, a = NUM_DOF, NUM_BASE
+    q = terms[_T_Q:_T_Q + n]
+    v = terms[_T_V:_T_V + n]
+    g_r = terms[_T_G + a:_T_G + n]
+    J_w = terms[_T_J:_T_J + 6 * n].reshape(6, n)
+    p_WE = terms[_T_P_WE:_T_P_WE + 3]
+    q_WE = terms[_T_Q_WE:_T_Q_WE + 4]
+    M_r = np.ascontiguousarray(terms[_T_M:_T_M + n * n].reshape(n, n)[a:, a:])
+    R = np.eye(3)
+    if law == LAW_WHOLE_BODY:
+        J = np.ascontiguousarray(J_w)
+        qd, q_now, q_d0, p_E, q_E = v, q, posture, p_WE, q_WE
+        M_inv = np.zeros((n, n))
+        for i in range(a):
+            M_inv[i, i] = 1.0 / m_adm[i]
+        v_jdot = v
+    elif law == LAW_DECOUPLED:
+        J = np.ascontiguousarray(J_w[:, a:])
+        qd, q_now, q_d0, p_E, q_E = v[a:], q[a:], posture[a:], p_WE, q_WE
+        M_inv = np.zeros((NUM_ARM, NUM_ARM))
+        v_jdot = v
+    else:
+        R_WR = terms[_T_R_WR:_T_R_WR + 9].reshape(3, 3)
+        R = np.ascontiguousarray(R_WR.T)
+        J = np.empty((6, NUM_ARM))
+        J[:3] = R @ np.ascontiguousarray(J_w[:3, a:])
+        J[3:] = R @ np.ascontiguousarray(J_w[3:, a:])
+        p_E = R @ (p_WE - terms[_T_P_WR:_T_P_WR + 3])
+        q_E = quaternion_conjugate_product(terms[_T_Q_WR:_T_Q_WR + 4], q_WE)
+        qd, q_now, q_d0 = v[a:], q[a:], posture
+        M_inv = np.zeros((NUM_ARM, NUM_ARM))
+        v_jdot = np.zeros(n)
+        v_jdot[a:] = v[a:]
+    m = J.shape[1]
+    if refresh:
+        M_r_inv, Lambda, D = dynamics_terms(M_r, J, M_inv, K, zeta, min_eigenvalue)
+        out[_MINV_START:_MINV_START + NUM_ARM * NUM_ARM] = M_r_inv.ravel()
+        out[_LAMBDA_START:_LAMBDA_START + 36] = Lambda.ravel()
+        out[_DAMP_START:_DAMP_START + 36] = D.ravel()
+    else:
+        M_r_inv = s[_MINV_START:_MINV_START + NUM_ARM * NUM_ARM].copy().reshape(NUM_ARM, NUM_ARM)
+        Lambda = s[_LAMBDA_START:_LAMBDA_START + 36].copy().reshape(6, 6)
+        D = s[_DAMP_START:_DAMP_START + 36].copy().reshape(6, 6)
+        M_inv[m - NUM_ARM:, m - NUM_ARM:] = M_r_inv
+    feedforward = np.zeros(6)
+    if V_d.dot(V_d) > 0.0:
+        _cartesian_coriolis_feedforward(P, parent, kind, frames, frame_body, q, v_jdot, J, V_d, Lambda,
+                                        np.ascontiguousarray(M_inv @ J.T), d_adm, R, feedforward)
+    tau = np.empty(m)
+    J_twist, v_twist = (J_w, v) if law != LAW_ARM else (J, qd)
+    impedance_tick(J, M_inv, K, Lambda, D, p_E, q_E, p_D, q_D, angle_axis, max_position_error,
+                   max_orientation_error, np.ascontiguousarray(J_twist), v_twist, V_d, A_d, feedforward, qd,
+                   q_now, q_d0, K_n, D_n, tau)
+    if law == LAW_WHOLE_BODY:
+        tau_base[:] = tau[:a]
+        return g_r + tau[a:]
+    tau_base[:] = 0.0
+    return g_r + tau
+
+
+@njit(cache=True)
+def _compiled_tick(law, terms, s, out, idle, stop, references, pose, K_target, V_d, A_d, posture, chain, dK_max,
+                   dtau_max, tau_max, safe_damping, dynamics_ticks, zeta, angle_axis, max_position_error,
+                   max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue):
+    """CartesianImpedanceBase's tick on the compiled path (see _calc_tick): out (a copy of the
+    state s on entry) receives the command and the next memory."""
+    q = terms[_T_Q:_T_Q + NUM_DOF]
+    v = terms[_T_V:_T_V + NUM_DOF]
+    if not math.isfinite(q.dot(q) + v.dot(v)):
+        out[_FAULT] = 1.0
+        return
+    g_r = terms[_T_G + NUM_BASE:_T_G + NUM_DOF].copy()
+    fault, safe = 1.0, True
+    tick = int(s[_TICK])
+    out[_TICK] = 0.0
+    tau_base = np.zeros(NUM_BASE)
+    tau_r = g_r
+    if stop:
+        fault = 0.0
+    elif idle:
+        fault, safe = 0.0, False
+    elif references:
+        K = out[_K_START:_K_START + 36]
+        _rate_limited(s[_K_START:_K_START + 36], K_target, dK_max, K)
+        tau_r = _law(law, terms, chain, pose[:3], pose[3:], V_d, A_d, K.copy().reshape(6, 6), posture, tick == 0, s,
+                     out, zeta, angle_axis, max_position_error, max_orientation_error, K_n, D_n, m_adm, d_adm,
+                     min_eigenvalue, tau_base)
+        if math.isfinite(tau_r.dot(tau_r) + tau_base.dot(tau_base)):
+            fault, safe = 0.0, False
+            out[_TICK] = (tick + 1) % dynamics_ticks
+    if safe:
+        tau_r = g_r - safe_damping * v[NUM_BASE:]
+        tau_base[:] = 0.0
+    _limit_torque(tau_r, g_r, s[_TAU_D], dtau_max, tau_max, out[_TAU_D], out[_TAU_ARM])
+    out[_TAU_BASE] = tau_base
+    out[_FAULT] = fault
 
 
 class CartesianImpedanceBase(LeafSystem):
@@ -131,6 +252,12 @@ class CartesianImpedanceBase(LeafSystem):
         self._angle_axis = config.orientation_error is OrientationError.kAngleAxis
         self._max_position_error = float(limits.max_position_error)
         self._max_orientation_error = float(limits.max_orientation_error)
+        self._no_reference = np.zeros(36)  # stands for the references the compiled tick does not read
+        # Set by the subclass: its law (LAW_*) and null-space gains; the admittance's mass and
+        # damping (whole-body law only).
+        self._law_id = -1
+        self._m_adm = np.ones(NUM_BASE)
+        self._d_adm = np.zeros(NUM_BASE)
         if self._zeta.shape != (6,):
             raise ValueError("CartesianImpedanceConfig.damping_ratio needs 6 values.")
 
@@ -263,6 +390,34 @@ class CartesianImpedanceBase(LeafSystem):
         s = self._s(context)
         out = value.get_mutable_value().get_mutable_value()
         out[:] = s
+        if self._terms_port.HasValue(context):
+            self._calc_tick_compiled(context, s, out)
+        else:
+            self._calc_tick_reference(context, s, out)
+
+    def _calc_tick_compiled(self, context, s, out):
+        """The tick from the ControllerModel's terms in one compiled call (_compiled_tick, the same
+        steps as _calc_tick_reference with the subclass's law as _law)."""
+        idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
+        stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
+        references = False
+        pose = V_d = A_d = posture = K_target = self._no_reference
+        if not (idle or stop):
+            pose, K_des = self._pose_port.Eval(context), self._stiffness_port.Eval(context)
+            V_d, A_d = self._twist_port.Eval(context), self._accel_port.Eval(context)
+            posture = self._posture_port.Eval(context)
+            references = _references_valid(pose, K_des, V_d, A_d, posture)
+            if references:
+                K_target = self._target_stiffness(K_des)
+        _compiled_tick(self._law_id, self._terms_port.Eval(context), s, out, idle, stop, references, pose, K_target,
+                       V_d, A_d, posture, self._model.compiled.arrays, self._dK_max, self._dtau_max, self._tau_max,
+                       self._safe_damping, self._dynamics_ticks, self._zeta, self._angle_axis,
+                       self._max_position_error, self._max_orientation_error, self._Kn, self._Dn, self._m_adm,
+                       self._d_adm, MIN_EIGENVALUE)
+
+    def _calc_tick_reference(self, context, s, out):
+        """The tick from the controller's own model (no ControllerModel connected), step by step in
+        Python with the subclass's ``_control``: the reference the compiled tick is tested against."""
         model = self._terms(context)
         q, v = model.q, model.v
         if not math.isfinite(q.dot(q) + v.dot(v)):  # NaN/Inf anywhere (a dot product is cheaper than sum())

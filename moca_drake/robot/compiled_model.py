@@ -499,6 +499,8 @@ class CompiledChain:
         self._a0 = np.concatenate([np.zeros(3), -plant.gravity_field().gravity_vector()])
         self.num_dofs = n
         self._identity = np.eye(3)
+        #: The arrays the compiled functions take, as one tuple.
+        self.arrays = (self._P, self._parent, self._kind, self._frames, self._frame_body)
 
     def CalcTerms(self, x: np.ndarray, out: np.ndarray) -> None:
         """Fills ``out`` with the model_terms layout (controller_model.py) at the state x = (q, v)."""

@@ -5,7 +5,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from moca_drake.robot.admittance import AdmittanceConfig
-from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
+from moca_drake.robot.cartesian_impedance_base import (
+    LAW_DECOUPLED,
+    LAW_WHOLE_BODY,
+    CartesianImpedanceBase,
+    CartesianImpedanceConfig,
+)
 from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick
 from moca_drake.robot.controller_model import ModelTerms
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
@@ -89,6 +94,8 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         self._M_r_inv = np.zeros((NUM_ARM, NUM_ARM))
         self._zero_base = np.zeros(NUM_BASE)
         self._J_w = None  # the Jacobian of the tick in progress (recomputed every tick)
+        self._law_id = LAW_WHOLE_BODY if self._coupled else LAW_DECOUPLED
+        self._Kn, self._Dn = np.ascontiguousarray(self._Kn, float), np.ascontiguousarray(self._Dn, float)
         self.set_name("whole_body_impedance" if self._coupled else "decoupled_impedance")
 
     @property
