@@ -21,6 +21,7 @@ lengths; then only the mass fractions come from here.
 from dataclasses import dataclass, field
 import enum
 
+from numba import njit
 import numpy as np
 
 SEGMENTS = (
@@ -40,6 +41,8 @@ PARENT = {
     "RightUpperLeg": "Pelvis", "RightLowerLeg": "RightUpperLeg", "RightFoot": "RightLowerLeg", "RightToe": "RightFoot",
     "LeftUpperLeg": "Pelvis", "LeftLowerLeg": "LeftUpperLeg", "LeftFoot": "LeftLowerLeg", "LeftToe": "LeftFoot",
 }
+#: PARENT as indices (the Pelvis's is -1); every parent comes before its children.
+PARENT_INDEX = np.array([-1 if PARENT[name] is None else INDEX[PARENT[name]] for name in SEGMENTS], dtype=np.int64)
 
 # Joint offsets: the child's origin in its parent's frame in the N-pose, as multiples of H.
 _OFFSETS_H = {
@@ -166,14 +169,21 @@ def MakeBodyModel(subject: Subject | None = None) -> BodyModel:
     return model
 
 
+@njit(cache=True)
+def _forward_kinematics(parent, offsets, p_pelvis, R, p):
+    p[0] = p_pelvis
+    for i in range(1, p.shape[0]):
+        j = parent[i]
+        for a in range(3):
+            p[i, a] = p[j, a] + R[j, a, 0] * offsets[i, 0] + R[j, a, 1] * offsets[i, 1] + R[j, a, 2] * offsets[i, 2]
+
+
 def ForwardKinematics(model: BodyModel, p_pelvis: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Segment origins (23, 3) in the world from the pelvis origin and the segment orientations
     R (23, 3, 3), world-from-segment: p_child = p_parent + R_parent · offset_child."""
     p = np.empty((NUM_SEGMENTS, 3))
-    p[0] = p_pelvis
-    for i in range(1, NUM_SEGMENTS):
-        j = INDEX[PARENT[SEGMENTS[i]]]
-        p[i] = p[j] + R[j] @ model.offsets[i]
+    _forward_kinematics(PARENT_INDEX, np.ascontiguousarray(model.offsets, dtype=float), np.asarray(p_pelvis, float),
+                        np.ascontiguousarray(R, dtype=float), p)
     return p
 
 

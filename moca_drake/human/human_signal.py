@@ -7,9 +7,12 @@ unknown. ``emg``: an abstract port holding the raw EMG samples of the frame (an 
 channels in EMG_CHANNELS order) at the EMG sampling rate.
 """
 
+import math
+
+from numba import njit
 import numpy as np
 
-from moca_drake.human.body_model import NUM_SEGMENTS, quaternions_to_matrices
+from moca_drake.human.body_model import NUM_SEGMENTS
 
 POSE_SIZE = 7 * NUM_SEGMENTS
 #: The EMG channels the tele-impedance interface uses: biceps and triceps brachii of the right arm.
@@ -23,11 +26,32 @@ def pack_poses(positions: np.ndarray, quaternions_wxyz: np.ndarray) -> np.ndarra
 
 def unpack_poses(x: np.ndarray):
     """The 161-vector to (positions (23, 3), orientations (23, 3, 3)); None if it is not finite or
-    a quaternion is degenerate."""
-    a = np.asarray(x, float).reshape(NUM_SEGMENTS, 7)
-    if not np.all(np.isfinite(a)):
+    a quaternion is degenerate (norm below 1e-6; the others are normalized)."""
+    a = np.ascontiguousarray(x, dtype=float).reshape(NUM_SEGMENTS, 7)
+    R = np.empty((NUM_SEGMENTS, 3, 3))
+    if not _unpack(a, R):
         return None
-    norms = np.linalg.norm(a[:, 3:], axis=1)
-    if np.any(norms < 1e-6):
-        return None
-    return a[:, :3], quaternions_to_matrices(a[:, 3:])
+    return a[:, :3], R
+
+
+@njit(cache=True)
+def _unpack(a, R):
+    """R from the quaternions a[:, 3:] (as quaternions_to_matrices); False if any entry of a is not
+    finite or a quaternion's norm is below 1e-6."""
+    if not np.isfinite(a.ravel().dot(a.ravel())):
+        return False
+    for i in range(a.shape[0]):
+        n = math.sqrt(a[i, 3] ** 2 + a[i, 4] ** 2 + a[i, 5] ** 2 + a[i, 6] ** 2)
+        if n < 1e-6:
+            return False
+        w, x, y, z = a[i, 3] / n, a[i, 4] / n, a[i, 5] / n, a[i, 6] / n
+        R[i, 0, 0] = 1 - 2 * (y * y + z * z)
+        R[i, 0, 1] = 2 * (x * y - w * z)
+        R[i, 0, 2] = 2 * (x * z + w * y)
+        R[i, 1, 0] = 2 * (x * y + w * z)
+        R[i, 1, 1] = 1 - 2 * (x * x + z * z)
+        R[i, 1, 2] = 2 * (y * z - w * x)
+        R[i, 2, 0] = 2 * (x * z - w * y)
+        R[i, 2, 1] = 2 * (y * z + w * x)
+        R[i, 2, 2] = 1 - 2 * (x * x + y * y)
+    return True

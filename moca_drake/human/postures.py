@@ -3,10 +3,19 @@ individual subject (a body that differs from the anthropometric tables)."""
 
 from dataclasses import replace
 
+from numba import njit
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, BodyModel, FootPoints, ForwardKinematics
+from moca_drake.human.body_model import (
+    INDEX,
+    NUM_SEGMENTS,
+    PARENT_INDEX,
+    SEGMENTS,
+    BodyModel,
+    FootPoints,
+    ForwardKinematics,
+)
 
 #: Random-posture amplitude per segment (rad): the joint rotation relative to the parent is a
 #: rotation vector with each component uniform in ±amplitude (legs and feet stay near standing).
@@ -23,10 +32,19 @@ def OrientationsFromJointRotations(relative: np.ndarray, R_pelvis: np.ndarray | 
     """World orientations (23, 3, 3) from joint rotations (23, 3, 3) relative to each parent (the
     Pelvis row relative to the world), composed down the MVN tree from the N-pose."""
     R = np.empty((NUM_SEGMENTS, 3, 3))
-    R[0] = relative[0] if R_pelvis is None else R_pelvis @ relative[0]
-    for i in range(1, NUM_SEGMENTS):
-        R[i] = R[INDEX[PARENT[SEGMENTS[i]]]] @ relative[i]
+    _compose(PARENT_INDEX, np.ascontiguousarray(relative, dtype=float),
+             np.eye(3) if R_pelvis is None else np.ascontiguousarray(R_pelvis, dtype=float), R)
     return R
+
+
+@njit(cache=True)
+def _compose(parent, relative, R_pelvis, R):
+    """R[i] = R[parent[i]] relative[i] down the tree, R[0] = R_pelvis relative[0]."""
+    for i in range(R.shape[0]):
+        A = R_pelvis if i == 0 else R[parent[i]]
+        for a in range(3):
+            for b in range(3):
+                R[i, a, b] = A[a, 0] * relative[i, 0, b] + A[a, 1] * relative[i, 1, b] + A[a, 2] * relative[i, 2, b]
 
 
 def StandingPose(model: BodyModel, relative: np.ndarray, yaw: float = 0.0, xy=(0.0, 0.0)):
