@@ -3,6 +3,7 @@ costs tens of µs per call; these cost about one)."""
 
 import math
 
+from numba import njit
 import numpy as np
 
 
@@ -41,28 +42,35 @@ def rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
 
 def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
     """(n, 4) quaternions (w, x, y, z), w ≥ 0, of (n, 3, 3) rotation matrices: rotation_to_quaternion
-    for each, with the branches chosen by masks."""
-    R = np.asarray(R, float)
-    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    tr = r00 + r11 + r22
+    for each (the same branches), in one compiled loop."""
+    R = np.ascontiguousarray(R, dtype=float)
     q = np.empty((R.shape[0], 4))
-    c0 = tr > 0.0
-    c1 = ~c0 & (r00 > r11) & (r00 > r22)
-    c2 = ~c0 & ~c1 & (r11 > r22)
-    c3 = ~c0 & ~c1 & ~c2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = 2.0 * np.sqrt(np.maximum(tr + 1.0, 0.0))
-        q[c0] = np.stack([0.25 * s, d21 / s, d02 / s, d10 / s], axis=1)[c0]
-        s = 2.0 * np.sqrt(np.maximum(1.0 + r00 - r11 - r22, 0.0))
-        q[c1] = np.stack([d21 / s, 0.25 * s, s01 / s, s02 / s], axis=1)[c1]
-        s = 2.0 * np.sqrt(np.maximum(1.0 + r11 - r00 - r22, 0.0))
-        q[c2] = np.stack([d02 / s, s01 / s, 0.25 * s, s12 / s], axis=1)[c2]
-        s = 2.0 * np.sqrt(np.maximum(1.0 + r22 - r00 - r11, 0.0))
-        q[c3] = np.stack([d10 / s, s02 / s, s12 / s, 0.25 * s], axis=1)[c3]
-    q[q[:, 0] < 0.0] *= -1.0
+    _rotations_to_quaternions(R, q)
     return q
+
+
+@njit(cache=True)
+def _rotations_to_quaternions(R, q):
+    for i in range(R.shape[0]):
+        r00, r01, r02 = R[i, 0, 0], R[i, 0, 1], R[i, 0, 2]
+        r10, r11, r12 = R[i, 1, 0], R[i, 1, 1], R[i, 1, 2]
+        r20, r21, r22 = R[i, 2, 0], R[i, 2, 1], R[i, 2, 2]
+        tr = r00 + r11 + r22
+        if tr > 0.0:
+            s = 2.0 * math.sqrt(tr + 1.0)
+            w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+        elif r00 > r11 and r00 > r22:
+            s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+            w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+        elif r11 > r22:
+            s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+            w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+        else:
+            s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+            w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        q[i, 0], q[i, 1], q[i, 2], q[i, 3] = w, x, y, z
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:

@@ -33,11 +33,12 @@ from dataclasses import dataclass, field
 import copy
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.human.arm_model import ArmModel, MakeArmGeometry, _rot
+from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry, _axis_rotation
 from moca_drake.human.body_model import (
     INDEX, NUM_SEGMENTS, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
 )
@@ -289,18 +290,8 @@ class SyntheticOperator(LeafSystem):
 
     # --- the body ---------------------------------------------------------------------------------
     def _pose(self, lean, q_right, left):
-        rel = np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))
-        L = _rot(np.array([1.0, 0.0, 0.0]), lean[1]) @ _rot(np.array([0.0, 1.0, 0.0]), lean[0])
-        rel[INDEX["Pelvis"]] = L
-        for side in ("Right", "Left"):
-            rel[INDEX[f"{side}Foot"]] = L.T  # feet stay flat: the lean is about the ankles
-        R_UA = _rot(np.array([0.0, -1.0, 0.0]), q_right[0]) @ _rot(np.array([-1.0, 0.0, 0.0]), q_right[1]) \
-            @ _rot(np.array([0.0, 0.0, 1.0]), q_right[2])
-        rel[INDEX["RightUpperArm"]] = R_UA
-        rel[INDEX["RightForeArm"]] = _rot(np.array([0.0, -1.0, 0.0]), q_right[3]) @ _rot(np.array([0.0, 0.0, 1.0]), q_right[4])
-        rel[INDEX["RightHand"]] = _rot(np.array([0.0, -1.0, 0.0]), q_right[5]) @ _rot(np.array([1.0, 0.0, 0.0]), q_right[6])
-        rel[INDEX["LeftUpperArm"]] = _rot(np.array([0.0, -1.0, 0.0]), left) @ _rot(np.array([1.0, 0.0, 0.0]), -0.12)
-        rel[INDEX["LeftForeArm"]] = _rot(np.array([0.0, -1.0, 0.0]), 0.25)
+        rel = np.empty((NUM_SEGMENTS, 3, 3))
+        _relative_rotations(float(lean[0]), float(lean[1]), np.asarray(q_right, float), float(left), _POSE_SEGMENTS, rel)
         R = OrientationsFromJointRotations(rel)
         p0 = np.zeros(3)
         p = ForwardKinematics(self.body, p0, R)
@@ -317,26 +308,12 @@ class SyntheticOperator(LeafSystem):
         orientation, from q. Each iteration moves the joints by at most ``max_joint_step`` (rad),
         about 10 rad/s at 80 Hz: near the stretched arm's singularity an unbounded step would flip
         the arm through a posture no person takes."""
-        q = q.copy()
-        for _ in range(iterations):
-            points, axes, Rs, origins, _ = self._arm.frames(q, R_T8)
-            wrist = origins[3]
-            J = np.zeros((6, 7))
-            a, r = axes[:5], wrist - points[:5]  # the wrist moves with ω_j × (p_wrist - p_j), j < 5
-            J[0, :5] = a[:, 1] * r[:, 2] - a[:, 2] * r[:, 1]
-            J[1, :5] = a[:, 2] * r[:, 0] - a[:, 0] * r[:, 2]
-            J[2, :5] = a[:, 0] * r[:, 1] - a[:, 1] * r[:, 0]
-            J[3:, :] = axes.T
-            e = np.concatenate([wrist_target - wrist, rotation_log(R_hand_target @ Rs[3].T) if R_hand_target is not None
-                                else np.zeros(3)])
-            if R_hand_target is None:
-                J[3:, :] = 0.0
-            dq = J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), e)
-            largest = float(np.max(np.abs(dq)))
-            if largest > max_joint_step:
-                dq *= max_joint_step / largest
-            q = np.clip(q + dq, *Q_LIMITS)
-        return q
+        g = self._arm.geometry
+        oriented = R_hand_target is not None
+        return _arm_ik(np.array(q, float), np.ascontiguousarray(R_T8, dtype=float), np.asarray(wrist_target, float),
+                       np.ascontiguousarray(R_hand_target if oriented else np.eye(3), dtype=float), oriented,
+                       int(iterations), float(damping), float(max_joint_step), Q_LIMITS[0], Q_LIMITS[1],
+                       np.array([g.upper_arm, g.forearm]), _ARM_AXES)
 
     # --- the update -------------------------------------------------------------------------------
     def _update(self, context, state):
@@ -548,6 +525,108 @@ class SyntheticOperator(LeafSystem):
             st.hand_cmd = st.hand_cmd + Rz.T @ (target - previous) / c.planner_scale
             st.target_W = target
         return (st.hand_cmd, st.R_hand_cmd), done
+
+
+#: The segments _relative_rotations sets: Pelvis, the feet, the right arm, the left upper arm and forearm.
+_POSE_SEGMENTS = np.array([INDEX[n] for n in ("Pelvis", "RightFoot", "LeftFoot", "RightUpperArm", "RightForeArm",
+                                              "RightHand", "LeftUpperArm", "LeftForeArm")], dtype=np.int64)
+
+
+@njit(cache=True)
+def _principal_rotation(k, positive, angle):
+    """arm_model._rot for the axis ±e_k: the same closed form."""
+    c, s = math.cos(angle), math.sin(angle) if positive else -math.sin(angle)
+    R = np.zeros((3, 3))
+    if k == 0:
+        R[0, 0], R[1, 1], R[1, 2], R[2, 1], R[2, 2] = 1.0, c, -s, s, c
+    elif k == 1:
+        R[0, 0], R[0, 2], R[1, 1], R[2, 0], R[2, 2] = c, s, 1.0, -s, c
+    else:
+        R[0, 0], R[0, 1], R[1, 0], R[1, 1], R[2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+@njit(cache=True)
+def _relative_rotations(lean_pitch, lean_roll, q, left, segments, rel):
+    """The operator's joint rotations (SyntheticOperator._pose): the lean about the ankles (feet
+    flat), the right arm's 7 joints (arm_model.py), the left arm hanging or raised; the identity
+    elsewhere."""
+    for i in range(rel.shape[0]):
+        rel[i] = np.eye(3)
+    L = _principal_rotation(0, True, lean_roll) @ _principal_rotation(1, True, lean_pitch)
+    rel[segments[0]] = L
+    rel[segments[1]] = L.T
+    rel[segments[2]] = L.T
+    rel[segments[3]] = (_principal_rotation(1, False, q[0]) @ _principal_rotation(0, False, q[1])
+                        @ _principal_rotation(2, True, q[2]))
+    rel[segments[4]] = _principal_rotation(1, False, q[3]) @ _principal_rotation(2, True, q[4])
+    rel[segments[5]] = _principal_rotation(1, False, q[5]) @ _principal_rotation(0, True, q[6])
+    rel[segments[6]] = _principal_rotation(1, False, left) @ _principal_rotation(0, True, -0.12)
+    rel[segments[7]] = _principal_rotation(1, False, 0.25)
+
+
+@njit(cache=True)
+def _rotation_log(R):
+    """rotation_log (moca_drake.rotations) for the kernel below, with the same branches."""
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    out = np.empty(3)
+    n = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 if n < 1e-12 else 2.0 * math.atan2(n, w) / n
+    out[0], out[1], out[2] = k * x, k * y, k * z
+    return out
+
+
+@njit(cache=True)
+def _arm_ik(q, R_T8, wrist_target, R_hand_target, oriented, iterations, damping, max_joint_step, lo, hi, lengths,
+            axes_local):
+    """SyntheticOperator._ik in one native call: damped least squares on the wrist position
+    (relative to the shoulder) and, if ``oriented``, the hand's orientation, with the arm's frames
+    of ArmModel.frames (shoulder at the origin)."""
+    q = q.copy()
+    Rj = np.empty((8, 3, 3))
+    axes = np.empty((7, 3))
+    down = np.zeros(3)
+    for _ in range(iterations):
+        Rj[0] = R_T8
+        for j in range(7):
+            axes[j] = Rj[j] @ axes_local[j]
+            Rj[j + 1] = Rj[j] @ _axis_rotation(axes_local[j], q[j])
+        down[2] = -lengths[0]
+        p_elbow = Rj[3] @ down
+        down[2] = -lengths[1]
+        wrist = p_elbow + Rj[5] @ down
+        J = np.zeros((6, 7))
+        for j in range(5):
+            point = np.zeros(3) if j < 3 else p_elbow  # the wrist moves with ω_j × (p_wrist - p_j)
+            J[:3, j] = np.cross(axes[j], wrist - point)
+        e = np.zeros(6)
+        e[:3] = wrist_target - wrist
+        if oriented:
+            J[3:, :] = axes.T
+            e[3:] = _rotation_log(R_hand_target @ Rj[7].T)
+        dq = J.T @ np.linalg.solve(J @ J.T + damping * damping * np.eye(6), e)
+        largest = np.max(np.abs(dq))
+        if largest > max_joint_step:
+            dq *= max_joint_step / largest
+        q = np.minimum(np.maximum(q + dq, lo), hi)
+    return q
 
 
 def _slerp_matrix(q0, q1, u: float) -> np.ndarray:

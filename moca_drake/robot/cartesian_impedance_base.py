@@ -379,7 +379,20 @@ class CartesianImpedanceBase(LeafSystem):
         return self._tick.Eval(context).value()
 
     def _update(self, context, discrete_state):
+        if self._idle_at_rest(context):
+            return  # the tick would leave the memory as it is (its command is not in use)
         discrete_state.set_value(self._state_index, self._t(context))
+
+    def _idle_at_rest(self, context) -> bool:
+        """Idle (``enabled`` below 0.5, ``stop`` not set), with τ_d ramped to zero and no fault or
+        base torque in memory: then a tick changes nothing in the state that a later tick reads (the
+        held dynamics are recomputed on the first tick after idle), and the update may skip it."""
+        if not (self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5):
+            return False
+        if self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5:
+            return False
+        s = self._s(context)
+        return s[_FAULT] == 0.0 and s[_TICK] == 0.0 and not s[_TAU_D].any() and not s[_TAU_BASE].any()
 
     def _terms(self, context):
         if self._terms_port.HasValue(context):
