@@ -26,6 +26,8 @@ from moca_drake.human.motion_planner import MotionPlanner
 from moca_drake.human.postures import RandomStaticPosture
 from moca_drake.human.sesc import SescModel, sesc_from_body
 from moca_drake.human.synthetic_operator import DriveTo, EnterManipulation, ReachPose, SyntheticOperator
+from moca_drake.human.tele_impedance import TeleImpedance
+from moca_drake.human.virtual_torques import VirtualTorques
 
 GOAL_US = 1000.0
 
@@ -46,8 +48,6 @@ def operator(tasks, phase: float, frames: int) -> list:
         simulator.AdvanceTo(k / 80.0)
         samples.append(time.perf_counter() - start)
     return samples[20:]
-from moca_drake.human.tele_impedance import TeleImpedance
-from moca_drake.human.virtual_torques import VirtualTorques
 
 
 def main() -> None:

@@ -32,7 +32,6 @@ in front of it and push ``depth`` beyond the wall's surface, co-contracting).
 
 from dataclasses import dataclass, field
 import json
-import math
 from pathlib import Path
 import sys
 import time

@@ -23,7 +23,7 @@ from pydrake.systems.framework import DiagramBuilder, InputPortIndex, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, PortSwitch
 
 from moca_drake.human.cop_estimator import CopEstimator
-from moca_drake.human.emg import EmgConfig, EmgProcessor, mvc_from_recording
+from moca_drake.human.emg import EmgProcessor, mvc_from_recording
 from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig
 from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig
 from moca_drake.human.body_model import MakeBodyModel, Subject

@@ -1,6 +1,5 @@
 """The whole-body CoP estimator of the Locomotion mode (Section III-A)."""
 
-import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from moca_drake.human.body_model import BodyModel, FootPoints

@@ -3,7 +3,6 @@
 from dataclasses import dataclass
 import math
 
-import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 

@@ -8,7 +8,6 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from moca_drake.human.body_model import (
-    INDEX,
     NUM_SEGMENTS,
     PARENT_INDEX,
     SEGMENTS,
