@@ -1,14 +1,17 @@
 """Per-tick wall time of the robot side, and of a Drake C++ controller on the same plant.
 
-``robot_side_*``: everything robot-side that runs per 1 ms tick, as one figure: the ControllerModel,
-both impedance controllers (the one of the mode active, the other idle), the mode's PortSwitch, the
-final torque-rate limiter, the observer, the admittance (300 Hz) and the base's velocity interface
-and servo, wired as in the loop (moca_drake.teleoperation) and stepped by a Simulator; the measured
-state comes from a C++ TrajectorySource that moves every tick (so nothing is served from a cache),
-and C++ zero-order holds sample the arm torque and the base actuation every tick, as the plant's
-step does. Per mode: Locomotion (arm controller active) and Manipulation (whole-body controller,
-with a moving target, which adds μ ẋ_d). ``drake_idc_loop``: Drake's C++ InverseDynamicsController
-on the same 10-DoF controller plant in the same harness, for scale (the ratio).
+``robot_side_*``: everything robot-side that runs per 1 ms tick, as one figure: ``AddRobotSide``
+exactly as the loop (moca_drake.teleoperation.MakeTeleoperationDiagram) adds it (the
+ControllerModel, both impedance controllers, the one of the mode active and the other idle, the
+mode's switches, the final torque-rate limiter, the observer, the admittance at 300 Hz, the TCP
+pose and the frame changes of the human side's signals) and the base's velocity interface and
+servo of AddMocaPlant, stepped by a Simulator; the measured state comes from a C++
+TrajectorySource that moves every tick (so nothing is served from a cache), the human side's
+signals (held between its 80 Hz frames in the loop) are fixed inputs, and C++ zero-order holds
+sample the arm torque and the base actuation every tick, as the plant's step does. Per mode:
+Locomotion (arm controller active) and Manipulation (whole-body controller, with a moving target,
+which adds μ ẋ_d). ``drake_idc_loop``: Drake's C++ InverseDynamicsController on the same 10-DoF
+controller plant in the same harness, for scale (the ratio).
 
 The other figures time one system alone, inputs fixed:
 
@@ -34,14 +37,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import (
-    ConstantVectorSource, MatrixGain, Multiplexer, PortSwitch, Saturation, TrajectorySource, ZeroOrderHold,
+    ConstantVectorSource, MatrixGain, Multiplexer, Saturation, TrajectorySource, ZeroOrderHold,
 )
 from pydrake.trajectories import PiecewisePolynomial
 
 from moca_drake.plant import Q_READY, BaseGains, MakeMocaControllerPlant
-from moca_drake.robot.controller_model import ControllerModel
 from moca_drake.robot.robot_model import RobotModel
-from moca_drake.teleoperation import ModeToPortIndex, TorqueRateLimiter
+from moca_drake.teleoperation import AddRobotSide, TeleoperationConfig
 from moca_drake.robot.admittance import Admittance
 from moca_drake.robot.arm_impedance import ArmImpedanceController
 from moca_drake.robot.base_velocity_interface import BaseVelocityInterface
@@ -156,68 +158,44 @@ def _time_loop(diagram, ticks: int, warmup: int = 500, chunk: int = 50, fixed=No
 
 
 def robot_side(manipulation: bool, ticks: int) -> dict:
-    """The robot side of the loop per 1 ms tick (see the module docstring)."""
+    """The robot side of the loop per 1 ms tick (see the module docstring): AddRobotSide, as
+    MakeTeleoperationDiagram adds it, on a moving measured state, with the base's velocity
+    interface and servo of AddMocaPlant and the samples the plant's step takes."""
     builder = DiagramBuilder()
     state = _moving_state_source(builder)
-    model = RobotModel()
-    evaluator = builder.AddSystem(ControllerModel(RobotModel(model.controller_plant)))
-    whole_body = builder.AddSystem(WholeBodyImpedanceController(model=model))
-    arm = builder.AddSystem(ArmImpedanceController(model=RobotModel(model.controller_plant)))
-    observer = builder.AddSystem(ExternalTorqueObserver(model=RobotModel(model.controller_plant)))
-    admittance = builder.AddSystem(Admittance())
-    base = builder.AddSystem(BaseVelocityInterface())
-    limiter = builder.AddSystem(TorqueRateLimiter(model.arm_effort_limits))
-    selector = builder.AddSystem(ModeToPortIndex())
     select_base = np.zeros((6, 20))
     select_base[:3, :3] = np.eye(3)
     select_base[3:, 10:13] = np.eye(3)
     base_state = builder.AddSystem(MatrixGain(select_base))
     builder.Connect(state.get_output_port(), base_state.get_input_port())
-    for sink in (evaluator.get_robot_state_input_port(), whole_body.get_robot_state_input_port(),
-                 arm.get_robot_state_input_port(), observer.get_robot_state_input_port()):
-        builder.Connect(state.get_output_port(), sink)
-    for sink in (whole_body.get_model_terms_input_port(), arm.get_model_terms_input_port(),
-                 observer.get_model_terms_input_port()):
-        builder.Connect(evaluator.get_model_terms_output_port(), sink)
+    config = TeleoperationConfig()
+    config.whole_body.admittance = config.admittance
+    systems = AddRobotSide(builder, config, state.get_output_port(), base_state.get_output_port(),
+                           RobotModel().arm_effort_limits)
+    whole_body, to_world = systems["whole_body_impedance"], systems["base_to_world"]
+    model = whole_body.model
     model.SetState(Q, V)
-    constants = [(whole_body.get_ee_pose_desired_input_port(), pose_vector(model.EndEffectorPose())),
-                 (whole_body.get_ee_twist_desired_input_port(), np.full(6, 0.05 if manipulation else 0.0)),
-                 (whole_body.get_ee_acceleration_desired_input_port(), np.zeros(6)),
-                 (whole_body.get_stiffness_desired_input_port(), stiffness_matrix(800.0, 30.0).ravel()),
-                 (whole_body.get_posture_desired_input_port(), Q),
-                 (arm.get_ee_pose_desired_input_port(), pose_vector(model.EndEffectorPoseInArmBase())),
-                 (arm.get_ee_twist_desired_input_port(), np.zeros(6)),
-                 (arm.get_ee_acceleration_desired_input_port(), np.zeros(6)),
-                 (arm.get_stiffness_desired_input_port(), arm.initial_stiffness().ravel()),
-                 (arm.get_posture_desired_input_port(), Q[3:])]
-    # The mode is fixed on an exported input: in the loop it comes from the mode switch's state and
-    # changes only at a gesture (a ConstantVectorSource's output would count as changing every tick).
-    builder.ExportInput(selector.GetInputPort("mode"), "mode")
-    for port, value in constants:
-        builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float))).get_output_port(), port)
-    arm_switch, vir_switch, ext_switch = (builder.AddSystem(PortSwitch(n)) for n in (7, 3, 3))
-    for switch in (arm_switch, vir_switch, ext_switch):
-        switch.DeclareInputPort("locomotion")
-        switch.DeclareInputPort("manipulation")
-        builder.Connect(selector.GetOutputPort("port_index"), switch.get_port_selector_input_port())
-    builder.Connect(arm.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("locomotion"))
-    builder.Connect(whole_body.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("manipulation"))
-    builder.Connect(arm_switch.get_output_port(), limiter.GetInputPort("torque_in"))
-    builder.Connect(limiter.GetOutputPort("torque_out"), observer.get_arm_torque_measured_input_port())
-    builder.Connect(selector.GetOutputPort("locomotion_enabled"), arm.get_enabled_input_port())
-    builder.Connect(selector.GetOutputPort("manipulation_enabled"), whole_body.get_enabled_input_port())
-    lean = builder.AddSystem(ConstantVectorSource(np.array([20.0, 5.0, 0.0])))
-    zero3 = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-    builder.Connect(lean.get_output_port(), vir_switch.GetInputPort("locomotion"))
-    builder.Connect(whole_body.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
-    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
-    builder.Connect(observer.get_base_external_torque_estimated_output_port(), ext_switch.GetInputPort("manipulation"))
-    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
-    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
-    builder.Connect(base_state.get_output_port(), admittance.get_base_state_measured_input_port())
-    builder.Connect(admittance.get_base_velocity_commanded_output_port(), base.get_base_velocity_commanded_input_port())
+    # The human side's signals and the mode, fixed on exported inputs: in the loop they are the
+    # 80 Hz human interface's state (the lean's virtual torque, the operator's stiffness, the
+    # planner's target, moving in Manipulation, which adds μ ẋ_d) and the mode switch's, which do
+    # not change between frames (a ConstantVectorSource's output would count as changing every tick).
+    fixed = {"mode": [1.0 if manipulation else 0.0]}
+    for name, port, value in (
+            ("planar_in_base", to_world.GetInputPort("planar_in_base"), [20.0, 5.0, 0.0]),
+            ("stiffness_in_base", to_world.GetInputPort("stiffness_in_base"), stiffness_matrix(800.0, 30.0).ravel()),
+            ("stiffness_frame_yaw", to_world.GetInputPort("stiffness_frame_yaw"), [0.0]),
+            ("ee_pose_desired", whole_body.get_ee_pose_desired_input_port(), pose_vector(model.EndEffectorPose())),
+            ("ee_twist_desired", whole_body.get_ee_twist_desired_input_port(),
+             np.full(6, 0.05 if manipulation else 0.0)),
+            ("mode", systems["mode_selector"].GetInputPort("mode"), None)):
+        builder.ExportInput(port, name)
+        if value is not None:
+            fixed[name] = np.asarray(value, float)
+    # The base's velocity interface and servo of AddMocaPlant, and the samples the plant's step takes.
+    base = builder.AddSystem(BaseVelocityInterface())
+    builder.Connect(systems["admittance"].get_base_velocity_commanded_output_port(),
+                    base.get_base_velocity_commanded_input_port())
     builder.Connect(base_state.get_output_port(), base.get_base_state_measured_input_port())
-    # The base servo of AddMocaPlant (Drake primitives) and the samples the plant's step takes.
     g = BaseGains()
     kp, kd = np.array([g.kp_xy, g.kp_xy, g.kp_yaw]), np.array([g.kd_xy, g.kd_xy, g.kd_yaw])
     stack = builder.AddSystem(Multiplexer([6, 6]))
@@ -227,10 +205,10 @@ def robot_side(manipulation: bool, ticks: int) -> dict:
     builder.Connect(base_state.get_output_port(), stack.get_input_port(1))
     builder.Connect(stack.get_output_port(), pd.get_input_port())
     builder.Connect(pd.get_output_port(), effort.get_input_port())
-    for port, n in ((limiter.GetOutputPort("torque_out"), 7), (effort.get_output_port(), 3)):
+    for port, n in ((systems["torque_rate_limiter"].GetOutputPort("torque_out"), 7), (effort.get_output_port(), 3)):
         hold = builder.AddSystem(ZeroOrderHold(1e-3, n))
         builder.Connect(port, hold.get_input_port())
-    return _time_loop(builder.Build(), ticks, fixed={"mode": [1.0 if manipulation else 0.0]})
+    return _time_loop(builder.Build(), ticks, fixed=fixed)
 
 
 def drake_idc_loop(ticks: int) -> dict:

@@ -246,41 +246,37 @@ class Teleoperation:
         return self.systems[name]
 
 
-def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -> Teleoperation:
-    """Builds the loop with the operator of ``config.operator_source``; a synthetic operator works
-    through ``tasks``.
+def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_state, base_state, arm_effort_limits,
+                 add=None) -> dict:
+    """Adds the robot side of Fig. 2 to ``builder`` and returns its systems by name: the
+    ControllerModel, the arm (Locomotion) and whole-body (Manipulation) impedance controllers with
+    their references, the mode's switches, the final torque-rate limiter, the external-torque
+    observer, the admittance (and the collision reflex if ``config.reflex``).
 
-    Every system is added by name (see ``Teleoperation.systems``). The operator's SESC is identified
-    from its own calibration postures and its EMG MVC from its own MVC recording, as an experimenter
-    would calibrate a subject before the session.
+    ``robot_state`` is an output port of the measured (q, v) of base and arm (20), ``base_state`` of
+    the base's (x, y, ψ, ẋ, ẏ, ψ̇). Left for the caller to connect: the limiter's ``torque_out``
+    (the arm's torque command) and the admittance's ``base_velocity_commanded`` to the robot;
+    ``mode_selector``'s ``mode`` (the mode switch); ``base_to_world``'s ``planar_in_base`` (the
+    virtual torques), ``stiffness_in_base`` and ``stiffness_frame_yaw`` (tele-impedance, planner);
+    the whole-body controller's ``ee_pose_desired`` and ``ee_twist_desired`` (the planner).
+    ``add(name, system)`` adds a named system (default ``builder.AddNamedSystem``).
     """
-    if config.controller not in ("coupled", "decoupled"):
-        raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
-    config = copy.deepcopy(config)  # the settings derived below (frames, MVC, scale) stay local
-    builder = DiagramBuilder()
-    moca = AddMocaPlant(builder, config.scene, config.plant)
-    plant = moca.plant
-    add = builder.AddNamedSystem
+    add = add or builder.AddNamedSystem
     systems = {}
 
     def named(name, system):
         systems[name] = add(name, system)
         return systems[name]
 
-    # --- robot side ---
     model = RobotModel()
     controller_model = named("controller_model", ControllerModel(RobotModel(model.controller_plant)))
     adm_config = config.admittance
-    adm_config.virtual_torque_frame = TorqueFrame.kWorld
     wb_config = config.whole_body
-    wb_config.coupled = config.controller == "coupled"
-    wb_config.admittance = adm_config
     whole_body = named("whole_body_impedance", WholeBodyImpedanceController(wb_config, model=model))
     arm = named("arm_impedance", ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant)))
     admittance = named("admittance", Admittance(adm_config))
     observer = named("external_torque_observer", ExternalTorqueObserver(model=RobotModel(model.controller_plant)))
-    limiter = named("torque_rate_limiter", TorqueRateLimiter(moca.arm_effort_limits(),
-                                                             wb_config.limits.torque_rate_limit))
+    limiter = named("torque_rate_limiter", TorqueRateLimiter(arm_effort_limits, wb_config.limits.torque_rate_limit))
     selector = named("mode_selector", ModeToPortIndex())
     tcp = named("tcp_pose", TcpPose())
     to_world = named("base_to_world", BaseToWorld())
@@ -288,8 +284,6 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     zero6 = named("zero6", ConstantVectorSource(np.zeros(6)))
     base_demux = named("base_state_split", Demultiplexer([3, 3]))
 
-    robot_state = moca.get_robot_state_output_port()
-    base_state = plant.get_state_output_port(moca.summit_xl)
     for sink in (whole_body.get_robot_state_input_port(), arm.get_robot_state_input_port(),
                  observer.get_robot_state_input_port(), controller_model.get_robot_state_input_port()):
         builder.Connect(robot_state, sink)
@@ -300,7 +294,6 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(base_state, base_demux.get_input_port())
     builder.Connect(base_state, admittance.get_base_state_measured_input_port())
     builder.Connect(base_state, to_world.GetInputPort("base_state"))
-    builder.Connect(admittance.get_base_velocity_commanded_output_port(), moca.get_base_velocity_commanded_input_port())
 
     arm_switch = named("arm_torque_switch", PortSwitch(NUM_ARM))
     vir_switch = named("virtual_torque_switch", PortSwitch(3))
@@ -312,7 +305,6 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(arm.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("locomotion"))
     builder.Connect(whole_body.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("manipulation"))
     builder.Connect(arm_switch.get_output_port(), limiter.GetInputPort("torque_in"))
-    builder.Connect(limiter.GetOutputPort("torque_out"), moca.get_arm_actuation_input_port())
     # The Panda's joint-torque sensing: the command within the effort limits is what the arm applies.
     builder.Connect(limiter.GetOutputPort("torque_out"), observer.get_arm_torque_measured_input_port())
     builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
@@ -324,6 +316,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
     builder.Connect(selector.GetOutputPort("locomotion_enabled"), arm.get_enabled_input_port())
     builder.Connect(selector.GetOutputPort("manipulation_enabled"), whole_body.get_enabled_input_port())
+    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), whole_body.get_stiffness_desired_input_port())
     if config.reflex is not None:
         reflex = named("collision_reflex", CollisionReflex(config.reflex))
         builder.Connect(observer.get_external_torque_estimated_output_port(),
@@ -332,8 +325,8 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
             builder.Connect(reflex.get_reflex_output_port(), port)
 
     # Locomotion references: hold the TCP where q_ready puts it relative to the arm's base.
-    probe = plant.CreateDefaultContext()
-    X_RE = moca.ee_frame.CalcPose(probe, plant.GetFrameByName("panda_link0"))
+    arm.model.SetState(np.concatenate([np.zeros(3), Q_READY]), np.zeros(10))
+    X_RE = arm.model.EndEffectorPoseInArmBase()
     for name, port, value in (("arm_pose_reference", arm.get_ee_pose_desired_input_port(), pose_vector(X_RE)),
                               ("arm_posture_reference", arm.get_posture_desired_input_port(), Q_READY),
                               ("arm_stiffness_reference", arm.get_stiffness_desired_input_port(),
@@ -345,13 +338,21 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     for port in (arm.get_ee_twist_desired_input_port(), arm.get_ee_acceleration_desired_input_port(),
                  whole_body.get_ee_acceleration_desired_input_port()):
         builder.Connect(zero6.get_output_port(), port)
+    return systems
 
-    # --- human side ---
-    config.operator.planner_scale = config.planner.scale
+
+def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", tasks, add=None):
+    """Adds the operator of ``config.operator_source`` ("operator": a SyntheticOperator working
+    through ``tasks``, a RecordedOperator of an MVNX recording, or a LiveOperator of an MVN stream)
+    and calibrates what the human side needs from it, as an experimenter calibrates a subject before
+    a session: returns (operator, body model, SESC). A synthetic operator's SESC is identified from
+    its own calibration postures and its EMG MVC (set in ``config.tele_impedance.emg.mvc``) from its
+    own MVC recording; a recording's MVC is the 99th percentile of its envelope."""
+    add = add or builder.AddNamedSystem
     source = config.operator_source
     processor = EmgProcessor(config.tele_impedance.emg)
     if source.kind in ("synthetic", "gamepad"):
-        operator = named("operator", SyntheticOperator(tasks if source.kind == "synthetic" else [], config.operator))
+        operator = add("operator", SyntheticOperator(tasks if source.kind == "synthetic" else [], config.operator))
         body = operator.body
         sesc = IdentifySesc(*operator.calibration_data(config.calibration_postures, config.calibration_noise),
                             prior=operator.nominal_body)
@@ -359,7 +360,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     elif source.kind == "mvnx":
         recording = read_mvnx(source.mvnx)
         emg = read_emg_csv(source.emg) if source.emg else None
-        operator = named("operator", RecordedOperator(recording, emg))
+        operator = add("operator", RecordedOperator(recording, emg))
         body = BodyModelFromMvnx(recording, source.subject_mass)
         sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
         if emg is not None:
@@ -367,14 +368,32 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     elif source.kind == "stream":
         from moca_drake.human.mvn_stream import LiveOperator, MvnStreamReceiver
 
-        operator = named("operator", LiveOperator(MvnStreamReceiver(source.port)))
+        operator = add("operator", LiveOperator(MvnStreamReceiver(source.port)))
         body = MakeBodyModel(Subject(mass=source.subject_mass))
         sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
     else:
         raise ValueError(f"OperatorSource.kind must be synthetic, mvnx, stream or gamepad, got {source.kind!r}.")
+    return operator, body, sesc
+
+
+def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operator, body, sesc, robot: dict,
+                 moca: MocaPlant, meshcat=None, add=None) -> dict:
+    """Adds the human side of Fig. 2 (CoP estimator, virtual torques, mode switch, motion planner,
+    tele-impedance; a gamepad's virtual torque instead of the lean's with the gamepad source) on
+    ``operator``'s signals and connects it to the robot side's systems ``robot`` (AddRobotSide) and
+    to the hand; returns its systems by name."""
+    add = add or builder.AddNamedSystem
+    systems = {}
+
+    def named(name, system):
+        systems[name] = add(name, system)
+        return systems[name]
+
     period = config.operator.period
+    to_world, tcp, base_demux = robot["base_to_world"], robot["tcp_pose"], robot["base_state_split"]
+    whole_body = robot["whole_body_impedance"]
     cop = named("cop_estimator", CopEstimator(sesc, body, period=period))
-    virtual = named("virtual_torques", VirtualTorques(virtual_mass=adm_config.mass[0], period=period))
+    virtual = named("virtual_torques", VirtualTorques(virtual_mass=config.admittance.mass[0], period=period))
     switch = named("mode_switch", ModeSwitch(config.mode_switch))
     planner = named("motion_planner", MotionPlanner(config.planner))
     tele = named("tele_impedance", TeleImpedance(body, config.tele_impedance))
@@ -384,7 +403,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
         builder.Connect(poses, sink)
     builder.Connect(operator.GetOutputPort("emg"), tele.get_emg_input_port())
     builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
-    if source.kind == "gamepad":
+    if config.operator_source.kind == "gamepad":
         if meshcat is None:
             raise ValueError("The gamepad operator needs Meshcat (moca-drake run ... --meshcat).")
         from moca_drake.human.joystick import JoystickVirtualTorque
@@ -395,8 +414,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
         builder.Connect(virtual.get_virtual_torque_output_port(), to_world.GetInputPort("planar_in_base"))
     builder.Connect(tele.GetOutputPort("stiffness_desired"), to_world.GetInputPort("stiffness_in_base"))
     builder.Connect(planner.GetOutputPort("base_yaw_at_entry"), to_world.GetInputPort("stiffness_frame_yaw"))
-    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), whole_body.get_stiffness_desired_input_port())
-    builder.Connect(switch.GetOutputPort("mode"), selector.GetInputPort("mode"))
+    builder.Connect(switch.GetOutputPort("mode"), robot["mode_selector"].GetInputPort("mode"))
     builder.Connect(switch.GetOutputPort("phase"), planner.get_phase_input_port())
     builder.Connect(tcp.GetOutputPort("ee_pose"), planner.get_ee_pose_measured_input_port())
     builder.Connect(base_demux.get_output_port(0), planner.get_base_pose_measured_input_port())
@@ -411,19 +429,53 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
         builder.Connect(base_demux.get_output_port(0), operator.GetInputPort("base_pose_observed"))
         builder.Connect(tcp.GetOutputPort("ee_pose"), operator.GetInputPort("ee_pose_observed"))
         builder.Connect(switch.GetOutputPort("phase"), operator.GetInputPort("phase_observed"))
+    return systems
 
-    # --- measurements (not part of the loop) ---
-    # The door's clearance is to the platform and the arm: the hand touches the handle by design.
+
+def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
+    """The measurements of the scenarios (not part of the loop): the drill's force on the wall and
+    the door's clearance to the platform and the arm (the hand touches the handle by design)."""
+    add = add or builder.AddNamedSystem
+    plant = moca.plant
+    systems = {}
     robot_bodies = [plant.get_body(i) for name in ("summit_xl", "panda")
                     for i in plant.GetBodyIndices(plant.GetModelInstanceByName(name))]
     if plant.HasModelInstanceNamed("drill") and plant.HasModelInstanceNamed("wall"):
-        tool = named("tool_force_monitor", ContactForceMonitor(
+        tool = systems["tool_force_monitor"] = add("tool_force_monitor", ContactForceMonitor(
             plant, [plant.GetBodyByName("drill_body")], [plant.GetBodyByName("wall_body")]))
         builder.Connect(plant.get_contact_results_output_port(), tool.get_contact_results_input_port())
     if plant.HasBodyNamed("closet_door"):
-        clearance = named("door_clearance_monitor", ClearanceMonitor(plant, [plant.GetBodyByName("closet_door")],
-                                                                     robot_bodies))
+        clearance = systems["door_clearance_monitor"] = add("door_clearance_monitor", ClearanceMonitor(
+            plant, [plant.GetBodyByName("closet_door")], robot_bodies))
         builder.Connect(moca.scene_graph.get_query_output_port(), clearance.get_query_object_input_port())
+    return systems
+
+
+def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -> Teleoperation:
+    """Builds the loop of Fig. 2: the plant (AddMocaPlant), the robot side (AddRobotSide), the
+    operator of ``config.operator_source`` (AddOperatorSource; a synthetic operator works through
+    ``tasks``), the human side (AddHumanSide), the measurements (AddMonitors) and the signal log.
+    Every system is added by name (see ``Teleoperation.systems``).
+    """
+    if config.controller not in ("coupled", "decoupled"):
+        raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
+    config = copy.deepcopy(config)  # the settings derived below (frames, MVC, scale) stay local
+    config.admittance.virtual_torque_frame = TorqueFrame.kWorld
+    config.whole_body.coupled = config.controller == "coupled"
+    config.whole_body.admittance = config.admittance
+    config.operator.planner_scale = config.planner.scale
+    builder = DiagramBuilder()
+    moca = AddMocaPlant(builder, config.scene, config.plant)
+    plant = moca.plant
+    systems = AddRobotSide(builder, config, moca.get_robot_state_output_port(),
+                           plant.get_state_output_port(moca.summit_xl), moca.arm_effort_limits())
+    builder.Connect(systems["torque_rate_limiter"].GetOutputPort("torque_out"), moca.get_arm_actuation_input_port())
+    builder.Connect(systems["admittance"].get_base_velocity_commanded_output_port(),
+                    moca.get_base_velocity_commanded_input_port())
+    operator, body, sesc = AddOperatorSource(builder, config, tasks)
+    systems["operator"] = operator
+    systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat))
+    systems.update(AddMonitors(builder, moca))
     loggers = {}
     if config.log_period is not None:
         loggers = AddSignalLoggers(builder, systems, plant, config.log_period)
