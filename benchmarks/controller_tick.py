@@ -13,9 +13,10 @@ Locomotion (arm controller active) and Manipulation (whole-body controller, with
 which adds μ ẋ_d). ``drake_idc_loop``: Drake's C++ InverseDynamicsController on the same 10-DoF
 controller plant in the same harness, for scale (the ratio).
 
-The other figures time one system alone, inputs fixed:
-
-Each system is built alone with its inputs fixed; every tick the measured state changes a little (so
+The other figures time one system alone, inputs fixed. The impedance controllers alone have no
+ControllerModel to read, so they evaluate their own model from the plant's queries and take the
+tick's Python reference path (what a standalone controller does; in the loop the compiled tick
+runs, and robot_side_* times it). Each system is built alone with its inputs fixed; every tick the measured state changes a little (so
 nothing is served from Drake's caches) and the system's periodic update is evaluated and applied to
 its state, as the Simulator does (for the C++ controller, its output is evaluated). Prints one JSON object with the median and p99 per tick in µs:
 
