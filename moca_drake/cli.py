@@ -2,8 +2,12 @@
 
 import argparse
 import json
+import math
+import os
+from pathlib import Path
 import sys
 
+from moca_drake.errors import InputError
 from moca_drake.models import SCENES
 
 #: What `moca-drake run` can run today, with a one-line description.
@@ -73,25 +77,90 @@ def _summary(metrics: dict, outputs: dict) -> str:
     return "\n".join(lines)
 
 
+def _locomotion_summary(d: dict, outputs: dict) -> str:
+    lines = [f"locomotion demo: simulated {d['sim_time_s']:.1f} s in {d['wall_time_s']:.1f} s "
+             f"(real-time factor {d['realtime_factor']:.2f}); faults {d['faults']}; "
+             f"max |tau|/tau_limit {d['max_torque_ratio']:.2f}",
+             "  base pose at the end (x m, y m, yaw rad): " + ", ".join(f"{v:.3f}" for v in d["base_pose_final"]),
+             f"  TCP deviation in the arm's base frame, max: {1000 * d['tcp_deviation_in_arm_base_max_m']:.1f} mm"]
+    for k, segment in enumerate(d["segment_speeds"]):
+        measured = ", ".join(f"{v:.3f}" for v in segment["measured"])
+        expected = ", ".join(f"{v:.3f}" for v in segment["tau_over_D"])
+        lines.append(f"  segment {k}: base-frame speed {measured} (tau_vir/D_adm {expected})")
+    for name, path in outputs.items():
+        if path is not None:
+            lines.append(f"  {name}: {path}")
+    return "\n".join(lines)
+
+
+#: The extensions each output option takes.
+_OUTPUT_SUFFIXES = {"html": (".html",), "plot": (".png", ".pdf", ".svg"), "log": (".npz", ".csv"),
+                    "metrics": (".json",)}
+
+
+def _check_run_options(args) -> None:
+    """Every option of `run` checked before anything is built (InputError names the option)."""
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):
+        raise InputError(f"--duration {args.duration}: must be a positive number of seconds.")
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed {args.seed}: must be 0 or more.")
+    for option, suffixes in _OUTPUT_SUFFIXES.items():
+        value = getattr(args, option)
+        if value is None:
+            continue
+        path = Path(value)
+        if path.suffix.lower() not in suffixes:
+            raise InputError(f"--{option} {value}: the file must end in {' or '.join(suffixes)}.")
+        if path.is_dir():
+            raise InputError(f"--{option} {value}: is a directory.")
+        folder = path.parent
+        if not folder.exists():
+            try:
+                folder.mkdir(parents=True)
+            except OSError as e:
+                raise InputError(f"--{option} {value}: cannot create the directory {folder} ({e.strerror}).") from None
+            print(f"moca-drake: created the directory {folder} for --{option}.", file=sys.stderr)
+        if not os.access(folder, os.W_OK):
+            raise InputError(f"--{option} {value}: the directory {folder} is not writable.")
+
+
+def _scenario_file(name: str) -> Path:
+    """A scenario by name (examples/scenarios/NAME.yaml) or the path of a user's YAML file."""
+    from moca_drake.scenarios import ScenarioNames, ScenarioPath
+
+    if name in ScenarioNames():
+        return ScenarioPath(name)
+    path = Path(name)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        if not path.is_file():
+            raise InputError(f"{name}: no such scenario file.")
+        return path
+    raise InputError(f"unknown name {name!r}; `moca-drake list` shows what can run, or give a scenario's .yaml file.")
+
+
 def _cmd_run(args) -> int:
+    _check_run_options(args)
     if args.name == "locomotion":
         from moca_drake.demo_locomotion import run_locomotion
 
+        ignored = [f"--{o}" for o in ("controller", "seed", "plot", "log") if getattr(args, o) is not None]
+        ignored += [f"--{o}" for o in ("reflex", "meshcat") if getattr(args, o)]
+        if args.operator != "synthetic":
+            ignored.append("--operator")
+        if ignored:
+            raise InputError(f"the locomotion demo takes only --duration, --html and --metrics, not {', '.join(ignored)}.")
         result = run_locomotion(duration=args.duration if args.duration is not None else 12.0, html=args.html)
-        print(json.dumps({"scenario": "locomotion", **result.as_dict()}, indent=2))
+        d = {"scenario": "locomotion", **result.as_dict()}
+        if args.metrics is not None:
+            Path(args.metrics).write_text(json.dumps(d, indent=2))
+        print(_locomotion_summary(d, {"HTML playback": args.html, "metrics": args.metrics}))
         return 0
-    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, ScenarioPath
+    from moca_drake.scenarios import LoadScenario, RunScenario
     from moca_drake.teleoperation import OperatorSource
 
-    if args.name not in ScenarioNames():
-        print(f"moca-drake: unknown name {args.name!r}; `moca-drake list` shows what can run.", file=sys.stderr)
-        return 2
-    try:
-        source = OperatorSource.Parse(args.operator)
-    except ValueError as e:
-        print(f"moca-drake: {e}", file=sys.stderr)
-        return 2
-    config = LoadScenario(ScenarioPath(args.name))
+    path = _scenario_file(args.name)
+    source = OperatorSource.Parse(args.operator)
+    config = LoadScenario(path)
     if args.controller is not None:
         config.controller = args.controller
     if args.seed is not None:
@@ -148,7 +217,7 @@ def make_parser() -> argparse.ArgumentParser:
     p_list = sub.add_parser("list", help="list what can be run, and the scenes")
     p_list.set_defaults(func=_cmd_list)
     p_run = sub.add_parser("run", help="run a simulation")
-    p_run.add_argument("name", help="what to run (see `moca-drake list`)")
+    p_run.add_argument("name", help="what to run: a name from `moca-drake list`, or a scenario's .yaml file")
     p_run.add_argument("--duration", type=float, default=None, help="simulated time in s")
     p_run.add_argument("--html", default=None, help="write the Meshcat playback to this HTML file")
     p_run.add_argument("--controller", choices=("coupled", "decoupled"), default=None,
@@ -163,6 +232,7 @@ def make_parser() -> argparse.ArgumentParser:
                        help="add the collision reflex (Franka's joint thresholds on the observer's estimate)")
     p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_run.add_argument("--debug", action="store_true", help="show the traceback of an input error")
     p_run.set_defaults(func=_cmd_run)
     p_claims = sub.add_parser("claims", help="the paper's claims beside the measured metrics (Markdown)")
     p_claims.add_argument("--dir", default="outputs/claims", help="folder of the runs' metrics JSON")
@@ -174,7 +244,13 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except InputError as e:
+        if getattr(args, "debug", False):
+            raise
+        print(f"moca-drake: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

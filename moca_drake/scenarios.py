@@ -54,6 +54,7 @@ from moca_drake.rotations import rotation_to_quaternion
 from moca_drake.signal_log import ExtractLog, SaveLog
 from moca_drake.robot.collision_reflex import CollisionReflexConfig
 from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
+from moca_drake.errors import InputError
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenarios"
 #: With a live operator, the lag of the simulation behind the wall clock (s) that draws a warning.
@@ -86,30 +87,30 @@ def LoadScenario(path: str | Path) -> ScenarioConfig:
     """Reads a scenario YAML; errors name the file and the field."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"No scenario file {path}.")
+        raise InputError(f"{path}: no such scenario file.")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
-        raise ValueError(f"{path}: not valid YAML: {e}") from None
+        raise InputError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: a scenario is a mapping of fields.")
+        raise InputError(f"{path}: a scenario is a mapping of fields.")
     known = set(ScenarioConfig.__dataclass_fields__) - {"name"}
     unknown = set(data) - known
     if unknown:
-        raise ValueError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}; fields are {', '.join(sorted(known))}.")
+        raise InputError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}; fields are {', '.join(sorted(known))}.")
     if data.get("scene") not in SCENES:
-        raise ValueError(f"{path}: scene must be one of {', '.join(SCENES)}, got {data.get('scene')!r}.")
+        raise InputError(f"{path}: scene must be one of {', '.join(SCENES)}, got {data.get('scene')!r}.")
     if data.get("controller", "coupled") not in ("coupled", "decoupled"):
-        raise ValueError(f"{path}: controller must be coupled or decoupled, got {data.get('controller')!r}.")
+        raise InputError(f"{path}: controller must be coupled or decoupled, got {data.get('controller')!r}.")
     if not isinstance(data.get("tasks", []), list):
-        raise ValueError(f"{path}: tasks must be a list.")
+        raise InputError(f"{path}: tasks must be a list.")
     success = data.get("success", {})
     if not isinstance(success, dict) or set(success) - {"min", "max", "tasks_completed"}:
-        raise ValueError(f"{path}: success is a mapping with min, max (metric: bound) and tasks_completed.")
+        raise InputError(f"{path}: success is a mapping with min, max (metric: bound) and tasks_completed.")
     drilling = data.pop("drilling", {}) or {}
     unknown = set(drilling) - set(DrillingDefinition.__dataclass_fields__)
     if unknown:
-        raise ValueError(f"{path}: drilling has unknown field(s) {', '.join(sorted(unknown))}.")
+        raise InputError(f"{path}: drilling has unknown field(s) {', '.join(sorted(unknown))}.")
     config = ScenarioConfig(name=path.stem, drilling=DrillingDefinition(**drilling), **data)
     if config.goal is not None:
         config.goal = tuple(float(v) for v in config.goal)
@@ -123,7 +124,7 @@ def ScenarioNames() -> list[str]:
 def ScenarioPath(name: str) -> Path:
     path = SCENARIO_DIR / f"{name}.yaml"
     if not path.is_file():
-        raise ValueError(f"Unknown scenario {name!r}; the scenarios are: {', '.join(ScenarioNames())}.")
+        raise InputError(f"Unknown scenario {name!r}; the scenarios are: {', '.join(ScenarioNames())}.")
     return path
 
 
@@ -153,44 +154,57 @@ def ResolveTasks(entries: list, scene: str, source: str = "tasks") -> list:
     for i, entry in enumerate(entries):
         kind = next(iter(entry)) if isinstance(entry, dict) and len(entry) == 1 else None
         fields = (entry or {}).get(kind) or {} if kind else {}
-        if kind == "GraspFrame":
-            flush()
-            X = _frame_pose(plant, context, fields["frame"])
-            q = tuple(rotation_to_quaternion(X.rotation().matrix()))
-            approach = np.asarray(fields.get("approach", [-0.08, 0.0, 0.0]), float)
-            tasks += [ReachPose(tuple(X.translation() + approach), q, tolerance=0.015, co_contraction=0.1),
-                      ReachPose(tuple(X.translation()), q, tolerance=fields.get("tolerance", 0.004)), CloseHand()]
-        elif kind in ("PullDoor", "TurnJoint"):
-            flush()
-            joint = plant.GetJointByName(fields["joint"])
-            X_WH = joint.frame_on_parent().CalcPoseInWorld(context)  # the joint's axis: its z
-            X = _frame_pose(plant, context, fields["frame"])
-            points, quats = [], []
-            angle = float(fields.get("angle_deg", 80.0))
-            for theta in np.radians(np.linspace(0.0, angle, max(2, int(abs(angle) / 4.0) + 1))):
-                X_turn = X_WH @ RigidTransform(RotationMatrix.MakeZRotation(theta)) @ X_WH.inverse() @ X
-                points.append(tuple(X_turn.translation()))
-                quats.append(rotation_to_quaternion(X_turn.rotation().matrix()))
-            tasks.append(FollowPath(tuple(points), tuple(quats) if fields.get("turn_hand", False) else None,
-                                    speed=fields.get("speed", 0.08),
-                                    co_contraction=fields.get("co_contraction", 0.5),
-                                    lag_limit=fields.get("lag_limit", 0.08),
-                                    timeout=fields.get("timeout", 40.0)))
-        elif kind == "ReachFrame":
-            flush()
-            X = _frame_pose(plant, context, fields["frame"])
-            q = tuple(rotation_to_quaternion(X.rotation().matrix()))
-            offset = np.asarray(fields.get("offset", [0.0, 0.0, 0.0]), float)
-            tasks.append(ReachPose(tuple(X.translation() + offset), q, tolerance=fields.get("tolerance", 0.01),
-                                   co_contraction=fields.get("co_contraction", 0.1),
-                                   timeout=fields.get("timeout", 15.0)))
-        elif kind == "DrillHoles":
-            flush()
-            tasks += _drill_tasks(plant, context, fields)
+        if kind in ("GraspFrame", "PullDoor", "TurnJoint", "ReachFrame", "DrillHoles"):
+            try:
+                _resolve_scene_task(plant, context, kind, fields, tasks, flush)
+            except InputError:
+                raise
+            except KeyError as e:
+                raise InputError(f"{source}[{i}] ({kind}): missing field {e}.") from None
+            except (RuntimeError, TypeError, ValueError) as e:
+                raise InputError(f"{source}[{i}] ({kind}): {e}") from None
         else:
             plain.append(entry)
     flush()
     return tasks
+
+
+def _resolve_scene_task(plant, context, kind: str, fields: dict, tasks: list, flush) -> None:
+    """Appends to ``tasks`` the operator's tasks of one task that refers to the scene."""
+    if kind == "GraspFrame":
+        flush()
+        X = _frame_pose(plant, context, fields["frame"])
+        q = tuple(rotation_to_quaternion(X.rotation().matrix()))
+        approach = np.asarray(fields.get("approach", [-0.08, 0.0, 0.0]), float)
+        tasks += [ReachPose(tuple(X.translation() + approach), q, tolerance=0.015, co_contraction=0.1),
+                  ReachPose(tuple(X.translation()), q, tolerance=fields.get("tolerance", 0.004)), CloseHand()]
+    elif kind in ("PullDoor", "TurnJoint"):
+        flush()
+        joint = plant.GetJointByName(fields["joint"])
+        X_WH = joint.frame_on_parent().CalcPoseInWorld(context)  # the joint's axis: its z
+        X = _frame_pose(plant, context, fields["frame"])
+        points, quats = [], []
+        angle = float(fields.get("angle_deg", 80.0))
+        for theta in np.radians(np.linspace(0.0, angle, max(2, int(abs(angle) / 4.0) + 1))):
+            X_turn = X_WH @ RigidTransform(RotationMatrix.MakeZRotation(theta)) @ X_WH.inverse() @ X
+            points.append(tuple(X_turn.translation()))
+            quats.append(rotation_to_quaternion(X_turn.rotation().matrix()))
+        tasks.append(FollowPath(tuple(points), tuple(quats) if fields.get("turn_hand", False) else None,
+                                speed=fields.get("speed", 0.08),
+                                co_contraction=fields.get("co_contraction", 0.5),
+                                lag_limit=fields.get("lag_limit", 0.08),
+                                timeout=fields.get("timeout", 40.0)))
+    elif kind == "ReachFrame":
+        flush()
+        X = _frame_pose(plant, context, fields["frame"])
+        q = tuple(rotation_to_quaternion(X.rotation().matrix()))
+        offset = np.asarray(fields.get("offset", [0.0, 0.0, 0.0]), float)
+        tasks.append(ReachPose(tuple(X.translation() + offset), q, tolerance=fields.get("tolerance", 0.01),
+                               co_contraction=fields.get("co_contraction", 0.1),
+                               timeout=fields.get("timeout", 15.0)))
+    elif kind == "DrillHoles":
+        flush()
+        tasks += _drill_tasks(plant, context, fields)
 
 
 def _drill_tasks(plant, context, fields: dict) -> list:

@@ -22,6 +22,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder, InputPortIndex, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, PortSwitch
 
+from moca_drake.errors import InputError
 from moca_drake.human.cop_estimator import CopEstimator
 from moca_drake.human.emg import EmgProcessor, mvc_from_recording
 from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig
@@ -189,17 +190,17 @@ class OperatorSource:
             source = OperatorSource(kind="mvnx", mvnx=parts[0][len("mvnx:"):])
             for part in parts[1:]:
                 if not part.startswith("emg:"):
-                    raise ValueError(f"--operator {text!r}: after the MVNX file only emg:FILE can follow, got {part!r}.")
+                    raise InputError(f"--operator {text!r}: after the MVNX file only emg:FILE can follow, got {part!r}.")
                 source.emg = part[len("emg:"):]
             if not source.mvnx:
-                raise ValueError(f"--operator {text!r}: mvnx: needs a file name.")
+                raise InputError(f"--operator {text!r}: mvnx: needs a file name.")
             return source
         if text.startswith("stream:"):
             try:
                 return OperatorSource(kind="stream", port=int(text[len("stream:"):]))
             except ValueError:
-                raise ValueError(f"--operator {text!r}: stream: needs a UDP port number.") from None
-        raise ValueError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE], stream:PORT or gamepad.")
+                raise InputError(f"--operator {text!r}: stream: needs a UDP port number.") from None
+        raise InputError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE], stream:PORT or gamepad.")
 
     @property
     def live(self) -> bool:
@@ -405,7 +406,7 @@ def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operato
     builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
     if config.operator_source.kind == "gamepad":
         if meshcat is None:
-            raise ValueError("The gamepad operator needs Meshcat (moca-drake run ... --meshcat).")
+            raise InputError("The gamepad operator needs Meshcat (moca-drake run ... --meshcat).")
         from moca_drake.human.joystick import JoystickVirtualTorque
 
         joystick = named("gamepad", JoystickVirtualTorque.FromMeshcat(meshcat))

@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+import pytest
+
 from moca_drake.cli import RUNNABLE, main
 
 
@@ -26,11 +28,12 @@ def test_unknown_name_is_reported(capsys):
 
 def test_locomotion_runs_and_measures(tmp_path, capsys):
     """A short run of the main job's demo: the base reaches τ_vir/D_adm, the playback is written."""
-    html = tmp_path / "loco.html"
-    assert main(["run", "locomotion", "--duration", "4.5", "--html", str(html)]) == 0
+    html, metrics = tmp_path / "loco.html", tmp_path / "loco.json"
+    assert main(["run", "locomotion", "--duration", "4.5", "--html", str(html), "--metrics", str(metrics)]) == 0
     import json
 
-    result = json.loads(capsys.readouterr().out)
+    assert "locomotion demo: simulated 4.5 s" in capsys.readouterr().out
+    result = json.loads(metrics.read_text())
     forward = result["segment_speeds"][1]
     assert abs(forward["measured"][0] - forward["tau_over_D"][0]) < 0.02 * forward["tau_over_D"][0]
     assert result["faults"] == 0 and result["max_torque_ratio"] < 1.0
@@ -66,3 +69,57 @@ def test_claims_table_marks_missing_runs(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "no metrics for navigation" in captured.err
     assert captured.out.startswith("| claim | paper | this simulation | notes |") and "not run" in captured.out
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--duration", "-1"], "--duration"), (["--duration", "nan"], "--duration"), (["--duration", "inf"], "--duration"),
+    (["--seed", "-3"], "--seed"), (["--log", "out.txt"], "--log"), (["--plot", "fig.jpg"], "--plot"),
+    (["--html", "x.htm"], "--html"), (["--metrics", "m.yaml"], "--metrics"),
+    (["--operator", "stream:notaport"], "stream"),
+])
+def test_bad_options_are_refused_before_anything_runs(argv, named, capsys):
+    """One line naming the option, exit code 2, and no simulation (this returns at once)."""
+    import time
+
+    start = time.perf_counter()
+    assert main(["run", "valve_turning", *argv]) == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err and err.count("\n") == 1
+    assert time.perf_counter() - start < 5.0
+
+
+def test_output_in_a_directory_that_cannot_exist_is_refused(tmp_path, capsys):
+    """An output whose folder cannot be made (a file stands in its way): one line, exit code 2."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert main(["run", "valve_turning", "--metrics", str(blocker / "sub" / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert "--metrics" in err and "cannot create the directory" in err and "Traceback" not in err
+
+
+def test_a_scenario_file_runs_by_path_and_its_errors_are_one_line(tmp_path, capsys):
+    """`moca-drake run FILE.yaml` takes a user's scenario; an unknown field or task names the file
+    and the field, exit code 2, no traceback (--debug shows it)."""
+    import shutil
+
+    from moca_drake.scenarios import ScenarioPath
+
+    mine = tmp_path / "my_valve.yaml"
+    shutil.copy(ScenarioPath("valve_turning"), mine)
+    assert main(["run", str(mine), "--duration", "0.2", "--quiet"]) == 1  # cut short: not a success
+    assert "(coupled, seed 0): FAILED" in capsys.readouterr().out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(mine.read_text() + "\nwobble: 3\n")
+    assert main(["run", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.yaml" in err and "wobble" in err and "Traceback" not in err
+    bad_task = tmp_path / "bad_task.yaml"
+    bad_task.write_text(mine.read_text().replace('GraspFrame: {frame: "valve::valve_handle_grasp"',
+                                                 'GraspFrame: {frame: "valve::no_such_frame"', 1))
+    assert main(["run", str(bad_task), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "GraspFrame" in err and "no_such_frame" in err and "Traceback" not in err
+    with pytest.raises(Exception):
+        main(["run", str(tmp_path / "missing.yaml"), "--debug"])
+    assert main(["run", str(tmp_path / "missing.yaml")]) == 2
+    assert "missing.yaml" in capsys.readouterr().err

@@ -12,12 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
+from moca_drake.errors import InputError
 from moca_drake.human.human_signal import EMG_CHANNELS
 
 REQUIRED = ("time_s",) + EMG_CHANNELS
 
 
-class EmgCsvError(ValueError):
+class EmgCsvError(InputError):
     """A malformed EMG file; the message names the file and the line."""
 
 

@@ -16,10 +16,11 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from moca_drake.errors import InputError
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, BodyModel, MakeBodyModel, Subject
 
 
-class MvnxError(ValueError):
+class MvnxError(InputError):
     """A malformed MVNX file; the message names the file and, where it applies, the frame."""
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from moca_drake.errors import InputError
 from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry, _axis_rotation
 from moca_drake.human.body_model import (
     INDEX, NUM_SEGMENTS, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
@@ -649,12 +650,12 @@ def MakeTasks(entries: list[dict], source: str = "tasks") -> list:
     tasks = []
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict) or len(entry) != 1:
-            raise ValueError(f"{source}[{i}]: a task is a one-key mapping {{Kind: {{fields}}}}, got {entry!r}.")
+            raise InputError(f"{source}[{i}]: a task is a one-key mapping {{Kind: {{fields}}}}, got {entry!r}.")
         (kind, fields), = entry.items()
         if kind not in kinds:
-            raise ValueError(f"{source}[{i}]: unknown task {kind!r}; tasks are {', '.join(kinds)}.")
+            raise InputError(f"{source}[{i}]: unknown task {kind!r}; tasks are {', '.join(kinds)}.")
         try:
             tasks.append(kinds[kind](**(fields or {})))
         except TypeError as e:
-            raise ValueError(f"{source}[{i}] ({kind}): {e}.") from None
+            raise InputError(f"{source}[{i}] ({kind}): {e}.") from None
     return tasks
