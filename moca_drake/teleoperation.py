@@ -197,9 +197,12 @@ class OperatorSource:
             return source
         if text.startswith("stream:"):
             try:
-                return OperatorSource(kind="stream", port=int(text[len("stream:"):]))
+                port = int(text[len("stream:"):])
             except ValueError:
                 raise InputError(f"--operator {text!r}: stream: needs a UDP port number.") from None
+            if not 1 <= port <= 65535:
+                raise InputError(f"--operator {text!r}: a UDP port is a number from 1 to 65535.")
+            return OperatorSource(kind="stream", port=port)
         raise InputError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE], stream:PORT or gamepad.")
 
     @property

@@ -75,7 +75,7 @@ def test_claims_table_marks_missing_runs(tmp_path, capsys):
     (["--duration", "-1"], "--duration"), (["--duration", "nan"], "--duration"), (["--duration", "inf"], "--duration"),
     (["--seed", "-3"], "--seed"), (["--log", "out.txt"], "--log"), (["--plot", "fig.jpg"], "--plot"),
     (["--html", "x.htm"], "--html"), (["--metrics", "m.yaml"], "--metrics"),
-    (["--operator", "stream:notaport"], "stream"),
+    (["--operator", "stream:notaport"], "stream"), (["--operator", "stream:70000"], "stream:70000"),
 ])
 def test_bad_options_are_refused_before_anything_runs(argv, named, capsys):
     """One line naming the option, exit code 2, and no simulation (this returns at once)."""
@@ -123,3 +123,18 @@ def test_a_scenario_file_runs_by_path_and_its_errors_are_one_line(tmp_path, caps
         main(["run", str(tmp_path / "missing.yaml"), "--debug"])
     assert main(["run", str(tmp_path / "missing.yaml")]) == 2
     assert "missing.yaml" in capsys.readouterr().err
+
+
+def test_a_port_in_use_is_one_line(capsys):
+    """Two listeners on one port: the second is refused naming the port, exit code 2."""
+    import socket
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    try:
+        port = taken.getsockname()[1]
+        assert main(["run", "navigation", "--operator", f"stream:{port}", "--duration", "1", "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert f"stream:{port}" in err and "Traceback" not in err
+    finally:
+        taken.close()

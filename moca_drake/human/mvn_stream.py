@@ -25,6 +25,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from scipy.spatial.transform import Rotation
 
+from moca_drake.errors import InputError
 from moca_drake.human.body_model import NUM_SEGMENTS
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mvnx import to_model_orientations
@@ -46,8 +47,14 @@ class MvnStreamReceiver:
 
     def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", position_scale: float = 1.0,
                  stall_timeout: float = 0.1):
+        if not 0 <= int(port) <= 65535:
+            raise InputError(f"stream:{port}: a UDP port is a number from 1 to 65535 (0: any free port).")
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind((host, port))
+        try:
+            self._sock.bind((host, int(port)))
+        except OSError as e:
+            self._sock.close()
+            raise InputError(f"stream:{port}: cannot listen on {host}:{port} ({e.strerror or e}).") from None
         self._sock.settimeout(0.02)
         self.port = self._sock.getsockname()[1]
         self._scale = float(position_scale)
