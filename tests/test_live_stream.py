@@ -158,3 +158,32 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock():
     assert lag >= metrics["wall_time_s"] - metrics["sim_time_s"] - 0.01
     assert lag <= wall
     assert bool(warnings) == (lag > LIVE_LAG_WARNING_S)
+
+
+def test_a_restarted_or_jumping_counter_is_a_new_run_not_a_blackout():
+    """A sender restarted (counter back to 1) or a counter that jumped ahead (0xFFFFFFF0) and came
+    back: the next datagrams are taken at once; a datagram a few samples late is still dropped."""
+    from moca_drake.human.mvn_stream import REORDER_WINDOW, MvnStreamReceiver, pack_mxtp02
+
+    rx = MvnStreamReceiver(0)
+    try:
+        now = [0.0]
+
+        def feed(counter, dx=0.0):
+            now[0] += 1.0 / 60.0
+            rx._handle(pack_mxtp02(counter, int(1000 * now[0]), P + dx, Q), now[0])
+
+        for k in range(1, 101):
+            feed(k)
+        feed(100 - REORDER_WINDOW // 2)  # late: dropped
+        assert rx.received == 100 and rx.dropped_out_of_order == 1
+        for k in range(1, 11):  # the sender restarted
+            feed(k, dx=0.5)
+        assert rx.received == 110 and rx.restarts == 1
+        assert rx._latest[2] == 10 and rx._latest[0][0, 0] == pytest.approx(P[0, 0] + 0.5)
+        feed(0xFFFFFFF0)  # one corrupt counter far ahead, then the run goes on
+        for k in range(11, 21):
+            feed(k)
+        assert rx.received == 121 and rx.restarts == 2 and rx._latest[2] == 20
+    finally:
+        rx.close()

@@ -9,7 +9,10 @@ unit of MXTP02 positions could not be confirmed).
 
 ``MvnStreamReceiver`` listens on a background thread (bound to 127.0.0.1 unless told otherwise),
 keeps the newest complete pose, and counts what it drops: malformed datagrams (wrong ID, size,
-counts, segment ids, non-finite values) and out-of-order ones (a sample counter not above the last).
+counts, segment ids, non-finite values) and out-of-order ones (a sample counter at most
+``REORDER_WINDOW`` samples behind the last accepted one: a datagram the network delivered late). A
+counter further behind is a new run of the sender (MVN restarted, or a counter that jumped ahead
+and came back): the stream resumes from it at once, and ``restarts`` counts these.
 ``LiveOperator`` turns it into the human-frame signal; when no pose has arrived for
 ``stall_timeout`` (100 ms) the poses become NaN, so every downstream system takes its safe path.
 """
@@ -33,6 +36,10 @@ from moca_drake.human.mvnx import to_model_orientations
 HEADER = struct.Struct(">6sIBBIBBBBxxH")
 ITEM = struct.Struct(">i7f")
 DEFAULT_PORT = 9763
+#: How far behind the last accepted sample counter a datagram may be and still count as late
+#: rather than as a new run of the sender: 30 samples, 0.5 s at MVN's 60 Hz (UDP reorders by a
+#: few datagrams at most).
+REORDER_WINDOW = 30
 
 
 def pack_mxtp02(sample_counter: int, time_ms: int, positions: np.ndarray, quaternions_wxyz: np.ndarray) -> bytes:
@@ -65,6 +72,7 @@ class MvnStreamReceiver:
         self.received = 0
         self.dropped_malformed = 0
         self.dropped_out_of_order = 0
+        self.restarts = 0
         self._running = True
         self._thread = threading.Thread(target=self._run, name="mvn-stream", daemon=True)
         self._thread.start()
@@ -98,8 +106,10 @@ class MvnStreamReceiver:
                 return
             positions, quaternions, counter, time_code = parsed
             if counter <= self._last_counter:
-                self.dropped_out_of_order += 1
-                return
+                if self._last_counter - counter <= REORDER_WINDOW:
+                    self.dropped_out_of_order += 1
+                    return
+                self.restarts += 1  # far behind: the sender started a new run
             self._last_counter = counter
             self._latest = (positions, quaternions, counter, time_code, now)
             self.received += 1
