@@ -29,6 +29,7 @@ from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig
 from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig
 from moca_drake.human.body_model import MakeBodyModel, Subject
 from moca_drake.human.emg_csv import read_emg_csv
+from moca_drake.human.human_signal import EMG_CHANNELS
 from moca_drake.human.mvnx import BodyModelFromMvnx, read_mvnx
 from moca_drake.human.recorded_operator import RecordedOperator
 from moca_drake.human.sesc import IdentifySesc, SescModel, sesc_from_body
@@ -345,6 +346,30 @@ def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_s
     return systems
 
 
+def _recorded_mvc(emg_config, emg) -> np.ndarray:
+    """The MVC normalisation of a recorded EMG file, with the filters designed for the file's own
+    sample rate (set in ``emg_config``): the 99th percentile of the envelope after its first 0.5 s.
+    A rate too low for surface EMG, a recording under 1 s or a flat channel is an error naming the
+    file."""
+    from moca_drake.human.emg_csv import EmgCsvError
+
+    emg_config.sample_rate = float(emg.sample_rate)
+    try:
+        processor = EmgProcessor(emg_config)
+    except ValueError:
+        raise EmgCsvError(f"{emg.path}: sampled at {emg.sample_rate:.0f} Hz, too low for surface EMG: its "
+                          f"{emg_config.band[0]:.0f}-{emg_config.band[1]:.0f} Hz band needs at least "
+                          f"{2 * emg_config.band[1]:.0f} Hz.") from None
+    duration = float(emg.times_s[-1] - emg.times_s[0])
+    if duration < 1.0:
+        raise EmgCsvError(f"{emg.path}: {duration:.2f} s of EMG; the MVC normalisation needs at least 1 s.")
+    mvc = mvc_from_recording(processor, emg.samples, percentile=99.0)
+    flat = [name for name, value in zip(EMG_CHANNELS, mvc) if not value > 0.0]
+    if flat:
+        raise EmgCsvError(f"{emg.path}: the {', '.join(flat)} channel carries no signal (its envelope is zero).")
+    return mvc
+
+
 def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", tasks, add=None):
     """Adds the operator of ``config.operator_source`` ("operator": a SyntheticOperator working
     through ``tasks``, a RecordedOperator of an MVNX recording, or a LiveOperator of an MVN stream)
@@ -368,7 +393,7 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
         body = BodyModelFromMvnx(recording, source.subject_mass)
         sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
         if emg is not None:
-            config.tele_impedance.emg.mvc = list(mvc_from_recording(processor, emg.samples, percentile=99.0))
+            config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, emg))
     elif source.kind == "stream":
         from moca_drake.human.mvn_stream import LiveOperator, MvnStreamReceiver
 

@@ -174,3 +174,47 @@ def test_playback_emits_the_emg_of_each_frame(tmp_path):
     block = source.GetOutputPort("emg").Eval(ctx)
     assert block.shape[1] == 2 and 12 <= block.shape[0] <= 13
     np.testing.assert_allclose(block[-1], [0.5, -0.5], atol=1e-9)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("slow", "too low for surface EMG"),
+    ("short", "needs at least 1 s"),
+    ("flat", "carries no signal"),
+    ("malformed", "line 4"),
+])
+def test_bad_emg_files_are_one_line_naming_the_file(tmp_path, capsys, case, message):
+    """`moca-drake run ... --operator mvnx:FILE,emg:FILE` with an EMG file that cannot be used:
+    one line naming the file, exit code 2, before anything is simulated."""
+    from moca_drake.cli import main
+
+    motion = write_mvnx(tmp_path / "m.mvnx", frames=30)
+    rate, seconds = (200.0, 3.0) if case == "slow" else (1000.0, 0.6 if case == "short" else 3.0)
+    t = np.arange(int(rate * seconds)) / rate
+    noise = np.random.default_rng(0).normal(0.0, 1.0, (t.size, 2))
+    path = write_emg(tmp_path / f"{case}.csv", np.column_stack([t, np.zeros_like(noise) if case == "flat" else noise]))
+    if case == "malformed":
+        lines = path.read_text().splitlines()
+        lines[3] = "0.002,abc,1.0"
+        path.write_text("\n".join(lines) + "\n")
+    assert main(["run", "navigation", "--operator", f"mvnx:{motion},emg:{path}", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and message in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_emg_filters_follow_the_file_rate(tmp_path):
+    """A 2 kHz EMG file is filtered at 2 kHz: its MVC normalisation equals that of the same
+    signal's envelope computed with 2 kHz filters (not the 1 kHz default's)."""
+    from moca_drake.human.emg import EmgConfig, EmgProcessor, mvc_from_recording
+    from moca_drake.teleoperation import _recorded_mvc
+
+    rate = 2000.0
+    t = np.arange(int(rate * 4.0)) / rate
+    x = np.random.default_rng(1).normal(0.0, 1.0, (t.size, 2)) * (1.0 + 0.5 * np.sin(2 * np.pi * 0.5 * t))[:, None]
+    emg = read_emg_csv(write_emg(tmp_path / "fast.csv", np.column_stack([t, x])))
+    config = EmgConfig()
+    mvc = _recorded_mvc(config, emg)
+    assert config.sample_rate == pytest.approx(rate)
+    expected = mvc_from_recording(EmgProcessor(EmgConfig(sample_rate=rate)), emg.samples, percentile=99.0)
+    np.testing.assert_allclose(mvc, expected, rtol=1e-12)
+    wrong = mvc_from_recording(EmgProcessor(EmgConfig(sample_rate=1000.0)), emg.samples, percentile=99.0)
+    assert np.abs(wrong - expected).max() > 1e-3 * np.abs(expected).max()
