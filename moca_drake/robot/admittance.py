@@ -118,17 +118,16 @@ class Admittance(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
         # Optional: at or above 0.5 (or NaN) the base is brought to rest (collision reflex).
         self._stop_port = self.DeclareVectorInputPort("stop", 1)
-        # q̇_des (3, world), fault, and the commanded twist in ΣM (3): q̇_des rotated by the yaw
-        # measured at the update, sent to the base at the admittance's rate as on the robot.
-        self._state_index = self.DeclareDiscreteState(7)
+        # q̇_des (3, world), the commanded twist in ΣM (3): q̇_des rotated by the yaw measured at
+        # the update, sent to the base at the admittance's rate as on the robot; and the fault flag.
+        # Three groups, each an output as it is (Drake's state output ports, no Python call).
+        self._desired_index = self.DeclareDiscreteState(3)
+        self._commanded_index = self.DeclareDiscreteState(3)
+        self._fault_index = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
-        ticket = {self.discrete_state_ticket(self._state_index)}
-        self._desired_out = self.DeclareVectorOutputPort(
-            "base_velocity_desired", 3, lambda c, o: o.SetFromVector(self._s(c)[:3]), ticket)
-        self._commanded_out = self.DeclareVectorOutputPort(
-            "base_velocity_commanded", 3, lambda c, o: o.SetFromVector(self._s(c)[4:7]), ticket)
-        self._fault_out = self.DeclareVectorOutputPort(
-            "fault", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[3]), ticket)
+        self._desired_out = self.DeclareStateOutputPort("base_velocity_desired", self._desired_index)
+        self._commanded_out = self.DeclareStateOutputPort("base_velocity_commanded", self._commanded_index)
+        self._fault_out = self.DeclareStateOutputPort("fault", self._fault_index)
 
     @property
     def config(self) -> AdmittanceConfig:
@@ -155,11 +154,12 @@ class Admittance(LeafSystem):
     def get_fault_output_port(self):
         return self._fault_out
 
-    def _s(self, context):
-        return context.get_discrete_state(self._state_index).value()
-
     def _update(self, context, discrete_state):
         stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
-        _admittance_step(self._s(context), self._virtual_port.Eval(context), self._external_port.Eval(context),
-                         self._state_port.Eval(context), stop, self._base_frame, self._decay, self._gain,
-                         self._dv_max, self._v_max, discrete_state.get_mutable_value(self._state_index))
+        out = np.empty(7)
+        _admittance_step(context.get_discrete_state(self._desired_index).value(), self._virtual_port.Eval(context),
+                         self._external_port.Eval(context), self._state_port.Eval(context), stop, self._base_frame,
+                         self._decay, self._gain, self._dv_max, self._v_max, out)
+        discrete_state.set_value(self._desired_index, out[:3])
+        discrete_state.set_value(self._fault_index, out[3:4])
+        discrete_state.set_value(self._commanded_index, out[4:7])

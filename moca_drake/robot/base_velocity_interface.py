@@ -5,7 +5,7 @@ import math
 
 from numba import njit
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 
 @dataclass
@@ -97,16 +97,14 @@ class BaseVelocityInterface(LeafSystem):
 
         self._command_port = self.DeclareVectorInputPort("base_velocity_commanded", 3)
         self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
-        # State: q_ref (3), q̇_ref (3), fault flag (1).
-        self._state_index = self.DeclareDiscreteState(7)
+        # State: (q_ref, q̇_ref) (6) and the fault flag (1), two groups, so that both outputs are
+        # the state itself (Drake's state output ports, no Python call per tick).
+        self._state_index = self.DeclareDiscreteState(6)
+        self._fault_index = self.DeclareDiscreteState(1)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
-        self._desired_port = self.DeclareVectorOutputPort(
-            "base_desired_state", 6, self._calc_desired, {self.discrete_state_ticket(self._state_index)}
-        )
-        self._fault_port = self.DeclareVectorOutputPort(
-            "fault", 1, self._calc_fault, {self.discrete_state_ticket(self._state_index)}
-        )
+        self._desired_port = self.DeclareStateOutputPort("base_desired_state", self._state_index)
+        self._fault_port = self.DeclareStateOutputPort("fault", self._fault_index)
 
     def get_base_velocity_commanded_input_port(self):
         return self._command_port
@@ -122,17 +120,14 @@ class BaseVelocityInterface(LeafSystem):
 
     def _initialize(self, context, discrete_state):
         x = self._state_port.Eval(context)
-        value = np.zeros(7)
+        value = np.zeros(6)
         value[:3] = x[:3]
         discrete_state.set_value(self._state_index, value)
+        discrete_state.set_value(self._fault_index, [0.0])
 
     def _update(self, context, discrete_state):
+        out = np.empty(7)
         _step(context.get_discrete_state(self._state_index).value(), self._command_port.Eval(context),
-              self._state_port.Eval(context), self._v_max, self._dv_max, self._e_max, self._h,
-              discrete_state.get_mutable_value(self._state_index))
-
-    def _calc_desired(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._state_index).value()[:6])
-
-    def _calc_fault(self, context, output: BasicVector):
-        output.SetAtIndex(0, context.get_discrete_state(self._state_index).value()[6])
+              self._state_port.Eval(context), self._v_max, self._dv_max, self._e_max, self._h, out)
+        discrete_state.set_value(self._state_index, out[:6])
+        discrete_state.set_value(self._fault_index, out[6:])

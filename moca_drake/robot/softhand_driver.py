@@ -2,7 +2,8 @@
 
 import math
 
-from pydrake.systems.framework import BasicVector, LeafSystem
+import numpy as np
+from pydrake.systems.framework import LeafSystem
 
 
 class SoftHandDriver(LeafSystem):
@@ -38,11 +39,11 @@ class SoftHandDriver(LeafSystem):
         self._q_closed = float(closed_position)
         self._q_open = float(open_position)
         self._closure_port = self.DeclareVectorInputPort("closure_commanded", 1)
-        self._sigma_index = self.DeclareDiscreteState(1)  # the last finite closure, clamped
+        # The desired state (q_syn,d, 0) of the last finite closure: the output as it is (a state
+        # output port, no Python call per plant step).
+        self._desired_index = self.DeclareDiscreteState(np.array([self._q_open, 0.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self._desired_port = self.DeclareVectorOutputPort(
-            "hand_desired_state", 2, self._calc_desired, {self.discrete_state_ticket(self._sigma_index)}
-        )
+        self._desired_port = self.DeclareStateOutputPort("hand_desired_state", self._desired_index)
 
     @property
     def open_position(self) -> float:
@@ -61,9 +62,5 @@ class SoftHandDriver(LeafSystem):
     def _update(self, context, discrete_state):
         sigma = float(self._closure_port.Eval(context)[0])
         if math.isfinite(sigma):
-            discrete_state.get_mutable_vector(self._sigma_index).SetAtIndex(0, min(max(sigma, 0.0), 1.0))
-
-    def _calc_desired(self, context, output: BasicVector):
-        sigma = context.get_discrete_state(self._sigma_index).GetAtIndex(0)
-        output.SetAtIndex(0, self._q_open + (self._q_closed - self._q_open) * sigma)
-        output.SetAtIndex(1, 0.0)
+            sigma = min(max(sigma, 0.0), 1.0)
+            discrete_state.set_value(self._desired_index, [self._q_open + (self._q_closed - self._q_open) * sigma, 0.0])
