@@ -134,7 +134,7 @@ def test_recorded_operator_drives_the_loop(tmp_path):
     from moca_drake.teleoperation import OperatorSource
 
     mvnx = write_mvnx(tmp_path / "subject.mvnx", frames=80, rate=80.0)
-    t = np.arange(0, 1.0, 1e-3)
+    t = np.arange(0, 1.2, 1e-3)  # the MVC normalisation needs at least 1 s of EMG
     write_emg(tmp_path / "emg.csv", [(round(ti, 4), 0.1 * np.sin(300 * ti), 0.05 * np.cos(310 * ti)) for ti in t])
     metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), log_path=tmp_path / "log.npz",
                           operator=OperatorSource.Parse(f"mvnx:{mvnx},emg:{tmp_path / 'emg.csv'}"))
