@@ -67,7 +67,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
                  if door_axis else "Not run.")
     blocked = (dec.get("door_angle_deg") is not None and dec["door_angle_deg"] < 70.0
                and dec.get("door_clearance_min_m") is not None and dec["door_clearance_min_m"] <= 0.002)
-    dec_note = ("Reproduced: the door's free edge meets the platform (clearance at contact) and stops short of 70°."
+    dec_note = ("Not run." if not dec else
+                "Reproduced: the door's free edge meets the platform (clearance at contact) and stops short of 70°."
                 if blocked else "Not reproduced in this run: the door did not stop against the platform.")
     K_grasp, K_drill = drill.get("stiffness_at_drill_grasp_N_per_m"), drill.get("stiffness_while_drilling_N_per_m")
     if K_grasp and K_drill:
@@ -136,8 +137,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          "(full mission)",
          f"{_pace(mission)}: the plant's contact step and the Python systems at 1 kHz (the "
          "controllers' model, the impedance controllers, observer, torque limiter, base interface) "
-         "share each 1 ms; one loop step costs about four plant-only steps (benchmarks/scenarios.py; "
-         "README, Speed). The 2x goal of a live operator is not met."),
+         "share each 1 ms (per-step costs beside the plant alone's: docs/speed.md)."),
     ]
     return rows
 

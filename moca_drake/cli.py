@@ -124,6 +124,12 @@ def _check_run_options(args) -> None:
             raise InputError(f"--{option} {value}: the directory {folder} is not writable.")
 
 
+def _kernels_cached() -> bool:
+    """Whether numba's cache of the package's compiled kernels exists (else the first run compiles)."""
+    package = Path(__file__).resolve().parent
+    return any(package.glob("robot/__pycache__/*.nbi")) and any(package.glob("human/__pycache__/*.nbi"))
+
+
 def _scenario_file(name: str) -> Path:
     """A scenario by name (examples/scenarios/NAME.yaml) or the path of a user's YAML file."""
     from moca_drake.scenarios import ScenarioNames, ScenarioPath
@@ -174,8 +180,15 @@ def _cmd_run(args) -> int:
     from tqdm import tqdm
 
     T = args.duration if args.duration is not None else config.duration
-    with tqdm(total=round(T, 2), unit="sim s", desc=args.name, disable=args.quiet, mininterval=0.5,
-              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
+    if not args.quiet and not _kernels_cached():
+        print("moca-drake: first run: compiling the compiled kernels (numba; cached for the next runs), "
+              "about 20 s ...", file=sys.stderr, flush=True)
+    # The run ends when the operator has done its tasks (or at T): no percentage or ETA, the
+    # simulated time and the pace (simulated seconds per second: the real-time factor).
+    until = {"synthetic": "until the operator's tasks are done, ", "mvnx": "until the recording ends, "}.get(
+        source.kind, "")
+    with tqdm(total=round(T, 2), unit="sim s", desc=path.stem, disable=args.quiet, mininterval=0.5,
+              bar_format="{desc}: {n:.1f} sim s (" + until + "at most {total:.1f}) [{elapsed}, {rate_noinv_fmt}]") as bar:
         def progress(t, _T):
             bar.update(round(t - bar.n, 3))
 
@@ -206,9 +219,10 @@ def _cmd_claims(args) -> int:
     runs = LoadRuns(folder)
     missing = [name for name in RUNS if name not in runs]
     if missing:
-        print(f"moca-drake claims: no metrics for {', '.join(missing)} in {folder} (use --run).", file=sys.stderr)
+        print(f"moca-drake claims: no metrics for {', '.join(missing)} in {folder}; `moca-drake claims --run` "
+              "runs them (about 6 minutes). The table marks those rows \"not run\".", file=sys.stderr)
     print(ClaimsTable(runs))
-    return 0
+    return 1 if missing else 0
 
 
 def make_parser() -> argparse.ArgumentParser:

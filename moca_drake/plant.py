@@ -328,9 +328,11 @@ def AddMocaPlant(
     _AddBaseServo(builder, plant, summit_xl, base_joints, config.base_gains, base_interface)
 
     margin = config.hand_gains.joint_margin
+    # The driver ramps the synergy at the plant's rate, so its target moves in steps of 2 mrad
+    # (at 200 Hz the 10 mrad steps kicked the stiff finger servo to 10 rad/s for a millisecond).
     hand_driver = builder.AddNamedSystem("softhand_driver", SoftHandDriver(
         closed_position=synergy_joint.position_upper_limit() - margin,
-        open_position=synergy_joint.position_lower_limit() + margin))
+        open_position=synergy_joint.position_lower_limit() + margin, period=config.time_step))
     _AddHandServo(builder, plant, softhand, synergy_joint, config.hand_gains, hand_driver)
 
     for instance in friction_instances:

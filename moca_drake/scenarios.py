@@ -258,7 +258,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     if html is not None and meshcat is None:
         from moca_drake.visualization import MakeMeshcat
 
-        meshcat = MakeMeshcat()
+        meshcat = MakeMeshcat(quiet=True)  # a recording only: no "listening at" line
     teleop = MakeTeleoperationDiagram(teleop_config, tasks, meshcat=meshcat)
     diagram, moca = teleop.diagram, teleop.moca
     plant = moca.plant

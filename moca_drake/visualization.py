@@ -1,5 +1,6 @@
 """Meshcat: a live view on request, and the recording of a run saved as one self-contained HTML."""
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -8,9 +9,18 @@ from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.systems.framework import DiagramBuilder
 
 
-def MakeMeshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
-    """Starts a Meshcat server bound to ``host`` (localhost unless asked otherwise)."""
-    return Meshcat(MeshcatParams(host=host, port=port))
+def MakeMeshcat(host: str = "localhost", port: int | None = None, quiet: bool = False) -> Meshcat:
+    """Starts a Meshcat server bound to ``host`` (localhost unless asked otherwise). ``quiet``:
+    without Drake's "Meshcat listening for connections at ..." line (for a recording nobody watches
+    live)."""
+    logger = logging.getLogger("drake")
+    level = logger.level
+    if quiet:
+        logger.setLevel(logging.WARNING)
+    try:
+        return Meshcat(MeshcatParams(host=host, port=port))
+    finally:
+        logger.setLevel(level)
 
 
 #: Where the playback's camera starts (camera position, target; world frame, m), per scene: the

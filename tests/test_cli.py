@@ -65,10 +65,13 @@ def test_bad_operator_is_reported(capsys):
 
 
 def test_claims_table_marks_missing_runs(tmp_path, capsys):
-    assert main(["claims", "--dir", str(tmp_path)]) == 0
+    """Without the runs' metrics: exit 1, the missing runs named, every row "not run", and no
+    verdict about runs that did not happen."""
+    assert main(["claims", "--dir", str(tmp_path)]) == 1
     captured = capsys.readouterr()
-    assert "no metrics for navigation" in captured.err
+    assert "no metrics for navigation" in captured.err and "--run" in captured.err
     assert captured.out.startswith("| claim | paper | this simulation | notes |") and "not run" in captured.out
+    assert "Not reproduced" not in captured.out and "Reproduced" not in captured.out
 
 
 @pytest.mark.parametrize("argv, named", [

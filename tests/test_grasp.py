@@ -118,11 +118,15 @@ def test_grasp_releases_when_the_hand_opens(make_rig):
     assert rig.moca.grasp.grasped(rig.plant_context) == "drill::drill_grasp"
     z_held = drill_height(rig)
     rig.set_closure(0.0)
-    events = AdvanceWithGrasp(rig.simulator, 1.2, rig.plant, rig.moca.grasp)
+    # The driver opens the hand at its speed: below the release threshold (σ < 0.3) after 0.7 of
+    # the ramp; then 0.3 s of free fall is 0.44 m.
+    driver = rig.moca.hand_driver
+    ramp = (driver.closed_position - driver.open_position) / driver.speed
+    events = AdvanceWithGrasp(rig.simulator, 0.5 + 0.7 * ramp + 0.35, rig.plant, rig.moca.grasp)
     assert [e for _, e in events] == ["release:drill::drill_grasp"]
     # It opened below the release threshold before letting go.
     t_release = events[0][0]
-    assert t_release > 0.5
+    assert t_release > 0.5 + 0.6 * ramp
     assert rig.moca.grasp.grasped(rig.plant_context) is None
     assert drill_height(rig) < z_held - 0.3
 

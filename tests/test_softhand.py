@@ -46,7 +46,8 @@ def test_servo_gains_are_inside_the_explicit_stability_bound():
 
 
 def test_closing_step_settles_without_hitting_the_stops(make_rig):
-    """From open, a full-closure command: the fingers close within 0.3 s, never pass the joint
+    """From open, a full-closure command: the driver ramps the synergy at its speed, so the fingers
+    close in (q_closed - q_open) / speed (plus the servo's lag, under 0.05 s), never pass the joint
     limits, and come to rest (the explicit loop does not ring); the open and closed hand leave the
     plant's step free of hand constraints (no joint within SAP's limit window)."""
     rig = make_rig("empty", closure=0.0)
@@ -57,14 +58,22 @@ def test_closing_step_settles_without_hitting_the_stops(make_rig):
     rig.set_closure(1.0)
     t0 = rig.context.get_time()
     trace = []
-    while rig.context.get_time() < t0 + 0.6 - 1e-9:
+    driver = rig.moca.hand_driver
+    ramp = (driver.closed_position - driver.open_position) / driver.speed
+    while rig.context.get_time() < t0 + ramp + 0.3 - 1e-9:
         rig.simulator.AdvanceTo(rig.context.get_time() + H)
         trace.append(_hand_state(rig))
     trace = np.array(trace)
     target = rig.moca.hand_driver.closed_position
     assert trace[:, 0].min() >= lower - 1e-6 and trace[:, 0].max() <= upper + 1e-6
     reached = np.flatnonzero(np.abs(trace[:, 0] - target) < 0.01)
-    assert reached.size and reached[0] * H < 0.3
+    assert reached.size and ramp - 0.05 < reached[0] * H < ramp + 0.05
+    # No snap of the fingers: the fastest they move is the servo's answer to the ramp's first step
+    # (a target step of speed h and a rate step of speed in one plant step of h:
+    # v1 = h speed (Kp h + Kd) / I), with 20% for gravity and the arm; the snap of a stepped target
+    # at the effort limit reached 10 rad/s and more.
+    v1 = H * driver.speed * (GAINS.synergy_kp * H + GAINS.synergy_kd) / I_FINGERS
+    assert np.abs(trace[:, 2]).max() < 1.2 * max(v1, driver.speed)
     assert np.abs(trace[-100:, 2]).max() < 0.05 and np.abs(trace[-100:, 3]).max() < 0.05  # at rest
     for q, joint in ((trace[-1, 0], syn), (trace[-1, 1], rig.plant.GetJointByName("softhand_thumb_joint"))):
         assert joint.position_lower_limit() < q < joint.position_upper_limit()

@@ -14,12 +14,19 @@ class SoftHandDriver(LeafSystem):
 
         q_syn,d = q_open + σ (q_closed - q_open),    q̇_syn,d = 0,
 
-    with σ clamped to [0, 1]. AddMocaPlant sets q_open and q_closed a small margin inside the
-    synergy joint's limits (the servo holds the open hand against gravity, off its stop).
+    with σ clamped to [0, 1], reached at most at ``speed`` (rad/s): the desired angle ramps towards
+    the commanded one and q̇_syn,d is the ramp's rate, as the hand's one motor winds its tendon
+    (at the default 2 rad/s a full closure takes 0.68 s, of the order of the real hand's closing
+    time, about a second: UNCONFIRMED). A target stepped at once would snap the fingers shut in
+    about 20 ms at the servo's effort limit, and the reaction on the wrist reached 11 N m, 92% of
+    joint 6's limit, under the impedance controller. AddMocaPlant sets q_open and q_closed a small
+    margin inside the synergy joint's limits (the servo holds the open hand against gravity, off
+    its stop).
 
-    The command is sampled every ``period`` seconds into the driver's state; a NaN or Inf sample is
-    ignored (the last finite command is kept), so bad input neither opens a closed hand nor closes
-    an open one. The hand starts open.
+    The command is sampled every ``period`` seconds; a NaN or Inf sample is ignored (the last
+    finite command is kept), so bad input neither opens a closed hand nor closes an open one. At
+    initialization the first command is taken at once (the scenarios start with the hand open; a
+    test that starts with it closed commands it closed).
 
     .. pydrake_system::
 
@@ -30,18 +37,25 @@ class SoftHandDriver(LeafSystem):
         - hand_desired_state
     """
 
-    def __init__(self, closed_position: float, open_position: float = 0.0, period: float = 0.005):
+    def __init__(self, closed_position: float, open_position: float = 0.0, period: float = 0.005,
+                 speed: float = 2.0):
         super().__init__()
         if not closed_position > open_position:
             raise ValueError(
                 f"SoftHandDriver: closed_position ({closed_position}) must exceed open_position ({open_position})."
             )
+        if not (math.isfinite(speed) and speed > 0.0):
+            raise ValueError(f"SoftHandDriver: speed must be positive, got {speed}.")
         self._q_closed = float(closed_position)
         self._q_open = float(open_position)
+        self._h = float(period)
+        self._speed = float(speed)
         self._closure_port = self.DeclareVectorInputPort("closure_commanded", 1)
-        # The desired state (q_syn,d, 0) of the last finite closure: the output as it is (a state
-        # output port, no Python call per plant step).
+        # The desired state (q_syn,d, q̇_syn,d), the output as it is (a state output port, no Python
+        # call per plant step), and the angle of the last finite command.
         self._desired_index = self.DeclareDiscreteState(np.array([self._q_open, 0.0]))
+        self._target_index = self.DeclareDiscreteState(np.array([self._q_open]))
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self._desired_port = self.DeclareStateOutputPort("hand_desired_state", self._desired_index)
 
@@ -59,8 +73,24 @@ class SoftHandDriver(LeafSystem):
     def get_hand_desired_state_output_port(self):
         return self._desired_port
 
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    def _initialize(self, context, discrete_state):
+        """The first finite command is taken at once (a hand that starts closed is commanded closed)."""
+        sigma = float(self._closure_port.Eval(context)[0]) if self._closure_port.HasValue(context) else math.nan
+        if math.isfinite(sigma):
+            target = self._q_open + (self._q_closed - self._q_open) * min(max(sigma, 0.0), 1.0)
+            discrete_state.set_value(self._target_index, [target])
+            discrete_state.set_value(self._desired_index, [target, 0.0])
+
     def _update(self, context, discrete_state):
+        target = context.get_discrete_state(self._target_index).GetAtIndex(0)
         sigma = float(self._closure_port.Eval(context)[0])
         if math.isfinite(sigma):
-            sigma = min(max(sigma, 0.0), 1.0)
-            discrete_state.set_value(self._desired_index, [self._q_open + (self._q_closed - self._q_open) * sigma, 0.0])
+            target = self._q_open + (self._q_closed - self._q_open) * min(max(sigma, 0.0), 1.0)
+            discrete_state.set_value(self._target_index, [target])
+        q = context.get_discrete_state(self._desired_index).GetAtIndex(0)
+        step = min(max(target - q, -self._speed * self._h), self._speed * self._h)
+        discrete_state.set_value(self._desired_index, [q + step, step / self._h])
