@@ -30,7 +30,8 @@ def _xyz(d: dict | None, unit: str) -> str:
 def _mm(value) -> str:
     if not isinstance(value, (int, float)):
         return "n/a"
-    return f"{value * 1000:.1f} mm" + (" (touching)" if value <= 0.0005 else "")
+    mm = value * 1000.0
+    return f"{0.0 if abs(mm) < 0.05 else mm:.1f} mm" + (" (touching)" if value <= 0.0005 else "")
 
 
 def _largest_axis(d: dict | None) -> str | None:
@@ -102,8 +103,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
         ("Section VI: without whole-body coupling the door hits the platform",
          "predicted (discussion, not measured)",
          f"decoupled, same operator and seed: door stops at {_get(dec, 'door_angle_deg')}°, clearance "
-         f"{_mm(_get(dec, 'door_clearance_min_m'))}, base moved "
-         f"{_get(dec, 'base_travel_m')} m, F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
+         f"{_mm(_get(dec, 'door_clearance_min_m'))}, base displaced {_get(dec, 'base_displacement_m')} m "
+         f"(path {_get(dec, 'base_travel_m')} m), F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
          f"max torque ratio {_get(dec, 'max_torque_ratio')}",
          dec_note),
         ("Drilling (Fig. 5b): the 2 kg tool's weight appears as a drop of F_ext,z at the grasp",
@@ -136,7 +137,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"the same rates in simulation; real-time factor of the whole loop {_get(mission, 'realtime_factor')} "
          "(full mission)",
          f"{_pace(mission)}: the plant's contact step and the Python systems at 1 kHz (the "
-         "controllers' model, the impedance controllers, observer, torque limiter, base interface) "
+         "controllers' model, the impedance controllers, observer, torque limiter, base interface, hand driver) "
          "share each 1 ms (per-step costs beside the plant alone's: docs/speed.md)."),
     ]
     return rows

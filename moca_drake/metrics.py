@@ -68,6 +68,8 @@ def CommonMetrics(log: dict, effort_limits) -> dict:
         "max_torque_ratio": _round(np.max(np.abs(log["arm_torque_commanded"]) / np.asarray(effort_limits)), 4),
         "base_final": [_round(v, 4) for v in base[-1]],
         "base_travel_m": _round(np.sum(np.linalg.norm(np.diff(base[:, :2], axis=0), axis=1))),
+        # Where the base ended up from where it started (the path length above counts every sway).
+        "base_displacement_m": _round(float(np.linalg.norm(base[-1, :2] - base[0, :2]))),
         "sim_time_s": _round(t[-1]) if len(t) else 0.0,
         **ReflexMetrics(log),
     }

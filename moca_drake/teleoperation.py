@@ -358,8 +358,8 @@ def _recorded_mvc(emg_config, emg) -> np.ndarray:
         processor = EmgProcessor(emg_config)
     except ValueError:
         raise EmgCsvError(f"{emg.path}: sampled at {emg.sample_rate:.0f} Hz, too low for surface EMG: its "
-                          f"{emg_config.band[0]:.0f}-{emg_config.band[1]:.0f} Hz band needs at least "
-                          f"{2 * emg_config.band[1]:.0f} Hz.") from None
+                          f"{emg_config.band[0]:.0f}-{emg_config.band[1]:.0f} Hz band needs more than "
+                          f"{2 * emg_config.band[1]:.0f} Hz (1 kHz or more).") from None
     duration = float(emg.times_s[-1] - emg.times_s[0])
     if duration < 1.0:
         raise EmgCsvError(f"{emg.path}: {duration:.2f} s of EMG; the MVC normalisation needs at least 1 s.")

@@ -56,7 +56,7 @@ class EmgProcessor:
     def __init__(self, config: EmgConfig | None = None):
         self.config = config = config or EmgConfig()
         fs = float(config.sample_rate)
-        if fs < 2.0 * config.band[1]:
+        if fs <= 2.0 * config.band[1]:
             raise ValueError(f"EMG sample rate {fs} Hz is too low for the {config.band[1]} Hz band edge.")
         self._bp = butter(4, config.band, btype="bandpass", fs=fs, output="sos")
         self._lp = butter(2, config.envelope_cutoff, btype="lowpass", fs=fs, output="sos")

@@ -61,7 +61,8 @@ def _wrench_estimate(J, r, lambda2, out):
     J_r = np.ascontiguousarray(J[:, NUM_BASE:])
     F = np.linalg.solve(J_r @ J_r.T + lambda2 * np.eye(6), J_r @ r)
     out[:6] = F
-    out[6:] = J[:, :NUM_BASE].T @ F
+    for i in range(NUM_BASE):  # J_mᵀ F̂ (J_m: the base's columns)
+        out[6 + i] = J[:, i].dot(F)
 
 
 class ExternalTorqueObserver(LeafSystem):
