@@ -57,7 +57,10 @@ def test_velocity_and_acceleration_limits():
     samples, _ = run_alone(Admittance(config), (1000.0, -1000.0, 1000.0), 2.0)
     v = np.array([s[1] for s in samples])
     t = np.array([s[0] for s in samples])
-    np.testing.assert_allclose(v[-1], [config.max_velocity[0], -config.max_velocity[1], config.max_velocity[2]])
+    # A diagonal push: the planar speed, not each axis, stops at the limit, along the push.
+    limit = min(config.max_velocity[:2])
+    assert np.hypot(v[:, 0], v[:, 1]).max() <= limit * (1 + 1e-12)
+    np.testing.assert_allclose(v[-1], [limit / np.sqrt(2), -limit / np.sqrt(2), config.max_velocity[2]], rtol=1e-9)
     accel = np.abs(np.diff(v, axis=0)) / np.diff(t)[:, None]
     assert np.all(accel <= np.array(config.max_acceleration) * (1 + 1e-9) + 1e-9)
 

@@ -107,3 +107,18 @@ def test_speed_and_acceleration_limits():
     desired = system.get_base_desired_state_output_port().Eval(context)
     assert desired[5] == pytest.approx(config.max_yaw_rate, rel=1e-9)
     assert np.abs(desired[:3]).max() <= max(config.max_following_error) + 1e-12
+
+
+def test_planar_speed_is_limited_as_a_norm():
+    """A diagonal command far beyond the limit: the reference's planar speed √(ẋ² + ẏ²) saturates
+    at max_linear_speed (not √2 times it, as per-axis limits would allow), along the command."""
+    config = BaseVelocityInterfaceConfig()
+    system = BaseVelocityInterface(config)
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    system.get_base_velocity_commanded_input_port().FixValue(context, [5.0, 5.0, 0.0])
+    system.get_base_state_measured_input_port().FixValue(context, np.zeros(6))
+    simulator.AdvanceTo(2.0)
+    desired = system.get_base_desired_state_output_port().Eval(context)
+    assert np.hypot(desired[3], desired[4]) == pytest.approx(config.max_linear_speed, rel=1e-9)
+    assert desired[3] == pytest.approx(desired[4], rel=1e-9)

@@ -107,3 +107,25 @@ def test_bad_frame_faults_and_stops():
     sim.AdvanceTo(0.1)
     assert est.GetOutputPort("fault").Eval(ctx)[0] == 1.0
     np.testing.assert_array_equal(est.GetOutputPort("cop_displacement").Eval(ctx), 0.0)
+
+
+def test_virtual_torque_is_saturated_at_its_stated_limit():
+    """A CoP displacement no person produces (a tracking glitch, 1000 m): the virtual torque's
+    planar norm is the stated limit, in the direction of the displacement; an ordinary lean (2.5 cm,
+    7.5 N) is untouched."""
+    from pydrake.systems.analysis import Simulator
+
+    from moca_drake.human.virtual_torques import VirtualTorques
+
+    for displacement, expected in (((600.0, -800.0), None), ((0.025, 0.0), (7.5, 0.0))):
+        system = VirtualTorques()
+        simulator = Simulator(system)
+        context = simulator.get_mutable_context()
+        system.get_cop_displacement_input_port().FixValue(context, displacement)
+        simulator.AdvanceTo(1.0)
+        tau = system.get_virtual_torque_output_port().Eval(context)
+        if expected is None:
+            assert np.hypot(tau[0], tau[1]) == pytest.approx(60.0, rel=1e-12)
+            np.testing.assert_allclose(tau[:2] / 60.0, [0.6, -0.8], rtol=1e-9)
+        else:
+            np.testing.assert_allclose(tau[:2], expected, rtol=1e-6)

@@ -18,7 +18,10 @@ class VirtualTorques(LeafSystem):
     capture period, low-passed (first order, ``derivative_cutoff_hz``) against motion-capture noise.
     The operator faces the screen showing the robot's camera, so the stance frame maps onto the
     robot's base frame ΣM: leaning forward drives the robot forward, leaning left drives it left.
-    The output is (F_x, F_y, τ_z = 0) in ΣM; a NaN or Inf ΔCP gives zero.
+    The output is (F_x, F_y, τ_z = 0) in ΣM; a NaN or Inf ΔCP gives zero. Its planar norm is
+    saturated at ``max_force`` (60 N by default: 2.5 times the 24 N that holds the base at its
+    0.6 m/s speed limit through the admittance's 40 N s/m; a person's lean gives about 10 N), so a
+    tracking glitch (a jump of the CoP, absurd positions) cannot command more.
 
     .. pydrake_system::
 
@@ -30,12 +33,15 @@ class VirtualTorques(LeafSystem):
     """
 
     def __init__(self, stiffness: float = 300.0, damping: float | None = None, virtual_mass: float = 10.0,
-                 period: float = 1.0 / 80.0, derivative_cutoff_hz: float = 5.0):
+                 period: float = 1.0 / 80.0, derivative_cutoff_hz: float = 5.0, max_force: float = 60.0):
         super().__init__()
         self._K_S = float(stiffness)
         self._K_D = critical_damping(stiffness, virtual_mass) if damping is None else float(damping)
         self._h = float(period)
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * derivative_cutoff_hz * self._h)
+        if not (math.isfinite(max_force) and max_force > 0.0):
+            raise ValueError(f"VirtualTorques: max_force must be positive, got {max_force}.")
+        self._max_force = float(max_force)
         self._input = self.DeclareVectorInputPort("cop_displacement", 2)
         # State: previous ΔCP (2), filtered derivative (2), τ (3), initialized flag (1).
         self._state = self.DeclareDiscreteState(8)
@@ -71,4 +77,7 @@ class VirtualTorques(LeafSystem):
         s[2:4] += self._alpha * (rate - s[2:4])
         s[0:2] = d
         s[4:6] = self._K_S * d + self._K_D * s[2:4]
+        norm = math.hypot(s[4], s[5])
+        if not norm <= self._max_force:  # also a non-finite derivative from a finite glitch
+            s[4:6] = s[4:6] * (self._max_force / norm) if math.isfinite(norm) else 0.0
         s[6] = 0.0

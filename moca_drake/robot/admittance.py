@@ -33,7 +33,8 @@ class AdmittanceConfig:
     mass: list[float] = field(default_factory=lambda: [10.0, 10.0, 4.0])
     # D_adm: diagonal virtual damping (N s/m, N s/m, N m s/rad).
     damping: list[float] = field(default_factory=lambda: [40.0, 40.0, 16.0])
-    # Limits of the desired velocity (m/s per axis, rad/s) and acceleration (m/s², rad/s²).
+    # Limits of the desired velocity (m/s per axis, rad/s; the planar speed √(ẋ² + ẏ²) is also
+    # limited, to the smaller of the x and y limits) and acceleration (m/s², rad/s², per axis).
     max_velocity: list[float] = field(default_factory=lambda: [0.6, 0.6, 0.8])
     max_acceleration: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.5])
     # Frame of the virtual_torque input (the external_torque input is always in the world frame).
@@ -56,6 +57,11 @@ def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_m
         v = s[i]
         target = decay[i] * v + gain[i] * (tau[i] + tau_ext[i]) if ok and not stop else 0.0
         out[i] = min(max(v + min(max(target - v, -dv_max[i]), dv_max[i]), -v_max[i]), v_max[i])
+    # The planar speed, not only each axis: at most the smaller of the x and y limits.
+    speed, limit = math.sqrt(out[0] * out[0] + out[1] * out[1]), min(v_max[0], v_max[1])
+    if speed > limit:
+        out[0] *= limit / speed
+        out[1] *= limit / speed
     out[3] = 0.0 if ok else 1.0
     psi = x[2]
     if math.isfinite(psi):  # else the base is told to stand still

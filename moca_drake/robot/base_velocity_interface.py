@@ -18,7 +18,7 @@ class BaseVelocityInterfaceConfig:
 
     # Period of the interface's discrete update (s).
     period: float = 1e-3
-    # Largest commanded planar speed in the base frame, per axis (m/s).
+    # Largest commanded planar speed in the base frame, √(v_x² + v_y²) (m/s).
     max_linear_speed: float = 1.0
     # Largest commanded yaw rate (rad/s).
     max_yaw_rate: float = 1.5
@@ -41,8 +41,9 @@ def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, out):
     if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
         vx = vy = wz = 0.0
         fault = 1.0
-    vx = min(max(vx, -v_max[0]), v_max[0])
-    vy = min(max(vy, -v_max[1]), v_max[1])
+    speed = math.sqrt(vx * vx + vy * vy)  # the planar speed, not each axis, is limited
+    if speed > v_max[0]:
+        vx, vy = vx * v_max[0] / speed, vy * v_max[0] / speed
     wz = min(max(wz, -v_max[2]), v_max[2])
     cos_psi, sin_psi = math.cos(s[2]), math.sin(s[2])
     target = (cos_psi * vx - sin_psi * vy, sin_psi * vx + cos_psi * vy, wz)
