@@ -103,8 +103,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
         ("Section VI: without whole-body coupling the door hits the platform",
          "predicted (discussion, not measured)",
          f"decoupled, same operator and seed: door stops at {_get(dec, 'door_angle_deg')}°, clearance "
-         f"{_mm(_get(dec, 'door_clearance_min_m'))}, base displaced {_get(dec, 'base_displacement_m')} m "
-         f"(path {_get(dec, 'base_travel_m')} m), F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
+         f"{_mm(_get(dec, 'door_clearance_min_m'))}, the base {_get(dec, 'base_displacement_in_manipulation_m')} m "
+         f"from where Manipulation began, F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
          f"max torque ratio {_get(dec, 'max_torque_ratio')}",
          dec_note),
         ("Drilling (Fig. 5b): the 2 kg tool's weight appears as a drop of F_ext,z at the grasp",

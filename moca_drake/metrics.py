@@ -28,6 +28,8 @@ Definitions:
 """
 
 from dataclasses import dataclass
+import math
+
 import numpy as np
 
 
@@ -68,8 +70,11 @@ def CommonMetrics(log: dict, effort_limits) -> dict:
         "max_torque_ratio": _round(np.max(np.abs(log["arm_torque_commanded"]) / np.asarray(effort_limits)), 4),
         "base_final": [_round(v, 4) for v in base[-1]],
         "base_travel_m": _round(np.sum(np.linalg.norm(np.diff(base[:, :2], axis=0), axis=1))),
-        # Where the base ended up from where it started (the path length above counts every sway).
+        # Where the base ended up from where it started (the path length above counts every sway),
+        # and from where it was when Manipulation was first entered (NaN if it never was).
         "base_displacement_m": _round(float(np.linalg.norm(base[-1, :2] - base[0, :2]))),
+        "base_displacement_in_manipulation_m": _round(float(np.linalg.norm(
+            base[-1, :2] - base[int(np.argmax(modes > 0.5)), :2])) if np.any(modes > 0.5) else math.nan),
         "sim_time_s": _round(t[-1]) if len(t) else 0.0,
         **ReflexMetrics(log),
     }
