@@ -62,7 +62,10 @@ def _wrench_estimate(J, r, lambda2, out):
     F = np.linalg.solve(J_r @ J_r.T + lambda2 * np.eye(6), J_r @ r)
     out[:6] = F
     for i in range(NUM_BASE):  # J_mᵀ F̂ (J_m: the base's columns)
-        out[6 + i] = J[:, i].dot(F)
+        acc = 0.0
+        for k in range(6):
+            acc += J[k, i] * F[k]
+        out[6 + i] = acc
 
 
 class ExternalTorqueObserver(LeafSystem):
