@@ -50,27 +50,34 @@ def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def quaternion_into(R, out) -> None:
+    """out = (w, x, y, z), w ≥ 0, of the rotation matrix R: rotation_to_quaternion compiled (the
+    same branches), for compiled code."""
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    out[0], out[1], out[2], out[3] = w, x, y, z
+
+
+@njit(cache=True)
 def _rotations_to_quaternions(R, q):
     for i in range(R.shape[0]):
-        r00, r01, r02 = R[i, 0, 0], R[i, 0, 1], R[i, 0, 2]
-        r10, r11, r12 = R[i, 1, 0], R[i, 1, 1], R[i, 1, 2]
-        r20, r21, r22 = R[i, 2, 0], R[i, 2, 1], R[i, 2, 2]
-        tr = r00 + r11 + r22
-        if tr > 0.0:
-            s = 2.0 * math.sqrt(tr + 1.0)
-            w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
-        elif r00 > r11 and r00 > r22:
-            s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-            w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
-        elif r11 > r22:
-            s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-            w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
-        else:
-            s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-            w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
-        if w < 0.0:
-            w, x, y, z = -w, -x, -y, -z
-        q[i, 0], q[i, 1], q[i, 2], q[i, 3] = w, x, y, z
+        quaternion_into(R[i], q[i])
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:

@@ -47,7 +47,13 @@ from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import Phase
 from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture
 from moca_drake.human.support_polygon import MakeDeadZone
-from moca_drake.rotations import quaternion_to_rotation, rotation_exp, rotation_log, rotations_to_quaternions
+from moca_drake.rotations import (
+    quaternion_into,
+    quaternion_to_rotation,
+    rotation_exp,
+    rotation_log,
+    rotations_to_quaternions,
+)
 
 
 # --- tasks ------------------------------------------------------------------------------------
@@ -568,25 +574,10 @@ def _relative_rotations(lean_pitch, lean_roll, q, left, segments, rel):
 
 @njit(cache=True)
 def _rotation_log(R):
-    """rotation_log (moca_drake.rotations) for the kernel below, with the same branches."""
-    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
-    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
-    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
-    elif r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
-    elif r11 > r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
+    """rotation_log (moca_drake.rotations) for the kernel below."""
+    q = np.empty(4)
+    quaternion_into(R, q)
+    w, x, y, z = q[0], q[1], q[2], q[3]
     out = np.empty(3)
     n = math.sqrt(x * x + y * y + z * z)
     k = 2.0 if n < 1e-12 else 2.0 * math.atan2(n, w) / n

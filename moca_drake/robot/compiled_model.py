@@ -30,6 +30,7 @@ import numpy as np
 from pydrake.multibody.tree import BodyIndex, PrismaticJoint, RevoluteJoint
 
 from moca_drake.plant import MocaControllerPlant
+from moca_drake.rotations import quaternion_into
 
 _REVOLUTE, _PRISMATIC = 0, 1
 # Per joint, a row of _P: R_PF (9, row-major), p_PF (3), axis in F (3), R_MB (9), p_MB (3), mass (1),
@@ -240,39 +241,6 @@ def _frame_pose(R_WB, p_WB, body, R_BF, p_BF, R_out, p_out):
 
 
 @njit(cache=True)
-def _quaternion(R, out):
-    """out = (w, x, y, z) of the rotation matrix R, with w >= 0 (Shepperd's method)."""
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
-    if trace >= max(R[0, 0], R[1, 1], R[2, 2]):
-        w = 0.5 * math.sqrt(1.0 + trace)
-        out[0] = w
-        out[1] = (R[2, 1] - R[1, 2]) / (4.0 * w)
-        out[2] = (R[0, 2] - R[2, 0]) / (4.0 * w)
-        out[3] = (R[1, 0] - R[0, 1]) / (4.0 * w)
-    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
-        x = 0.5 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        out[0] = (R[2, 1] - R[1, 2]) / (4.0 * x)
-        out[1] = x
-        out[2] = (R[0, 1] + R[1, 0]) / (4.0 * x)
-        out[3] = (R[0, 2] + R[2, 0]) / (4.0 * x)
-    elif R[1, 1] >= R[2, 2]:
-        y = 0.5 * math.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
-        out[0] = (R[0, 2] - R[2, 0]) / (4.0 * y)
-        out[1] = (R[0, 1] + R[1, 0]) / (4.0 * y)
-        out[2] = y
-        out[3] = (R[1, 2] + R[2, 1]) / (4.0 * y)
-    else:
-        z = 0.5 * math.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
-        out[0] = (R[1, 0] - R[0, 1]) / (4.0 * z)
-        out[1] = (R[0, 2] + R[2, 0]) / (4.0 * z)
-        out[2] = (R[1, 2] + R[2, 1]) / (4.0 * z)
-        out[3] = z
-    if out[0] < 0.0:
-        for i in range(4):
-            out[i] = -out[i]
-
-
-@njit(cache=True)
 def _point_jacobian(parent, S, body, p, J):
     """J (6 x n, rows [v; ω]) of the point p (world) fixed on ``body``: zero for the joints that
     are not its ancestors."""
@@ -315,12 +283,12 @@ def _terms(P, parent, kind, frames, frame_body, a0, x, out):
     _point_jacobian(parent, S, frame_body[0], p, out[i:i + 6 * n].reshape(6, n))
     i += 6 * n
     out[i:i + 3] = p
-    _quaternion(R, out[i + 3:i + 7])
+    quaternion_into(R, out[i + 3:i + 7])
     i += 7
     _frame_pose(R_WB, p_WB, frame_body[1], frames[1, :9].reshape(3, 3), frames[1, 9:], R, p)
     out[i:i + 3] = p
     out[i + 3:i + 12] = R.ravel()
-    _quaternion(R, out[i + 12:i + 16])
+    quaternion_into(R, out[i + 12:i + 16])
 
 
 @njit(cache=True)
