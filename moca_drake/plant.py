@@ -209,15 +209,22 @@ def _AddBaseServo(builder, plant, summit_xl, base_joints, gains: BaseGains, base
     kp = np.array([gains.kp_xy, gains.kp_xy, gains.kp_yaw])
     kd = np.array([gains.kd_xy, gains.kd_xy, gains.kd_yaw])
     effort = np.array([_actuator_of(plant, j).effort_limit() for j in base_joints])
-    stack = builder.AddNamedSystem("base_servo_states", Multiplexer([6, 6]))
-    gain = builder.AddNamedSystem("base_servo_pd", MatrixGain(
-        np.hstack([np.diag(kp), np.diag(kd), -np.diag(kp), -np.diag(kd)])))
-    limit = builder.AddNamedSystem("base_servo_effort_limit", Saturation(-effort, effort))
-    builder.Connect(base_interface.get_base_desired_state_output_port(), stack.get_input_port(0))
-    builder.Connect(plant.get_state_output_port(summit_xl), stack.get_input_port(1))
+    K = np.hstack([np.diag(kp), np.diag(kd), -np.diag(kp), -np.diag(kd)])
+    _AddLinearServo(builder, "base_servo", base_interface.get_base_desired_state_output_port(),
+                    plant.get_state_output_port(summit_xl), K, effort, plant.get_actuation_input_port(summit_xl))
+
+
+def _AddLinearServo(builder, name: str, desired, measured, K: np.ndarray, effort: np.ndarray, actuation) -> None:
+    """u = clamp(K [desired; measured], ±effort) into ``actuation``, in Drake's C++ primitives: a
+    Multiplexer, a MatrixGain and a Saturation, named ``name``_states, _pd and _effort_limit."""
+    stack = builder.AddNamedSystem(f"{name}_states", Multiplexer([desired.size(), measured.size()]))
+    gain = builder.AddNamedSystem(f"{name}_pd", MatrixGain(K))
+    limit = builder.AddNamedSystem(f"{name}_effort_limit", Saturation(-effort, effort))
+    builder.Connect(desired, stack.get_input_port(0))
+    builder.Connect(measured, stack.get_input_port(1))
     builder.Connect(stack.get_output_port(), gain.get_input_port())
     builder.Connect(gain.get_output_port(), limit.get_input_port())
-    builder.Connect(limit.get_output_port(), plant.get_actuation_input_port(summit_xl))
+    builder.Connect(limit.get_output_port(), actuation)
 
 
 def _AddHandServo(builder, plant, softhand, synergy_joint, gains: HandGains, hand_driver) -> None:
@@ -236,14 +243,8 @@ def _AddHandServo(builder, plant, softhand, synergy_joint, gains: HandGains, han
     K = np.array([[g.synergy_kp, g.synergy_kd, -g.synergy_kp, 0.0, -g.synergy_kd, 0.0],
                   [0.0, 0.0, r * g.thumb_kp, -g.thumb_kp, r * g.thumb_kd, -g.thumb_kd]])
     effort = np.array([a.effort_limit() for a in actuators])
-    stack = builder.AddNamedSystem("softhand_servo_states", Multiplexer([2, 4]))
-    gain = builder.AddNamedSystem("softhand_servo_pd", MatrixGain(K))
-    limit = builder.AddNamedSystem("softhand_servo_effort_limit", Saturation(-effort, effort))
-    builder.Connect(hand_driver.get_hand_desired_state_output_port(), stack.get_input_port(0))
-    builder.Connect(plant.get_state_output_port(softhand), stack.get_input_port(1))
-    builder.Connect(stack.get_output_port(), gain.get_input_port())
-    builder.Connect(gain.get_output_port(), limit.get_input_port())
-    builder.Connect(limit.get_output_port(), plant.get_actuation_input_port(softhand))
+    _AddLinearServo(builder, "softhand_servo", hand_driver.get_hand_desired_state_output_port(),
+                    plant.get_state_output_port(softhand), K, effort, plant.get_actuation_input_port(softhand))
 
 
 def AddMocaPlant(
