@@ -201,21 +201,3 @@ def FootPoints(model: BodyModel, positions: np.ndarray, R: np.ndarray) -> np.nda
         out.append(positions[f] + R[f] @ model.heel)
         out.append(positions[t] + R[t] @ model.toe_tip)
     return np.array(out)
-
-
-def quaternions_to_matrices(q_wxyz: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions (w, x, y, z) to (N, 3, 3) rotation matrices."""
-    q = np.asarray(q_wxyz, float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    R = np.empty((q.shape[0], 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - w * z)
-    R[:, 0, 2] = 2 * (x * z + w * y)
-    R[:, 1, 0] = 2 * (x * y + w * z)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - w * x)
-    R[:, 2, 0] = 2 * (x * z - w * y)
-    R[:, 2, 1] = 2 * (y * z + w * x)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R

@@ -36,7 +36,7 @@ def unpack_poses(x: np.ndarray):
 
 @njit(cache=True)
 def _unpack(a, R):
-    """R from the quaternions a[:, 3:] (as quaternions_to_matrices); False if any entry of a is not
+    """R from the quaternions a[:, 3:] (normalized first); False if any entry of a is not
     finite or a quaternion's norm is below 1e-6."""
     if not np.isfinite(a.ravel().dot(a.ravel())):
         return False
