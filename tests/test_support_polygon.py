@@ -50,3 +50,36 @@ def test_bad_feet_are_errors():
         MakeDeadZone(np.array([[0, 0], [1, 0], [2, 0], [3, 0.0]]), 0.5)
     with pytest.raises(ValueError, match="fraction"):
         MakeDeadZone(FEET, 1.5)
+
+
+def test_compiled_dead_zone_equals_the_reference():
+    """dead_zone_displacement (the CoP estimator's compiled frame) equals MakeDeadZone's ΔCP in the
+    stance frame, and refuses the same degenerate point sets, over random feet: spread, collinear
+    and with coincident points."""
+    from moca_drake.human.support_polygon import dead_zone_displacement
+
+    rng = np.random.default_rng(3)
+    compared = refused = 0
+    for trial in range(3000):
+        pts = rng.normal(size=(4, 2)) * rng.choice([0.01, 0.2, 1.0])
+        if trial % 7 == 0:
+            pts[2] = pts[0] + (pts[1] - pts[0]) * rng.uniform()  # three on a line
+        if trial % 11 == 0:
+            pts[3] = pts[1]  # two coincide
+        if trial % 13 == 0:
+            pts[:, 1] = 0.0  # all on a line
+        cop = rng.normal(size=2) * 0.3
+        for measure, fraction in ((DeadZoneMeasure.kArea, 0.5), (DeadZoneMeasure.kSize, 0.3)):
+            scale = np.sqrt(fraction) if measure is DeadZoneMeasure.kArea else fraction
+            out = np.zeros(2)
+            ok = dead_zone_displacement(pts, scale, cop, out)
+            try:
+                zone = MakeDeadZone(pts, fraction, measure)
+            except ValueError:
+                assert not ok
+                refused += 1
+                continue
+            assert ok
+            np.testing.assert_allclose(out, zone.to_stance(zone.displacement(cop)), rtol=1e-9, atol=1e-12)
+            compared += 1
+    assert compared > 4000 and refused > 100

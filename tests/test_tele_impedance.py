@@ -168,3 +168,26 @@ def test_bad_emg_faults_to_the_minimum():
     K = system.GetOutputPort("stiffness_desired").Eval(ctx).reshape(6, 6)
     assert system.GetOutputPort("fault").Eval(ctx)[0] == 1.0
     np.testing.assert_allclose(K[:3, :3], config.min_stiffness * np.eye(3), atol=1e-9)
+
+
+def test_compiled_mapping_equals_operator_heading_and_robot_stiffness():
+    """The frame's last step, compiled (_to_robot): K̂_h into the operator frame and the robot's
+    stiffness, equal to operator_heading and robot_stiffness in numpy, for random SPD K̂_h (below,
+    inside and above the robot's stiffness range) and pelvis orientations (one with the pelvis x
+    axis vertical, where the heading falls back to the world x)."""
+    from moca_drake.human.tele_impedance import _to_robot, operator_heading, robot_stiffness
+
+    config = TeleImpedanceConfig()
+    rng = np.random.default_rng(11)
+    for i in range(200):
+        A = rng.normal(size=(3, 3)) * rng.choice([3.0, 30.0, 100.0])
+        K_W = A @ A.T
+        R = Rotation.from_rotvec(rng.normal(size=3)).as_matrix() if i else Rotation.from_euler("y", 90, degrees=True).as_matrix()
+        K_h, K = np.zeros(9), np.zeros(36)
+        assert _to_robot(K_W, R, config.min_stiffness, config.scale, config.max_stiffness,
+                         config.rotational_stiffness, K_h, K)
+        R_WO = operator_heading(R)
+        K_O = R_WO.T @ K_W @ R_WO
+        np.testing.assert_allclose(K_h, K_O.ravel(), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(K, robot_stiffness(K_O, config).ravel(), rtol=1e-10, atol=1e-8)
+    assert not _to_robot(np.full((3, 3), np.nan), np.eye(3), 200.0, 1.0, 3000.0, 30.0, K_h, K)

@@ -129,3 +129,36 @@ def test_virtual_torque_is_saturated_at_its_stated_limit():
             np.testing.assert_allclose(tau[:2] / 60.0, [0.6, -0.8], rtol=1e-9)
         else:
             np.testing.assert_allclose(tau[:2], expected, rtol=1e-6)
+
+
+def test_estimator_equals_the_numpy_pipeline():
+    """The CoP estimator's compiled frame equals SescModel.com, FootPoints and MakeDeadZone composed
+    in numpy, for random postures (segments turned at random about the standing pose, the body
+    moved and turned on the floor)."""
+    from moca_drake.human.body_model import FootPoints
+    from moca_drake.human.human_signal import unpack_poses
+    from moca_drake.human.support_polygon import MakeDeadZone
+
+    body = MakeBodyModel()
+    sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=0.0, num_postures=0)
+    est = CopEstimator(sesc, body)
+    ctx = est.CreateDefaultContext()
+    from moca_drake.human.body_model import ForwardKinematics
+
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        rel = Rotation.from_rotvec(rng.normal(scale=0.15, size=(NUM_SEGMENTS, 3))).as_matrix()
+        p_pelvis, R_seg = StandingPose(body, rel, yaw=rng.uniform(-3.0, 3.0), xy=rng.uniform(-2.0, 2.0, 2))
+        p = ForwardKinematics(body, p_pelvis, R_seg)
+        quat = Rotation.from_matrix(R_seg).as_quat(scalar_first=True)
+        x = pack_poses(p, quat)
+        est.get_segment_poses_input_port().FixValue(ctx, x)
+        ctx.SetDiscreteState(est.EvalUniquePeriodicDiscreteUpdate(ctx))
+        pp, R = unpack_poses(x)
+        com = sesc.com(pp[0], R)
+        zone = MakeDeadZone(FootPoints(body, pp, R), 0.5)
+        assert est.GetOutputPort("fault").Eval(ctx)[0] == 0.0
+        np.testing.assert_allclose(est.GetOutputPort("com_estimated").Eval(ctx), com, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(est.GetOutputPort("cop_estimated").Eval(ctx), com[:2], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(est.GetOutputPort("cop_displacement").Eval(ctx),
+                                   zone.to_stance(zone.displacement(com[:2])), rtol=1e-9, atol=1e-12)

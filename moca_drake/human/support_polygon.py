@@ -4,6 +4,7 @@ from dataclasses import dataclass
 import enum
 import math
 
+from numba import njit
 import numpy as np
 
 
@@ -109,3 +110,81 @@ def MakeDeadZone(foot_points: np.ndarray, fraction: float = 0.5,
     forward = forward / np.linalg.norm(forward)
     left = np.array([-forward[1], forward[0]])
     return DeadZone(support=support, zone=zone, centroid=centroid, forward=forward, left=left)
+
+
+@njit(cache=True)
+def _cross(o, a, b):
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+@njit(cache=True)
+def dead_zone_displacement(pts, scale, cop, out) -> bool:
+    """MakeDeadZone(pts, ...).to_stance(displacement(cop)) in one compiled call, for the estimator's
+    every frame: the hull of the four foot points ``pts`` (4, 2) (the same monotone chain as
+    convex_hull), scaled by ``scale`` about its centroid (√fraction for kArea, fraction for kSize),
+    ΔCP of ``cop`` in the stance frame written into ``out`` (2). False (and ``out`` untouched) when
+    the points are not finite or span no polygon (area below 1e-6 m²): MakeDeadZone's ValueError."""
+    if not math.isfinite(pts.ravel().dot(pts.ravel())):
+        return False
+    # Sort the points by (x, y) (insertion sort of four).
+    order = np.arange(4)
+    for i in range(1, 4):
+        j = i
+        while j > 0 and (pts[order[j - 1], 0] > pts[order[j], 0] or (
+                pts[order[j - 1], 0] == pts[order[j], 0] and pts[order[j - 1], 1] > pts[order[j], 1])):
+            order[j - 1], order[j] = order[j], order[j - 1]
+            j -= 1
+    sorted_pts = np.empty((4, 2))
+    for i in range(4):
+        sorted_pts[i] = pts[order[i]]
+    hull = np.empty((8, 2))
+    k = 0
+    for i in range(4):  # lower chain
+        while k >= 2 and _cross(hull[k - 2], hull[k - 1], sorted_pts[i]) <= 0.0:
+            k -= 1
+        hull[k] = sorted_pts[i]
+        k += 1
+    lower = k + 1
+    for i in range(2, -1, -1):  # upper chain
+        while k >= lower and _cross(hull[k - 2], hull[k - 1], sorted_pts[i]) <= 0.0:
+            k -= 1
+        hull[k] = sorted_pts[i]
+        k += 1
+    n = k - 1  # the last point repeats the first
+    if n < 3:
+        return False
+    area2 = cx = cy = 0.0
+    for i in range(n):
+        x0, y0, x1, y1 = hull[i, 0], hull[i, 1], hull[(i + 1) % n, 0], hull[(i + 1) % n, 1]
+        a = x0 * y1 - x1 * y0
+        area2 += a
+        cx += (x0 + x1) * a
+        cy += (y0 + y1) * a
+    if abs(0.5 * area2) < 1e-6:
+        return False
+    cx, cy = cx / (3.0 * area2), cy / (3.0 * area2)
+    # The closest point of the scaled polygon (closest_point_on_polygon).
+    inside = True
+    best_x = best_y = 0.0
+    best_d2 = math.inf
+    for i in range(n):
+        ax, ay = cx + scale * (hull[i, 0] - cx), cy + scale * (hull[i, 1] - cy)
+        j = (i + 1) % n
+        bx, by = cx + scale * (hull[j, 0] - cx), cy + scale * (hull[j, 1] - cy)
+        abx, aby = bx - ax, by - ay
+        if abx * (cop[1] - ay) - aby * (cop[0] - ax) < 0.0:
+            inside = False
+        ab2 = abx * abx + aby * aby
+        t = min(max(((cop[0] - ax) * abx + (cop[1] - ay) * aby) / ab2, 0.0), 1.0) if ab2 > 0.0 else 0.0
+        qx, qy = ax + t * abx, ay + t * aby
+        d2 = (cop[0] - qx) ** 2 + (cop[1] - qy) ** 2
+        if d2 < best_d2:
+            best_x, best_y, best_d2 = qx, qy, d2
+    dx, dy = (0.0, 0.0) if inside else (cop[0] - best_x, cop[1] - best_y)
+    fx = (pts[1, 0] - pts[0, 0]) + (pts[3, 0] - pts[2, 0])
+    fy = (pts[1, 1] - pts[0, 1]) + (pts[3, 1] - pts[2, 1])
+    norm = math.sqrt(fx * fx + fy * fy)
+    fx, fy = fx / norm, fy / norm
+    out[0] = fx * dx + fy * dy
+    out[1] = -fy * dx + fx * dy
+    return True

@@ -3,6 +3,7 @@
 from dataclasses import dataclass, field
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
@@ -48,6 +49,35 @@ def robot_stiffness(K_h: np.ndarray, config: TeleImpedanceConfig) -> np.ndarray:
     return K6
 
 
+@njit(cache=True)
+def _to_robot(K_W, R_pelvis, k_min, scale, k_max, k_rot, K_h_out, K_out) -> bool:
+    """The end of a frame in one compiled call: K̂_h from the world into Σ_O (operator_heading,
+    K_O = R_WOᵀ K_W R_WO) and the robot's stiffness (robot_stiffness), written into K_h_out (9)
+    and K_out (36, row-major); False (outputs untouched) if K_O is not finite."""
+    x0, x1 = R_pelvis[0, 0], R_pelvis[1, 0]
+    n = math.sqrt(x0 * x0 + x1 * x1)
+    if n > 1e-6:
+        x0, x1 = x0 / n, x1 / n
+    else:
+        x0, x1 = 1.0, 0.0
+    R = np.array([[x0, -x1, 0.0], [x1, x0, 0.0], [0.0, 0.0, 1.0]])
+    K_O = R.T @ K_W @ R
+    if not math.isfinite(K_O.sum()):
+        return False
+    K = k_min * np.eye(3) + scale * K_O
+    e, V = np.linalg.eigh(0.5 * (K + K.T))
+    for i in range(3):
+        e[i] = min(max(e[i], k_min), k_max)
+    K_t = (V * e) @ V.T
+    K_out[:] = 0.0
+    for i in range(3):
+        for j in range(3):
+            K_h_out[3 * i + j] = K_O[i, j]
+            K_out[6 * i + j] = K_t[i, j]
+        K_out[6 * (3 + i) + 3 + i] = k_rot
+    return True
+
+
 class TeleImpedance(LeafSystem):
     """Eq. (17): K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺, and its mapping to the robot.
 
@@ -56,7 +86,8 @@ class TeleImpedance(LeafSystem):
     the Context) to a_cc = min(a_BB, a_TB); K̂_h in the operator frame Σ_O (x the operator's heading,
     z up), which maps onto the robot's base frame as the motion does; the robot's translational
     stiffness clamp(K_min I + scale K̂_h) (eigenvalues in [K_min, K_max]) and a constant rotational
-    stiffness. Bad poses or EMG: the robot stiffness falls to its minimum and ``fault`` is set.
+    stiffness (the last two steps in one compiled call, _to_robot, equal to operator_heading and
+    robot_stiffness). Bad poses or EMG: the robot stiffness falls to its minimum and ``fault`` is set.
 
     .. pydrake_system::
 
@@ -88,7 +119,9 @@ class TeleImpedance(LeafSystem):
         self._slices = {"filters": slice(0, n), "a_cc": slice(n, n + 1), "K_h": slice(n + 1, n + 10),
                         "K": slice(n + 10, n + 46), "fault": slice(n + 46, n + 47)}
         initial = np.zeros(n + 47)
-        initial[self._slices["K"]] = robot_stiffness(np.zeros((3, 3)), config).ravel()
+        # The robot's stiffness with no estimate (the floor): the initial value and that of a fault.
+        self._K_floor = robot_stiffness(np.zeros((3, 3)), config).ravel()
+        initial[self._slices["K"]] = self._K_floor
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
@@ -122,18 +155,16 @@ class TeleImpedance(LeafSystem):
                 fault = 1.0
         unpacked = unpack_poses(self._poses.Eval(context))
         if unpacked is None or fault:
-            s[sl["K"]] = robot_stiffness(np.zeros((3, 3)), self._config).ravel()
+            s[sl["K"]] = self._K_floor
             s[sl["fault"]] = 1.0
             return
         p, R = unpacked
         q, R_T8, p_sh = ArmStateFromPoses(p, R)
         K_W = self._arm.endpoint_stiffness(q, float(s[sl["a_cc"]][0]), R_T8, p_sh)
-        R_WO = operator_heading(R[INDEX["Pelvis"]])
-        K_O = R_WO.T @ K_W @ R_WO
-        if not math.isfinite(K_O.sum()):
-            s[sl["K"]] = robot_stiffness(np.zeros((3, 3)), self._config).ravel()
+        c = self._config
+        if not _to_robot(K_W, R[INDEX["Pelvis"]], c.min_stiffness, c.scale, c.max_stiffness, c.rotational_stiffness,
+                         s[sl["K_h"]], s[sl["K"]]):
+            s[sl["K"]] = self._K_floor
             s[sl["fault"]] = 1.0
             return
-        s[sl["K_h"]] = K_O.ravel()
-        s[sl["K"]] = robot_stiffness(K_O, self._config).ravel()
         s[sl["fault"]] = 0.0
