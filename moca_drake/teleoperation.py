@@ -129,6 +129,14 @@ def _limit_rate(s, u, step, tau_max, out):
         out[i] = min(max(target, -tau_max[i]), tau_max[i])
 
 
+@njit(cache=True)
+def _store_command(tau, s):
+    """TorqueRateLimiter's memory: the command sent, and whether it is one (finite)."""
+    n = tau.shape[0]
+    s[:n] = tau
+    s[n] = 1.0 if math.isfinite(tau.dot(tau)) else 0.0
+
+
 class TorqueRateLimiter(LeafSystem):
     """The last stage before the Panda: |Δτ| ≤ rate h per tick and |τ| ≤ τ_max; NaN holds the last
     command. The output is this tick's command, from its input and the last command (the state,
@@ -151,9 +159,7 @@ class TorqueRateLimiter(LeafSystem):
                     self._tau_max, output.get_mutable_value())
 
     def _update(self, context, discrete_state):
-        s = discrete_state.get_mutable_value(self._state)
-        s[:NUM_ARM] = self._output.Eval(context)
-        s[NUM_ARM] = 1.0 if math.isfinite(s[:NUM_ARM].dot(s[:NUM_ARM])) else 0.0
+        _store_command(self._output.Eval(context), discrete_state.get_mutable_value(self._state))
 
 
 @dataclass

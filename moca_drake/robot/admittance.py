@@ -42,8 +42,9 @@ class AdmittanceConfig:
 
 
 @njit(cache=True)
-def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_max, v_max, out):
-    """One update of Admittance: out = (q̇_des (3), fault, q̇_des in ΣM (3)) from the last q̇_des s[:3]."""
+def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_max, v_max, out, fault, commanded):
+    """One update of Admittance: out = q̇_des (3), fault (1), commanded = q̇_des in ΣM (3), from the
+    last q̇_des s[:3] (``out`` may be ``s``)."""
     ok = math.isfinite(tau_vir.dot(tau_vir) + tau_ext.dot(tau_ext) + x[:3].dot(x[:3]))
     tau = np.empty(3)
     if base_frame and ok:
@@ -62,15 +63,15 @@ def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_m
     if speed > limit:
         out[0] *= limit / speed
         out[1] *= limit / speed
-    out[3] = 0.0 if ok else 1.0
+    fault[0] = 0.0 if ok else 1.0
     psi = x[2]
     if math.isfinite(psi):  # else the base is told to stand still
         c, sn = math.cos(psi), math.sin(psi)
-        out[4] = c * out[0] + sn * out[1]
-        out[5] = -sn * out[0] + c * out[1]
-        out[6] = out[2]
+        commanded[0] = c * out[0] + sn * out[1]
+        commanded[1] = -sn * out[0] + c * out[1]
+        commanded[2] = out[2]
     else:
-        out[4:7] = 0.0
+        commanded[:] = 0.0
 
 
 class Admittance(LeafSystem):
@@ -162,10 +163,9 @@ class Admittance(LeafSystem):
 
     def _update(self, context, discrete_state):
         stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
-        out = np.empty(7)
-        _admittance_step(context.get_discrete_state(self._desired_index).value(), self._virtual_port.Eval(context),
-                         self._external_port.Eval(context), self._state_port.Eval(context), stop, self._base_frame,
-                         self._decay, self._gain, self._dv_max, self._v_max, out)
-        discrete_state.set_value(self._desired_index, out[:3])
-        discrete_state.set_value(self._fault_index, out[3:4])
-        discrete_state.set_value(self._commanded_index, out[4:7])
+        # Drake hands the update the current state to modify: stepped in place.
+        desired = discrete_state.get_mutable_value(self._desired_index)
+        _admittance_step(desired, self._virtual_port.Eval(context), self._external_port.Eval(context),
+                         self._state_port.Eval(context), stop, self._base_frame, self._decay, self._gain,
+                         self._dv_max, self._v_max, desired, discrete_state.get_mutable_value(self._fault_index),
+                         discrete_state.get_mutable_value(self._commanded_index))

@@ -33,9 +33,10 @@ class BaseVelocityInterfaceConfig:
 
 
 @njit(cache=True)
-def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, out):
-    """One tick: out = (q_ref, q̇_ref, fault) from the last (s), the commanded twist in ΣM and the
-    measured base pose (see BaseVelocityInterface)."""
+def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, out, fault_out):
+    """One tick: out = (q_ref, q̇_ref), fault_out = (fault,) from the last (s), the commanded twist
+    in ΣM and the measured base pose (see BaseVelocityInterface). ``out`` may be ``s`` (each entry
+    of s is read before its own is written)."""
     vx, vy, wz = cmd[0], cmd[1], cmd[2]
     fault = 0.0
     if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
@@ -51,7 +52,7 @@ def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, out):
         v = s[3 + i] + min(max(target[i] - s[3 + i], -dv_max[i]), dv_max[i])
         out[i] = min(max(s[i] + h * v, q_meas[i] - e_max[i]), q_meas[i] + e_max[i])
         out[3 + i] = v
-    out[6] = fault
+    fault_out[0] = fault
 
 
 class BaseVelocityInterface(LeafSystem):
@@ -127,8 +128,7 @@ class BaseVelocityInterface(LeafSystem):
         discrete_state.set_value(self._fault_index, [0.0])
 
     def _update(self, context, discrete_state):
-        out = np.empty(7)
-        _step(context.get_discrete_state(self._state_index).value(), self._command_port.Eval(context),
-              self._state_port.Eval(context), self._v_max, self._dv_max, self._e_max, self._h, out)
-        discrete_state.set_value(self._state_index, out[:6])
-        discrete_state.set_value(self._fault_index, out[6:])
+        # Drake hands the update the current state to modify: stepped in place.
+        s = discrete_state.get_mutable_value(self._state_index)
+        _step(s, self._command_port.Eval(context), self._state_port.Eval(context), self._v_max, self._dv_max,
+              self._e_max, self._h, s, discrete_state.get_mutable_value(self._fault_index))

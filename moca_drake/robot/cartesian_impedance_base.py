@@ -89,6 +89,21 @@ def _limit_torque(tau_r, g_r, tau_d_prev, max_step, tau_max, tau_d_out, tau_out)
         tau_out[i] = min(max(g_r[i] + tau_d_out[i], -tau_max[i]), tau_max[i])
 
 
+@njit(cache=True)
+def _at_rest(s) -> bool:
+    """The memory of a controller at rest: no fault, the dynamics terms due, τ_d and the base
+    torque zero (CartesianImpedanceBase._idle_at_rest)."""
+    if s[_FAULT] != 0.0 or s[_TICK] != 0.0:
+        return False
+    for i in range(NUM_ARM):
+        if s[i] != 0.0:  # τ_d
+            return False
+    for i in range(2 * NUM_ARM, 2 * NUM_ARM + NUM_BASE):
+        if s[i] != 0.0:  # base torque
+            return False
+    return True
+
+
 # The control laws of the subclasses, for the compiled tick.
 LAW_WHOLE_BODY, LAW_DECOUPLED, LAW_ARM = 0, 1, 2
 # Offsets in the model_terms vector (controller_model.py).
@@ -379,20 +394,23 @@ class CartesianImpedanceBase(LeafSystem):
         return self._tick.Eval(context).value()
 
     def _update(self, context, discrete_state):
-        if self._idle_at_rest(context):
+        # Drake hands the update the current state to modify.
+        s = discrete_state.get_mutable_value(self._state_index)
+        if _at_rest(s) and self._idle(context):
             return  # the tick would leave the memory as it is (its command is not in use)
-        discrete_state.set_value(self._state_index, self._t(context))
+        s[:] = self._t(context)
+
+    def _idle(self, context) -> bool:
+        """``enabled`` connected and below 0.5, ``stop`` not set."""
+        if not (self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5):
+            return False
+        return not (self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5)
 
     def _idle_at_rest(self, context) -> bool:
         """Idle (``enabled`` below 0.5, ``stop`` not set), with τ_d ramped to zero and no fault or
         base torque in memory: then a tick changes nothing in the state that a later tick reads (the
         held dynamics are recomputed on the first tick after idle), and the update may skip it."""
-        if not (self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5):
-            return False
-        if self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5:
-            return False
-        s = self._s(context)
-        return s[_FAULT] == 0.0 and s[_TICK] == 0.0 and not s[_TAU_D].any() and not s[_TAU_BASE].any()
+        return _at_rest(self._s(context)) and self._idle(context)
 
     def _terms(self, context):
         if self._terms_port.HasValue(context):

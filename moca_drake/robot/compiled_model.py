@@ -256,6 +256,15 @@ def _point_jacobian(parent, S, body, p, J):
 
 
 @njit(cache=True)
+def _terms_or_nan(P, parent, kind, frames, frame_body, a0, x, out):
+    """_terms, or NaN everywhere if x is not finite (ControllerModel's output)."""
+    if not math.isfinite(x.dot(x)):
+        out[:] = np.nan
+        return
+    _terms(P, parent, kind, frames, frame_body, a0, x, out)
+
+
+@njit(cache=True)
 def _terms(P, parent, kind, frames, frame_body, a0, x, out):
     """The model_terms layout of moca_drake.robot.controller_model: q, v, M, g, C q̇, J_w, p_WE,
     q_WE, p_WR, R_WR, q_WR (frames[0]: the TCP, frames[1]: ΣR, each R (9) and p (3) in its body)."""
@@ -473,6 +482,11 @@ class CompiledChain:
     def CalcTerms(self, x: np.ndarray, out: np.ndarray) -> None:
         """Fills ``out`` with the model_terms layout (controller_model.py) at the state x = (q, v)."""
         _terms(self._P, self._parent, self._kind, self._frames, self._frame_body, self._a0, x, out)
+
+    @property
+    def terms_arguments(self) -> tuple:
+        """The chain's arrays as _terms_or_nan takes them before (x, out)."""
+        return (self._P, self._parent, self._kind, self._frames, self._frame_body, self._a0)
 
     def CoriolisTimes(self, q: np.ndarray, w: np.ndarray, u: np.ndarray) -> np.ndarray:
         """C(q, w)u (n), the Christoffel-consistent Coriolis matrix at velocities w."""

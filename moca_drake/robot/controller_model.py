@@ -12,6 +12,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from moca_drake.robot.compiled_model import _terms_or_nan
 from moca_drake.robot.robot_model import NUM_BASE, NUM_DOF, RobotModel
 
 # Layout of the model_terms vector.
@@ -161,6 +162,7 @@ class ControllerModel(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("robot_state", 2 * NUM_DOF)
         self._terms_port = self.DeclareVectorOutputPort(
             "model_terms", NUM_TERMS, self._calc, {self._state_port.ticket()})
+        self._chain_arguments = self._model.compiled.terms_arguments if self._compiled else None
 
     @property
     def model(self) -> RobotModel:
@@ -173,5 +175,8 @@ class ControllerModel(LeafSystem):
         return self._terms_port
 
     def _calc(self, context, output):
-        CalcModelTerms(self._model, self._state_port.Eval(context), output.get_mutable_value(), self._compiled)
+        if self._chain_arguments is not None:
+            _terms_or_nan(*self._chain_arguments, self._state_port.Eval(context), output.get_mutable_value())
+            return
+        CalcModelTerms(self._model, self._state_port.Eval(context), output.get_mutable_value())
 

@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from moca_drake.robot.controller_model import NUM_TERMS, ModelTerms, ModelTermsAt
+from moca_drake.robot.controller_model import _B, _G, _J, _M, _Q, _V, NUM_TERMS, CalcModelTerms, ModelTerms, ModelTermsAt
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
 
 
@@ -19,6 +19,8 @@ _R = slice(2 * NUM_ARM, 3 * NUM_ARM)  # the residual r = τ̂_ext
 _MPREV = slice(3 * NUM_ARM, 3 * NUM_ARM + NUM_DOF * NUM_DOF)  # M of the last tick, row-major
 _W = slice(_MPREV.stop, _MPREV.stop + NUM_ARM)  # the integrand of the last tick
 _SIGMA_START, _R_START, _MPREV_START, _W_START = _SIGMA.start, _R.start, _MPREV.start, _W.start
+# Offsets in the model_terms vector (controller_model.py).
+_T_Q, _T_V, _T_M, _T_G, _T_B, _T_J = _Q.start, _V.start, _M.start, _G.start, _B.start, _J.start
 
 
 @dataclass
@@ -51,6 +53,20 @@ def _observer_step(s, M, g, b, v, q, tau, h, K_O, out):
         out[_R_START + i] = r
         out[_W_START + i] = tau[i] - g[row] - b[row] + Mdot_v / h + r
     out[_MPREV_START:_MPREV_START + n * n] = M.ravel()
+
+
+@njit(cache=True)
+def _observer_tick(s, terms, tau, h, K_O):
+    """_observer_step in place on the state s, its terms read off a model_terms vector."""
+    n = NUM_DOF
+    _observer_step(s, terms[_T_M:_T_M + n * n].reshape(n, n), terms[_T_G:_T_G + n], terms[_T_B:_T_B + n],
+                   terms[_T_V:_T_V + n], terms[_T_Q:_T_Q + n], tau, h, K_O, s)
+
+
+@njit(cache=True)
+def _wrench_from_terms(terms, r, lambda2, out):
+    """_wrench_estimate with J_w read off a model_terms vector."""
+    _wrench_estimate(terms[_T_J:_T_J + 6 * NUM_DOF].reshape(6, NUM_DOF), r, lambda2, out)
 
 
 @njit(cache=True)
@@ -172,16 +188,23 @@ class ExternalTorqueObserver(LeafSystem):
             out[_MPREV] = M.ravel()
         discrete_state.set_value(self._state_index, out)
 
+    def _terms_vector(self, context) -> np.ndarray:
+        if self._terms_port.HasValue(context):
+            return self._terms_port.Eval(context)
+        terms = np.empty(NUM_TERMS)
+        CalcModelTerms(self._model, self._state_port.Eval(context), terms)
+        return terms
+
     def _update(self, context, discrete_state):
-        terms = self._terms(context)
-        _observer_step(self._s(context), terms.MassMatrix(), terms.Gravity(), terms.Bias(), terms.v, terms.q,
-                       self._tau_port.Eval(context), self._h, self._K_O, discrete_state.get_mutable_value(self._state_index))
+        # Drake hands the update the current state to modify: stepped in place (each entry is read
+        # before its own is written).
+        _observer_tick(discrete_state.get_mutable_value(self._state_index), self._terms_vector(context),
+                       self._tau_port.Eval(context), self._h, self._K_O)
 
     def _calc_wrench(self, context, value):
-        terms = self._terms(context)
-        out = np.zeros(9)
-        _wrench_estimate(terms.WholeBodyJacobian(), self._s(context)[_R], self._lambda2, out)
-        value.set_value(out)
+        out = value.get_mutable_value()
+        out[:] = 0.0
+        _wrench_from_terms(self._terms_vector(context), self._s(context)[_R], self._lambda2, out)
 
     def _wrench(self, context) -> np.ndarray:
         return self._wrench_cache.Eval(context)

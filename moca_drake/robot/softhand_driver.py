@@ -2,8 +2,20 @@
 
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.systems.framework import LeafSystem
+
+
+@njit(cache=True)
+def _ramp(sigma, q_open, q_closed, max_step, h, target, desired):
+    """One sample: a finite σ (clamped to [0, 1]) sets the target angle (target, 1); the desired
+    state (desired, 2: angle and rate) moves towards it by at most max_step."""
+    if math.isfinite(sigma):
+        target[0] = q_open + (q_closed - q_open) * min(max(sigma, 0.0), 1.0)
+    step = min(max(target[0] - desired[0], -max_step), max_step)
+    desired[0] += step
+    desired[1] = step / h
 
 
 class SoftHandDriver(LeafSystem):
@@ -86,11 +98,7 @@ class SoftHandDriver(LeafSystem):
             discrete_state.set_value(self._desired_index, [target, 0.0])
 
     def _update(self, context, discrete_state):
-        target = context.get_discrete_state(self._target_index).GetAtIndex(0)
-        sigma = float(self._closure_port.Eval(context)[0])
-        if math.isfinite(sigma):
-            target = self._q_open + (self._q_closed - self._q_open) * min(max(sigma, 0.0), 1.0)
-            discrete_state.set_value(self._target_index, [target])
-        q = context.get_discrete_state(self._desired_index).GetAtIndex(0)
-        step = min(max(target - q, -self._speed * self._h), self._speed * self._h)
-        discrete_state.set_value(self._desired_index, [q + step, step / self._h])
+        # Drake hands the update the current state to modify: stepped in place.
+        _ramp(self._closure_port.Eval(context)[0], self._q_open, self._q_closed, self._speed * self._h, self._h,
+              discrete_state.get_mutable_value(self._target_index),
+              discrete_state.get_mutable_value(self._desired_index))
