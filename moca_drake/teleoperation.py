@@ -69,9 +69,22 @@ class ModeToPortIndex(LeafSystem):
         value.set_value(InputPortIndex(2 if self._m(context) else 1))
 
 
-def _Rz(psi: float) -> np.ndarray:
+@njit(cache=True)
+def _planar_to_world(f, psi, out):
+    """(F_x, F_y, τ_z) from the base frame into the world: R_z(ψ) on the force."""
     c, s = math.cos(psi), math.sin(psi)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    out[0], out[1], out[2] = c * f[0] - s * f[1], s * f[0] + c * f[1], f[2]
+
+
+@njit(cache=True)
+def _stiffness_to_world(K, psi, out):
+    """K_W = R K Rᵀ with R = diag(R_z(ψ), R_z(ψ)), K and K_W 6 x 6 row-major."""
+    c, s = math.cos(psi), math.sin(psi)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    R = np.zeros((6, 6))
+    R[:3, :3] = Rz
+    R[3:, 3:] = Rz
+    out[:] = (R @ K.reshape(6, 6) @ R.T).ravel()
 
 
 class BaseToWorld(LeafSystem):
@@ -92,13 +105,10 @@ class BaseToWorld(LeafSystem):
                                      {self._yaw0.ticket(), self._stiffness.ticket()})
 
     def _calc_planar(self, context, output):
-        f = self._planar.Eval(context)
-        R = _Rz(float(self._base.Eval(context)[2]))
-        output.SetFromVector([R[0, 0] * f[0] + R[0, 1] * f[1], R[1, 0] * f[0] + R[1, 1] * f[1], f[2]])
+        _planar_to_world(self._planar.Eval(context), self._base.Eval(context)[2], output.get_mutable_value())
 
     def _calc_stiffness(self, context, output):
-        R = np.kron(np.eye(2), _Rz(float(self._yaw0.Eval(context)[0])))
-        output.SetFromVector((R @ self._stiffness.Eval(context).reshape(6, 6) @ R.T).ravel())
+        _stiffness_to_world(self._stiffness.Eval(context), self._yaw0.Eval(context)[0], output.get_mutable_value())
 
 
 class TcpPose(LeafSystem):
