@@ -20,7 +20,7 @@ from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder, InputPortIndex, LeafSystem
-from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, PortSwitch
+from pydrake.systems.primitives import Demultiplexer, PortSwitch
 
 from moca_drake.errors import InputError
 from moca_drake.human.cop_estimator import CopEstimator
@@ -37,6 +37,7 @@ from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperato
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig
 from moca_drake.human.virtual_torques import VirtualTorques
 from moca_drake.monitors import ClearanceMonitor, ContactForceMonitor
+from moca_drake.primitives import ConstantVector
 from moca_drake.plant import Q_READY, AddMocaPlant, MocaPlant, MocaPlantConfig
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
@@ -301,8 +302,8 @@ def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_s
     selector = named("mode_selector", ModeToPortIndex())
     tcp = named("tcp_pose", TcpPose())
     to_world = named("base_to_world", BaseToWorld())
-    zero3 = named("zero3", ConstantVectorSource(np.zeros(3)))
-    zero6 = named("zero6", ConstantVectorSource(np.zeros(6)))
+    zero3 = named("zero3", ConstantVector(np.zeros(3)))
+    zero6 = named("zero6", ConstantVector(np.zeros(6)))
     base_demux = named("base_state_split", Demultiplexer([3, 3]))
 
     for sink in (whole_body.get_robot_state_input_port(), arm.get_robot_state_input_port(),
@@ -354,7 +355,7 @@ def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_s
                                arm.initial_stiffness().ravel()),
                               ("whole_body_posture_reference", whole_body.get_posture_desired_input_port(),
                                np.concatenate([np.zeros(3), Q_READY]))):
-        source = named(name, ConstantVectorSource(value))
+        source = named(name, ConstantVector(value))
         builder.Connect(source.get_output_port(), port)
     for port in (arm.get_ee_twist_desired_input_port(), arm.get_ee_acceleration_desired_input_port(),
                  whole_body.get_ee_acceleration_desired_input_port()):
@@ -468,7 +469,7 @@ def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operato
     if operator.HasOutputPort("hand_closure_commanded"):
         builder.Connect(operator.GetOutputPort("hand_closure_commanded"), moca.get_hand_closure_commanded_input_port())
     else:
-        hand = named("hand_open", ConstantVectorSource(np.zeros(1)))
+        hand = named("hand_open", ConstantVector(np.zeros(1)))
         builder.Connect(hand.get_output_port(), moca.get_hand_closure_commanded_input_port())
     if isinstance(operator, SyntheticOperator):
         builder.Connect(base_demux.get_output_port(0), operator.GetInputPort("base_pose_observed"))

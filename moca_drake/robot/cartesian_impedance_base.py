@@ -219,6 +219,18 @@ def _compiled_tick(law, terms, s, out, idle, stop, references, pose, K_target, V
     out[_FAULT] = fault
 
 
+@njit(cache=True)
+def _compiled_tick_refs(law, terms, s, out, refs, stop, chain, dK_max, dtau_max, tau_max, safe_damping,
+                        dynamics_ticks, zeta, angle_axis, max_position_error, max_orientation_error, K_n, D_n,
+                        m_adm, d_adm, min_eigenvalue):
+    """_compiled_tick with out set to s first and the references read off the ``references``
+    cache entry's vector (CartesianImpedanceBase._calc_references)."""
+    out[:] = s
+    _compiled_tick(law, terms, s, out, refs[0] > 0.5, stop, refs[1] > 0.5, refs[2:9], refs[9:45], refs[45:51],
+                   refs[51:57], refs[57:], chain, dK_max, dtau_max, tau_max, safe_damping, dynamics_ticks, zeta,
+                   angle_axis, max_position_error, max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue)
+
+
 class CartesianImpedanceBase(LeafSystem):
     """Base of the impedance LeafSystems.
 
@@ -267,7 +279,6 @@ class CartesianImpedanceBase(LeafSystem):
         self._angle_axis = config.orientation_error is OrientationError.kAngleAxis
         self._max_position_error = float(limits.max_position_error)
         self._max_orientation_error = float(limits.max_orientation_error)
-        self._no_reference = np.zeros(36)  # stands for the references the compiled tick does not read
         # Set by the subclass: its law (LAW_*) and null-space gains; the admittance's mass and
         # damping (whole-body law only).
         self._law_id = -1
@@ -293,6 +304,20 @@ class CartesianImpedanceBase(LeafSystem):
         # Optional: the ControllerModel's terms at the measured state (then ``robot_state`` is not
         # read); without it the controller evaluates its own model.
         self._terms_port = self.DeclareVectorInputPort("model_terms", NUM_TERMS)
+
+        # The references as the compiled tick reads them, in one cache entry that Drake recomputes
+        # only when one of them (or ``enabled``) changes, at the operator's rate rather than every
+        # tick: (idle, valid, pose (7), K_target (36, the clamped desired stiffness), V_d (6), A_d (6),
+        # posture); with idle set, the rest is not evaluated.
+        self._posture_size = posture_size
+        self._refs_size = 2 + 7 + 36 + 6 + 6 + posture_size
+        self._refs = self.DeclareCacheEntry(
+            "references", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(self._refs_size)),
+                                        calc=self._calc_references),
+            {p.ticket() for p in (self._pose_port, self._twist_port, self._accel_port, self._stiffness_port,
+                                  self._posture_port, self._enabled_port)})
+        self._stopped_refs = np.zeros(self._refs_size)  # what a stopped tick is given (not read)
+        self._chain_arrays = None  # the model's CompiledChain arrays, fetched on the first compiled tick
 
         initial = np.zeros(_STATE_SIZE)
         initial[_K] = self._K0.ravel()
@@ -420,31 +445,42 @@ class CartesianImpedanceBase(LeafSystem):
     def _calc_tick(self, context, value):
         s = self._s(context)
         out = value.get_mutable_value().get_mutable_value()
-        out[:] = s
         if self._terms_port.HasValue(context):
-            self._calc_tick_compiled(context, s, out)
+            self._calc_tick_compiled(context, s, out)  # sets out = s first
         else:
+            out[:] = s
             self._calc_tick_reference(context, s, out)
+
+    def _calc_references(self, context, value):
+        refs = value.get_mutable_value()
+        idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
+        refs[0] = 1.0 if idle else 0.0
+        refs[1] = 0.0
+        if idle:
+            return
+        pose, K_des = self._pose_port.Eval(context), self._stiffness_port.Eval(context)
+        V_d, A_d = self._twist_port.Eval(context), self._accel_port.Eval(context)
+        posture = self._posture_port.Eval(context)
+        if _references_valid(pose, K_des, V_d, A_d, posture):
+            refs[1] = 1.0
+            refs[2:9] = pose
+            refs[9:45] = self._target_stiffness(K_des)
+            refs[45:51] = V_d
+            refs[51:57] = A_d
+            refs[57:] = posture
 
     def _calc_tick_compiled(self, context, s, out):
         """The tick from the ControllerModel's terms in one compiled call (_compiled_tick, the same
         steps as _calc_tick_reference with the subclass's law as _law)."""
-        idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
         stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
-        references = False
-        pose = V_d = A_d = posture = K_target = self._no_reference
-        if not (idle or stop):
-            pose, K_des = self._pose_port.Eval(context), self._stiffness_port.Eval(context)
-            V_d, A_d = self._twist_port.Eval(context), self._accel_port.Eval(context)
-            posture = self._posture_port.Eval(context)
-            references = _references_valid(pose, K_des, V_d, A_d, posture)
-            if references:
-                K_target = self._target_stiffness(K_des)
-        _compiled_tick(self._law_id, self._terms_port.Eval(context), s, out, idle, stop, references, pose, K_target,
-                       V_d, A_d, posture, self._model.compiled.arrays, self._dK_max, self._dtau_max, self._tau_max,
-                       self._safe_damping, self._dynamics_ticks, self._zeta, self._angle_axis,
-                       self._max_position_error, self._max_orientation_error, self._Kn, self._Dn, self._m_adm,
-                       self._d_adm, MIN_EIGENVALUE)
+        refs = self._stopped_refs if stop else self._refs.Eval(context)
+        if self._chain_arrays is None:
+            self._chain_arrays = self._model.compiled.arrays
+        _compiled_tick_refs(self._law_id, self._terms_port.Eval(context), s, out, refs, stop,
+                            self._chain_arrays, self._dK_max, self._dtau_max, self._tau_max,
+                            self._safe_damping, self._dynamics_ticks, self._zeta, self._angle_axis,
+                            self._max_position_error, self._max_orientation_error, self._Kn, self._Dn, self._m_adm,
+                            self._d_adm, MIN_EIGENVALUE)
 
     def _calc_tick_reference(self, context, s, out):
         """The tick from the controller's own model (no ControllerModel connected), step by step in

@@ -5,8 +5,8 @@ from dataclasses import dataclass
 import enum
 
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
 
+from moca_drake.primitives import ConstantVector
 from moca_drake.plant import MocaPlant
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
@@ -92,7 +92,7 @@ def AddRobotControl(
         builder.Connect(observer.get_base_external_torque_estimated_output_port(),
                         admittance.get_external_torque_input_port())
     else:
-        zero = builder.AddNamedSystem("admittance_external_torque_zero", ConstantVectorSource([0.0, 0.0, 0.0]))
+        zero = builder.AddNamedSystem("admittance_external_torque_zero", ConstantVector([0.0, 0.0, 0.0]))
         builder.Connect(zero.get_output_port(), admittance.get_external_torque_input_port())
     if connect_virtual_torque:
         builder.Connect(controller.get_base_virtual_torque_output_port(), admittance.get_virtual_torque_input_port())
