@@ -55,6 +55,14 @@ def _summary(metrics: dict, outputs: dict) -> str:
         lines.append("  collision reflex: " + (f"TRIPPED at {metrics['reflex_time_s']} s on joint {metrics['reflex_joint']}"
                                               if metrics["reflex_tripped"] else "not tripped")
                      + f" (largest |tau_ext|/threshold {metrics['reflex_peak_ratio']})")
+    if metrics.get("operator_losses"):
+        lines.append(f"  operator lost {metrics['operator_losses']} time(s) ({metrics['operator_invalid_frames']} invalid "
+                     f"frames; the base was stopped each time), last at {metrics['operator_last_loss_s']} s"
+                     + ("; still lost at the end" if metrics.get("operator_lost_at_end") else ""))
+    if "stream" in metrics:
+        st = metrics["stream"]
+        lines.append(f"  stream: newest pose at most {st['age_max_s']} s old, stalled {st['stalled_s']} s, dropped "
+                     f"{st['malformed']} malformed and {st['out_of_order']} out-of-order datagrams")
     if "lean_motion_angle_deg" in metrics:
         lines.append(f"  lean-to-motion angle (deg): median {metrics['lean_motion_angle_deg']['median']}, "
                      f"p95 {metrics['lean_motion_angle_deg']['p95']}")

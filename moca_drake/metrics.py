@@ -77,7 +77,29 @@ def CommonMetrics(log: dict, effort_limits) -> dict:
             base[-1, :2] - base[int(np.argmax(modes > 0.5)), :2])) if np.any(modes > 0.5) else math.nan),
         "sim_time_s": _round(t[-1]) if len(t) else 0.0,
         **ReflexMetrics(log),
+        **OperatorMetrics(log),
     }
+
+
+def OperatorMetrics(log: dict) -> dict:
+    """The operator's signal: frames the watchdog found invalid, times it lost the operator (each a
+    commanded stop of the base), whether the run ended with the operator lost; for a live stream,
+    the largest age of the newest pose, the time it was stalled and the datagrams dropped."""
+    out = {}
+    if "operator_watchdog" in log and len(log["t"]):
+        lost, invalid, losses, _, loss_time = log["operator_watchdog"][-1]
+        out.update({"operator_invalid_frames": int(invalid), "operator_losses": int(losses),
+                    "operator_lost_at_end": bool(lost > 0.5)})
+        if losses > 0:
+            out["operator_last_loss_s"] = _round(loss_time)
+    if "stream_status" in log and len(log["t"]):
+        status = log["stream_status"]
+        age = status[:, 1]
+        dt = np.diff(log["t"], prepend=log["t"][0])
+        out["stream"] = {"age_max_s": _round(float(np.max(age)) if np.all(np.isfinite(age)) else math.inf, 3),
+                         "stalled_s": _round(float(np.sum(dt[status[:, 0] > 0.5]))),
+                         "malformed": int(status[-1, 2]), "out_of_order": int(status[-1, 3])}
+    return out
 
 
 def ReflexMetrics(log: dict) -> dict:

@@ -57,6 +57,8 @@ from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, T
 from moca_drake.errors import InputError
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenarios"
+#: With a live MVN stream, the time without any datagram (s) after which a warning is printed.
+NO_SENDER_WARNING_S = 2.0
 #: With a live operator, the lag of the simulation behind the wall clock (s) that draws a warning.
 LIVE_LAG_WARNING_S = 0.1
 
@@ -284,11 +286,20 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
         simulator.set_target_realtime_rate(1.0)
         simulator.ResetStatistics()  # pace from now, not from Initialize()
     warn = warn or (lambda message: print(message, file=sys.stderr, flush=True))
+    for note in teleop.notes:
+        warn(f"moca-drake: note: {note}")
+    receiver = getattr(operator, "receiver", None)  # a live MVN stream's
+    silence_warned = False
     lag_max, lag_warned = 0.0, LIVE_LAG_WARNING_S / 2.0
     events, start, t = [], time.perf_counter(), 0.0
     while t < T - 1e-9:
         t = min(t + 0.05, T)
         events += AdvanceWithGrasp(simulator, t, plant, moca.grasp)
+        if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
+            silence_warned = True
+            warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
+                 f"{NO_SENDER_WARNING_S:.0f} s (is MVN streaming to this address and port?); the base stays "
+                 "stopped until a valid stream arrives.")
         if operator_source.live:
             lag = (time.perf_counter() - start) - t  # wall clock minus simulated time since the start
             lag_max = max(lag_max, lag)

@@ -60,6 +60,14 @@ SIGNALS = {
     "collision_reflex": Signal("collision_reflex", "status", ("tripped", "joint", "time", "peak_ratio"),
                                "collision reflex: tripped (0/1), joint that tripped it, time of the trip (s), "
                                "largest |τ_ext,i|/threshold_i so far (at 1 kHz)"),
+    "operator_watchdog": Signal("operator_watchdog", "watchdog_status", ("lost", "invalid_frames", "losses",
+                                                                         "valid_run", "loss_time"),
+                                "operator watchdog: the base stopped because the operator is lost (0/1), "
+                                "invalid frames and losses so far, the current run of valid frames, the time "
+                                "of the last loss (s)"),
+    "stream_status": Signal("operator", "stream_status", ("stalled", "age", "malformed", "out_of_order"),
+                            "MVN stream: stalled (0/1), age of the newest pose (s), datagrams dropped as "
+                            "malformed and as out of order so far"),
     "door_clearance": Signal("door_clearance_monitor", "clearance", ("d",),
                              "smallest distance between the door and the robot's platform and arm (not the hand, which holds the handle) (m)"),
 }

@@ -20,7 +20,7 @@ from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder, InputPortIndex, LeafSystem
-from pydrake.systems.primitives import Demultiplexer, PortSwitch
+from pydrake.systems.primitives import Adder, Demultiplexer, PortSwitch
 
 from moca_drake.errors import InputError
 from moca_drake.human.cop_estimator import CopEstimator
@@ -31,6 +31,7 @@ from moca_drake.human.body_model import MakeBodyModel, Subject
 from moca_drake.human.emg_csv import read_emg_csv
 from moca_drake.human.human_signal import EMG_CHANNELS
 from moca_drake.human.mvnx import BodyModelFromMvnx, read_mvnx
+from moca_drake.human.operator_watchdog import OperatorWatchdog, OperatorWatchdogConfig
 from moca_drake.human.recorded_operator import RecordedOperator
 from moca_drake.human.sesc import IdentifySesc, SescModel, sesc_from_body
 from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
@@ -263,13 +264,15 @@ class Teleoperation:
     moca: MocaPlant
     systems: dict  # name -> system
     loggers: dict = field(default_factory=dict)  # signal name -> VectorLogSink
+    # What the user should know about this diagram (e.g. a recording that cannot drive the base).
+    notes: list = field(default_factory=list)
 
     def __getitem__(self, name):
         return self.systems[name]
 
 
 def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_state, base_state, arm_effort_limits,
-                 add=None) -> dict:
+                 add=None, operator_lost=None) -> dict:
     """Adds the robot side of Fig. 2 to ``builder`` and returns its systems by name: the
     ControllerModel, the arm (Locomotion) and whole-body (Manipulation) impedance controllers with
     their references, the mode's switches, the final torque-rate limiter, the external-torque
@@ -281,7 +284,9 @@ def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_s
     ``mode_selector``'s ``mode`` (the mode switch); ``base_to_world``'s ``planar_in_base`` (the
     virtual torques), ``stiffness_in_base`` and ``stiffness_frame_yaw`` (tele-impedance, planner);
     the whole-body controller's ``ee_pose_desired`` and ``ee_twist_desired`` (the planner).
-    ``add(name, system)`` adds a named system (default ``builder.AddNamedSystem``).
+    ``add(name, system)`` adds a named system (default ``builder.AddNamedSystem``). ``operator_lost``
+    (an output port, OperatorWatchdog's): when set, the admittance brings the base to rest (its
+    ``stop`` input, with the collision reflex's if there is one).
     """
     add = add or builder.AddNamedSystem
     systems = {}
@@ -343,8 +348,17 @@ def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_s
         reflex = named("collision_reflex", CollisionReflex(config.reflex))
         builder.Connect(observer.get_external_torque_estimated_output_port(),
                         reflex.get_external_torque_estimated_input_port())
-        for port in (whole_body.get_stop_input_port(), arm.get_stop_input_port(), admittance.get_stop_input_port()):
+        for port in (whole_body.get_stop_input_port(), arm.get_stop_input_port()):
             builder.Connect(reflex.get_reflex_output_port(), port)
+    base_stops = [port for port in (reflex.get_reflex_output_port() if config.reflex is not None else None,
+                                    operator_lost) if port is not None]
+    if len(base_stops) == 1:
+        builder.Connect(base_stops[0], admittance.get_stop_input_port())
+    elif base_stops:  # either one stops the base: their sum at or above 0.5 (NaN too)
+        either = named("base_stop", Adder(2, 1))
+        for i, port in enumerate(base_stops):
+            builder.Connect(port, either.get_input_port(i))
+        builder.Connect(either.get_output_port(), admittance.get_stop_input_port())
 
     # Locomotion references: hold the TCP where q_ready puts it relative to the arm's base.
     arm.model.SetState(np.concatenate([np.zeros(3), Q_READY]), np.zeros(10))
@@ -423,11 +437,13 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
 
 
 def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operator, body, sesc, robot: dict,
-                 moca: MocaPlant, meshcat=None, add=None) -> dict:
+                 moca: MocaPlant, meshcat=None, add=None, notes: list | None = None) -> dict:
     """Adds the human side of Fig. 2 (CoP estimator, virtual torques, mode switch, motion planner,
     tele-impedance; a gamepad's virtual torque instead of the lean's with the gamepad source) on
     ``operator``'s signals and connects it to the robot side's systems ``robot`` (AddRobotSide) and
-    to the hand; returns its systems by name."""
+    to the hand; returns its systems by name. A recording without leg tracking (an "UpperBody" MVNX:
+    no feet, so no support polygon and no CoP) leaves the Locomotion input neutral (ΔCP = 0: the
+    base does not drive) and says so in ``notes``; Manipulation works as with any recording."""
     add = add or builder.AddNamedSystem
     systems = {}
 
@@ -448,7 +464,15 @@ def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operato
                  planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
         builder.Connect(poses, sink)
     builder.Connect(operator.GetOutputPort("emg"), tele.get_emg_input_port())
-    builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
+    if getattr(operator, "tracks_legs", True):
+        builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
+    else:
+        neutral = named("cop_displacement_neutral", ConstantVector(np.zeros(2)))
+        builder.Connect(neutral.get_output_port(), virtual.get_cop_displacement_input_port())
+        if notes is not None:
+            notes.append(f"{operator.source_path}: configuration {operator.configuration!r} has no leg tracking: "
+                         "the feet, and so the lean, are not measured; Locomotion input stays neutral (the base "
+                         "does not drive); the arm gestures and Manipulation work.")
     if config.operator_source.kind == "gamepad":
         if meshcat is None:
             raise InputError("The gamepad operator needs Meshcat (moca-drake run ... --meshcat).")
@@ -513,14 +537,19 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     builder = DiagramBuilder()
     moca = AddMocaPlant(builder, config.scene, config.plant)
     plant = moca.plant
+    operator, body, sesc = AddOperatorSource(builder, config, tasks)
+    watchdog = builder.AddNamedSystem("operator_watchdog", OperatorWatchdog(
+        OperatorWatchdogConfig(period=config.operator.period)))
+    builder.Connect(operator.GetOutputPort("segment_poses"), watchdog.get_segment_poses_input_port())
     systems = AddRobotSide(builder, config, moca.get_robot_state_output_port(),
-                           plant.get_state_output_port(moca.summit_xl), moca.arm_effort_limits())
+                           plant.get_state_output_port(moca.summit_xl), moca.arm_effort_limits(),
+                           operator_lost=watchdog.GetOutputPort("operator_lost"))
     builder.Connect(systems["torque_rate_limiter"].GetOutputPort("torque_out"), moca.get_arm_actuation_input_port())
     builder.Connect(systems["admittance"].get_base_velocity_commanded_output_port(),
                     moca.get_base_velocity_commanded_input_port())
-    operator, body, sesc = AddOperatorSource(builder, config, tasks)
-    systems["operator"] = operator
-    systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat))
+    systems["operator"], systems["operator_watchdog"] = operator, watchdog
+    notes = []
+    systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes))
     systems.update(AddMonitors(builder, moca))
     loggers = {}
     if config.log_period is not None:
@@ -532,4 +561,4 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
         AddMocaVisualizer(builder, moca.scene_graph, meshcat, scene=config.scene)
     diagram = builder.Build()
     diagram.set_name("moca_teleoperation")
-    return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers)
+    return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers, notes=notes)

@@ -102,7 +102,7 @@ def test_stopped_controller_commands_gravity_and_damping():
     assert controller.get_fault_output_port().Eval(context)[0] == 0.0  # a stop is not an input fault
 
 
-def test_stopped_admittance_brings_the_base_to_rest_at_its_acceleration_limit():
+def test_stopped_admittance_brings_the_base_to_rest_at_its_stop_deceleration():
     config = AdmittanceConfig()
     admittance = Admittance(config)
     simulator = Simulator(admittance)
@@ -114,10 +114,10 @@ def test_stopped_admittance_brings_the_base_to_rest_at_its_acceleration_limit():
     v0 = admittance.get_base_velocity_desired_output_port().Eval(context)[0]
     np.testing.assert_allclose(v0, 20.0 / config.damping[0], rtol=1e-3)
     admittance.get_stop_input_port().FixValue(context, [1.0])
-    t_stop = v0 / config.max_acceleration[0]  # 0.5 s at 1 m/s²
+    t_stop = v0 / config.stop_deceleration[0]  # 0.25 s at 2 m/s²
     simulator.AdvanceTo(2.0 + 0.5 * t_stop)
     np.testing.assert_allclose(admittance.get_base_velocity_desired_output_port().Eval(context)[0], 0.5 * v0,
-                               atol=config.max_acceleration[0] * config.period * 1.01)
+                               atol=config.stop_deceleration[0] * config.period * 1.01)
     simulator.AdvanceTo(2.0 + t_stop + 2 * config.period)
     np.testing.assert_allclose(admittance.get_base_velocity_desired_output_port().Eval(context), np.zeros(3),
                                atol=1e-12)

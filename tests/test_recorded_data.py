@@ -30,12 +30,14 @@ def frame_pose(t):
     return ForwardKinematics(BODY, p0, R), R, q
 
 
-def write_mvnx(path, frames=30, rate=60.0, corrupt=None):
+def write_mvnx(path, frames=30, rate=60.0, corrupt=None, pose=None, configuration="FullBody"):
     """An MVNX v4 file: MVN segment frames (arms in the T-pose convention), identity/tpose
-    calibration frames, normal frames with orientation, position and footContacts."""
+    calibration frames, normal frames with orientation, position and footContacts; the posture of
+    frame time t is ``pose(t)`` (positions, orientations, _), by default frame_pose."""
+    pose = pose or frame_pose
     ns = "http://www.xsens.com/mvn/mvnx"
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', f'<mvnx xmlns="{ns}" version="4">',
-             f'<subject label="test" frameRate="{rate:g}" segmentCount="23" configuration="FullBody">', "<segments>"]
+             f'<subject label="test" frameRate="{rate:g}" segmentCount="23" configuration="{configuration}">', "<segments>"]
     segments = list(SEGMENTS)
     if corrupt == "missing_segment":
         segments.remove("LeftHand")
@@ -68,12 +70,12 @@ def write_mvnx(path, frames=30, rate=60.0, corrupt=None):
         return (f'<frame time="{t_ms}" index="{index}" tc="00:00:00:00" ms="0" type="{kind}">'
                 f"<orientation>{qs}</orientation><position>{ps}</position>{extra}</frame>")
 
-    p, R, _ = frame_pose(0.0)
+    p, R, _ = pose(0.0)
     lines.append(frame_xml("identity", "", 0, p, np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))))
     lines.append(frame_xml("tpose", "", 0, p, R))
     for k in range(frames):
         t = k / rate
-        p, R, _ = frame_pose(t)
+        p, R, _ = pose(t)
         lines.append(frame_xml("normal", str(k), int(round(t * 1000)), p, R))
     lines.append("</frames></subject></mvnx>")
     text = "\n".join(lines)

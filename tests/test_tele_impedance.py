@@ -191,3 +191,15 @@ def test_compiled_mapping_equals_operator_heading_and_robot_stiffness():
         np.testing.assert_allclose(K_h, K_O.ravel(), rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(K, robot_stiffness(K_O, config).ravel(), rtol=1e-10, atol=1e-8)
     assert not _to_robot(np.full((3, 3), np.nan), np.eye(3), 200.0, 1.0, 3000.0, 30.0, K_h, K)
+
+
+def test_a_frame_without_a_pose_holds_the_stiffness():
+    """The operator lost (NaN poses, as a stalled stream gives): the robot's stiffness stays what
+    it was, so that the arm keeps holding what it holds, and ``fault`` is set."""
+    system, ctx, config = run_tele_impedance(FORWARD, 0.3, seconds=0.5)
+    K_before = system.GetOutputPort("stiffness_desired").Eval(ctx).copy()
+    assert K_before[0] > config.min_stiffness + 100.0  # co-contraction raised it above the floor
+    system.get_segment_poses_input_port().FixValue(ctx, np.full(NUM_SEGMENTS * 7, np.nan))
+    Simulator(system, ctx).AdvanceTo(ctx.get_time() + 0.05)
+    assert system.GetOutputPort("fault").Eval(ctx)[0] == 1.0
+    np.testing.assert_array_equal(system.GetOutputPort("stiffness_desired").Eval(ctx), K_before)

@@ -63,7 +63,7 @@ class MvnStreamReceiver:
             self._sock.close()
             raise InputError(f"stream:{port}: cannot listen on {host}:{port} ({e.strerror or e}).") from None
         self._sock.settimeout(0.02)
-        self.port = self._sock.getsockname()[1]
+        self.host, self.port = self._sock.getsockname()[:2]
         self._scale = float(position_scale)
         self.stall_timeout = float(stall_timeout)
         self._lock = threading.Lock()
@@ -175,6 +175,10 @@ class LiveOperator(LeafSystem):
         self.DeclareVectorOutputPort("stream_status", 4, self._calc_status)
         self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))),
                                        lambda c, v: v.set_value(np.zeros((0, 2))))
+
+    @property
+    def receiver(self) -> MvnStreamReceiver:
+        return self._rx
 
     def _calc_poses(self, context, output):
         latest = self._rx.latest()

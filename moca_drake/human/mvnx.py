@@ -35,10 +35,20 @@ class MvnxRecording:
     foot_contacts: np.ndarray | None  # (T, 4): left heel, left toe, right heel, right toe (MVN order)
     calibration: dict = field(default_factory=dict)  # type -> (positions (23, 3), orientations (23, 4))
     segment_points: dict = field(default_factory=dict)  # segment -> {point label: pos_b (3,)}
+    # The suit's configuration (<subject configuration>, e.g. "FullBody", "UpperBody"); "" if absent.
+    configuration: str = ""
 
     @property
     def num_frames(self) -> int:
         return len(self.times_s)
+
+    @property
+    def tracks_legs(self) -> bool:
+        """Whether the recording measured the legs and feet: not in an upper-body configuration
+        ("UpperBody...": MVN then fills the leg segments with the pelvis's values, so the feet, and
+        with them the support polygon and the CoP, are not known). A file without a configuration
+        is taken as full-body."""
+        return not self.configuration.lower().startswith("upperbody")
 
 
 def _local(tag: str) -> str:
@@ -63,6 +73,7 @@ def read_mvnx(path: str | Path) -> MvnxRecording:
     if not path.is_file():
         raise MvnxError(f"{path}: no such MVNX file.")
     frame_rate = None
+    configuration = ""
     segments: list[str] = []
     points: dict[str, dict[str, np.ndarray]] = {}
     times, positions, orientations, contacts = [], [], [], []
@@ -75,6 +86,7 @@ def read_mvnx(path: str | Path) -> MvnxRecording:
             tag = _local(elem.tag)
             if event == "start":
                 if tag == "subject":
+                    configuration = elem.get("configuration", "") or ""
                     rate = elem.get("frameRate")
                     try:
                         frame_rate = float(rate)
@@ -138,7 +150,8 @@ def read_mvnx(path: str | Path) -> MvnxRecording:
     return MvnxRecording(
         path=str(path), frame_rate=frame_rate, segment_names=tuple(segments), times_s=np.array(times),
         positions=np.array(positions), orientations=np.array(orientations),
-        foot_contacts=np.array(contacts) if contacts else None, calibration=calibration, segment_points=points)
+        foot_contacts=np.array(contacts) if contacts else None, calibration=calibration, segment_points=points,
+        configuration=configuration)
 
 
 #: Rotation from this project's segment frame to MVN's, per segment (identity but for the arms,

@@ -14,9 +14,10 @@ class RecordedOperator(LeafSystem):
     """Plays an MvnxRecording (and an EmgRecording) back as the human-frame signal.
 
     At simulated time t the output is the last recorded frame at or before t0 + t (t0: the first
-    frame), with the arm segments' orientations converted to this project's segment frames; after
-    the last frame it holds. ``emg`` holds the raw samples recorded in (t - period, t]. Loops if
-    ``loop``.
+    frame), with the arm segments' orientations converted to this project's segment frames. One
+    frame period after the last frame the operator is gone: the poses and foot contacts are NaN
+    (what the OperatorWatchdog reads as a lost operator: the base is stopped), unless ``loop``,
+    when the recording starts over. ``emg`` holds the raw samples recorded in (t - period, t].
 
     .. pydrake_system::
 
@@ -39,16 +40,39 @@ class RecordedOperator(LeafSystem):
         self._contacts = (mvnx_foot_contacts_to_signal(motion.foot_contacts) if motion.foot_contacts is not None
                           else np.full((motion.num_frames, 4), np.nan))
         self._emg = emg
+        self._tracks_legs = motion.tracks_legs
+        self._configuration = motion.configuration
+        self._path = motion.path
         self._period = float(period or 1.0 / motion.frame_rate)
         self._duration = float(self._t[-1])
         self._loop = bool(loop)
-        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, lambda c, o: o.SetFromVector(self._poses[self._k(c)]))
-        self.DeclareVectorOutputPort("foot_contacts", 4, lambda c, o: o.SetFromVector(self._contacts[self._k(c)]))
+        self._gone_poses = np.full(POSE_SIZE, np.nan)
+        self._gone_contacts = np.full(4, np.nan)
+        self._frame_period = float(self._t[1] - self._t[0]) if motion.num_frames > 1 else 1.0 / motion.frame_rate
+        self.DeclareVectorOutputPort(
+            "segment_poses", POSE_SIZE,
+            lambda c, o: o.SetFromVector(self._gone_poses if self._ended(c) else self._poses[self._k(c)]))
+        self.DeclareVectorOutputPort(
+            "foot_contacts", 4,
+            lambda c, o: o.SetFromVector(self._gone_contacts if self._ended(c) else self._contacts[self._k(c)]))
         self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))), self._calc_emg)
 
     @property
     def duration(self) -> float:
         return self._duration
+
+    @property
+    def tracks_legs(self) -> bool:
+        """Whether the recording measured the legs (MvnxRecording.tracks_legs)."""
+        return self._tracks_legs
+
+    @property
+    def configuration(self) -> str:
+        return self._configuration
+
+    @property
+    def source_path(self) -> str:
+        return self._path
 
     def _time(self, context) -> float:
         t = context.get_time()
@@ -56,11 +80,15 @@ class RecordedOperator(LeafSystem):
             t = t % (self._duration + self._period)
         return t
 
+    def _ended(self, context) -> bool:
+        """Past the last frame by more than a frame period, and not looping."""
+        return not self._loop and context.get_time() > self._duration + self._frame_period + 1e-9
+
     def _k(self, context) -> int:
         return max(int(np.searchsorted(self._t, self._time(context) + 1e-9, side="right")) - 1, 0)
 
     def _calc_emg(self, context, value):
-        if self._emg is None:
+        if self._emg is None or self._ended(context):
             value.set_value(np.zeros((0, 2)))
             return
         t = self._time(context)

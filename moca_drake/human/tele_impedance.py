@@ -87,7 +87,9 @@ class TeleImpedance(LeafSystem):
     z up), which maps onto the robot's base frame as the motion does; the robot's translational
     stiffness clamp(K_min I + scale K̂_h) (eigenvalues in [K_min, K_max]) and a constant rotational
     stiffness (the last two steps in one compiled call, _to_robot, equal to operator_heading and
-    robot_stiffness). Bad poses or EMG: the robot stiffness falls to its minimum and ``fault`` is set.
+    robot_stiffness). Bad EMG: the robot stiffness falls to its minimum and ``fault`` is set; a frame
+    without a valid pose (the operator lost: a stalled stream, an ended recording) holds the
+    stiffness as it was, so that the arm holds what it holds, and sets ``fault``.
 
     .. pydrake_system::
 
@@ -153,9 +155,12 @@ class TeleImpedance(LeafSystem):
                 s[sl["a_cc"]] = float(np.min(activations[-1]))
             else:
                 fault = 1.0
-        unpacked = unpack_poses(self._poses.Eval(context))
-        if unpacked is None or fault:
+        if fault:  # the EMG cannot be trusted: the floor, the most compliant
             s[sl["K"]] = self._K_floor
+            s[sl["fault"]] = 1.0
+            return
+        unpacked = unpack_poses(self._poses.Eval(context))
+        if unpacked is None:  # no operator in this frame (a stall, the end of a recording): hold
             s[sl["fault"]] = 1.0
             return
         p, R = unpacked

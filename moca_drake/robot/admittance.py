@@ -37,12 +37,17 @@ class AdmittanceConfig:
     # limited, to the smaller of the x and y limits) and acceleration (m/s², rad/s², per axis).
     max_velocity: list[float] = field(default_factory=lambda: [0.6, 0.6, 0.8])
     max_acceleration: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.5])
+    # Deceleration of a commanded stop (``stop`` input: the collision reflex, the operator lost; or
+    # a NaN input) (m/s², rad/s², per axis): the base velocity interface's acceleration limits, so
+    # that the stop is as quick as the base follows, from the speed limits in 0.3 s and 0.27 s.
+    stop_deceleration: list[float] = field(default_factory=lambda: [2.0, 2.0, 3.0])
     # Frame of the virtual_torque input (the external_torque input is always in the world frame).
     virtual_torque_frame: TorqueFrame = TorqueFrame.kWorld
 
 
 @njit(cache=True)
-def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_max, v_max, out, fault, commanded):
+def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_max, dv_stop, v_max, out, fault,
+                     commanded):
     """One update of Admittance: out = q̇_des (3), fault (1), commanded = q̇_des in ΣM (3), from the
     last q̇_des s[:3] (``out`` may be ``s``)."""
     ok = math.isfinite(tau_vir.dot(tau_vir) + tau_ext.dot(tau_ext) + x[:3].dot(x[:3]))
@@ -54,10 +59,12 @@ def _admittance_step(s, tau_vir, tau_ext, x, stop, base_frame, decay, gain, dv_m
         tau[2] = tau_vir[2]
     else:
         tau[:] = tau_vir
+    running = ok and not stop
     for i in range(3):
         v = s[i]
-        target = decay[i] * v + gain[i] * (tau[i] + tau_ext[i]) if ok and not stop else 0.0
-        out[i] = min(max(v + min(max(target - v, -dv_max[i]), dv_max[i]), -v_max[i]), v_max[i])
+        target = decay[i] * v + gain[i] * (tau[i] + tau_ext[i]) if running else 0.0
+        dv = dv_max[i] if running else dv_stop[i]
+        out[i] = min(max(v + min(max(target - v, -dv), dv), -v_max[i]), v_max[i])
     # The planar speed, not only each axis: at most the smaller of the x and y limits.
     speed, limit = math.sqrt(out[0] * out[0] + out[1] * out[1]), min(v_max[0], v_max[1])
     if speed > limit:
@@ -86,8 +93,9 @@ class Admittance(LeafSystem):
 
     then limited in acceleration (|Δq̇| ≤ a_max h) and velocity. The output for the base's velocity
     interface is the same velocity in ΣM: v_M = R_z(ψ)ᵀ (ẋ, ẏ), ω = ψ̇. A NaN or Inf input stops the
-    base (the desired velocity ramps to zero at the acceleration limit) and sets ``fault``; so does
-    the optional ``stop`` input (at or above 0.5), without ``fault``.
+    base (the desired velocity ramps to zero at ``stop_deceleration``) and sets ``fault``; so does
+    the optional ``stop`` input (at or above 0.5: the collision reflex, the operator lost), without
+    ``fault``.
 
     .. pydrake_system::
 
@@ -118,12 +126,15 @@ class Admittance(LeafSystem):
         self._decay = np.exp(-h * self._D / self._M)
         self._gain = (1.0 - self._decay) / self._D
         self._dv_max = np.asarray(config.max_acceleration, float) * h
+        self._dv_stop = np.asarray(config.stop_deceleration, float) * h
+        if self._dv_stop.shape != (3,) or not np.all(self._dv_stop > 0):
+            raise ValueError("AdmittanceConfig: stop_deceleration needs 3 positive values.")
         self._v_max = np.asarray(config.max_velocity, float)
         self._base_frame = config.virtual_torque_frame is TorqueFrame.kBase
         self._virtual_port = self.DeclareVectorInputPort("virtual_torque", 3)
         self._external_port = self.DeclareVectorInputPort("external_torque", 3)
         self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
-        # Optional: at or above 0.5 (or NaN) the base is brought to rest (collision reflex).
+        # Optional: at or above 0.5 (or NaN) the base is brought to rest (collision reflex, operator lost).
         self._stop_port = self.DeclareVectorInputPort("stop", 1)
         # q̇_des (3, world), the commanded twist in ΣM (3): q̇_des rotated by the yaw measured at
         # the update, sent to the base at the admittance's rate as on the robot; and the fault flag.
@@ -167,5 +178,5 @@ class Admittance(LeafSystem):
         desired = discrete_state.get_mutable_value(self._desired_index)
         _admittance_step(desired, self._virtual_port.Eval(context), self._external_port.Eval(context),
                          self._state_port.Eval(context), stop, self._base_frame, self._decay, self._gain,
-                         self._dv_max, self._v_max, desired, discrete_state.get_mutable_value(self._fault_index),
+                         self._dv_max, self._dv_stop, self._v_max, desired, discrete_state.get_mutable_value(self._fault_index),
                          discrete_state.get_mutable_value(self._commanded_index))
