@@ -59,6 +59,10 @@ def _summary(metrics: dict, outputs: dict) -> str:
         lines.append(f"  operator lost {metrics['operator_losses']} time(s) ({metrics['operator_invalid_frames']} invalid "
                      f"frames; the base was stopped each time), last at {metrics['operator_last_loss_s']} s"
                      + ("; still lost at the end" if metrics.get("operator_lost_at_end") else ""))
+    rejected = {k: v for k, v in metrics.get("operator_rejected_frames", {}).items() if v}
+    if rejected:
+        lines.append("  operator frames rejected as implausible: " + ", ".join(f"{v} {k.replace('_', ' ')}"
+                                                                         for k, v in rejected.items()))
     if "stream" in metrics:
         st = metrics["stream"]
         lines.append(f"  stream: newest pose at most {st['age_max_s']} s old, stalled {st['stalled_s']} s, dropped "

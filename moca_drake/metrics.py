@@ -92,6 +92,10 @@ def OperatorMetrics(log: dict) -> dict:
                     "operator_lost_at_end": bool(lost > 0.5)})
         if losses > 0:
             out["operator_last_loss_s"] = _round(loss_time)
+    if "pose_gate" in log and len(log["t"]):
+        counts = log["pose_gate"][-1]
+        out["operator_rejected_frames"] = {name: int(v) for name, v in zip(
+            ("bad_values", "bad_lengths", "too_fast", "out_of_workspace"), counts)}
     if "stream_status" in log and len(log["t"]):
         status = log["stream_status"]
         age = status[:, 1]

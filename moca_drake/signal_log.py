@@ -65,6 +65,8 @@ SIGNALS = {
                                 "operator watchdog: the base stopped because the operator is lost (0/1), "
                                 "invalid frames and losses so far, the current run of valid frames, the time "
                                 "of the last loss (s)"),
+    "pose_gate": Signal("pose_gate", "gate_status", ("bad_values", "bad_lengths", "too_fast", "out_of_workspace"),
+                        "plausibility gate: the operator's frames rejected so far, by reason"),
     "stream_status": Signal("operator", "stream_status", ("stalled", "age", "malformed", "out_of_order"),
                             "MVN stream: stalled (0/1), age of the newest pose (s), datagrams dropped as "
                             "malformed and as out of order so far"),

@@ -32,6 +32,7 @@ from moca_drake.human.emg_csv import read_emg_csv
 from moca_drake.human.human_signal import EMG_CHANNELS
 from moca_drake.human.mvnx import BodyModelFromMvnx, read_mvnx
 from moca_drake.human.operator_watchdog import OperatorWatchdog, OperatorWatchdogConfig
+from moca_drake.human.pose_gate import PoseGate, PoseGateConfig
 from moca_drake.human.recorded_operator import RecordedOperator
 from moca_drake.human.sesc import IdentifySesc, SescModel, sesc_from_body
 from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
@@ -244,6 +245,8 @@ class TeleoperationConfig:
     mode_switch: ModeSwitchConfig = field(default_factory=ModeSwitchConfig)
     planner: MotionPlannerConfig = field(default_factory=MotionPlannerConfig)
     tele_impedance: TeleImpedanceConfig = field(default_factory=TeleImpedanceConfig)
+    # The plausibility gate on every pose source (human/pose_gate.py).
+    pose_gate: PoseGateConfig = field(default_factory=PoseGateConfig)
     # SESC calibration of the operator: number of static postures and force-plate noise (m).
     calibration_postures: int = 60
     calibration_noise: float = 0.002
@@ -437,13 +440,15 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
 
 
 def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operator, body, sesc, robot: dict,
-                 moca: MocaPlant, meshcat=None, add=None, notes: list | None = None) -> dict:
+                 moca: MocaPlant, meshcat=None, add=None, notes: list | None = None, poses=None) -> dict:
     """Adds the human side of Fig. 2 (CoP estimator, virtual torques, mode switch, motion planner,
     tele-impedance; a gamepad's virtual torque instead of the lean's with the gamepad source) on
     ``operator``'s signals and connects it to the robot side's systems ``robot`` (AddRobotSide) and
     to the hand; returns its systems by name. A recording without leg tracking (an "UpperBody" MVNX:
     no feet, so no support polygon and no CoP) leaves the Locomotion input neutral (ΔCP = 0: the
-    base does not drive) and says so in ``notes``; Manipulation works as with any recording."""
+    base does not drive) and says so in ``notes``; Manipulation works as with any recording.
+    ``poses``: the output port of the segment poses to use (default the operator's own; the loop
+    passes the PoseGate's)."""
     add = add or builder.AddNamedSystem
     systems = {}
 
@@ -459,7 +464,7 @@ def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operato
     switch = named("mode_switch", ModeSwitch(config.mode_switch))
     planner = named("motion_planner", MotionPlanner(config.planner))
     tele = named("tele_impedance", TeleImpedance(body, config.tele_impedance))
-    poses = operator.GetOutputPort("segment_poses")
+    poses = poses or operator.GetOutputPort("segment_poses")
     for sink in (cop.get_segment_poses_input_port(), switch.get_segment_poses_input_port(),
                  planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
         builder.Connect(poses, sink)
@@ -538,18 +543,23 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     moca = AddMocaPlant(builder, config.scene, config.plant)
     plant = moca.plant
     operator, body, sesc = AddOperatorSource(builder, config, tasks)
+    # Every pose source through the plausibility gate; the watchdog watches what the gate passes.
+    gate = builder.AddNamedSystem("pose_gate", PoseGate(body, config.pose_gate, period=config.operator.period,
+                                                        check_legs=getattr(operator, "tracks_legs", True)))
+    builder.Connect(operator.GetOutputPort("segment_poses"), gate.get_segment_poses_input_port())
+    poses = gate.GetOutputPort("segment_poses")
     watchdog = builder.AddNamedSystem("operator_watchdog", OperatorWatchdog(
         OperatorWatchdogConfig(period=config.operator.period)))
-    builder.Connect(operator.GetOutputPort("segment_poses"), watchdog.get_segment_poses_input_port())
+    builder.Connect(poses, watchdog.get_segment_poses_input_port())
     systems = AddRobotSide(builder, config, moca.get_robot_state_output_port(),
                            plant.get_state_output_port(moca.summit_xl), moca.arm_effort_limits(),
                            operator_lost=watchdog.GetOutputPort("operator_lost"))
     builder.Connect(systems["torque_rate_limiter"].GetOutputPort("torque_out"), moca.get_arm_actuation_input_port())
     builder.Connect(systems["admittance"].get_base_velocity_commanded_output_port(),
                     moca.get_base_velocity_commanded_input_port())
-    systems["operator"], systems["operator_watchdog"] = operator, watchdog
+    systems["operator"], systems["pose_gate"], systems["operator_watchdog"] = operator, gate, watchdog
     notes = []
-    systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes))
+    systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes, poses=poses))
     systems.update(AddMonitors(builder, moca))
     loggers = {}
     if config.log_period is not None:

@@ -158,3 +158,23 @@ def test_a_stream_with_no_sender_warns_and_the_base_stays():
     assert metrics["operator_lost_at_end"] and metrics["operator_losses"] == 0  # never there, so never lost
     assert metrics["base_travel_m"] < 1e-3
     assert metrics["stream"]["stalled_s"] >= NO_SENDER_WARNING_S
+
+
+def test_one_absurd_frame_in_a_recording_does_not_move_the_base(tmp_path):
+    """A standing operator's recording with one frame whose pelvis is at x = 1e30 (it once gave a
+    virtual torque of 6e32 N and a 1.1 m swerve): the gate rejects it, the watchdog stops the base
+    for that frame, and the base does not move."""
+    from test_recorded_data import write_mvnx
+
+    def pose(t):
+        p, R = lean(0.0)
+        if abs(t - 1.5) < 0.5 / 60.0:
+            p = p.copy()
+            p[0, 0] = 1e30
+        return p, R, None
+
+    _, samples = _run_recording(write_mvnx(tmp_path / "glitch.mvnx", frames=181, rate=60.0, pose=pose), 2.5)
+    assert max(v for _, v, _ in samples) == 0.0
+    status = samples[-1][2]
+    assert status[2] == 1.0  # one loss: the glitch
+    assert status[0] == 0.0  # the operator back after it

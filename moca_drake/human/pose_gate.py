@@ -1,0 +1,187 @@
+"""The plausibility gate on the operator's poses: finite garbage is as bad as NaN."""
+
+from dataclasses import dataclass
+import math
+
+from numba import njit
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from moca_drake.human.body_model import NUM_SEGMENTS, PARENT_INDEX, SEGMENTS, BodyModel
+from moca_drake.human.human_signal import POSE_SIZE
+
+# Segments below the pelvis: an upper-body suit configuration does not measure them.
+_LEG_SEGMENTS = np.array([i for i, name in enumerate(SEGMENTS) if "Leg" in name or "Foot" in name or "Toe" in name])
+
+
+@dataclass
+class PoseGateConfig:
+    """What a frame of the operator's poses must satisfy to be used."""
+
+    # Each segment's distance to its parent's origin (the MVN model's rigid segments) may differ
+    # from the calibrated body's by at most max(relative x length, absolute) (1, m): MVN's own body
+    # model keeps its lengths fixed, and a stream from a subject the default body does not fit
+    # (1.60 or 1.90 m against 1.75 m) stays within the relative bound.
+    length_tolerance_relative: float = 0.3
+    length_tolerance_absolute: float = 0.03
+    # No segment origin moves faster than this between accepted frames (m/s): a person's hand peaks
+    # at about 5-7 m/s in a throw.
+    max_segment_speed: float = 10.0
+    # Every position inside this box of the motion-capture world (m): |x|, |y| within the half
+    # size, z within the range.
+    workspace_half_size: float = 100.0
+    workspace_z: tuple[float, float] = (-2.0, 4.0)
+    # After this many consecutive frames that fail only the speed check against the last accepted
+    # frame but agree with each other, they are accepted (the capture's origin was reset, or the
+    # operator moved during a stall): the gate does not reject a real stream for ever.
+    reanchor_frames: int = 10
+
+
+# Verdicts.
+_OK, _BAD_VALUES, _BAD_LENGTHS, _BAD_SPEED, _BAD_WORKSPACE = range(5)
+# State layout: the reference frame's positions (69), its time, whether there is one; the candidate
+# frame's positions (69), its time, the candidates' run; the counts per verdict (4).
+_REF, _REF_T, _HAS_REF = 0, 69, 70
+_CAND, _CAND_T, _RUN = 71, 140, 141
+_COUNTS = 142
+_STATE_SIZE = 146
+
+
+@njit(cache=True)
+def _speed_ok(a, positions, t, t_ref, max_speed) -> bool:
+    dt = t - t_ref
+    if dt <= 0.0:
+        dt = 1e-9
+    limit2 = (max_speed * dt) ** 2
+    for i in range(NUM_SEGMENTS):
+        d2 = 0.0
+        for k in range(3):
+            d = a[i, k] - positions[3 * i + k]
+            d2 += d * d
+        if d2 > limit2:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _verdict(x, t, s, parent, lengths, check, rel, absolute, max_speed, half_size, z_lo, z_hi) -> int:
+    """The frame's verdict (_OK or the first check it fails) against the state s."""
+    if not math.isfinite(x.dot(x)):
+        return _BAD_VALUES
+    a = x.reshape(NUM_SEGMENTS, 7)
+    for i in range(NUM_SEGMENTS):
+        q2 = a[i, 3] ** 2 + a[i, 4] ** 2 + a[i, 5] ** 2 + a[i, 6] ** 2
+        if q2 < 1e-12:
+            return _BAD_VALUES
+    for i in range(NUM_SEGMENTS):
+        if check[i] and (abs(a[i, 0]) > half_size or abs(a[i, 1]) > half_size or not z_lo <= a[i, 2] <= z_hi):
+            return _BAD_WORKSPACE
+    for i in range(NUM_SEGMENTS):
+        j = parent[i]
+        if j < 0 or not check[i]:
+            continue
+        d = math.sqrt((a[i, 0] - a[j, 0]) ** 2 + (a[i, 1] - a[j, 1]) ** 2 + (a[i, 2] - a[j, 2]) ** 2)
+        if abs(d - lengths[i]) > max(rel * lengths[i], absolute):
+            return _BAD_LENGTHS
+    if s[_HAS_REF] > 0.5 and not _speed_ok(a, s[_REF:_REF + 69], t, s[_REF_T], max_speed):
+        return _BAD_SPEED
+    return _OK
+
+
+@njit(cache=True)
+def _step(x, t, s, verdict, max_speed, reanchor_frames):
+    """The state after a frame with ``verdict``: the reference follows accepted frames; frames that
+    fail only the speed check build a candidate run that is accepted after reanchor_frames."""
+    a = x.reshape(NUM_SEGMENTS, 7)
+    accept = verdict == _OK
+    if verdict == _BAD_SPEED:
+        s[_COUNTS + 2] += 1.0
+        if s[_RUN] > 0.0 and _speed_ok(a, s[_CAND:_CAND + 69], t, s[_CAND_T], max_speed):
+            s[_RUN] += 1.0
+        else:
+            s[_RUN] = 1.0
+        for i in range(NUM_SEGMENTS):
+            for k in range(3):
+                s[_CAND + 3 * i + k] = a[i, k]
+        s[_CAND_T] = t
+        if s[_RUN] >= reanchor_frames:
+            accept = True
+    elif verdict != _OK:
+        s[_COUNTS + verdict - 1] += 1.0
+        s[_RUN] = 0.0
+    if accept:
+        for i in range(NUM_SEGMENTS):
+            for k in range(3):
+                s[_REF + 3 * i + k] = a[i, k]
+        s[_REF_T] = t
+        s[_HAS_REF] = 1.0
+        if verdict == _OK:
+            s[_RUN] = 0.0
+
+
+class PoseGate(LeafSystem):
+    """Passes the operator's poses on, or NaN for a frame no person produces.
+
+    A frame is invalid, exactly as a NaN frame (every system downstream takes its safe path; the
+    OperatorWatchdog stops the base), when an entry is not finite or a quaternion is degenerate, a
+    position leaves the workspace, a segment's distance to its parent disagrees with the calibrated
+    body (``body``'s joint offsets) beyond the tolerance, or a segment moved faster than
+    ``max_segment_speed`` since the last accepted frame (see PoseGateConfig). Frames that fail only
+    the speed check but agree with one another are accepted after ``reanchor_frames`` (a reset
+    origin is a new place, not garbage for ever). ``check_legs=False`` leaves the leg segments out
+    of the checks (an upper-body suit configuration, whose legs MVN fills with the pelvis).
+
+    The output is computed from the input and the gate's memory at once (no delay); the periodic
+    update at the capture rate advances the memory and counts the rejected frames.
+
+    .. pydrake_system::
+
+        name: PoseGate
+        input_ports:
+        - segment_poses_in
+        output_ports:
+        - segment_poses
+        - gate_status
+
+    ``gate_status``: frames rejected for bad values, lengths, speed and workspace so far.
+    """
+
+    def __init__(self, body: BodyModel, config: PoseGateConfig | None = None, period: float = 1.0 / 80.0,
+                 check_legs: bool = True):
+        super().__init__()
+        self._config = c = config or PoseGateConfig()
+        if not (c.length_tolerance_relative > 0 and c.length_tolerance_absolute > 0 and c.max_segment_speed > 0
+                and c.workspace_half_size > 0 and c.workspace_z[0] < c.workspace_z[1] and c.reanchor_frames >= 1):
+            raise ValueError(f"PoseGateConfig: tolerances, speed and workspace must be positive, got {c}.")
+        self._lengths = np.linalg.norm(np.asarray(body.offsets, float), axis=1)
+        self._check = np.ones(NUM_SEGMENTS, dtype=np.bool_)
+        if not check_legs:
+            self._check[_LEG_SEGMENTS] = False
+        self._args = (PARENT_INDEX, self._lengths, self._check, float(c.length_tolerance_relative),
+                      float(c.length_tolerance_absolute), float(c.max_segment_speed), float(c.workspace_half_size),
+                      float(c.workspace_z[0]), float(c.workspace_z[1]))
+        self._nan = np.full(POSE_SIZE, np.nan)
+        self._input = self.DeclareVectorInputPort("segment_poses_in", POSE_SIZE)
+        self._state = self.DeclareDiscreteState(_STATE_SIZE)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc,
+                                     {self._input.ticket(), self.discrete_state_ticket(self._state), self.time_ticket()})
+        self.DeclareVectorOutputPort("gate_status", 4,
+                                     lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[_COUNTS:]),
+                                     {self.discrete_state_ticket(self._state)})
+
+    def get_segment_poses_input_port(self):
+        return self._input
+
+    def _frame(self, context):
+        x = np.ascontiguousarray(self._input.Eval(context), dtype=float)
+        return x, _verdict(x, context.get_time(), context.get_discrete_state(self._state).value(), *self._args)
+
+    def _calc(self, context, output):
+        x, verdict = self._frame(context)
+        output.SetFromVector(x if verdict == _OK else self._nan)
+
+    def _update(self, context, discrete_state):
+        x, verdict = self._frame(context)
+        _step(x, context.get_time(), discrete_state.get_mutable_value(self._state), verdict,
+              float(self._config.max_segment_speed), float(self._config.reanchor_frames))
