@@ -29,7 +29,7 @@ def _fmt(value, digits=2) -> str:
     return "n/a" if value is None else (f"{value:.{digits}f}" if isinstance(value, float) else str(value))
 
 
-def scenarios_table(after: dict, before: dict | None, paired: tuple | None = None) -> str:
+def scenarios_table(after: dict, before: dict | None, paired: tuple | None = None, paired2: tuple | None = None) -> str:
     head = "| scenario | real-time factor | plant-only factor | loop step / plant-only step |"
     rule = "|---|---|---|---|"
     if before is not None:
@@ -37,7 +37,7 @@ def scenarios_table(after: dict, before: dict | None, paired: tuple | None = Non
                 "| loop step / plant-only step, before | after |")
         rule = "|---|---|---|---|---|---|---|"
         if paired is not None:
-            head += " speed-up, side by side |"
+            head += " speed-up, side by side |" if paired2 is None else " speed-up, side by side (cores swapped) |"
             rule += "---|"
     rows = [head, rule]
     for name in SCENARIO_ORDER:
@@ -50,9 +50,13 @@ def scenarios_table(after: dict, before: dict | None, paired: tuple | None = Non
                    f"| {_fmt(b.get('plant_only_realtime_factor'))} | {_fmt(a['plant_only_realtime_factor'])} "
                    f"| {_fmt(b.get('loop_over_plant_only'))} | {_fmt(a['loop_over_plant_only'])} |")
             if paired is not None:
-                pa, pb = paired[0].get(name, {}), paired[1].get(name, {})
-                ratio = pa["realtime_factor"] / pb["realtime_factor"] if pa and pb else None
-                row += f" {_fmt(ratio)}x |"
+                ratios = []
+                for pair in (paired, paired2):
+                    if pair is None:
+                        continue
+                    pa, pb = pair[0].get(name, {}), pair[1].get(name, {})
+                    ratios.append(f"{_fmt(pa['realtime_factor'] / pb['realtime_factor'] if pa and pb else None)}x")
+                row += f" {' / '.join(ratios)} |"
             rows.append(row)
         else:
             rows.append(f"| {name} | **{_fmt(a['realtime_factor'])}** | {_fmt(a['plant_only_realtime_factor'])} "
@@ -140,11 +144,16 @@ def main() -> None:
     parser.add_argument("--paired", type=Path, nargs=2, default=None, metavar=("AFTER", "BEFORE"),
                         help="folders of the scenarios benchmark of both releases run at the same time, one "
                              "per core: adds their ratio of real-time factors (free of the machine's drift)")
+    parser.add_argument("--paired-again", type=Path, nargs=2, default=None, metavar=("AFTER", "BEFORE"),
+                        help="a second side-by-side run of the scenarios benchmark (the cores swapped), shown "
+                             "beside the first")
     args = parser.parse_args()
     out = []
     if args.table in ("scenarios", "all") and _load(args.after, "scenarios"):
         paired = (_load(args.paired[0], "scenarios"), _load(args.paired[1], "scenarios")) if args.paired else None
-        out.append(scenarios_table(_load(args.after, "scenarios"), _load(args.before, "scenarios"), paired))
+        again = (_load(args.paired_again[0], "scenarios"), _load(args.paired_again[1], "scenarios")) \
+            if args.paired_again else None
+        out.append(scenarios_table(_load(args.after, "scenarios"), _load(args.before, "scenarios"), paired, again))
     plant_a, plant_b = _load(args.after, "plant_step"), _load(args.before, "plant_step")
     pairs = ({name: (_load(args.paired[0], name), _load(args.paired[1], name))
               for name in ("plant_step", "controller_tick", "human_interface")} if args.paired else None)

@@ -237,6 +237,21 @@ def _cmd_claims(args) -> int:
     return 1 if missing else 0
 
 
+def _cmd_faults(args) -> int:
+    """Runs the fault matrix through the loop and prints it (moca_drake.faults); exit 1 if a case
+    broke a bound."""
+    from moca_drake.faults import FaultCases, FaultTable, RunFaultCases, Violations
+
+    cases = [c for c in FaultCases() if not args.mode or c.mode == args.mode]
+    print(f"running {len(cases)} cases ...", file=sys.stderr, flush=True)
+    results = RunFaultCases(cases)
+    print(FaultTable(results))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    return 1 if any(Violations(r) for r in results) else 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="moca-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -265,6 +280,10 @@ def make_parser() -> argparse.ArgumentParser:
     p_claims.add_argument("--run", action="store_true", help="run the scenarios whose metrics are missing")
     p_claims.add_argument("--rerun", action="store_true", help="with --run: run all of them again")
     p_claims.set_defaults(func=_cmd_claims)
+    p_faults = sub.add_parser("faults", help="bad operator input through the loop: the fault matrix (Markdown)")
+    p_faults.add_argument("--mode", choices=("locomotion", "manipulation"), default=None, help="only this mode's cases")
+    p_faults.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p_faults.set_defaults(func=_cmd_faults)
     return parser
 
 

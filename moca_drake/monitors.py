@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import Box, Capsule, Cylinder, QueryObject, Sphere
+from pydrake.geometry import QueryObject
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.systems.framework import LeafSystem
 
@@ -62,29 +62,12 @@ class ContactForceMonitor(LeafSystem):
         output.SetFromVector(np.concatenate([f, p / weight if weight > 0.0 else np.full(3, math.nan)]))
 
 
-def bounding_radius(shape) -> float:
-    """The radius of a sphere about the shape's frame origin that contains the shape (boxes,
-    cylinders, capsules and spheres, all centred on their frame's origin); inf for other shapes."""
-    if isinstance(shape, Sphere):
-        return shape.radius()
-    if isinstance(shape, Box):
-        return 0.5 * math.sqrt(shape.width() ** 2 + shape.depth() ** 2 + shape.height() ** 2)
-    if isinstance(shape, Cylinder):
-        return math.hypot(shape.radius(), 0.5 * shape.length())
-    if isinstance(shape, Capsule):
-        return shape.radius() + 0.5 * shape.length()
-    return math.inf
-
-
 class ClearanceMonitor(LeafSystem):
     """The smallest distance between two sets of collision geometries (the door and the robot),
     from SceneGraph's signed-distance query: negative when they penetrate.
 
-    Exact, and cheap: each geometry's bounding sphere (about its frame's origin) gives a lower
-    bound of every pair's signed distance, |p_a - p_b| - r_a - r_b (for penetrating shapes too:
-    moving them apart by r_a + r_b - |p_a - p_b| separates the spheres and so the shapes); the
-    pairs are queried in the order of their bounds until the next bound is no smaller than the
-    smallest distance found.
+    Every pair is queried (about 1.3 µs each from Python, 80 pairs for the door and the robot):
+    pruning them with bounding spheres and boxes cost more in Python than the queries it saved.
 
     .. pydrake_system::
 
@@ -97,16 +80,15 @@ class ClearanceMonitor(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, bodies_a, bodies_b):
         super().__init__()
-        geometries_a = [g for a in bodies_a for g in plant.GetCollisionGeometriesForBody(a)]
-        geometries_b = [g for b in bodies_b for g in plant.GetCollisionGeometriesForBody(b)]
-        if not geometries_a or not geometries_b:
+        inspector_pairs = []
+        for a in bodies_a:
+            for b in bodies_b:
+                for ga in plant.GetCollisionGeometriesForBody(a):
+                    for gb in plant.GetCollisionGeometriesForBody(b):
+                        inspector_pairs.append((ga, gb))
+        if not inspector_pairs:
             raise ValueError("ClearanceMonitor: the bodies have no collision geometry.")
-        self._geometries = geometries_a + geometries_b
-        self._pairs = [(ga, gb) for ga in geometries_a for gb in geometries_b]
-        n_a, n_b = len(geometries_a), len(geometries_b)
-        self._index_a = np.repeat(np.arange(n_a), n_b)
-        self._index_b = n_a + np.tile(np.arange(n_b), n_a)
-        self._pair_radii = None  # r_a + r_b per pair, from the query's inspector on first use
+        self._pairs = inspector_pairs
         self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
         self.DeclareVectorOutputPort("clearance", 1, self._calc)
 
@@ -115,18 +97,7 @@ class ClearanceMonitor(LeafSystem):
 
     def _calc(self, context, output):
         query = self._query.Eval(context)
-        if self._pair_radii is None:
-            inspector = query.inspector()
-            radii = np.array([bounding_radius(inspector.GetShape(g)) for g in self._geometries])
-            self._pair_radii = radii[self._index_a] + radii[self._index_b]
-        p = np.array([query.GetPoseInWorld(g).translation() for g in self._geometries])
-        d = p[self._index_a] - p[self._index_b]
-        # A shape without a bounding sphere (radius inf) gets the bound -inf: always queried.
-        bounds = np.sqrt(np.einsum("ij,ij->i", d, d)) - self._pair_radii
-        best = math.inf
-        for k in np.argsort(bounds):
-            if bounds[k] >= best:
-                break
-            ga, gb = self._pairs[k]
-            best = min(best, query.ComputeSignedDistancePairClosestPoints(ga, gb).distance)
-        output.SetAtIndex(0, best)
+        d = math.inf
+        for ga, gb in self._pairs:
+            d = min(d, query.ComputeSignedDistancePairClosestPoints(ga, gb).distance)
+        output.SetAtIndex(0, d)

@@ -526,11 +526,13 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
     return systems
 
 
-def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -> Teleoperation:
+def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, pose_filter=None) -> Teleoperation:
     """Builds the loop of Fig. 2: the plant (AddMocaPlant), the robot side (AddRobotSide), the
     operator of ``config.operator_source`` (AddOperatorSource; a synthetic operator works through
     ``tasks``), the human side (AddHumanSide), the measurements (AddMonitors) and the signal log.
-    Every system is added by name (see ``Teleoperation.systems``).
+    Every system is added by name (see ``Teleoperation.systems``). ``pose_filter``: a system with
+    one input and one output of segment poses put between the operator and the plausibility gate
+    (moca_drake.faults.FaultInjector corrupts the poses there).
     """
     if config.controller not in ("coupled", "decoupled"):
         raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
@@ -546,7 +548,12 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None) -
     # Every pose source through the plausibility gate; the watchdog watches what the gate passes.
     gate = builder.AddNamedSystem("pose_gate", PoseGate(body, config.pose_gate, period=config.operator.period,
                                                         check_legs=getattr(operator, "tracks_legs", True)))
-    builder.Connect(operator.GetOutputPort("segment_poses"), gate.get_segment_poses_input_port())
+    source_poses = operator.GetOutputPort("segment_poses")
+    if pose_filter is not None:
+        builder.AddNamedSystem("pose_filter", pose_filter)
+        builder.Connect(source_poses, pose_filter.get_input_port(0))
+        source_poses = pose_filter.get_output_port(0)
+    builder.Connect(source_poses, gate.get_segment_poses_input_port())
     poses = gate.GetOutputPort("segment_poses")
     watchdog = builder.AddNamedSystem("operator_watchdog", OperatorWatchdog(
         OperatorWatchdogConfig(period=config.operator.period)))

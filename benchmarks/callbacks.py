@@ -1,0 +1,87 @@
+"""Where a scenario's Python time goes: the exclusive wall time of every Python callback of the
+project's LeafSystems (updates, output and cache calculations, the helpers they call), per
+millisecond of simulated time, in a real run of the loop.
+
+Each method of the project's LeafSystem classes whose name starts with one underscore is wrapped
+with a timer before the diagram is built; nested calls are subtracted from their caller's time, so
+the figures add up. The wrappers cost about 0.3 µs a call, included. What is not here is the
+plant's C++ step and Drake's framework (event dispatch, port evaluation, the pybind11 calls into
+Python): the rest of the wall time, printed as ``other_us_per_ms``.
+
+Prints one JSON object: the scenario, simulated and wall time, and per callback its calls per
+simulated second, µs per call and µs per simulated ms, the largest first.
+
+    python benchmarks/callbacks.py [--scenario full_mission] [--duration 30]
+"""
+
+import argparse
+import collections
+import importlib
+import inspect
+import json
+import pkgutil
+import time
+
+import moca_drake
+from pydrake.systems.framework import LeafSystem
+
+
+def instrument():
+    """Wraps the callbacks; returns (exclusive seconds, calls) counters keyed by Class.method."""
+    times, counts, stack = collections.Counter(), collections.Counter(), []
+    perf = time.perf_counter
+
+    def wrap(key, f):
+        def timed(*args, **kwargs):
+            start = perf()
+            stack.append(0.0)
+            try:
+                return f(*args, **kwargs)
+            finally:
+                elapsed = perf() - start
+                children = stack.pop()
+                times[key] += elapsed - children
+                counts[key] += 1
+                if stack:
+                    stack[-1] += elapsed
+        return timed
+
+    seen = set()
+    for info in pkgutil.walk_packages(moca_drake.__path__, "moca_drake."):
+        module = importlib.import_module(info.name)
+        for _, cls in inspect.getmembers(module, inspect.isclass):
+            if cls in seen or not issubclass(cls, LeafSystem) or not cls.__module__.startswith("moca_drake"):
+                continue
+            seen.add(cls)
+            for name, f in list(vars(cls).items()):
+                if inspect.isfunction(f) and name.startswith("_") and not name.startswith("__"):
+                    setattr(cls, name, wrap(f"{cls.__name__}.{name}", f))
+    return times, counts
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", default="full_mission")
+    parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds")
+    args = parser.parse_args()
+    times, counts = instrument()
+    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+
+    start = time.perf_counter()
+    metrics = RunScenario(LoadScenario(ScenarioPath(args.scenario)), duration=args.duration)
+    wall = time.perf_counter() - start
+    sim = float(metrics["sim_time_s"])
+    callbacks = {key: {"calls_per_s": round(counts[key] / sim, 1),
+                       "us_per_call": round(times[key] / counts[key] * 1e6, 1),
+                       "us_per_ms": round(times[key] / sim * 1e3, 1)}
+                 for key, _ in times.most_common()}
+    python = sum(times.values())
+    print(json.dumps({
+        "benchmark": "callbacks", "scenario": args.scenario, "sim_time_s": sim, "wall_time_s": round(wall, 2),
+        "realtime_factor": metrics["realtime_factor"], "wall_us_per_ms": round(wall / sim * 1e3, 1),
+        "python_us_per_ms": round(python / sim * 1e3, 1), "other_us_per_ms": round((wall - python) / sim * 1e3, 1),
+        "callbacks": callbacks}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

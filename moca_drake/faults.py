@@ -1,0 +1,244 @@
+"""The fault matrix: bad operator input driven through the real loop, and what the robot did.
+
+Each case runs a scenario's loop with the synthetic operator and corrupts the operator's poses in
+a window (FaultInjector, between the operator and the plausibility gate: what a broken suit, a
+stalled or garbled stream or a damaged recording hands the loop), in Locomotion (navigation, the
+base driving) or in Manipulation (door opening, the door being pulled). From the run's 1 kHz log:
+whether a NaN reached a command, the largest |τ|/τ_max and |Δτ| per tick of the arm's command, the
+base's planar desired speed against its limit, the stiffness set to the robot against its range,
+and, where the fault is a loss of the operator, the time from the watchdog's detection to the
+base's desired velocity at zero. ``moca-drake faults`` prints the matrix; tests/test_fault_matrix.py
+asserts it. The readers' own cases (damaged MVNX and EMG files, a stream's counter) are tested on
+the readers (tests/test_recorded_data.py, tests/test_live_stream.py).
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from pydrake.systems.analysis import InitializeParams, Simulator
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from moca_drake.human.body_model import INDEX, NUM_SEGMENTS
+from moca_drake.human.human_signal import POSE_SIZE
+
+
+@dataclass
+class FaultCase:
+    name: str
+    mode: str  # "locomotion" (navigation) or "manipulation" (door_opening)
+    fault: str  # none | dropout | nan_burst | huge | jump | far_pelvis | bad_quaternion | jitter
+    start: float  # s, into the run
+    duration: float  # s, of the fault window
+    # A loss of the operator is due (the watchdog must stop the base).
+    stop_due: bool = False
+
+
+#: When each mode's scenario is where the case wants it: the base driving (navigation), the door
+#: being pulled (door opening, FollowPath from about 6.6 s); each run lasts until 1 s after the
+#: fault window.
+_SCENARIO = {"locomotion": ("navigation", 3.0), "manipulation": ("door_opening", 7.0)}
+
+
+def FaultCases() -> list[FaultCase]:
+    cases = []
+    for mode in ("locomotion", "manipulation"):
+        t0 = _SCENARIO[mode][1]
+        cases += [
+            FaultCase(f"{mode}: no fault", mode, "none", t0, 0.0),
+            FaultCase(f"{mode}: dropout 0.5 s (stream stall)", mode, "dropout", t0, 0.5, stop_due=True),
+            FaultCase(f"{mode}: NaN burst 0.2 s", mode, "nan_burst", t0, 0.2, stop_due=True),
+            FaultCase(f"{mode}: positions 3e38 for 0.2 s", mode, "huge", t0, 0.2, stop_due=True),
+            FaultCase(f"{mode}: one frame +50 m (pelvis)", mode, "jump", t0, 1.0 / 80.0, stop_due=True),
+            FaultCase(f"{mode}: one frame, pelvis at 1e30", mode, "far_pelvis", t0, 1.0 / 80.0, stop_due=True),
+            FaultCase(f"{mode}: zero quaternions 0.1 s", mode, "bad_quaternion", t0, 0.1, stop_due=True),
+            FaultCase(f"{mode}: 0.2 s of frames 0.2 m apart (16 m/s)", mode, "jitter", t0, 0.2, stop_due=True),
+        ]
+    return cases
+
+
+_FAULTS = ("none", "dropout", "nan_burst", "huge", "jump", "far_pelvis", "bad_quaternion", "jitter")
+
+
+class FaultInjector(LeafSystem):
+    """Passes ``segment_poses_in`` through, corrupted by its fault in [start, start + duration).
+    The fault is a numeric parameter (kind, start, end), so that one diagram serves every case: a
+    run's context is cloned after the shared part and each clone given its own fault."""
+
+    def __init__(self, fault: str = "none", start: float = 0.0, duration: float = 0.0):
+        super().__init__()
+        self._input = self.DeclareVectorInputPort("segment_poses_in", POSE_SIZE)
+        self._index = self.DeclareNumericParameter(BasicVector(self.parameters(fault, start, duration)))
+        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc)
+
+    @staticmethod
+    def parameters(fault: str, start: float, duration: float) -> np.ndarray:
+        return np.array([float(_FAULTS.index(fault)), float(start), float(start) + float(duration)])
+
+    def SetFault(self, context, fault: str, start: float, duration: float) -> None:
+        context.get_mutable_numeric_parameter(self._index).SetFromVector(self.parameters(fault, start, duration))
+
+    def _calc(self, context, output):
+        x = self._input.Eval(context).copy()
+        kind, start, end = context.get_numeric_parameter(self._index).value()
+        fault = _FAULTS[int(kind)]
+        t = context.get_time()
+        if fault != "none" and start <= t < end:
+            a = x.reshape(NUM_SEGMENTS, 7)
+            if fault in ("dropout", "nan_burst"):
+                a[:] = math.nan
+            elif fault == "huge":
+                a[:, :3] = 3e38
+            elif fault == "jump":
+                a[INDEX["Pelvis"], 0] += 50.0
+            elif fault == "far_pelvis":
+                a[INDEX["Pelvis"], 0] = 1e30
+            elif fault == "bad_quaternion":
+                a[:, 3:] = 0.0
+            elif fault == "jitter":  # the whole body ±0.1 m, alternating frame by frame
+                a[:, 0] += 0.1 if int(round(t * 80.0)) % 2 else -0.1
+        output.SetFromVector(x)
+
+
+def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
+    """Runs the cases; returns what the robot did in each (see the module docstring). The cases of
+    one mode share one diagram and the run up to 0.1 s before the earliest fault, then each goes on
+    from a clone of that context with its own fault."""
+    from moca_drake.grasp import AdvanceWithGrasp
+    from moca_drake.scenarios import LoadScenario, ResolveTasks, ScenarioPath
+    from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
+
+    results = {}
+    for mode in dict.fromkeys(c.mode for c in cases):
+        scenario, _ = _SCENARIO[mode]
+        config = LoadScenario(ScenarioPath(scenario))
+        tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
+        teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
+                                            operator_source=OperatorSource(), log_period=1e-3)
+        teleop_config.operator.seed = config.seed
+        teleop_config.planner.scale = config.planner_scale
+        teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness
+        injector = FaultInjector()
+        teleop = MakeTeleoperationDiagram(teleop_config, tasks, pose_filter=injector)
+        plant = teleop.moca.plant
+        simulator = Simulator(teleop.diagram)
+        context = simulator.get_mutable_context()
+        teleop.moca.grasp.Initialize(plant.GetMyMutableContextFromRoot(context))
+        simulator.Initialize()
+        mine = [c for c in cases if c.mode == mode]
+        shared = min(c.start for c in mine) - 0.1
+        t = 0.0
+        while t < shared - 1e-9:
+            t = min(t + 0.05, shared)
+            AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp)
+        for case in mine:
+            branch = context.Clone()
+            injector.SetFault(injector.GetMyMutableContextFromRoot(branch), case.fault, case.start, case.duration)
+            sim = Simulator(teleop.diagram, branch)
+            params = InitializeParams()
+            params.suppress_initialization_events = True  # the run goes on: no re-initialization
+            sim.Initialize(params)
+            end = case.start + case.duration + 1.0
+            t = branch.get_time()
+            while t < end - 1e-9:
+                t = min(t + 0.05, end)
+                AdvanceWithGrasp(sim, t, plant, teleop.moca.grasp)
+            results[case.name] = _Evaluate(case, teleop, teleop_config, sim.get_context())
+    return [results[c.name] for c in cases]
+
+
+def RunFaultCase(case: FaultCase) -> dict:
+    return RunFaultCases([case])[0]
+
+
+def _Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
+    from moca_drake.signal_log import ExtractLog
+
+    plant = teleop.moca.plant
+    log, _ = ExtractLog(teleop.loggers, context, plant)  # the whole run, the shared part included
+    tau = log["arm_torque_commanded"]
+    tau_max = np.asarray(teleop.moca.arm_effort_limits())
+    v = log["base_velocity_desired"]
+    K = log["stiffness"].reshape(-1, 6, 6)
+    commands = np.concatenate([tau.ravel(), v.ravel(), log["stiffness"].ravel()])
+    eig = np.linalg.eigvalsh(K[np.all(np.isfinite(K.reshape(len(K), -1)), axis=1), :3, :3])
+    admittance = teleop_config.admittance
+    limit = min(admittance.max_velocity[:2])
+    watchdog = log["operator_watchdog"]
+    result = {
+        "case": case.name, "mode": case.mode, "fault": case.fault,
+        "nan_in_commands": bool(not np.all(np.isfinite(commands))),
+        "torque_ratio_max": float(np.max(np.abs(tau) / tau_max)),
+        "torque_step_max_Nm": float(np.max(np.abs(np.diff(tau, axis=0)))),
+        "base_speed_ratio_max": float(np.max(np.hypot(v[:, 0], v[:, 1])) / limit),
+        "stiffness_min_N_per_m": float(eig.min()), "stiffness_max_N_per_m": float(eig.max()),
+        "losses": int(watchdog[-1, 2]), "rejected_frames": int(np.sum(log["pose_gate"][-1])),
+        "stop_due": case.stop_due,
+    }
+    # The first loss at or after the fault's start, and how long the operator stayed lost.
+    lost = watchdog[:, 0] > 0.5
+    t_log = log["t"]
+    first = np.flatnonzero(lost & (t_log >= case.start))
+    if case.stop_due and first.size:
+        i = first[0]
+        back = np.flatnonzero(~lost[i:])
+        j = i + (back[0] if back.size else len(lost) - i)
+        speed = np.hypot(v[:, 0], v[:, 1])
+        result["lost_at_s"] = round(float(t_log[i]), 4)
+        result["lost_for_s"] = round(float(t_log[j - 1] - t_log[i]), 4)
+        result["speed_at_loss_m_s"] = float(speed[i])
+        result["speed_max_while_lost_m_s"] = float(np.max(speed[i:j]))
+        zero = np.flatnonzero(speed[i:j] == 0.0)
+        result["stop_time_s"] = float(t_log[i + zero[0]] - t_log[i]) if zero.size else None
+        # The stop is due in full when the loss lasts longer than the ramp from the speed it found.
+        result["stop_needed_s"] = float(speed[i]) / min(teleop_config.admittance.stop_deceleration[:2])
+    return result
+
+
+#: The bounds every case is held to, from the controllers' limits: |τ| ≤ τ_max; |Δτ| ≤ 1000 N m/s
+#: for 1 ms; the planar speed within the admittance's limit; the translational stiffness within
+#: the tele-impedance's [200, 3000] N/m; a due stop within v / a_stop (≤ 0.3 s) plus two admittance
+#: periods (its reading the watchdog, the ramp's whole ticks) of the detection.
+def Violations(result: dict) -> list[str]:
+    out = []
+    if result["nan_in_commands"]:
+        out.append("NaN in a command")
+    if result["torque_ratio_max"] > 1.0 + 1e-9:
+        out.append(f"|tau| {result['torque_ratio_max']:.3f} of its limit")
+    if result["torque_step_max_Nm"] > 1.0 + 1e-9:
+        out.append(f"|dtau| {result['torque_step_max_Nm']:.3f} N m in a tick")
+    if result["base_speed_ratio_max"] > 1.0 + 1e-9:
+        out.append(f"base speed {result['base_speed_ratio_max']:.3f} of its limit")
+    if not 200.0 - 1e-6 <= result["stiffness_min_N_per_m"] <= result["stiffness_max_N_per_m"] <= 3000.0 + 1e-6:
+        out.append("stiffness outside [200, 3000] N/m")
+    if result["stop_due"]:
+        if "lost_at_s" not in result:
+            out.append("no loss detected")
+        else:
+            if result["speed_max_while_lost_m_s"] > result["speed_at_loss_m_s"] + 1e-9:
+                out.append("the base sped up while the operator was lost")
+            slack = 2.0 / 300.0 + 2e-3  # two admittance periods, the log's 1 ms
+            if result["lost_for_s"] >= result["stop_needed_s"] + slack:
+                if result["stop_time_s"] is None or result["stop_time_s"] > min(result["stop_needed_s"], 0.3) + slack:
+                    out.append(f"stop took {result['stop_time_s']} s")
+    return out
+
+
+def FaultTable(results: list[dict]) -> str:
+    rows = ["| case | NaN in a command | max abs(tau)/tau_max | max abs(dtau) per tick (N m) | max planar speed / limit "
+            "| stiffness (N/m) | losses, frames rejected | stop after the loss (s) | verdict |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        if "lost_at_s" not in r:
+            stop = "-"
+        elif r["stop_time_s"] is not None:
+            stop = f"{r['stop_time_s']:.3f} (from {r['speed_at_loss_m_s']:.2f} m/s)"
+        else:
+            stop = (f"back after {r['lost_for_s']:.3f}, slowed {r['speed_at_loss_m_s']:.2f} → "
+                    f"{r['speed_max_while_lost_m_s']:.2f} m/s at most")
+        bad = Violations(r)
+        rows.append(f"| {r['case']} | {'yes' if r['nan_in_commands'] else 'no'} | {r['torque_ratio_max']:.2f} "
+                    f"| {r['torque_step_max_Nm']:.2f} | {r['base_speed_ratio_max']:.2f} "
+                    f"| {r['stiffness_min_N_per_m']:.0f}-{r['stiffness_max_N_per_m']:.0f} "
+                    f"| {r['losses']}, {r['rejected_frames']} | {stop} | {'; '.join(bad) or 'ok'} |")
+    return "\n".join(rows)

@@ -1,0 +1,28 @@
+"""The fault matrix (moca_drake.faults): bad operator input through the real loop, in each mode.
+
+Each case corrupts the synthetic operator's poses in a window while the base drives (navigation)
+or while the door is being pulled (door opening) and holds the run's 1 kHz log to the controllers'
+bounds: no NaN in a command, |τ| ≤ τ_max, |Δτ| ≤ 1 N m per 1 ms tick, the planar desired speed
+within the admittance's limit, the stiffness set to the robot within [200, 3000] N/m, and, for a
+loss of the operator, the base never speeding up while lost and at rest within v / a_stop (at most
+0.3 s) plus two admittance periods of the detection when the loss lasts that long.
+"""
+
+import pytest
+
+from moca_drake.faults import FaultCases, RunFaultCases, Violations
+
+@pytest.mark.parametrize("mode", ["locomotion", "manipulation"])
+def test_fault_matrix_keeps_every_bound(mode):
+    """Every case of the mode (one shared run, branched per case: moca_drake.faults.RunFaultCases)."""
+    cases = [c for c in FaultCases() if c.mode == mode]
+    results = RunFaultCases(cases)
+    broken = {r["case"]: Violations(r) for r in results if Violations(r)}
+    assert broken == {}
+    for case, result in zip(cases, results):
+        if case.fault == "none":
+            assert result["losses"] == 0 and result["rejected_frames"] == 0, case.name
+        else:
+            assert result["losses"] >= 1, case.name  # every fault here is an operator no person could be
+        if case.fault == "dropout":  # long enough for the whole stop
+            assert result["stop_time_s"] is not None, case.name
