@@ -220,3 +220,18 @@ def test_emg_filters_follow_the_file_rate(tmp_path):
     np.testing.assert_allclose(mvc, expected, rtol=1e-12)
     wrong = mvc_from_recording(EmgProcessor(EmgConfig(sample_rate=1000.0)), emg.samples, percentile=99.0)
     assert np.abs(wrong - expected).max() > 1e-3 * np.abs(expected).max()
+
+
+@pytest.mark.parametrize("rate", ["0", "-60", "inf", "nan", "1e9"])
+def test_an_impossible_frame_rate_is_refused_naming_the_file(tmp_path, rate):
+    path = write_mvnx(tmp_path / "rate.mvnx", frames=5)
+    path.write_text(path.read_text().replace('frameRate="60"', f'frameRate="{rate}"'))
+    with pytest.raises(MvnxError, match=f"{path}.*frameRate"):
+        read_mvnx(path)
+
+
+def test_an_emg_file_that_is_not_text_is_refused_naming_the_file_and_line(tmp_path):
+    path = tmp_path / "binary.csv"
+    path.write_bytes(b"time_s,biceps,triceps\n0.0,1,2\n\x80\x81\x82\n")
+    with pytest.raises(EmgCsvError, match=f"{path}: line 3: not text"):
+        read_emg_csv(path)

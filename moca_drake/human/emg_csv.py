@@ -8,6 +8,7 @@ or mV; MVC normalization removes it). Lines starting with ``#`` are comments.
 
 from dataclasses import dataclass
 import csv
+import io
 from pathlib import Path
 
 import numpy as np
@@ -34,8 +35,19 @@ def read_emg_csv(path: str | Path) -> EmgRecording:
     path = Path(path)
     if not path.is_file():
         raise EmgCsvError(f"{path}: no such EMG file.")
-    with path.open(newline="") as f:
-        rows = [(i + 1, r) for i, r in enumerate(csv.reader(f)) if r and not r[0].lstrip().startswith("#")]
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        raise EmgCsvError(f"{path}: line {line}: not text (byte {raw[e.start]:#04x} is not UTF-8): a CSV file expected.") from None
+    if "\0" in text:
+        raise EmgCsvError(f"{path}: line {text[:text.index(chr(0))].count(chr(10)) + 1}: a NUL byte: a CSV file expected.")
+    try:
+        rows = [(i + 1, r) for i, r in enumerate(csv.reader(io.StringIO(text, newline="")))
+                if r and not r[0].lstrip().startswith("#")]
+    except csv.Error as e:
+        raise EmgCsvError(f"{path}: not a readable CSV file ({e}).") from None
     if not rows:
         raise EmgCsvError(f"{path}: empty (a header {','.join(REQUIRED)} and samples expected).")
     header_line, header = rows[0]

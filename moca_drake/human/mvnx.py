@@ -92,6 +92,9 @@ def read_mvnx(path: str | Path) -> MvnxRecording:
                         frame_rate = float(rate)
                     except (TypeError, ValueError):
                         raise MvnxError(f"{path}: <subject> has no valid frameRate ({rate!r}).") from None
+                    if not 1.0 <= frame_rate <= 10000.0:  # MVN records at 60-240 Hz
+                        raise MvnxError(f"{path}: <subject> frameRate {rate!r} is not a capture rate "
+                                        "(1 to 10000 Hz expected).")
                 elif tag == "segment":
                     current_segment = elem.get("label")
                     segments.append(current_segment)

@@ -1,0 +1,108 @@
+"""Property-based fuzzing of what reads operator data from outside: any bytes give a parsed
+frame (or recording) or the reader's typed error, never another exception."""
+
+import struct
+
+from hypothesis import HealthCheck, given, settings, strategies as st
+import numpy as np
+import pytest
+
+from moca_drake.human.body_model import NUM_SEGMENTS
+from moca_drake.human.emg_csv import EmgCsvError, read_emg_csv
+from moca_drake.human.mvn_stream import HEADER, ITEM, MvnStreamReceiver
+from moca_drake.human.mvnx import MvnxError, read_mvnx
+
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@pytest.fixture(scope="module")
+def receiver():
+    with MvnStreamReceiver(port=0) as rx:
+        yield rx
+
+
+def _datagram(counter, items, payload_items, segment_ids, values):
+    body = b"".join(ITEM.pack(sid, *vals) for sid, vals in zip(segment_ids, values))
+    header = HEADER.pack(b"MXTP02", counter, 0x80, items, 0, NUM_SEGMENTS, 0, 0, 0, payload_items * ITEM.size)
+    return header + body
+
+
+@given(data=st.binary(max_size=2000))
+@SETTINGS
+def test_any_bytes_are_a_frame_or_none(receiver, data):
+    parsed = receiver.parse(data)
+    assert parsed is None or (parsed[0].shape == (NUM_SEGMENTS, 3) and np.all(np.isfinite(parsed[0])))
+
+
+@given(counter=st.integers(0, 2**32 - 1), items=st.integers(0, 255), payload_items=st.integers(0, 40),
+       ids=st.lists(st.integers(-5, 30), min_size=0, max_size=30),
+       values=st.lists(st.tuples(*[st.floats(width=32, allow_nan=True, allow_infinity=True)] * 7), min_size=0,
+                       max_size=30))
+@SETTINGS
+def test_near_valid_datagrams_are_a_frame_or_none(receiver, counter, items, payload_items, ids, values):
+    """MXTP02 headers with every field free and items of any values: a frame only when it is a
+    whole, finite pose with unit quaternions."""
+    n = min(len(ids), len(values))
+    parsed = receiver.parse(_datagram(counter, items, payload_items, ids[:n], values[:n]))
+    if parsed is not None:
+        positions, quaternions, parsed_counter, _ = parsed
+        assert parsed_counter == counter
+        assert np.all(np.isfinite(positions)) and np.allclose(np.linalg.norm(quaternions, axis=1), 1.0, atol=1e-2)
+
+
+@given(data=st.binary(max_size=3000))
+@SETTINGS
+def test_any_file_is_an_mvnx_recording_or_an_mvnx_error(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("mvnx") / "fuzz.mvnx"
+    path.write_bytes(data)
+    with pytest.raises(MvnxError):
+        read_mvnx(path)  # random bytes are never a valid MVNX recording
+
+
+@given(cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(0, 255)), max_size=8))
+@SETTINGS
+def test_a_damaged_mvnx_file_is_a_recording_or_an_mvnx_error(tmp_path_factory, cut, flips):
+    """A valid recording truncated anywhere and with bytes changed anywhere."""
+    from test_recorded_data import write_mvnx
+
+    folder = tmp_path_factory.mktemp("mvnx")
+    data = bytearray(write_mvnx(folder / "good.mvnx", frames=8).read_bytes())
+    for where, value in flips:
+        data[int(where * (len(data) - 1))] = value
+    data = bytes(data[:max(1, int(cut * len(data)))])
+    path = folder / "damaged.mvnx"
+    path.write_bytes(data)
+    try:
+        recording = read_mvnx(path)
+    except MvnxError:
+        return
+    assert recording.num_frames >= 1 and np.all(np.isfinite(recording.positions))
+    assert recording.frame_rate > 0.0 and np.isfinite(recording.frame_rate)
+
+
+@given(data=st.binary(max_size=3000))
+@SETTINGS
+def test_any_file_is_an_emg_recording_or_an_emg_error(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("emg") / "fuzz.csv"
+    path.write_bytes(data)
+    try:
+        recording = read_emg_csv(path)
+    except EmgCsvError:
+        return
+    assert recording.samples.shape[1] == 2 and np.all(np.isfinite(recording.samples))
+    assert recording.sample_rate > 0.0 and np.isfinite(recording.sample_rate)
+
+
+@given(rows=st.lists(st.tuples(st.one_of(st.floats(allow_nan=True), st.text(max_size=5)),
+                               st.one_of(st.floats(allow_nan=True), st.text(max_size=5)),
+                               st.one_of(st.floats(allow_nan=True), st.text(max_size=5))), max_size=30),
+       header=st.sampled_from(["time_s,biceps,triceps", "triceps,time_s,biceps", "time_s,biceps", "", "#c\ntime_s,biceps,triceps"]))
+@SETTINGS
+def test_near_valid_emg_files_are_a_recording_or_an_emg_error(tmp_path_factory, rows, header):
+    path = tmp_path_factory.mktemp("emg") / "rows.csv"
+    path.write_text(header + "\n" + "\n".join(",".join(str(v) for v in r) for r in rows) + "\n")
+    try:
+        recording = read_emg_csv(path)
+    except EmgCsvError:
+        return
+    assert np.all(np.isfinite(recording.samples)) and np.all(np.diff(recording.times_s) > 0)
