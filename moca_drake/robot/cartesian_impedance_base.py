@@ -92,7 +92,9 @@ def _limit_torque(tau_r, g_r, tau_d_prev, max_step, tau_max, tau_d_out, tau_out)
 @njit(cache=True)
 def _at_rest(s) -> bool:
     """The memory of a controller at rest: no fault, the dynamics terms due, τ_d and the base
-    torque zero (CartesianImpedanceBase._idle_at_rest)."""
+    torque zero. An idle controller at rest may skip its update (CartesianImpedanceBase._update):
+    its tick would change nothing that a later tick reads (the held dynamics are recomputed on the
+    first tick after idle)."""
     if s[_FAULT] != 0.0 or s[_TICK] != 0.0:
         return False
     for i in range(NUM_ARM):
@@ -430,12 +432,6 @@ class CartesianImpedanceBase(LeafSystem):
         if not (self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5):
             return False
         return not (self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5)
-
-    def _idle_at_rest(self, context) -> bool:
-        """Idle (``enabled`` below 0.5, ``stop`` not set), with τ_d ramped to zero and no fault or
-        base torque in memory: then a tick changes nothing in the state that a later tick reads (the
-        held dynamics are recomputed on the first tick after idle), and the update may skip it."""
-        return _at_rest(self._s(context)) and self._idle(context)
 
     def _terms(self, context):
         if self._terms_port.HasValue(context):

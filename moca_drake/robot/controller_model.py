@@ -35,11 +35,11 @@ def CalcModelTerms(model: RobotModel, x: np.ndarray, out: np.ndarray, compiled: 
     x is not finite (nothing can be computed from a broken measurement). ``compiled``: from the
     model's CompiledChain (one compiled call, equal to the plant's to round-off) instead of the
     MultibodyPlant's queries."""
+    if compiled:
+        _terms_or_nan(*model.compiled.terms_arguments, x, out)  # what ControllerModel evaluates
+        return
     if not math.isfinite(x.dot(x)):
         out[:] = np.nan
-        return
-    if compiled:
-        model.compiled.CalcTerms(x, out)
         return
     model.SetStateVector(x)
     out[_Q] = x[:NUM_DOF]
