@@ -66,7 +66,8 @@ def _summary(metrics: dict, outputs: dict) -> str:
     if "stream" in metrics:
         st = metrics["stream"]
         lines.append(f"  stream: newest pose at most {st['age_max_s']} s old, stalled {st['stalled_s']} s, dropped "
-                     f"{st['malformed']} malformed and {st['out_of_order']} out-of-order datagrams")
+                     f"{st['malformed']} malformed and {st['out_of_order']} out-of-order datagrams"
+                     + (f", {st['kernel_dropped']} by the kernel (receive buffer full)" if st.get("kernel_dropped") else ""))
     if "lean_motion_angle_deg" in metrics:
         lines.append(f"  lean-to-motion angle (deg): median {metrics['lean_motion_angle_deg']['median']}, "
                      f"p95 {metrics['lean_motion_angle_deg']['p95']}")

@@ -102,7 +102,8 @@ def OperatorMetrics(log: dict) -> dict:
         dt = np.diff(log["t"], prepend=log["t"][0])
         out["stream"] = {"age_max_s": _round(float(np.max(age)) if np.all(np.isfinite(age)) else math.inf, 3),
                          "stalled_s": _round(float(np.sum(dt[status[:, 0] > 0.5]))),
-                         "malformed": int(status[-1, 2]), "out_of_order": int(status[-1, 3])}
+                         "malformed": int(status[-1, 2]), "out_of_order": int(status[-1, 3]),
+                         "kernel_dropped": int(status[-1, 4]) if np.isfinite(status[-1, 4]) else None}
     return out
 
 

@@ -67,9 +67,11 @@ SIGNALS = {
                                 "of the last loss (s)"),
     "pose_gate": Signal("pose_gate", "gate_status", ("bad_values", "bad_lengths", "too_fast", "out_of_workspace"),
                         "plausibility gate: the operator's frames rejected so far, by reason"),
-    "stream_status": Signal("operator", "stream_status", ("stalled", "age", "malformed", "out_of_order"),
+    "stream_status": Signal("operator", "stream_status", ("stalled", "age", "malformed", "out_of_order",
+                                                          "kernel_dropped"),
                             "MVN stream: stalled (0/1), age of the newest pose (s), datagrams dropped as "
-                            "malformed and as out of order so far"),
+                            "malformed, as out of order and by the kernel (a full receive buffer; NaN where "
+                            "the OS does not say) so far"),
     "door_clearance": Signal("door_clearance_monitor", "clearance", ("d",),
                              "smallest distance between the door and the robot's platform and arm (not the hand, which holds the handle) (m)"),
 }

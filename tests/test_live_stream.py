@@ -187,3 +187,43 @@ def test_a_restarted_or_jumping_counter_is_a_new_run_not_a_blackout():
         assert rx.received == 121 and rx.restarts == 2 and rx._latest[2] == 20
     finally:
         rx.close()
+
+
+def test_the_receive_buffer_holds_a_burst_and_kernel_drops_are_counted(monkeypatch):
+    """The default buffer holds a burst of 500 datagrams (a 240 Hz stream for 2 s) arriving while
+    the reader is held up, and none is lost; with a tiny buffer the kernel drops datagrams, and the
+    receiver's count of them (SO_RXQ_OVFL, Linux) plus those received is what was sent."""
+    import sys
+
+    import threading
+
+    def burst(receiver, n):
+        """n datagrams sent while the reader is held on the first one; then the reader goes on."""
+        release = threading.Event()
+        handle = receiver._handle
+
+        def held(data, now):
+            release.wait(5.0)
+            handle(data, now)
+        monkeypatch.setattr(receiver, "_handle", held)
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for k in range(n):
+            sender.sendto(pack_mxtp02(k + 1, k, P, Q), ("127.0.0.1", receiver.port))
+        release.set()
+        # The kernel's count rides on the datagrams received after the drops: one more, once the
+        # reader has drained the buffer.
+        wait_for(lambda: False, timeout=0.3)
+        sender.sendto(pack_mxtp02(n + 1, n, P, Q), ("127.0.0.1", receiver.port))
+        sender.close()
+        return wait_for(lambda: receiver.received + (receiver.dropped_by_kernel or 0) >= n + 1, timeout=5.0)
+
+    with MvnStreamReceiver(port=0) as rx:
+        assert rx.receive_buffer_bytes >= 500 * 760
+        assert burst(rx, 500)
+        assert rx.received == 501 and rx.dropped_by_kernel in (0, None)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the kernel's drop count (SO_RXQ_OVFL) is Linux's")
+    with MvnStreamReceiver(port=0, receive_buffer_bytes=4096) as rx:
+        assert burst(rx, 500)
+        assert rx.dropped_by_kernel > 0
+        assert rx.received + rx.dropped_by_kernel == 501

@@ -20,6 +20,7 @@ and came back): the stream resumes from it at once, and ``restarts`` counts thes
 import math
 import socket
 import struct
+import sys
 import threading
 import time
 
@@ -36,6 +37,14 @@ from moca_drake.human.mvnx import to_model_orientations
 HEADER = struct.Struct(">6sIBBIBBBBxxH")
 ITEM = struct.Struct(">i7f")
 DEFAULT_PORT = 9763
+#: The socket's receive buffer (bytes): a 23-segment datagram is 24 + 23 x 32 = 760 bytes, so 1 MiB
+#: holds over a thousand, more than a second of a 240 Hz stream arriving while the reader is held
+#: up (the kernel caps it at net.core.rmem_max, 4 MiB here; the size granted is kept in
+#: ``receive_buffer_bytes``).
+RECEIVE_BUFFER_BYTES = 1 << 20
+#: Linux's SO_RXQ_OVFL (socket(7)): each datagram then carries the socket's count of datagrams the
+#: kernel dropped for a full buffer since it was opened. Not in Python's socket module.
+_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40 if sys.platform.startswith("linux") else None)
 #: How far behind the last accepted sample counter a datagram may be and still count as late
 #: rather than as a new run of the sender: 30 samples, 0.5 s at MVN's 60 Hz (UDP reorders by a
 #: few datagrams at most).
@@ -53,7 +62,7 @@ class MvnStreamReceiver:
     """UDP receiver of MXTP02 pose datagrams. Use as a context manager, or call close()."""
 
     def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", position_scale: float = 1.0,
-                 stall_timeout: float = 0.1):
+                 stall_timeout: float = 0.1, receive_buffer_bytes: int = RECEIVE_BUFFER_BYTES):
         if not 0 <= int(port) <= 65535:
             raise InputError(f"stream:{port}: a UDP port is a number from 1 to 65535 (0: any free port).")
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -63,6 +72,17 @@ class MvnStreamReceiver:
             self._sock.close()
             raise InputError(f"stream:{port}: cannot listen on {host}:{port} ({e.strerror or e}).") from None
         self._sock.settimeout(0.02)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, int(receive_buffer_bytes))
+        self.receive_buffer_bytes = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        self._overflow_counted = False
+        if _SO_RXQ_OVFL is not None:
+            try:
+                self._sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
+                self._overflow_counted = True
+            except OSError:
+                pass
+        #: Datagrams the kernel dropped for a full receive buffer (None where the OS does not say).
+        self.dropped_by_kernel = 0 if self._overflow_counted else None
         self.host, self.port = self._sock.getsockname()[:2]
         self._scale = float(position_scale)
         self.stall_timeout = float(stall_timeout)
@@ -89,13 +109,17 @@ class MvnStreamReceiver:
         self._sock.close()
 
     def _run(self) -> None:
+        space = socket.CMSG_SPACE(4) if self._overflow_counted else 0
         while self._running:
             try:
-                data = self._sock.recv(65536)
+                data, ancillary, _, _ = self._sock.recvmsg(65536, space)
             except socket.timeout:
                 continue
             except OSError:
                 break
+            for level, kind, value in ancillary:
+                if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
+                    self.dropped_by_kernel = struct.unpack("I", value[:4])[0]
             self._handle(data, time.monotonic())
 
     def _handle(self, data: bytes, now: float) -> None:
@@ -157,7 +181,8 @@ class LiveOperator(LeafSystem):
 
     ``segment_poses`` is the newest pose with the arm frames converted to this project's, or NaN
     while the stream is stalled; ``stream_status`` is (stalled, age of the newest pose in s,
-    malformed dropped, out-of-order dropped). There is no EMG in the pose stream: ``emg`` is empty.
+    malformed dropped, out-of-order dropped, dropped by the kernel for a full receive buffer; NaN
+    where the OS does not count them). There is no EMG in the pose stream: ``emg`` is empty.
 
     .. pydrake_system::
 
@@ -172,7 +197,7 @@ class LiveOperator(LeafSystem):
         super().__init__()
         self._rx = receiver
         self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc_poses)
-        self.DeclareVectorOutputPort("stream_status", 4, self._calc_status)
+        self.DeclareVectorOutputPort("stream_status", 5, self._calc_status)
         self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))),
                                        lambda c, v: v.set_value(np.zeros((0, 2))))
 
@@ -192,5 +217,6 @@ class LiveOperator(LeafSystem):
     def _calc_status(self, context, output):
         latest = self._rx.latest()
         age = math.inf if latest is None else latest[2]
+        kernel = self._rx.dropped_by_kernel
         output.SetFromVector([1.0 if self._rx.stalled() else 0.0, age, self._rx.dropped_malformed,
-                              self._rx.dropped_out_of_order])
+                              self._rx.dropped_out_of_order, math.nan if kernel is None else kernel])
