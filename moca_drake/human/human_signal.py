@@ -35,6 +35,19 @@ def unpack_poses(x: np.ndarray):
 
 
 @njit(cache=True)
+def frame_valid(x) -> bool:
+    """Whether a 161-vector is a frame unpack_poses accepts: every entry finite and every
+    quaternion's norm at least 1e-6 (the check of the pose gate and the operator watchdog)."""
+    if not math.isfinite(x.dot(x)):
+        return False
+    for i in range(NUM_SEGMENTS):
+        q = x[7 * i + 3:7 * i + 7]
+        if q.dot(q) < 1e-12:
+            return False
+    return True
+
+
+@njit(cache=True)
 def _unpack(a, R):
     """R from the quaternions a[:, 3:] (normalized first); False if any entry of a is not
     finite or a quaternion's norm is below 1e-6."""

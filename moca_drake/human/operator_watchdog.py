@@ -7,8 +7,7 @@ from numba import njit
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.human.body_model import NUM_SEGMENTS
-from moca_drake.human.human_signal import POSE_SIZE
+from moca_drake.human.human_signal import POSE_SIZE, frame_valid
 
 
 @dataclass
@@ -26,21 +25,8 @@ _LOST, _INVALID, _LOSSES, _RUN, _LOSS_TIME = range(5)
 
 
 @njit(cache=True)
-def _frame_valid(x) -> bool:
-    """A frame with every entry finite and every quaternion of norm at least 1e-6 (what
-    unpack_poses accepts)."""
-    if not math.isfinite(x.dot(x)):
-        return False
-    for i in range(NUM_SEGMENTS):
-        q = x[7 * i + 3:7 * i + 7]
-        if q.dot(q) < 1e-12:
-            return False
-    return True
-
-
-@njit(cache=True)
 def _watch(x, t, resume_frames, s, lost):
-    if _frame_valid(x):
+    if frame_valid(x):
         s[_RUN] += 1.0
         if lost[0] > 0.5 and s[_RUN] >= resume_frames:
             lost[0] = 0.0

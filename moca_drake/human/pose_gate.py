@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from moca_drake.human.body_model import NUM_SEGMENTS, PARENT_INDEX, SEGMENTS, BodyModel
-from moca_drake.human.human_signal import POSE_SIZE
+from moca_drake.human.human_signal import POSE_SIZE, frame_valid
 
 # Segments below the pelvis: an upper-body suit configuration does not measure them.
 _LEG_SEGMENTS = np.array([i for i, name in enumerate(SEGMENTS) if "Leg" in name or "Foot" in name or "Toe" in name])
@@ -66,13 +66,9 @@ def _speed_ok(a, positions, t, t_ref, max_speed) -> bool:
 @njit(cache=True)
 def _verdict(x, t, s, parent, lengths, check, rel, absolute, max_speed, half_size, z_lo, z_hi) -> int:
     """The frame's verdict (_OK or the first check it fails) against the state s."""
-    if not math.isfinite(x.dot(x)):
+    if not frame_valid(x):
         return _BAD_VALUES
     a = x.reshape(NUM_SEGMENTS, 7)
-    for i in range(NUM_SEGMENTS):
-        q2 = a[i, 3] ** 2 + a[i, 4] ** 2 + a[i, 5] ** 2 + a[i, 6] ** 2
-        if q2 < 1e-12:
-            return _BAD_VALUES
     for i in range(NUM_SEGMENTS):
         if check[i] and (abs(a[i, 0]) > half_size or abs(a[i, 1]) > half_size or not z_lo <= a[i, 2] <= z_hi):
             return _BAD_WORKSPACE
