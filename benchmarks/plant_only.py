@@ -6,6 +6,9 @@ interface and servo, the hand driver) with the arm held at q_ready by an explici
 the gravity torques of q_ready, in one of Drake's C++ primitives (an AffineSystem of the arm's
 state): the arm is driven by a torque as in the loop, so the plant carries no SAP constraint for it,
 and no Python controller runs. The base is commanded to stand still and the hand to stay open.
+With ``sleep``, the scene's resting bodies fall asleep as in the loop (moca_drake.sleep), the check
+every 10 ms included in the time; without it (the default, the reference of benchmarks/scenarios.py
+across releases) they stay awake.
 """
 
 import math
@@ -15,6 +18,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, ConstantVectorSource
 
+from moca_drake.grasp import AdvanceWithGrasp
 from moca_drake.plant import Q_READY, AddMocaPlant
 
 # Joint PD of the hold (N m/rad, N m s/rad): stable as an explicit loop on the Panda's links at 1 ms.
@@ -25,7 +29,8 @@ HOLD_KD = np.array([10.0, 10.0, 10.0, 4.0, 4.0, 4.0, 2.0])
 class HeldPlant:
     """A Simulator of the held plant with its handles."""
 
-    def __init__(self, scene: str):
+    def __init__(self, scene: str, sleep: bool = False):
+        self.sleep = sleep  # whether resting scene bodies sleep (moca_drake.sleep), checked every 10 ms
         builder = DiagramBuilder()
         self.moca = moca = AddMocaPlant(builder, scene)
         plant = moca.plant
@@ -50,7 +55,15 @@ class HeldPlant:
         self.simulator.Initialize()
 
     def advance(self, duration: float) -> None:
-        self.simulator.AdvanceTo(self.context.get_time() + duration)
+        t = self.context.get_time() + duration
+        if self.sleep:
+            AdvanceWithGrasp(self.simulator, t, self.moca.plant, self.moca.grasp, self.moca.sleep)
+        else:
+            self.simulator.AdvanceTo(t)
+
+    def asleep(self) -> list[str]:
+        """The scene bodies asleep now."""
+        return [n for n in self.moca.sleep.sleeper_names if self.moca.sleep.asleep(self.plant_context, n)]
 
     def constraint_counts(self) -> dict:
         """What the SAP problem of the next step holds at the current state: PD-controlled

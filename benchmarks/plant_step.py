@@ -7,7 +7,9 @@ controller code. Beside each figure, what the step's SAP problem holds: PD-contr
 coupler constraints, active grasps, joint-limit constraints and point-contact pairs.
 
 Prints one JSON object: per scene, the median and p95 wall time of a step in µs over interleaved
-rounds (the scenes take turns, so a change of the machine's speed affects them alike).
+rounds (the scenes take turns, so a change of the machine's speed affects them alike), timed over
+10 ms chunks (a step is a tenth of one), once with the scene's bodies awake and once (``asleep``)
+with its resting bodies asleep (moca_drake.sleep) and the sleep check every 10 ms included.
 """
 
 import argparse
@@ -29,26 +31,34 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000, help="steps per scene (in rounds of 100)")
     parser.add_argument("--warmup", type=int, default=200)
     args = parser.parse_args()
-    plants = {scene: HeldPlant(scene) for scene in SCENES}
+    # Each scene twice: its bodies awake (as before sleeping existed), and asleep once they have come
+    # to rest, as in the loop (in 10 ms chunks with the sleep check, its cost included per step).
+    plants = {(scene, sleep): HeldPlant(scene, sleep=sleep) for scene in SCENES for sleep in (False, True)}
     for held in plants.values():
-        held.advance(args.warmup * 1e-3)
-    samples = {scene: [] for scene in SCENES}
+        held.advance(max(args.warmup * 1e-3, 0.3 if held.sleep else 0.0))
+    samples = {key: [] for key in plants}
     for _ in range(max(1, args.steps // 100)):
-        for scene, held in plants.items():
-            for _ in range(100):
+        for key, held in plants.items():
+            for _ in range(10):
                 start = time.perf_counter()
-                held.advance(1e-3)
-                samples[scene].append(time.perf_counter() - start)
+                held.advance(10e-3)
+                samples[key].append((time.perf_counter() - start) / 10)
     scenes = {}
-    for scene, held in plants.items():
-        s = np.asarray(samples[scene]) * 1e6
-        scenes[scene] = {"step_us_median": round(float(np.median(s)), 1),
-                         "step_us_p95": round(float(np.percentile(s, 95)), 1),
-                         "num_positions": held.moca.plant.num_positions(), **held.constraint_counts()}
+    for (scene, sleep), held in plants.items():
+        s = np.asarray(samples[(scene, sleep)]) * 1e6
+        entry = scenes.setdefault(scene, {"num_positions": held.moca.plant.num_positions()})
+        figures = {"step_us_median": round(float(np.median(s)), 1), "step_us_p95": round(float(np.percentile(s, 95)), 1),
+                   **held.constraint_counts()}
+        if sleep:
+            entry["asleep"] = {**figures, "bodies_asleep": held.asleep()}
+        else:
+            entry.update(figures)
     result = {"benchmark": "plant_step", "time_step_s": 1e-3, "drake": importlib.metadata.version("drake"),
-              "python": platform.python_version(), "machine": platform.machine(), "steps": len(samples[SCENES[0]]),
+              "python": platform.python_version(), "machine": platform.machine(),
+              "steps": 10 * len(samples[(SCENES[0], False)]),
               "scenes": scenes, "goal_full_mission_us": GOAL_US,
-              "goal_met": scenes["full_mission"]["step_us_median"] <= GOAL_US}
+              "goal_met": scenes["full_mission"]["step_us_median"] <= GOAL_US,
+              "goal_met_asleep": scenes["full_mission"]["asleep"]["step_us_median"] <= GOAL_US}
     print(json.dumps(result, indent=2))
 
 

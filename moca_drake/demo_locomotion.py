@@ -93,7 +93,7 @@ def run_locomotion(duration: float = 12.0, html: str | Path | None = None, scrip
         StartRecording(meshcat)
     simulator.Initialize()
     start = time.perf_counter()
-    AdvanceWithGrasp(simulator, duration, plant, moca.grasp)
+    AdvanceWithGrasp(simulator, duration, plant, moca.grasp, moca.sleep)
     wall = time.perf_counter() - start
     written = str(SaveRecordingHtml(meshcat, html)) if meshcat is not None and html is not None else None
 

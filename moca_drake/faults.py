@@ -130,7 +130,7 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
         t = 0.0
         while t < shared - 1e-9:
             t = min(t + 0.05, shared)
-            AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp)
+            AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp, teleop.moca.sleep)
         for case in mine:
             branch = context.Clone()
             injector.SetFault(injector.GetMyMutableContextFromRoot(branch), case.fault, case.start, case.duration)
@@ -142,7 +142,7 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
             t = branch.get_time()
             while t < end - 1e-9:
                 t = min(t + 0.05, end)
-                AdvanceWithGrasp(sim, t, plant, teleop.moca.grasp)
+                AdvanceWithGrasp(sim, t, plant, teleop.moca.grasp, teleop.moca.sleep)
             results[case.name] = _Evaluate(case, teleop, teleop_config, sim.get_context())
     return [results[c.name] for c in cases]
 

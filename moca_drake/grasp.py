@@ -153,8 +153,11 @@ class GraspManager:
         return f"grasp:{best}"
 
 
-def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant, grasp: GraspManager) -> list:
-    """Advances ``simulator`` to ``t_final``, updating the grasp every ``grasp.config.update_period``.
+def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant, grasp: GraspManager,
+                     sleep=None, sleep_events: list | None = None) -> list:
+    """Advances ``simulator`` to ``t_final``, updating the grasp every ``grasp.config.update_period``
+    and, with ``sleep`` (a moca_drake.sleep.SleepManager, e.g. MocaPlant.sleep), the sleeping scene
+    bodies right after it (their events, as (time, event) pairs, appended to ``sleep_events``).
 
     Returns the grasp events as (time, event) pairs.
     """
@@ -166,5 +169,9 @@ def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant
         event = grasp.Update(plant_context)
         if event is not None:
             events.append((root.get_time(), event))
+        if sleep is not None:
+            changes = sleep.Update(root)
+            if sleep_events is not None:
+                sleep_events += [(root.get_time(), e) for e in changes]
         simulator.AdvanceTo(min(root.get_time() + period, t_final))
     return events

@@ -36,6 +36,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer, Saturation
 
 from moca_drake.grasp import GRASPABLE_SUFFIX, GraspConfig, GraspManager
+from moca_drake.sleep import SleepConfig, SleepManager
 from moca_drake.models import ConfigureParser, robot_directives_path, scene_directives_path
 from moca_drake.robot.base_velocity_interface import BaseVelocityInterface, BaseVelocityInterfaceConfig
 from moca_drake.robot.softhand_driver import SoftHandDriver
@@ -113,6 +114,8 @@ class MocaPlantConfig:
     # posture with the plant's implicit PD. None leaves the arm purely torque-controlled.
     arm_pd_gains: tuple[list[float], list[float]] | None = None
     grasp: GraspConfig = field(default_factory=GraspConfig)
+    # Scene bodies at rest are taken out of the dynamics until something comes near (moca_drake.sleep).
+    sleep: SleepConfig = field(default_factory=SleepConfig)
 
 
 @dataclass
@@ -133,6 +136,7 @@ class MocaPlant:
     flange_frame: Frame
     graspable_frames: dict[str, Frame]
     grasp: GraspManager
+    sleep: SleepManager
     base_interface: BaseVelocityInterface
     hand_driver: SoftHandDriver
     #: System "robot_state": the measured (q_v, q_r, v_v, v_r) of base and arm (20), the state of
@@ -323,6 +327,7 @@ def AddMocaPlant(
     plant.Finalize()
     _exclude_robot_self_collisions(plant, scene_graph, robot)
     _exclude_hand_point_grasp_collisions(plant, scene_graph, softhand, graspable_frames, grasp.config)
+    sleep = SleepManager(plant, scene_graph, robot, grasp, config.sleep)
 
     base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(config.base_interface))
     builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())
@@ -362,6 +367,7 @@ def AddMocaPlant(
         flange_frame=flange_frame,
         graspable_frames=graspable_frames,
         grasp=grasp,
+        sleep=sleep,
         base_interface=base_interface,
         hand_driver=hand_driver,
         robot_state=robot_state,

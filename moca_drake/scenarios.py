@@ -291,10 +291,10 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     receiver = getattr(operator, "receiver", None)  # a live MVN stream's
     silence_warned = False
     lag_max, lag_warned = 0.0, LIVE_LAG_WARNING_S / 2.0
-    events, start, t = [], time.perf_counter(), 0.0
+    events, sleep_events, start, t = [], [], time.perf_counter(), 0.0
     while t < T - 1e-9:
         t = min(t + 0.05, T)
-        events += AdvanceWithGrasp(simulator, t, plant, moca.grasp)
+        events += AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events)
         if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
             silence_warned = True
             warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
@@ -322,6 +322,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
                              moca.arm_effort_limits())
     metrics["operator"] = operator_source.kind
+    metrics["sleep_events"] = [(round(t0, 2), e) for t0, e in sleep_events]
     metrics["wall_time_s"] = round(wall, 2)
     metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
     if operator_source.live:

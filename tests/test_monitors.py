@@ -8,7 +8,7 @@ from moca_drake.teleoperation import AddMonitors
 
 
 def test_door_clearance_equals_the_smallest_distance_over_all_pairs():
-    """The clearance monitor (pairs pruned by bounding spheres) equals the minimum of
+    """The clearance monitor equals the minimum of
     SceneGraph's signed distance over every door-robot geometry pair, for the robot placed at random
     in front of the door: far, close and penetrating (negative) alike."""
     builder = DiagramBuilder()

@@ -1,0 +1,269 @@
+"""Sleeping scene bodies: a scene body at rest, with nothing moving near it, is held where it rests.
+
+A body resting on the scene is a constrained problem at every step for the plant's SAP solver: the
+drill standing on its shelf is four contact pairs, the closed door on its stop a joint-limit
+constraint, the valve's wheel its friction actuator. Any one of them turns the robot's otherwise
+unconstrained step into a full SAP solve (the held plant of the mission's scene steps in about
+twice the time of the robot alone, ``benchmarks/plant_step.py``). Rigid-body engines call the
+remedy sleeping: a body that has stayed at rest is taken out of the dynamics until something comes
+near it, and put back before it can be touched.
+
+Here a sleeper is a scene body attached to the world through a joint that is not a weld (the
+drill's floating joint, the door's hinge, the valve's joint) together with the bodies outboard of
+it. It falls asleep when
+
+- every one of its bodies has moved slower than ``linear_speed`` and ``angular_speed`` for at
+  least ``still_time``,
+- no geometry of anything that moves (the robot, an awake scene body) is within
+  ``sleep_distance`` of its collision geometry, and
+- no grasp holds it;
+
+asleep, its joints are locked (Drake's ``Joint::Lock``: its velocities are zero and SAP leaves its
+degrees of freedom out of the problem) and its contacts with the world's anchored geometry are
+filtered out (a collision filter in SceneGraph's Context), so neither its contacts nor its
+constraints enter the step. It wakes, its joints unlocked and the filter removed, when a moving
+geometry comes within ``wake_distance`` of it or a grasp engages on it. Its contacts then resume
+from the penetration it had when it fell asleep, i.e. from the equilibrium it was resting in.
+
+The distances come from SceneGraph's signed-distance query every ``update_period`` (the grasp's
+check, 10 ms): with ``wake_distance`` 0.1 m, nothing can reach a sleeper between two checks unless
+a point of the robot moves faster than 10 m/s (the Panda's TCP is limited to 1.7 m/s, the base to
+1 m/s and 1.5 rad/s). Pairs that the model filters out (the hand and the bodies it holds by a point
+grasp, moca_drake.plant) are queried one by one.
+
+What a sleeper does while asleep is what the physics would do: a body at rest under static
+friction or on its stop, untouched, stays at rest. What it leaves out is the residual motion below
+the speed thresholds (a millimetre per second) and the stiff contact's micro-oscillation.
+
+All the state is in the Context (the joints' lock flags in the plant's, the filters in SceneGraph's)
+except the time since each sleeper came to rest, which the manager keeps per Context.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.framework import Context
+
+
+@dataclass
+class SleepConfig:
+    """When scene bodies fall asleep and wake up."""
+
+    # Whether scene bodies may sleep at all.
+    enabled: bool = True
+    # Largest speed of a body's origin (m/s) and angular speed (rad/s) at rest.
+    linear_speed: float = 1e-3
+    angular_speed: float = 1e-2
+    # How long a body must stay at rest before it falls asleep (s).
+    still_time: float = 0.2
+    # A sleeper wakes when a moving geometry comes this close (m); it falls asleep only when none
+    # is within sleep_distance (hysteresis).
+    wake_distance: float = 0.10
+    sleep_distance: float = 0.15
+
+    def Validate(self) -> None:
+        for name in ("linear_speed", "angular_speed", "still_time", "wake_distance", "sleep_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"SleepConfig.{name} must be positive and finite, got {value}.")
+        if self.sleep_distance < self.wake_distance:
+            raise ValueError(f"SleepConfig.sleep_distance ({self.sleep_distance}) must be at least wake_distance "
+                             f"({self.wake_distance}).")
+
+
+@dataclass
+class _Sleeper:
+    name: str  # the model instance's name
+    joints: list  # the joints locked while asleep
+    bodies: list
+    geometries: set  # collision geometry ids
+    graspable: list  # graspable frame names on its bodies
+    # The collision filters it was put to sleep with (SceneGraph's transient declarations; a
+    # Context cloned from another holds the same ones, so all are kept and the active ones removed).
+    filter_ids: list = field(default_factory=list)
+
+
+class SleepManager:
+    """Puts the scene's resting bodies to sleep and wakes them (see the module's docstring).
+
+    Built by AddMocaPlant after ``plant.Finalize()``; call :meth:`Update` between ``AdvanceTo``
+    calls (``moca_drake.grasp.AdvanceWithGrasp`` does, after the grasp's update).
+    """
+
+    def __init__(self, plant: MultibodyPlant, scene_graph: SceneGraph, robot_instances, grasp,
+                 config: SleepConfig | None = None):
+        self._config = config or SleepConfig()
+        self._config.Validate()
+        self._plant, self._scene_graph, self._grasp = plant, scene_graph, grasp
+        inspector = scene_graph.model_inspector()
+        robot = set(robot_instances)
+
+        def geometries(bodies):
+            return {g for b in bodies for g in plant.GetCollisionGeometriesForBody(b)}
+
+        children = {}
+        for index in plant.GetJointIndices():
+            joint = plant.get_joint(index)
+            children.setdefault(joint.parent_body().index(), []).append(joint)
+        self._sleepers = []
+        for index in plant.GetJointIndices():
+            joint = plant.get_joint(index)
+            if (joint.model_instance() in robot or joint.num_velocities() == 0
+                    or not plant.IsAnchored(joint.parent_body())):
+                continue
+            joints, bodies, frontier = [joint], [], [joint.child_body()]
+            while frontier:  # the joint's child and everything outboard of it
+                body = frontier.pop()
+                bodies.append(body)
+                for child in children.get(body.index(), []):
+                    if child.num_velocities() > 0:
+                        joints.append(child)
+                    frontier.append(child.child_body())
+            graspable = [n for n in grasp.graspable_names
+                         if grasp.graspable_frame(n).body().index() in {b.index() for b in bodies}]
+            self._sleepers.append(_Sleeper(plant.GetModelInstanceName(joint.model_instance()), joints, bodies,
+                                           geometries(bodies), graspable))
+        anchored = [g for i in range(plant.num_model_instances()) for b in plant.GetBodyIndices(ModelInstanceIndex(i))
+                    if plant.IsAnchored(plant.get_body(b)) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
+        self._anchored = GeometrySet(anchored)
+        robot_geometries = geometries(plant.get_body(b) for i in robot for b in plant.GetBodyIndices(i))
+        self._robot_geometries = robot_geometries
+        # The geometry's owner: a sleeper's index, or -1 for the robot, None for the anchored world.
+        self._owner = {g: -1 for g in robot_geometries}
+        for k, s in enumerate(self._sleepers):
+            self._owner.update({g: k for g in s.geometries})
+        # Pairs the model filters out between a sleeper and a mover (the hand and a point-grasped
+        # body): SceneGraph's pairwise query skips them, so they are queried one by one.
+        self._filtered = []
+        for k, s in enumerate(self._sleepers):
+            for g in s.geometries:
+                for m in self._owner:
+                    if m not in s.geometries and inspector.CollisionFiltered(g, m):
+                        self._filtered.append((k, g, m))
+        self._memory = {}  # id(plant context) -> (plant context, [time at rest since, or None])
+
+    @property
+    def config(self) -> SleepConfig:
+        return self._config
+
+    @property
+    def sleeper_names(self) -> list[str]:
+        return [s.name for s in self._sleepers]
+
+    def asleep(self, plant_context: Context, name: str) -> bool:
+        """Whether the sleeper (a scene model instance's name) is asleep in this Context."""
+        return self._asleep(plant_context, self._sleeper(name))
+
+    def _sleeper(self, name):
+        for s in self._sleepers:
+            if s.name == name:
+                return s
+        raise KeyError(f"SleepManager: no sleeping body named {name!r}; the scene's are {self.sleeper_names}.")
+
+    def _asleep(self, plant_context, s) -> bool:
+        return s.joints[0].is_locked(plant_context)
+
+    def _at_rest(self, plant_context, s) -> bool:
+        c = self._config
+        for body in s.bodies:
+            V = body.EvalSpatialVelocityInWorld(plant_context)
+            v, w = V.translational(), V.rotational()
+            if v.dot(v) > c.linear_speed ** 2 or w.dot(w) > c.angular_speed ** 2:
+                return False
+        return True
+
+    def _grasped(self, plant_context, s) -> bool:
+        held = self._grasp.grasped(plant_context)
+        return held is not None and held in s.graspable
+
+    def Update(self, root_context: Context) -> list[str]:
+        """Puts to sleep and wakes the sleepers from the state in ``root_context`` (the
+        Simulator's). Returns the events, "sleep:<name>" or "wake:<name>"."""
+        if not self._config.enabled or not self._sleepers:
+            return []
+        plant_context = self._plant.GetMyMutableContextFromRoot(root_context)
+        sg_context = self._scene_graph.GetMyMutableContextFromRoot(root_context)
+        t = root_context.get_time()
+        entry = self._memory.get(id(plant_context))
+        if entry is None or entry[0] is not plant_context:
+            entry = self._memory[id(plant_context)] = (plant_context, [None] * len(self._sleepers))
+        rest_since = entry[1]
+        asleep = [self._asleep(plant_context, s) for s in self._sleepers]
+        moving = [not a and not self._at_rest(plant_context, s) for a, s in zip(asleep, self._sleepers)]
+        c = self._config
+        if all(moving):
+            rest_since[:] = [None] * len(rest_since)
+            return []  # nothing asleep and nothing at rest: no distance needed
+        # The distances matter up to wake_distance for the sleepers, sleep_distance for a body at rest.
+        candidates = any(not a and not m for a, m in zip(asleep, moving))
+        nearest = self._nearest_mover(sg_context, moving, c.sleep_distance if candidates else c.wake_distance)
+        events = []
+        filters = self._scene_graph.collision_filter_manager(sg_context)
+        for k, s in enumerate(self._sleepers):
+            if asleep[k]:
+                if nearest[k] < c.wake_distance or self._grasped(plant_context, s):
+                    self._wake(plant_context, filters, s)
+                    rest_since[k] = None
+                    events.append(f"wake:{s.name}")
+                continue
+            if moving[k] or self._grasped(plant_context, s) or nearest[k] < c.sleep_distance:
+                rest_since[k] = None
+                continue
+            if rest_since[k] is None:
+                rest_since[k] = t
+            if t - rest_since[k] >= c.still_time - 1e-9:
+                for joint in s.joints:
+                    joint.Lock(plant_context)
+                declaration = CollisionFilterDeclaration().ExcludeBetween(GeometrySet(list(s.geometries)),
+                                                                          self._anchored)
+                s.filter_ids.append(filters.ApplyTransient(declaration))
+                events.append(f"sleep:{s.name}")
+        return events
+
+    def Wake(self, root_context: Context, name: str) -> bool:
+        """Wakes the sleeper ``name`` (e.g. before moving it by hand); returns whether it slept.
+        It may fall asleep again at a later Update."""
+        s = self._sleeper(name)
+        plant_context = self._plant.GetMyMutableContextFromRoot(root_context)
+        if not self._asleep(plant_context, s):
+            return False
+        sg_context = self._scene_graph.GetMyMutableContextFromRoot(root_context)
+        self._wake(plant_context, self._scene_graph.collision_filter_manager(sg_context), s)
+        entry = self._memory.get(id(plant_context))
+        if entry is not None and entry[0] is plant_context:
+            entry[1][self._sleepers.index(s)] = None
+        return True
+
+    def _wake(self, plant_context, filters, s) -> None:
+        for joint in s.joints:
+            joint.Unlock(plant_context)
+        for filter_id in s.filter_ids:
+            if filters.IsActive(filter_id):
+                filters.RemoveDeclaration(filter_id)
+
+    def _nearest_mover(self, sg_context, moving, max_distance) -> list[float]:
+        """Per sleeper, the distance to the nearest geometry of the robot or of a moving sleeper
+        (inf beyond max_distance)."""
+        query = self._scene_graph.get_query_output_port().Eval(sg_context)
+        nearest = [math.inf] * len(self._sleepers)
+
+        def mover(owner):
+            return owner == -1 or (owner is not None and moving[owner])
+
+        owner = self._owner
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance):
+            a = owner.get(pair.id_A)
+            b = owner.get(pair.id_B) if a is not None else None
+            if b is None or a == b:
+                continue  # the anchored world, or one body's own geometries
+            for k, other in ((a, b), (b, a)):
+                if k >= 0 and mover(other):
+                    nearest[k] = min(nearest[k], pair.distance)
+        for k, g, m in self._filtered:
+            if mover(self._owner[m]):
+                nearest[k] = min(nearest[k], query.ComputeSignedDistancePairClosestPoints(g, m).distance)
+        return nearest
