@@ -3,7 +3,10 @@
 Per channel, from raw samples at ``sample_rate`` (≥ 1 kHz): band-pass 20-450 Hz (4th-order
 Butterworth; SENIAM's recommended band), full-wave rectification, a linear envelope by a 2nd-order
 Butterworth low-pass at 3 Hz, and normalization by the envelope at maximum voluntary contraction
-(MVC), clipped to [0, 1]. The envelope cut-off used by the IIT group is not published; 3 Hz is in the
+(MVC), clipped to [0, 1] (the ceiling: an effort above the calibration's counts as MVC). The MVC
+comes from a dedicated MVC trial when there is one, else from the recording itself, in both cases
+as the 99th percentile of the envelope after artefact rejection (mvc_from_recording,
+reject_artefacts). The envelope cut-off used by the IIT group is not published; 3 Hz is in the
 2-5 Hz range of tele-impedance work (REFERENCE_FACTS §4.3).
 
 Co-contraction index: a_cc = min(a_BB, a_TB), the activation that biceps and triceps share; a
@@ -18,6 +21,7 @@ from dataclasses import dataclass, field
 
 from numba import njit
 import numpy as np
+from scipy.ndimage import median_filter
 from scipy.signal import butter, sosfilt
 
 
@@ -98,8 +102,49 @@ def co_contraction(activations: np.ndarray) -> np.ndarray:
     return np.min(a[:, :2], axis=1)
 
 
-def mvc_from_recording(processor: EmgProcessor, samples: np.ndarray, percentile: float = 99.0) -> np.ndarray:
-    """MVC normalization values from a recording of maximal contractions: a high percentile of the
-    envelope per channel (robust to a spike)."""
-    env = processor.envelope(samples)
+#: Artefact rejection of the MVC calibration (reject_artefacts): block length (s), the local level's
+#: span in blocks either side, and the threshold in robust standard deviations of the rectified signal.
+ARTEFACT_BLOCK_S = 0.05
+ARTEFACT_SPAN_BLOCKS = 5
+ARTEFACT_THRESHOLD = 8.0
+
+
+def reject_artefacts(processor: EmgProcessor, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The raw EMG with its artefacts replaced by the local level, and the mask of the rejected
+    samples: (cleaned (n, channels), rejected (n, channels)).
+
+    A Hampel filter in blocks on the raw signal x, before any filtering (an artefact band-passed
+    first rings for a quarter of a second at the band's 20 Hz edge): per 50 ms block, the median m
+    of x and its median absolute deviation d; a block's local level is the median of m over the 11
+    blocks around it (0.55 s), its local spread the median of d. A sample farther than
+    8 × 1.4826 × spread from the level (eight robust standard deviations) is an artefact and takes
+    the level's value. For Gaussian-like sEMG at a steady effort a sample that far out has a
+    probability of 1e-15; the window being centred, a sustained contraction's first block already
+    has the contraction's spread; an artefact shorter than half the span (a spike, a 20 ms burst of
+    a loose electrode) does not move the medians, whatever its amplitude. The price: a real effort
+    shorter than about 0.3 s, well above the level around it, is rejected as well (an MVC trial's
+    contractions last seconds).
+    """
+    x = np.asarray(samples, float)
+    fs = processor.config.sample_rate
+    block = max(1, int(round(ARTEFACT_BLOCK_S * fs)))
+    n_blocks = max(1, len(x) // block)
+    blocks = x[:n_blocks * block].reshape(n_blocks, block, -1)
+    m = np.median(blocks, axis=1)
+    d = np.median(np.abs(blocks - m[:, None, :]), axis=1)
+    size = (2 * ARTEFACT_SPAN_BLOCKS + 1, 1)
+    level = median_filter(m, size=size, mode="nearest")
+    spread = median_filter(d, size=size, mode="nearest")
+    index = np.minimum(np.arange(len(x)) // block, n_blocks - 1)
+    rejected = np.abs(x - level[index]) > ARTEFACT_THRESHOLD * 1.4826 * spread[index]
+    return np.where(rejected, level[index], x), rejected
+
+
+def mvc_from_recording(processor: EmgProcessor, samples: np.ndarray, percentile: float = 99.0,
+                       reject: bool = True) -> np.ndarray:
+    """MVC normalization values from a recording with maximal contractions: a high percentile of
+    the envelope per channel, after its first 0.5 s (the filters' transient), of the signal with
+    its artefacts rejected (reject_artefacts; ``reject=False`` keeps them: a 20 ms burst of a loose
+    electrode then becomes the MVC, its envelope lasting some 0.7 s)."""
+    env = processor.envelope(reject_artefacts(processor, samples)[0] if reject else samples)
     return np.percentile(env[int(0.5 * processor.config.sample_rate):], percentile, axis=0)
