@@ -74,10 +74,11 @@ class HeldPlant:
         h = plant.time_step()
         pd = sum(1 for i in plant.GetJointActuatorIndices() if plant.get_joint_actuator(i).has_controller())
         grasp = self.moca.grasp
-        grasp_ids = {grasp.constraint_id(n) for n in grasp.graspable_names}
+        grasp_ids = {cid for n in grasp.graspable_names for cid in grasp.constraint_ids(n)}
         active = [cid for cid in plant.GetConstraintIds() if plant.GetConstraintActiveStatus(ctx, cid)]
-        grasps = sum(1 for cid in active if cid in grasp_ids)
-        couplers = len(active) - grasps  # the models' other constraints are the <mimic> couplers
+        grasps = 1 if grasp.grasped(ctx) is not None else 0
+        # The models' other constraints are the <mimic> couplers.
+        couplers = sum(1 for cid in active if cid not in grasp_ids)
         limits = 0
         for j in (plant.get_joint(i) for i in plant.GetJointIndices()):
             if j.num_positions() != 1 or j.num_velocities() != 1:

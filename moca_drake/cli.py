@@ -163,7 +163,8 @@ def _cmd_run(args) -> int:
         from moca_drake.demo_locomotion import run_locomotion
 
         ignored = [f"--{o}" for o in ("controller", "seed", "plot", "log") if getattr(args, o) is not None]
-        ignored += [f"--{o}" for o in ("reflex", "meshcat") if getattr(args, o)]
+        ignored += ["--reflex" if args.reflex else "--no-reflex"] if args.reflex is not None else []
+        ignored += ["--meshcat"] if args.meshcat else []
         if args.operator != "synthetic":
             ignored.append("--operator")
         if ignored:
@@ -207,7 +208,7 @@ def _cmd_run(args) -> int:
 
         metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
                               plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source,
-                              reflex=args.reflex, warn=lambda message: tqdm.write(message, file=sys.stderr))
+                              reflex=args.reflex is not False, warn=lambda message: tqdm.write(message, file=sys.stderr))
         bar.total = bar.n  # the operator may finish before the scenario's duration
         bar.refresh()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
@@ -266,12 +267,13 @@ def make_parser() -> argparse.ArgumentParser:
                        help="the Manipulation-mode controller (scenarios)")
     p_run.add_argument("--seed", type=int, default=None, help="the synthetic operator's seed (scenarios)")
     p_run.add_argument("--operator", default="synthetic",
-                       help="the operator: synthetic (default), mvnx:FILE[,emg:FILE], stream:PORT or gamepad (scenarios)")
+                       help="the operator: synthetic (default), mvnx:FILE[,emg:FILE[,mvc:FILE]], stream:PORT or gamepad (scenarios)")
     p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
     p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this PNG (scenarios)")
     p_run.add_argument("--log", default=None, help="write every logged signal to this .npz or .csv (scenarios)")
-    p_run.add_argument("--reflex", action="store_true",
-                       help="add the collision reflex (Franka's joint thresholds on the observer's estimate)")
+    p_run.add_argument("--reflex", action=argparse.BooleanOptionalAction, default=None,
+                       help="the collision reflex (Franka's joint thresholds on the observer's estimate): on "
+                            "unless --no-reflex (scenarios)")
     p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.add_argument("--debug", action="store_true", help="show the traceback of an input error")

@@ -1,28 +1,46 @@
 """The grasp: a stand-in for the Pisa/IIT SoftHand's adaptive grasp.
 
-The real SoftHand wraps its fingers around a handle and holds it through compliant contact. Finger
-contact is not simulated here; instead, each graspable frame of the scene (a frame whose name ends in
-``_grasp``: the door handle, the drill's handle, the valve's knob) has a constraint to the hand's
-``softhand_grasp`` frame, added inactive: a weld for tools (the drill), a ball (point) constraint for
-handles and knobs (``GraspConfig.point_grasps``), about which a soft hand can roll. The grasp engages, i.e. the constraint is switched on, when
+The real SoftHand wraps its fingers around a handle and holds it through compliant contact, the
+fingers drawing the object into the palm as they close. Finger contact is not simulated here;
+instead, each graspable frame of the scene (a frame whose name ends in ``_grasp``: the door handle,
+the drill's handle, the valve's knob) is coupled to the hand's ``softhand_grasp`` frame by soft rods,
+Drake distance constraints (spring-dampers solved implicitly by SAP), added inactive:
+
+- a **point grasp** (handles and knobs, ``GraspConfig.point_grasps``, about which a soft hand can
+  roll): four rods from the grasp point on the object to the vertices of a regular tetrahedron of
+  circumradius ``rod_length`` around the grasp point in the hand. The four lengths are all equal to
+  ``rod_length`` only when the two points coincide, and for a small offset δ the rods pull back with
+  Σᵢ k uᵢuᵢᵀ δ = (4/3) k δ: an isotropic spring of ``stiffness`` = (4/3) k, with no torque about the
+  point;
+- a **tool grasp** (the drill): the same at three points of the grasp frame (its origin and
+  ``point_spacing`` along its x and y axes), which fixes the object's pose in the hand (a compliant
+  weld), each point's spring ``stiffness``.
+
+The damping of each point is ``damping_ratio`` of critical for the object's mass shared by its points.
+
+The grasp engages when
 
 - the hand is closed (synergy closure σ at least ``close_threshold``), and
 - the graspable frame is within ``capture_distance`` and ``capture_angle`` of ``softhand_grasp``;
 
-it releases when the hand opens (σ below ``open_threshold``). The constraint holds the object at its
-nominal grasp pose (point) in the hand, so an object captured off it is pulled onto it when the
-constraint engages; the capture tolerances bound that pull.
+then the rods start at the lengths they have (no force at the capture) and are drawn in to
+``rod_length`` over ``draw_time`` (a smooth step, their stiffness rising with it from a hundredth),
+as the fingers pull the object onto the palm, so that an object captured off the nominal grasp is
+brought onto it without the jerk a rigid constraint engaged at once gives (a rigid weld pulled the
+drill the last millimetres in one 1 ms step, a transient the collision reflex took for a collision).
+It releases when the hand opens (σ below ``open_threshold``).
 
-The constraints' active flags live in the plant's Context (they are the grasp state), and only the
-code that drives the Simulator can change them: call :meth:`GraspManager.Initialize` on a new
-context and :meth:`GraspManager.Update` between ``AdvanceTo`` calls (``AdvanceWithGrasp`` does both).
+The rods' active flags and parameters live in the plant's Context (they are the grasp state), and
+only the code that drives the Simulator can change them: call :meth:`GraspManager.Initialize` on a
+new context and :meth:`GraspManager.Update` between ``AdvanceTo`` calls (``AdvanceWithGrasp`` does
+both, every millisecond while a grasp is being drawn in, else every ``update_period``).
 """
 
 from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.plant import DistanceConstraintParams, MultibodyPlant
 from pydrake.multibody.tree import Frame, RevoluteJoint
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context
@@ -44,10 +62,49 @@ class GraspConfig:
     open_threshold: float = 0.3
     # How often AdvanceWithGrasp checks the grasp (s).
     update_period: float = 0.01
-    # Graspable frames held by a ball (point) constraint instead of a weld: handles and knobs, about
-    # which a soft hand can roll; the weld's orientation lock would also snap the hand's
-    # orientation onto the frame's at capture. Tools (the drill) keep the weld.
+    # Graspable frames held at a point (handles and knobs) instead of in full pose: a soft hand can
+    # roll about a handle; a full-pose grasp would also snap the hand's orientation onto the frame's.
+    # Tools (the drill) are held in full pose.
     point_grasps: list[str] = field(default_factory=lambda: ["closet::closet_handle_grasp", "valve::valve_handle_grasp"])
+    # The grasp's compliance: each grasp point's translational stiffness (N/m) and damping ratio.
+    # UNCONFIRMED for the SoftHand (no published grasp stiffness); 5e4 N/m holds the drill's 19.6 N
+    # within 0.2 mm and a 20 N drilling force at the bit within about 10 mrad.
+    stiffness: float = 5e4
+    damping_ratio: float = 1.0
+    # The rods' length (m) and the spacing of a tool grasp's three points (m).
+    rod_length: float = 0.05
+    point_spacing: float = 0.08
+    # How long the hand takes to draw a captured object onto the grasp (s).
+    draw_time: float = 0.3
+
+    def Validate(self) -> None:
+        for name in ("capture_distance", "capture_angle", "update_period", "stiffness", "rod_length",
+                     "point_spacing", "draw_time"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"GraspConfig.{name} must be positive and finite, got {value}.")
+        if not (math.isfinite(self.damping_ratio) and self.damping_ratio >= 0.0):
+            raise ValueError(f"GraspConfig.damping_ratio must be finite and >= 0, got {self.damping_ratio}.")
+        if not 0.0 <= self.open_threshold < self.close_threshold <= 1.0:
+            raise ValueError("GraspConfig: 0 <= open_threshold < close_threshold <= 1 is needed, got "
+                             f"{self.open_threshold} and {self.close_threshold}.")
+
+
+#: The directions of the rods of one grasp point: the vertices of a regular tetrahedron.
+_TETRAHEDRON = np.array([[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]]) / math.sqrt(3.0)
+#: The smooth step's stiffness at the capture, as a fraction of the full stiffness.
+_INITIAL_STIFFNESS = 0.01
+
+
+@dataclass
+class _Rod:
+    id: object  # MultibodyConstraintId
+    hand_body: object
+    p_HP: np.ndarray  # on the hand body
+    object_body: object
+    p_OQ: np.ndarray  # on the object's body
+    stiffness: float  # N/m, of the rod
+    damping: float  # N s/m, of the rod
 
 
 class GraspManager:
@@ -72,16 +129,29 @@ class GraspManager:
         self._hand_frame = hand_frame
         self._synergy_joint = synergy_joint
         self._graspable_frames = dict(graspable_frames)
-        self._constraint_ids = {}
+        self._config.Validate()
+        c = self._config
+        self._rods = {}  # graspable name -> its rods
         hand_body = hand_frame.body()
         X_BH = hand_frame.GetFixedPoseInBodyFrame()
         for name, frame in self._graspable_frames.items():
             X_OG = frame.GetFixedPoseInBodyFrame()
-            if name in self._config.point_grasps:
-                self._constraint_ids[name] = plant.AddBallConstraint(
-                    hand_body, X_BH.translation(), frame.body(), X_OG.translation())
-            else:
-                self._constraint_ids[name] = plant.AddWeldConstraint(hand_body, X_BH, frame.body(), X_OG)
+            offsets = [np.zeros(3)] if name in c.point_grasps else \
+                [np.zeros(3), c.point_spacing * np.array([1.0, 0, 0]), c.point_spacing * np.array([0, 1.0, 0])]
+            mass = frame.body().default_mass()
+            k_point = c.stiffness
+            d_point = 2.0 * c.damping_ratio * math.sqrt(k_point * mass / len(offsets))
+            rods = []
+            for offset in offsets:
+                p_OQ = X_OG @ offset
+                for u in _TETRAHEDRON:
+                    p_BP = X_BH @ (offset + c.rod_length * u)
+                    # (4/3) k per point: each rod's k is 3/4 of the point's (see the module docstring).
+                    k, d = 0.75 * k_point, 0.75 * d_point
+                    cid = plant.AddDistanceConstraint(hand_body, p_BP, frame.body(), p_OQ, c.rod_length, k, d)
+                    rods.append(_Rod(cid, hand_body, p_BP, frame.body(), p_OQ, k, d))
+            self._rods[name] = rods
+        self._draws = {}  # id(plant context) -> (plant context, {name: (capture time, initial lengths)})
 
     @property
     def config(self) -> GraspConfig:
@@ -99,14 +169,19 @@ class GraspManager:
                 f"No graspable frame {name!r}; the graspable frames are: {', '.join(self._graspable_frames)}."
             ) from None
 
-    def constraint_id(self, name: str):
+    def constraint_ids(self, name: str) -> list:
+        """The ids of the distance constraints (rods) of the graspable frame ``name``."""
         self.graspable_frame(name)
-        return self._constraint_ids[name]
+        return [rod.id for rod in self._rods[name]]
 
     def Initialize(self, plant_context: Context) -> None:
         """Releases every grasp (constraints are active by default in a new context)."""
-        for cid in self._constraint_ids.values():
-            self._plant.SetConstraintActiveStatus(plant_context, cid, False)
+        for name in self._rods:
+            self._set_active(plant_context, name, False)
+
+    def _set_active(self, plant_context, name, active: bool) -> None:
+        for rod in self._rods[name]:
+            self._plant.SetConstraintActiveStatus(plant_context, rod.id, active)
 
     def closure(self, plant_context: Context) -> float:
         """The hand's synergy closure σ ∈ [0, 1] from the synergy joint's position."""
@@ -115,10 +190,15 @@ class GraspManager:
 
     def grasped(self, plant_context: Context) -> str | None:
         """The name of the held graspable frame, or None."""
-        for name, cid in self._constraint_ids.items():
-            if self._plant.GetConstraintActiveStatus(plant_context, cid):
+        for name, rods in self._rods.items():
+            if self._plant.GetConstraintActiveStatus(plant_context, rods[0].id):
                 return name
         return None
+
+    def drawing(self, plant_context: Context) -> bool:
+        """Whether a grasp is being drawn in (its rods not yet at their length)."""
+        entry = self._draws.get(id(plant_context))
+        return bool(entry is not None and entry[0] is plant_context and entry[1])
 
     def capture_error(self, plant_context: Context, name: str) -> tuple[float, float]:
         """(distance in m, angle in rad) between softhand_grasp and the graspable frame ``name``."""
@@ -127,17 +207,53 @@ class GraspManager:
         angle = float(X_HO.rotation().ToAngleAxis().angle())
         return distance, angle
 
+    def _rod_lengths(self, plant_context, name) -> np.ndarray:
+        lengths = []
+        for rod in self._rods[name]:
+            p_WP = self._plant.CalcPointsPositions(plant_context, rod.hand_body.body_frame(), rod.p_HP,
+                                                   self._plant.world_frame())
+            p_WQ = self._plant.CalcPointsPositions(plant_context, rod.object_body.body_frame(), rod.p_OQ,
+                                                   self._plant.world_frame())
+            lengths.append(float(np.linalg.norm(p_WP - p_WQ)))
+        return np.array(lengths)
+
+    def _set_rods(self, plant_context, name, lengths, stiffness_fraction) -> None:
+        for rod, length in zip(self._rods[name], lengths):
+            self._plant.SetDistanceConstraintParams(plant_context, rod.id, DistanceConstraintParams(
+                rod.hand_body.index(), rod.p_HP, rod.object_body.index(), rod.p_OQ, max(float(length), 1e-4),
+                stiffness_fraction * rod.stiffness, stiffness_fraction * rod.damping))
+
+    def _draw(self, plant_context, t) -> None:
+        """Moves the rods of the grasps being drawn in along their smooth step."""
+        entry = self._draws.get(id(plant_context))
+        if entry is None or entry[0] is not plant_context:
+            return
+        c = self._config
+        for name, (t0, initial) in list(entry[1].items()):
+            u = min(max((t - t0) / c.draw_time, 0.0), 1.0)
+            s = u * u * (3.0 - 2.0 * u)  # smooth step: no jump in the rods' rate at either end
+            self._set_rods(plant_context, name, (1.0 - s) * initial + s * c.rod_length,
+                           _INITIAL_STIFFNESS + (1.0 - _INITIAL_STIFFNESS) * s)
+            if u >= 1.0:
+                del entry[1][name]
+
     def Update(self, plant_context: Context) -> str | None:
-        """Engages or releases the grasp from the hand's closure and the frames' poses.
+        """Engages or releases the grasp from the hand's closure and the frames' poses, and draws in
+        a grasp being engaged.
 
         Returns "grasp:<name>" or "release:<name>" when the state changed, else None.
         """
+        t = plant_context.get_time()
+        self._draw(plant_context, t)
         sigma = self.closure(plant_context)
         held = self.grasped(plant_context)
         c = self._config
         if held is not None:
             if sigma < c.open_threshold:
-                self._plant.SetConstraintActiveStatus(plant_context, self._constraint_ids[held], False)
+                self._set_active(plant_context, held, False)
+                entry = self._draws.get(id(plant_context))
+                if entry is not None and entry[0] is plant_context:
+                    entry[1].pop(held, None)
                 return f"release:{held}"
             return None
         if sigma < c.close_threshold:
@@ -149,15 +265,22 @@ class GraspManager:
                 best, best_distance = name, distance
         if best is None:
             return None
-        self._plant.SetConstraintActiveStatus(plant_context, self._constraint_ids[best], True)
+        initial = self._rod_lengths(plant_context, best)
+        self._set_rods(plant_context, best, initial, _INITIAL_STIFFNESS)
+        self._set_active(plant_context, best, True)
+        entry = self._draws.get(id(plant_context))
+        if entry is None or entry[0] is not plant_context:
+            entry = self._draws[id(plant_context)] = (plant_context, {})
+        entry[1][best] = (t, initial)
         return f"grasp:{best}"
 
 
 def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant, grasp: GraspManager,
                      sleep=None, sleep_events: list | None = None) -> list:
     """Advances ``simulator`` to ``t_final``, updating the grasp every ``grasp.config.update_period``
-    and, with ``sleep`` (a moca_drake.sleep.SleepManager, e.g. MocaPlant.sleep), the sleeping scene
-    bodies right after it (their events, as (time, event) pairs, appended to ``sleep_events``).
+    (every 1 ms while a grasp is drawn in) and, with ``sleep`` (a moca_drake.sleep.SleepManager,
+    e.g. MocaPlant.sleep), the sleeping scene bodies right after it (their events, as (time, event)
+    pairs, appended to ``sleep_events``).
 
     Returns the grasp events as (time, event) pairs.
     """
@@ -165,13 +288,21 @@ def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant
     plant_context = plant.GetMyMutableContextFromRoot(root)
     events = []
     period = grasp.config.update_period
+    step = plant.time_step() if plant.time_step() > 0.0 else 1e-3
+    next_check = root.get_time()
     while root.get_time() < t_final - 1e-12:
-        event = grasp.Update(plant_context)
-        if event is not None:
-            events.append((root.get_time(), event))
-        if sleep is not None:
-            changes = sleep.Update(root)
-            if sleep_events is not None:
-                sleep_events += [(root.get_time(), e) for e in changes]
-        simulator.AdvanceTo(min(root.get_time() + period, t_final))
+        t = root.get_time()
+        drawing = grasp.drawing(plant_context)
+        if t >= next_check - 1e-12 or drawing:
+            event = grasp.Update(plant_context)
+            if event is not None:
+                events.append((t, event))
+            if t >= next_check - 1e-12:
+                if sleep is not None:
+                    changes = sleep.Update(root)
+                    if sleep_events is not None:
+                        sleep_events += [(t, e) for e in changes]
+                next_check = t + period
+        horizon = t + step if grasp.drawing(plant_context) else next_check
+        simulator.AdvanceTo(min(horizon, t_final))
     return events

@@ -52,7 +52,6 @@ from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant
 from moca_drake.rotations import rotation_to_quaternion
 from moca_drake.signal_log import ExtractLog, SaveLog
-from moca_drake.robot.collision_reflex import CollisionReflexConfig
 from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 from moca_drake.errors import InputError
 
@@ -235,7 +234,7 @@ def _drill_tasks(plant, context, fields: dict) -> list:
 def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
-                operator: OperatorSource | None = None, reflex: bool = False, warn=None) -> dict:
+                operator: OperatorSource | None = None, reflex: bool = True, warn=None) -> dict:
     """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
     the figures where asked. ``progress(t, T)`` is called as the simulation advances.
 
@@ -245,14 +244,14 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     simulation behind it is reported (metric ``realtime_lag_max_s``) and ``warn(message)`` (default:
     print on stderr) is called when the lag first exceeds LIVE_LAG_WARNING_S and each time it has
     doubled since, since a live operator's motion is then no longer replayed in real time.
-    ``reflex`` adds the collision reflex (TeleoperationConfig.reflex).
+    ``reflex=False`` leaves the collision reflex out (TeleoperationConfig.reflex, on by default).
     """
     operator_source = operator or OperatorSource()
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
     teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
                                         operator_source=operator_source)
-    if reflex:
-        teleop_config.reflex = CollisionReflexConfig()
+    if not reflex:
+        teleop_config.reflex = None
     teleop_config.operator.seed = config.seed
     teleop_config.planner.scale = config.planner_scale
     teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness

@@ -183,8 +183,9 @@ class OperatorSource:
       subject: SESC from its static postures on a force plate, EMG MVC from its MVC trial).
     - ``mvnx``: an Xsens MVNX recording (``mvnx``), optionally with EMG (``emg``, CSV), played back in
       simulated time. The body model comes from the file's segment points and ``subject_mass``; with
-      no force-plate calibration, the SESC is that body model's (de Leva) parameters. With no MVC
-      trial, the EMG MVC is the 99th percentile of the recording's own envelope.
+      no force-plate calibration, the SESC is that body model's (de Leva) parameters. The EMG MVC is
+      the 99th percentile of the artefact-rejected envelope of the MVC trial (``mvc``, CSV, as the
+      EMG) when given, else of the recording's own.
       No hand command is recorded: the hand stays open.
     - ``stream``: a live MVN network stream (MXTP02) on 127.0.0.1:``port``; body model and SESC as
       for a recording of a ``subject_mass`` subject of default height; no EMG (the stiffness stays
@@ -197,23 +198,30 @@ class OperatorSource:
     kind: str = "synthetic"
     mvnx: str | None = None
     emg: str | None = None
+    mvc: str | None = None  # a dedicated MVC trial for the EMG's normalisation (CSV, as emg)
     port: int = 9763
     subject_mass: float = 75.0
 
     @staticmethod
     def Parse(text: str) -> "OperatorSource":
-        """From the CLI's form: synthetic | mvnx:FILE[,emg:FILE] | stream:PORT | gamepad."""
+        """From the CLI's form: synthetic | mvnx:FILE[,emg:FILE[,mvc:FILE]] | stream:PORT | gamepad."""
         if text in ("synthetic", "gamepad"):
             return OperatorSource(kind=text)
         if text.startswith("mvnx:"):
             parts = text.split(",")
             source = OperatorSource(kind="mvnx", mvnx=parts[0][len("mvnx:"):])
             for part in parts[1:]:
-                if not part.startswith("emg:"):
-                    raise InputError(f"--operator {text!r}: after the MVNX file only emg:FILE can follow, got {part!r}.")
-                source.emg = part[len("emg:"):]
+                kind, _, name = part.partition(":")
+                if kind not in ("emg", "mvc") or getattr(source, kind) is not None:
+                    raise InputError(f"--operator {text!r}: after the MVNX file emg:FILE and then mvc:FILE can follow, "
+                                     f"got {part!r}.")
+                if not name:
+                    raise InputError(f"--operator {text!r}: {kind}: needs a file name.")
+                setattr(source, kind, name)
             if not source.mvnx:
                 raise InputError(f"--operator {text!r}: mvnx: needs a file name.")
+            if source.mvc is not None and source.emg is None:
+                raise InputError(f"--operator {text!r}: mvc:FILE (an MVC trial) needs the recording's emg:FILE.")
             return source
         if text.startswith("stream:"):
             try:
@@ -223,7 +231,7 @@ class OperatorSource:
             if not 1 <= port <= 65535:
                 raise InputError(f"--operator {text!r}: a UDP port is a number from 1 to 65535.")
             return OperatorSource(kind="stream", port=port)
-        raise InputError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE], stream:PORT or gamepad.")
+        raise InputError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE[,mvc:FILE]], stream:PORT or gamepad.")
 
     @property
     def live(self) -> bool:
@@ -251,12 +259,10 @@ class TeleoperationConfig:
     calibration_postures: int = 60
     calibration_noise: float = 0.002
     operator_source: OperatorSource = field(default_factory=OperatorSource)
-    # The collision reflex on the observer's τ̂_ext (robot/collision_reflex.py); None (the default)
-    # leaves it out. It is off in the scenarios because the grasp model trips it: a grasp constraint
-    # engages within one 1 ms step, pulling the object the last millimetres onto the hand, and the
-    # observer sees a transient above the thresholds (door handle: 2 ms, 86 N m on joint 4; the
-    # drill's weld: 9 ms at twice the threshold), where a real SoftHand closes over about a second.
-    reflex: CollisionReflexConfig | None = None
+    # The collision reflex on the observer's τ̂_ext (robot/collision_reflex.py), on by default as on
+    # the Panda; None leaves it out. The grasp draws a captured object in over GraspConfig.draw_time,
+    # so taking the door handle or the drill does not trip it.
+    reflex: CollisionReflexConfig | None = field(default_factory=CollisionReflexConfig)
     # Sampling period of the signal log (moca_drake.signal_log), s; None logs nothing.
     log_period: float | None = 0.02
 
@@ -380,11 +386,13 @@ def AddRobotSide(builder: DiagramBuilder, config: "TeleoperationConfig", robot_s
     return systems
 
 
-def _recorded_mvc(emg_config, emg) -> np.ndarray:
+def _recorded_mvc(emg_config, emg, trial=None) -> np.ndarray:
     """The MVC normalisation of a recorded EMG file, with the filters designed for the file's own
-    sample rate (set in ``emg_config``): the 99th percentile of the envelope after its first 0.5 s.
-    A rate too low for surface EMG, a recording under 1 s or a flat channel is an error naming the
-    file."""
+    sample rate (set in ``emg_config``): the 99th percentile of the envelope after its first 0.5 s,
+    its artefacts rejected (moca_drake.human.emg.reject_artefacts), of the dedicated MVC trial
+    ``trial`` when given (an EmgRecording at the same sample rate), else of the recording itself.
+    A rate too low for surface EMG, a recording under 1 s, a trial at another rate or a flat
+    channel is an error naming the file."""
     from moca_drake.human.emg_csv import EmgCsvError
 
     emg_config.sample_rate = float(emg.sample_rate)
@@ -394,13 +402,17 @@ def _recorded_mvc(emg_config, emg) -> np.ndarray:
         raise EmgCsvError(f"{emg.path}: sampled at {emg.sample_rate:.0f} Hz, too low for surface EMG: its "
                           f"{emg_config.band[0]:.0f}-{emg_config.band[1]:.0f} Hz band needs more than "
                           f"{2 * emg_config.band[1]:.0f} Hz (1 kHz or more).") from None
-    duration = float(emg.times_s[-1] - emg.times_s[0])
+    source = trial if trial is not None else emg
+    if trial is not None and abs(trial.sample_rate - emg.sample_rate) > 0.01 * emg.sample_rate:
+        raise EmgCsvError(f"{trial.path}: the MVC trial is sampled at {trial.sample_rate:.0f} Hz, the recording "
+                          f"{emg.path} at {emg.sample_rate:.0f} Hz: both must come from the same acquisition.")
+    duration = float(source.times_s[-1] - source.times_s[0])
     if duration < 1.0:
-        raise EmgCsvError(f"{emg.path}: {duration:.2f} s of EMG; the MVC normalisation needs at least 1 s.")
-    mvc = mvc_from_recording(processor, emg.samples, percentile=99.0)
+        raise EmgCsvError(f"{source.path}: {duration:.2f} s of EMG; the MVC normalisation needs at least 1 s.")
+    mvc = mvc_from_recording(processor, source.samples, percentile=99.0)
     flat = [name for name, value in zip(EMG_CHANNELS, mvc) if not value > 0.0]
     if flat:
-        raise EmgCsvError(f"{emg.path}: the {', '.join(flat)} channel carries no signal (its envelope is zero).")
+        raise EmgCsvError(f"{source.path}: the {', '.join(flat)} channel carries no signal (its envelope is zero).")
     return mvc
 
 
@@ -410,7 +422,8 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
     and calibrates what the human side needs from it, as an experimenter calibrates a subject before
     a session: returns (operator, body model, SESC). A synthetic operator's SESC is identified from
     its own calibration postures and its EMG MVC (set in ``config.tele_impedance.emg.mvc``) from its
-    own MVC recording; a recording's MVC is the 99th percentile of its envelope."""
+    own MVC recording; a recording's MVC is the 99th percentile of the envelope of its MVC trial
+    (or of the recording itself), artefacts rejected."""
     add = add or builder.AddNamedSystem
     source = config.operator_source
     processor = EmgProcessor(config.tele_impedance.emg)
@@ -423,11 +436,12 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
     elif source.kind == "mvnx":
         recording = read_mvnx(source.mvnx)
         emg = read_emg_csv(source.emg) if source.emg else None
+        trial = read_emg_csv(source.mvc) if source.mvc else None
         operator = add("operator", RecordedOperator(recording, emg))
         body = BodyModelFromMvnx(recording, source.subject_mass)
         sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
         if emg is not None:
-            config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, emg))
+            config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, emg, trial))
     elif source.kind == "stream":
         from moca_drake.human.mvn_stream import LiveOperator, MvnStreamReceiver
 

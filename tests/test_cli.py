@@ -141,3 +141,26 @@ def test_a_port_in_use_is_one_line(capsys):
         assert f"stream:{port}" in err and "Traceback" not in err
     finally:
         taken.close()
+
+
+def test_the_reflex_is_on_unless_asked_off(monkeypatch):
+    """`moca-drake run` keeps the collision reflex unless --no-reflex; the locomotion demo, which
+    has none, refuses either form."""
+    import moca_drake.scenarios as scenarios
+    from moca_drake.cli import main
+
+    class Called(Exception):
+        pass
+
+    seen = []
+
+    def fake_run(*args, **kwargs):
+        seen.append(kwargs["reflex"])
+        raise Called
+
+    monkeypatch.setattr(scenarios, "RunScenario", fake_run)
+    for options in ([], ["--no-reflex"], ["--reflex"]):
+        with pytest.raises(Called):
+            main(["run", "navigation", "--quiet", "--duration", "0.1", *options])
+    assert seen == [True, False, True]
+    assert main(["run", "locomotion", "--no-reflex"]) == 2

@@ -155,3 +155,27 @@ def test_point_grasp_holds_the_point_and_lets_the_object_turn(make_rig, point):
         assert angle > np.radians(10.0)
     else:
         assert angle < np.radians(1.0)
+
+
+def test_a_captured_drill_is_drawn_in_without_a_jerk(make_rig):
+    """Captured 2 cm off the grasp, the drill is drawn onto it over draw_time as the rods' lengths
+    follow a smooth step: their rate peaks at 1.5 d / T = 0.1 m/s, so the rods' force on the hand
+    changes by at most (3 points × k) × 0.1 m/s × 1 ms = 15 N per step (a rigid weld engaged at
+    once moved the 2 kg drill 2 cm within a few steps). Drawn in, it sits on the grasp."""
+    config = GraspConfig()
+    rig = make_drill_rig(make_rig, closure=1.0)
+    rig.simulator.Initialize()
+    AdvanceWithGrasp(rig.simulator, 0.3, rig.plant, rig.moca.grasp)  # the held arm settles, hand closed
+    offset = 0.02
+    place_drill_in_hand(rig, (offset, 0.0, 0.0))
+    forces = [wrist_force_W(rig)]
+    for k in range(int(1.2 * config.draw_time / 1e-3)):
+        AdvanceWithGrasp(rig.simulator, 0.3 + (k + 1) * 1e-3, rig.plant, rig.moca.grasp)
+        forces.append(wrist_force_W(rig))
+    assert rig.moca.grasp.grasped(rig.plant_context) == "drill::drill_grasp"
+    jumps = np.linalg.norm(np.diff(np.array(forces), axis=0), axis=1)
+    bound = 3 * config.stiffness * 1.5 * offset / config.draw_time * 1e-3
+    assert jumps.max() < bound, f"the wrist force jumped {jumps.max():.1f} N in one step"
+    distance, angle = rig.moca.grasp.capture_error(rig.plant_context, "drill::drill_grasp")
+    # The drill's weight on three points of 5e4 N/m each, plus its gravity torque's tilt: < 2 mm.
+    assert distance < 2e-3 and angle < np.radians(1.0)

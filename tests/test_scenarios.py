@@ -60,6 +60,9 @@ def test_door_coupled_versus_decoupled():
     start = (0.12, 0.0)
     moved = lambda m: ((m["base_final"][0] - start[0]) ** 2 + (m["base_final"][1] - start[1]) ** 2) ** 0.5  # noqa: E731
     assert coupled["success"] and coupled["door_angle_deg"] >= 70.0
+    # The collision reflex is on (the default): taking the handle, drawn in by the compliant
+    # grasp, and pulling the door stay under Franka's joint thresholds.
+    assert coupled["reflex_tripped"] is False and coupled["reflex_peak_ratio"] < 1.0
     assert not decoupled["success"] and decoupled["door_angle_deg"] < 30.0
     # It stops because it meets the platform: the door-robot clearance reaches contact (SAP's
     # penetration is sub-millimetre at these forces).
@@ -86,6 +89,7 @@ def test_wall_drilling_weighs_the_tool_and_drills_three_holes():
         assert hole["duration_s"] >= config.drilling.hole_duration
         assert abs(hole["position_m"][0] - u) < 0.03 and abs(hole["position_m"][1] - v) < 0.03
     assert metrics["max_torque_ratio"] < 1.0
+    assert metrics["reflex_tripped"] is False  # on by default: the drill's grasp and the drilling stay under it
 
 
 def test_valve_turns_against_its_friction():
@@ -97,6 +101,7 @@ def test_valve_turns_against_its_friction():
     peak = metrics["peak_force_N"]
     assert (peak["x"] ** 2 + peak["y"] ** 2) ** 0.5 >= 0.9 * 2.0 / 0.12
     assert metrics["max_torque_ratio"] < 1.0
+    assert metrics["reflex_tripped"] is False
 
 
 def test_full_mission(tmp_path):
@@ -114,6 +119,7 @@ def test_full_mission(tmp_path):
     assert any("grasp:drill::drill_grasp" == e for e in phases[3]["grasps"])
     assert metrics["tool_weight_N"] == pytest.approx(2.0 * 9.81, rel=0.10)
     assert metrics["max_torque_ratio"] < 1.0
+    assert metrics["reflex_tripped"] is False
     from matplotlib.image import imread
 
     image = imread(tmp_path / "fig.png")

@@ -27,8 +27,7 @@ class CollisionReflexConfig:
     joint_torque_thresholds: list[float] = field(default_factory=lambda: [20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0])
     # ... on every tick for at least this long (s); 0 (the default) trips on the first tick
     # above. A longer window rejects short transients at the cost of missing impacts
-    # that are over within it. Our grasp model's engagement transients last 1-2 ms (door handle,
-    # point grasp, up to 4.8 times joint 4's threshold) and 9 ms (the drill's weld, 2 times).
+    # that are over within it.
     min_duration: float = 0.0
 
 
