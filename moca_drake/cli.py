@@ -219,7 +219,7 @@ def _cmd_run(args) -> int:
 def _cmd_claims(args) -> int:
     from pathlib import Path
 
-    from moca_drake.claims import RUNS, ClaimsTable, LoadRuns
+    from moca_drake.analysis.claims import RUNS, ClaimsTable, LoadRuns
     from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
 
     folder = Path(args.dir)

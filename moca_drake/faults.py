@@ -152,7 +152,7 @@ def RunFaultCase(case: FaultCase) -> dict:
 
 
 def _Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
-    from moca_drake.signal_log import ExtractLog
+    from moca_drake.analysis.signal_log import ExtractLog
 
     plant = teleop.moca.plant
     log, _ = ExtractLog(teleop.loggers, context, plant)  # the whole run, the shared part included

@@ -44,14 +44,14 @@ from pydrake.systems.framework import DiagramBuilder
 
 from moca_drake.grasp import AdvanceWithGrasp
 from moca_drake.human.synthetic_operator import CloseHand, DriveTo, FollowPath, MakeTasks, Push, ReachPose
-from moca_drake.metrics import (
+from moca_drake.analysis.metrics import (
     CommonMetrics, DoorMetrics, DrillingDefinition, ForceMetrics, Holes, NavigationMetrics, PhaseMetrics,
     StiffnessMetrics, ToolWeight, ValveMetrics,
 )
 from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant
 from moca_drake.rotations import rotation_to_quaternion
-from moca_drake.signal_log import ExtractLog, SaveLog
+from moca_drake.analysis.signal_log import ExtractLog, SaveLog
 from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 from moca_drake.errors import InputError
 
@@ -80,7 +80,7 @@ class ScenarioConfig:
     success: dict = field(default_factory=dict)
     #: Names of the phases (stretches of one mode), in order; their metrics are reported.
     phases: list = field(default_factory=list)
-    #: What counts as a hole (moca_drake.metrics.DrillingDefinition).
+    #: What counts as a hole (moca_drake.analysis.metrics.DrillingDefinition).
     drilling: DrillingDefinition = field(default_factory=DrillingDefinition)
 
 
@@ -332,14 +332,14 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     if log_path is not None:
         SaveLog(log_path, log, columns, metadata=metrics)
     if plot_path is not None:
-        from moca_drake.figures import PlotRun
+        from moca_drake.analysis.figures import PlotRun
 
         PlotRun(log, metrics, plot_path)
     return metrics
 
 
 def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
-    """The metrics of a run (moca_drake.metrics) and its success by the scenario's criteria."""
+    """The metrics of a run (moca_drake.analysis.metrics) and its success by the scenario's criteria."""
     metrics = {"scenario": config.name, "scene": config.scene, "controller": config.controller, "seed": config.seed}
     metrics.update(CommonMetrics(log, effort_limits))
     metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}

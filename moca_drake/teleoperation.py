@@ -38,7 +38,7 @@ from moca_drake.human.sesc import IdentifySesc, SescModel, sesc_from_body
 from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig
 from moca_drake.human.virtual_torques import VirtualTorques
-from moca_drake.monitors import ClearanceMonitor, ContactForceMonitor
+from moca_drake.analysis.monitors import ClearanceMonitor, ContactForceMonitor
 from moca_drake.primitives import ConstantVector
 from moca_drake.plant import Q_READY, AddMocaPlant, MocaPlant, MocaPlantConfig
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
@@ -49,7 +49,7 @@ from moca_drake.robot.controller_model import NUM_TERMS, ControllerModel, ModelT
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
 from moca_drake.robot.robot_model import NUM_ARM, RobotModel
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
-from moca_drake.signal_log import AddSignalLoggers
+from moca_drake.analysis.signal_log import AddSignalLoggers
 
 
 class ModeToPortIndex(LeafSystem):
@@ -263,7 +263,7 @@ class TeleoperationConfig:
     # the Panda; None leaves it out. The grasp draws a captured object in over GraspConfig.draw_time,
     # so taking the door handle or the drill does not trip it.
     reflex: CollisionReflexConfig | None = field(default_factory=CollisionReflexConfig)
-    # Sampling period of the signal log (moca_drake.signal_log), s; None logs nothing.
+    # Sampling period of the signal log (moca_drake.analysis.signal_log), s; None logs nothing.
     log_period: float | None = 0.02
 
 

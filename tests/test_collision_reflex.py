@@ -164,7 +164,7 @@ def test_pushing_into_the_closed_door_trips_the_reflex_and_the_arm_stops_pushing
 
 
 def test_reflex_metrics_read_the_last_logged_status():
-    from moca_drake.metrics import ReflexMetrics
+    from moca_drake.analysis.metrics import ReflexMetrics
 
     t = np.array([0.0, 0.02, 0.04])
     quiet = {"t": t, "collision_reflex": np.array([[0, -1, np.nan, 0.1], [0, -1, np.nan, 0.4], [0, -1, np.nan, 0.4]])}

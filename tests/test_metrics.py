@@ -1,10 +1,10 @@
-"""The metric definitions of moca_drake.metrics on logs whose answer is known by construction."""
+"""The metric definitions of moca_drake.analysis.metrics on logs whose answer is known by construction."""
 
 import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.metrics import DrillingDefinition, Holes, NavigationMetrics, PhaseSegments, ToolWeight
+from moca_drake.analysis.metrics import DrillingDefinition, Holes, NavigationMetrics, PhaseSegments, ToolWeight
 from moca_drake.plant import AddMocaPlant
 
 RATE = 50.0

@@ -1,4 +1,4 @@
-"""Scenario metrics, computed from the signal log of a run (moca_drake.signal_log) and the plant.
+"""Scenario metrics, computed from the signal log of a run (moca_drake.analysis.signal_log) and the plant.
 
 Every number here is read off the simulated physics (joint angles of the scene, contact forces,
 the base's motion) or off the robot's own estimates (the observer's F_ext), never from a flag.

@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from moca_drake.metrics import PhaseSegments  # noqa: E402
+from moca_drake.analysis.metrics import PhaseSegments  # noqa: E402
 
 _AXES = ("x", "y", "z")
 _COLORS = ("tab:red", "tab:green", "tab:blue")
