@@ -234,7 +234,8 @@ def _drill_tasks(plant, context, fields: dict) -> list:
 def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
-                operator: OperatorSource | None = None, reflex: bool = True, warn=None) -> dict:
+                operator: OperatorSource | None = None, reflex: bool = True, warn=None,
+                follow_camera: bool = True) -> dict:
     """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
     the figures where asked. ``progress(t, T)`` is called as the simulation advances.
 
@@ -245,6 +246,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     print on stderr) is called when the lag first exceeds LIVE_LAG_WARNING_S and each time it has
     doubled since, since a live operator's motion is then no longer replayed in real time.
     ``reflex=False`` leaves the collision reflex out (TeleoperationConfig.reflex, on by default).
+    ``follow_camera``: the playback's camera follows the base (else it stays on the scene's view).
     """
     operator_source = operator or OperatorSource()
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
@@ -312,11 +314,13 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
         if synthetic and operator.GetOutputPort("task_index").Eval(operator_context)[0] >= len(tasks) and t > 1.0:
             break
     wall = time.perf_counter() - start
-    if html is not None:
-        from moca_drake.visualization import SaveRecordingHtml
-
-        SaveRecordingHtml(meshcat, html)
     log, columns = ExtractLog(teleop.loggers, context, plant)
+    if html is not None:
+        from moca_drake.visualization import FollowBase, SaveRecordingHtml
+
+        if follow_camera:
+            FollowBase(meshcat, log["t"], log["plant_state"][:, :2])
+        SaveRecordingHtml(meshcat, html)
     task_log = operator.task_log(operator_context) if synthetic else []
     metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
                              moca.arm_effort_limits())

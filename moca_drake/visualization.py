@@ -1,11 +1,13 @@
 """Meshcat: a live view on request, and the recording of a run saved as one self-contained HTML."""
 
 import logging
+import math
 from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams, Role, SceneGraph
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
 
 
@@ -49,6 +51,37 @@ def AddMocaVisualizer(
 def StartRecording(meshcat: Meshcat, frames_per_second: float = 32.0, live: bool = False) -> None:
     """Starts recording; with ``live`` False the browser view is not updated while recording."""
     meshcat.StartRecording(frames_per_second=frames_per_second, set_visualizations_while_recording=live)
+
+
+#: The follow camera's offset from the base (camera position, target; world axes, m): the robot and
+#: what it works on fill the middle of the view.
+FOLLOW_CAMERA = ((-1.5, -2.3, 1.8), (0.6, 0.0, 0.7))
+#: Time constant of the follow camera's low-pass on the base position (s): it glides instead of
+#: shaking with the base's small corrections.
+FOLLOW_TIME_CONSTANT = 0.5
+
+
+def FollowBase(meshcat: Meshcat, times: np.ndarray, base_xy: np.ndarray, frames_per_second: float = 32.0) -> None:
+    """Makes the recording's camera follow the base: it starts at FOLLOW_CAMERA from the base's
+    first position and its mount ("/Cameras/default") moves with the low-passed base position
+    (``times`` (n,), ``base_xy`` (n, 2), world), one key per recording frame. Call before
+    SaveRecordingHtml; in the playback the camera can still be turned and zoomed with the mouse."""
+    times, base_xy = np.asarray(times, float), np.asarray(base_xy, float)
+    if len(times) == 0:
+        return
+    p0 = np.array([base_xy[0, 0], base_xy[0, 1], 0.0])
+    camera, target = (p0 + np.asarray(v) for v in FOLLOW_CAMERA)
+    meshcat.SetCameraPose(camera, target)
+    recording = meshcat.get_mutable_recording()
+    frames = np.arange(0.0, times[-1] + 1e-9, 1.0 / frames_per_second)
+    x = np.interp(frames, times, base_xy[:, 0]) - p0[0]
+    y = np.interp(frames, times, base_xy[:, 1]) - p0[1]
+    a = 1.0 - math.exp(-1.0 / (frames_per_second * FOLLOW_TIME_CONSTANT))
+    fx, fy = 0.0, 0.0
+    for k in range(len(frames)):
+        fx += a * (x[k] - fx)
+        fy += a * (y[k] - fy)
+        recording.SetTransform(k, "/Cameras/default", RigidTransform([fx, fy, 0.0]))
 
 
 def SaveRecordingHtml(meshcat: Meshcat, path: str | Path) -> Path:

@@ -3,6 +3,7 @@
 from dataclasses import dataclass, field
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
@@ -69,14 +70,15 @@ class CollisionReflex(LeafSystem):
         self._ticks_needed = max(1, round(config.min_duration / config.period))
         self._tau_port = self.DeclareVectorInputPort("external_torque_estimated", NUM_ARM)
         self._reset_port = self.DeclareVectorInputPort("reset", 1)
-        # (tripped, joint, time of the trip, largest ratio, consecutive ticks above a threshold)
-        self._state_index = self.DeclareDiscreteState(np.array([0.0, -1.0, math.nan, 0.0, 0.0]))
+        # Three state groups, so that both outputs are the state itself (Drake's state output ports:
+        # no Python call when the controllers read ``reflex`` every tick): (tripped), (tripped,
+        # joint, time of the trip, largest ratio), (consecutive ticks above a threshold).
+        self._reflex_index = self.DeclareDiscreteState(np.array([0.0]))
+        self._status_index = self.DeclareDiscreteState(np.array([0.0, -1.0, math.nan, 0.0]))
+        self._count_index = self.DeclareDiscreteState(np.array([0.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(float(config.period), 0.0, self._update)
-        ticket = {self.discrete_state_ticket(self._state_index)}
-        self._reflex_out = self.DeclareVectorOutputPort(
-            "reflex", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[0]), ticket)
-        self._status_out = self.DeclareVectorOutputPort(
-            "status", 4, lambda c, o: o.SetFromVector(self._s(c)[:4]), ticket)
+        self._reflex_out = self.DeclareStateOutputPort("reflex", self._reflex_index)
+        self._status_out = self.DeclareStateOutputPort("status", self._status_index)
 
     @property
     def config(self) -> CollisionReflexConfig:
@@ -94,18 +96,31 @@ class CollisionReflex(LeafSystem):
     def get_status_output_port(self):
         return self._status_out
 
-    def _s(self, context) -> np.ndarray:
-        return context.get_discrete_state(self._state_index).value()
-
     def _update(self, context, discrete_state):
-        out = discrete_state.get_mutable_value(self._state_index)  # starts as a copy of the state
-        if self._reset_port.HasValue(context) and self._reset_port.Eval(context)[0] >= 0.5:
-            out[0], out[1], out[2] = 0.0, -1.0, math.nan
-        ratios = np.abs(self._tau_port.Eval(context)) * self._inverse_thresholds
-        peak = ratios.max()
-        finite = math.isfinite(peak)
-        if finite:
-            out[3] = max(out[3], peak)
-        out[4] = out[4] + 1.0 if finite and peak > 1.0 else 0.0
-        if out[0] == 0.0 and (not finite or out[4] >= self._ticks_needed):
-            out[0], out[1], out[2] = 1.0, (float(np.argmax(ratios)) + 1.0 if finite else 0.0), context.get_time()
+        # Drake hands the update the current state to modify: stepped in place.
+        reset = self._reset_port.HasValue(context) and self._reset_port.Eval(context)[0] >= 0.5
+        _reflex_tick(self._tau_port.Eval(context), self._inverse_thresholds, self._ticks_needed, reset,
+                     context.get_time(), discrete_state.get_mutable_value(self._reflex_index),
+                     discrete_state.get_mutable_value(self._status_index),
+                     discrete_state.get_mutable_value(self._count_index))
+
+
+@njit(cache=True)
+def _reflex_tick(tau, inverse_thresholds, ticks_needed, reset, t, reflex, status, count):
+    """One tick on the estimate ``tau``: the status (tripped, joint, time, largest ratio), the
+    tripped flag and the count of consecutive ticks above a threshold, updated in place."""
+    if reset:
+        status[0], status[1], status[2] = 0.0, -1.0, math.nan
+    peak, joint, finite = 0.0, 0, True
+    for i in range(tau.shape[0]):
+        ratio = abs(tau[i]) * inverse_thresholds[i]
+        if not math.isfinite(ratio):
+            finite = False
+        elif ratio > peak:
+            peak, joint = ratio, i
+    if finite:
+        status[3] = max(status[3], peak)
+    count[0] = count[0] + 1.0 if finite and peak > 1.0 else 0.0
+    if status[0] == 0.0 and (not finite or count[0] >= ticks_needed):
+        status[0], status[1], status[2] = 1.0, (joint + 1.0 if finite else 0.0), t
+    reflex[0] = status[0]

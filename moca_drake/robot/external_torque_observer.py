@@ -135,11 +135,12 @@ class ExternalTorqueObserver(LeafSystem):
         # State: p_0 (7), σ (7), r (7), M_prev (100), w (7, the integrand of the last tick).
         self._n = 4 * NUM_ARM + NUM_DOF * NUM_DOF
         self._state_index = self.DeclareDiscreteState(self._n)
+        # τ̂_ext = r again in a group of its own, the output as it is (a state output port: the
+        # collision reflex reads it every tick with no Python call).
+        self._r_index = self.DeclareDiscreteState(NUM_ARM)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
-        ticket = {self.discrete_state_ticket(self._state_index)}
-        self._tau_out = self.DeclareVectorOutputPort(
-            "external_torque_estimated", NUM_ARM, lambda c, o: o.SetFromVector(self._s(c)[_R]), ticket)
+        self._tau_out = self.DeclareStateOutputPort("external_torque_estimated", self._r_index)
         # The wrench is computed when asked for (the admittance reads it at 300 Hz), from the residual
         # and the Jacobian at the measured state; Drake caches it until either changes.
         self._wrench_cache = self.DeclareCacheEntry(
@@ -187,6 +188,7 @@ class ExternalTorqueObserver(LeafSystem):
             out[_P0] = (M @ v)[NUM_BASE:]
             out[_MPREV] = M.ravel()
         discrete_state.set_value(self._state_index, out)
+        discrete_state.set_value(self._r_index, out[_R])
 
     def _terms_vector(self, context) -> np.ndarray:
         if self._terms_port.HasValue(context):
@@ -198,8 +200,9 @@ class ExternalTorqueObserver(LeafSystem):
     def _update(self, context, discrete_state):
         # Drake hands the update the current state to modify: stepped in place (each entry is read
         # before its own is written).
-        _observer_tick(discrete_state.get_mutable_value(self._state_index), self._terms_vector(context),
-                       self._tau_port.Eval(context), self._h, self._K_O)
+        s = discrete_state.get_mutable_value(self._state_index)
+        _observer_tick(s, self._terms_vector(context), self._tau_port.Eval(context), self._h, self._K_O)
+        discrete_state.get_mutable_value(self._r_index)[:] = s[_R]
 
     def _calc_wrench(self, context, value):
         out = value.get_mutable_value()
