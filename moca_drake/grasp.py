@@ -9,14 +9,16 @@ Drake distance constraints (spring-dampers solved implicitly by SAP), added inac
 - a **point grasp** (handles and knobs, ``GraspConfig.point_grasps``, about which a soft hand can
   roll): four rods from the grasp point on the object to the vertices of a regular tetrahedron of
   circumradius ``rod_length`` around the grasp point in the hand. The four lengths are all equal to
-  ``rod_length`` only when the two points coincide, and for a small offset δ the rods pull back with
-  Σᵢ k uᵢuᵢᵀ δ = (4/3) k δ: an isotropic spring of ``stiffness`` = (4/3) k, with no torque about the
-  point;
-- a **tool grasp** (the drill): the same at three points of the grasp frame (its origin and
-  ``point_spacing`` along its x and y axes), which fixes the object's pose in the hand (a compliant
-  weld), each point's spring ``stiffness``.
+  ``rod_length`` only when the two points coincide (Σᵢ uᵢ = 0), and for a small offset δ the rods
+  pull back with Σᵢ k uᵢuᵢᵀ δ = (4/3) k δ, isotropic, with no torque about the point;
+- a **tool grasp** (the drill): a six-rod truss, as a Stewart platform's legs, between three points
+  of the object's grasp frame (its origin and ``point_spacing`` along its x and y axes) and the same
+  three points of the hand's lifted ``rod_length`` along its z: each hand point to its own object
+  point and to the next one. Three rods along z and three diagonals in as many directions fix the
+  six degrees of freedom of the object in the hand (a compliant weld).
 
-The damping of each point is ``damping_ratio`` of critical for the object's mass shared by its points.
+Each rod has ``stiffness`` (N/m) and the damping of ``damping_ratio`` of critical for the object's
+mass shared by its rods.
 
 The grasp engages when
 
@@ -66,12 +68,13 @@ class GraspConfig:
     # roll about a handle; a full-pose grasp would also snap the hand's orientation onto the frame's.
     # Tools (the drill) are held in full pose.
     point_grasps: list[str] = field(default_factory=lambda: ["closet::closet_handle_grasp", "valve::valve_handle_grasp"])
-    # The grasp's compliance: each grasp point's translational stiffness (N/m) and damping ratio.
-    # UNCONFIRMED for the SoftHand (no published grasp stiffness); 5e4 N/m holds the drill's 19.6 N
-    # within 0.2 mm and a 20 N drilling force at the bit within about 10 mrad.
+    # The grasp's compliance: each rod's stiffness (N/m) and the damping ratio. UNCONFIRMED for the
+    # SoftHand (no published grasp stiffness); at 5e4 N/m the drill's 19.6 N sags it by about
+    # 0.2 mm, a 20 N drilling force moves it by under 1 mm.
     stiffness: float = 5e4
     damping_ratio: float = 1.0
-    # The rods' length (m) and the spacing of a tool grasp's three points (m).
+    # The point grasp's rod length, the tool grasp's lift between its triangles (m), and the spacing
+    # of a tool grasp's three points (m).
     rod_length: float = 0.05
     point_spacing: float = 0.08
     # How long the hand takes to draw a captured object onto the grasp (s).
@@ -103,6 +106,7 @@ class _Rod:
     p_HP: np.ndarray  # on the hand body
     object_body: object
     p_OQ: np.ndarray  # on the object's body
+    length: float  # m, at the nominal grasp
     stiffness: float  # N/m, of the rod
     damping: float  # N s/m, of the rod
 
@@ -136,20 +140,24 @@ class GraspManager:
         X_BH = hand_frame.GetFixedPoseInBodyFrame()
         for name, frame in self._graspable_frames.items():
             X_OG = frame.GetFixedPoseInBodyFrame()
-            offsets = [np.zeros(3)] if name in c.point_grasps else \
-                [np.zeros(3), c.point_spacing * np.array([1.0, 0, 0]), c.point_spacing * np.array([0, 1.0, 0])]
+            # Rod ends (p_G on the object, p_H on the hand, in the grasp frame at the nominal grasp,
+            # where G and H coincide).
+            if name in c.point_grasps:
+                ends = [(np.zeros(3), c.rod_length * u) for u in _TETRAHEDRON]
+            else:
+                corners = [np.zeros(3), c.point_spacing * np.array([1.0, 0, 0]), c.point_spacing * np.array([0, 1.0, 0])]
+                lift = np.array([0.0, 0.0, c.rod_length])
+                ends = [(corners[j], corners[j] + lift) for j in range(3)] + \
+                       [(corners[(j + 1) % 3], corners[j] + lift) for j in range(3)]
             mass = frame.body().default_mass()
-            k_point = c.stiffness
-            d_point = 2.0 * c.damping_ratio * math.sqrt(k_point * mass / len(offsets))
+            k = c.stiffness
+            d = 2.0 * c.damping_ratio * math.sqrt(k * mass / len(ends))
             rods = []
-            for offset in offsets:
-                p_OQ = X_OG @ offset
-                for u in _TETRAHEDRON:
-                    p_BP = X_BH @ (offset + c.rod_length * u)
-                    # (4/3) k per point: each rod's k is 3/4 of the point's (see the module docstring).
-                    k, d = 0.75 * k_point, 0.75 * d_point
-                    cid = plant.AddDistanceConstraint(hand_body, p_BP, frame.body(), p_OQ, c.rod_length, k, d)
-                    rods.append(_Rod(cid, hand_body, p_BP, frame.body(), p_OQ, k, d))
+            for p_G, p_H in ends:
+                p_OQ, p_BP = X_OG @ p_G, X_BH @ p_H
+                length = float(np.linalg.norm(p_H - p_G))
+                cid = plant.AddDistanceConstraint(hand_body, p_BP, frame.body(), p_OQ, length, k, d)
+                rods.append(_Rod(cid, hand_body, p_BP, frame.body(), p_OQ, length, k, d))
             self._rods[name] = rods
         self._draws = {}  # id(plant context) -> (plant context, {name: (capture time, initial lengths)})
 
@@ -232,7 +240,8 @@ class GraspManager:
         for name, (t0, initial) in list(entry[1].items()):
             u = min(max((t - t0) / c.draw_time, 0.0), 1.0)
             s = u * u * (3.0 - 2.0 * u)  # smooth step: no jump in the rods' rate at either end
-            self._set_rods(plant_context, name, (1.0 - s) * initial + s * c.rod_length,
+            nominal = np.array([rod.length for rod in self._rods[name]])
+            self._set_rods(plant_context, name, (1.0 - s) * initial + s * nominal,
                            _INITIAL_STIFFNESS + (1.0 - _INITIAL_STIFFNESS) * s)
             if u >= 1.0:
                 del entry[1][name]

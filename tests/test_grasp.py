@@ -158,10 +158,11 @@ def test_point_grasp_holds_the_point_and_lets_the_object_turn(make_rig, point):
 
 
 def test_a_captured_drill_is_drawn_in_without_a_jerk(make_rig):
-    """Captured 2 cm off the grasp, the drill is drawn onto it over draw_time as the rods' lengths
-    follow a smooth step: their rate peaks at 1.5 d / T = 0.1 m/s, so the rods' force on the hand
-    changes by at most (3 points × k) × 0.1 m/s × 1 ms = 15 N per step (a rigid weld engaged at
-    once moved the 2 kg drill 2 cm within a few steps). Drawn in, it sits on the grasp."""
+    """Captured 2 cm off the grasp, the drill is drawn onto it over draw_time as the rods' rest
+    lengths follow a smooth step from their lengths at the capture (each at most d = 2 cm from its
+    nominal one): their rate peaks at 1.5 d / T = 0.1 m/s, so the six rods' force on the hand
+    changes by at most 6 k × 0.1 m/s × 1 ms = 30 N per step (drawn in within 2 ms, as a rigid weld
+    engaged at once, 146 N). Drawn in, it sits on the grasp."""
     config = GraspConfig()
     rig = make_drill_rig(make_rig, closure=1.0)
     rig.simulator.Initialize()
@@ -174,8 +175,10 @@ def test_a_captured_drill_is_drawn_in_without_a_jerk(make_rig):
         forces.append(wrist_force_W(rig))
     assert rig.moca.grasp.grasped(rig.plant_context) == "drill::drill_grasp"
     jumps = np.linalg.norm(np.diff(np.array(forces), axis=0), axis=1)
-    bound = 3 * config.stiffness * 1.5 * offset / config.draw_time * 1e-3
+    rods = len(rig.moca.grasp.constraint_ids("drill::drill_grasp"))
+    assert rods == 6
+    bound = rods * config.stiffness * 1.5 * offset / config.draw_time * 1e-3
     assert jumps.max() < bound, f"the wrist force jumped {jumps.max():.1f} N in one step"
     distance, angle = rig.moca.grasp.capture_error(rig.plant_context, "drill::drill_grasp")
-    # The drill's weight on three points of 5e4 N/m each, plus its gravity torque's tilt: < 2 mm.
+    # The drill's weight on six rods of 5e4 N/m, plus its gravity torque's tilt: well under 2 mm.
     assert distance < 2e-3 and angle < np.radians(1.0)
