@@ -26,7 +26,7 @@ geometry comes within ``wake_distance`` of it or a grasp engages on it. Its cont
 from the penetration it had when it fell asleep, i.e. from the equilibrium it was resting in.
 
 The distances come from SceneGraph's signed-distance query every ``update_period`` (the grasp's
-check, 10 ms): with ``wake_distance`` 0.1 m, nothing can reach a sleeper between two checks unless
+check, 10 ms) while a body sleeps, and every ``rest_check_period`` (50 ms) for the awake ones: with ``wake_distance`` 0.1 m, nothing can reach a sleeper between two checks unless
 a point of the robot moves faster than 10 m/s (the Panda's TCP is limited to 1.7 m/s, the base to
 1 m/s and 1.5 rad/s). Pairs that the model filters out (the hand and the bodies it holds by a point
 grasp, moca_drake.plant) are queried one by one.
@@ -64,9 +64,12 @@ class SleepConfig:
     # is within sleep_distance (hysteresis).
     wake_distance: float = 0.10
     sleep_distance: float = 0.15
+    # How often an awake body is checked for rest (s); an asleep one is checked at every Update.
+    rest_check_period: float = 0.05
 
     def Validate(self) -> None:
-        for name in ("linear_speed", "angular_speed", "still_time", "wake_distance", "sleep_distance"):
+        for name in ("linear_speed", "angular_speed", "still_time", "wake_distance", "sleep_distance",
+                     "rest_check_period"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"SleepConfig.{name} must be positive and finite, got {value}.")
@@ -190,11 +193,18 @@ class SleepManager:
         t = root_context.get_time()
         entry = self._memory.get(id(plant_context))
         if entry is None or entry[0] is not plant_context:
-            entry = self._memory[id(plant_context)] = (plant_context, [None] * len(self._sleepers))
-        rest_since = entry[1]
+            entry = self._memory[id(plant_context)] = (plant_context, [None] * len(self._sleepers), [-math.inf])
+        rest_since, last_rest_check = entry[1], entry[2]
         asleep = [self._asleep(plant_context, s) for s in self._sleepers]
-        moving = [not a and not self._at_rest(plant_context, s) for a, s in zip(asleep, self._sleepers)]
         c = self._config
+        # Awake bodies are looked at every rest_check_period (whether they may fall asleep is not
+        # urgent); the asleep ones at every call (whether they must wake is).
+        if not any(asleep) and t < last_rest_check[0] + c.rest_check_period - 1e-9:
+            return []
+        look = t >= last_rest_check[0] + c.rest_check_period - 1e-9
+        if look:
+            last_rest_check[0] = t
+        moving = [not a and (not look or not self._at_rest(plant_context, s)) for a, s in zip(asleep, self._sleepers)]
         if all(moving):
             rest_since[:] = [None] * len(rest_since)
             return []  # nothing asleep and nothing at rest: no distance needed
@@ -210,6 +220,8 @@ class SleepManager:
                     rest_since[k] = None
                     events.append(f"wake:{s.name}")
                 continue
+            if not look:
+                continue  # awake, and not looked at this time: its rest is judged at the next look
             if moving[k] or self._grasped(plant_context, s) or nearest[k] < c.sleep_distance:
                 rest_since[k] = None
                 continue

@@ -47,9 +47,9 @@ def test_resting_bodies_fall_asleep_and_leave_the_step_unconstrained(make_rig):
     events = []
     _advance(rig, SLEEP.still_time + 0.05, events)
     assert sorted(e for _, e in events) == ["sleep:closet", "sleep:drill"]
-    # At rest from the start (placed on their rest), they sleep at the first check after still_time.
-    period = rig.moca.grasp.config.update_period
-    assert all(SLEEP.still_time - 1e-9 <= t <= SLEEP.still_time + period + 1e-9 for t, _ in events)
+    # At rest from the start (placed on their rest), they sleep at the first look after still_time.
+    period = max(rig.moca.grasp.config.update_period, SLEEP.rest_check_period)
+    assert all(SLEEP.still_time - 1e-9 <= t <= SLEEP.still_time + period + 1e-9 for t, _ in events), events
     p_asleep = _drill_position(rig)
     _advance(rig, 1.0, events)
     assert np.array_equal(_drill_position(rig), p_asleep)  # held exactly

@@ -105,7 +105,9 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"decoupled, same operator and seed: door stops at {_get(dec, 'door_angle_deg')}°, clearance "
          f"{_mm(_get(dec, 'door_clearance_min_m'))}, the base {_get(dec, 'base_displacement_in_manipulation_m')} m "
          f"from where Manipulation began, F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
-         f"max torque ratio {_get(dec, 'max_torque_ratio')}",
+         f"max torque ratio {_get(dec, 'max_torque_ratio')}"
+         + (f"; the collision reflex tripped at {dec.get('reflex_time_s')} s (joint {dec.get('reflex_joint')}) "
+            "as the door jammed" if dec.get("reflex_tripped") else ""),
          dec_note),
         ("Drilling (Fig. 5b): the 2 kg tool's weight appears as a drop of F_ext,z at the grasp",
          "≈ −20 N on z",
@@ -129,7 +131,9 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"full_mission: {_status(mission)}; mode switches "
          f"{_get(mission, 'mode_switches')}; door {_get(phases, 'door_opening', 'door_angle_deg')}°, holes "
          f"{_get(phases, 'drilling', 'holes')}; {_get(mission, 'sim_time_s')} s simulated; max torque ratio "
-         f"{_get(mission, 'max_torque_ratio')}",
+         f"{_get(mission, 'max_torque_ratio')}; collision reflex on, "
+         f"{'tripped' if mission.get('reflex_tripped') else 'not tripped'} (largest ratio of τ̂_ext to its "
+         f"threshold {_get(mission, 'reflex_peak_ratio')})",
          "Our operator approaches the door 10 cm to the left of the handle, so that the pull does not draw "
          "the platform into the door's way."),
         ("Rates (Sec. V): impedance controllers at 1 kHz, admittance at 300 Hz, human interface at 80 Hz",
@@ -137,7 +141,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"the same rates in simulation; real-time factor of the whole loop {_get(mission, 'realtime_factor')} "
          "(full mission)",
          f"{_pace(mission)}: the plant's contact step and the Python systems at 1 kHz (the "
-         "controllers' model, the impedance controllers, observer, torque limiter, base interface, hand driver) "
+         "controllers' model, the impedance controllers, observer, collision reflex, torque limiter, base interface, "
+         "hand driver) "
          "share each 1 ms (per-step costs beside the plant alone's: docs/speed.md)."),
     ]
     return rows
