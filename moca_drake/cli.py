@@ -269,7 +269,7 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--operator", default="synthetic",
                        help="the operator: synthetic (default), mvnx:FILE[,emg:FILE[,mvc:FILE]], stream:PORT or gamepad (scenarios)")
     p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
-    p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this PNG (scenarios)")
+    p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this .png, .pdf or .svg (scenarios)")
     p_run.add_argument("--log", default=None, help="write every logged signal to this .npz or .csv (scenarios)")
     p_run.add_argument("--reflex", action=argparse.BooleanOptionalAction, default=None,
                        help="the collision reflex (Franka's joint thresholds on the observer's estimate): on "

@@ -49,6 +49,10 @@ def _status(m: dict) -> str:
     return "not run" if not m else ("success" if m.get("success") else "FAILED")
 
 
+def _percent(value) -> str:
+    return f"{100.0 * value:.1f}%" if isinstance(value, (int, float)) else str(value)
+
+
 def _get(m: dict, *keys, default="n/a"):
     for k in keys:
         if not isinstance(m, dict) or k not in m or m[k] is None:
@@ -88,7 +92,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"navigation: {_status(nav)}, {_get(nav, 'goal_distance_m')} m from the goal "
          f"after 3 m, path error max {_get(nav, 'path_error_max_m')} m (RMS {_get(nav, 'path_error_rms_m')}); "
          f"angle between τ_vir and the base's motion: median {_get(nav, 'lean_motion_angle_deg', 'median')}°, "
-         f"{_get(nav, 'lean_motion_angle_deg', 'braking_share')} of the samples > 90° (leaning back to stop); "
+         f"{_percent(_get(nav, 'lean_motion_angle_deg', 'braking_share'))} of the samples > 90° (leaning back to stop); "
          f"drift while swaying in the dead-zone {_get(nav, 'dead_zone_drift_m')} m",
          "The admittance is isotropic in x and y, so the base moves along τ_vir; it leaves that direction while "
          "the operator brakes, leaning back against the motion."),
@@ -143,7 +147,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"{_pace(mission)}: the plant's contact step and the Python systems at 1 kHz (the "
          "controllers' model, the impedance controllers, observer, collision reflex, torque limiter, base interface, "
          "hand driver) "
-         "share each 1 ms (per-step costs beside the plant alone's: docs/speed.md)."),
+         "share each 1 ms ([docs/speed.md](docs/speed.md))."),
     ]
     return rows
 
