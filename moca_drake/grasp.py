@@ -32,8 +32,10 @@ brought onto it without the jerk a rigid constraint engaged at once gives (a rig
 drill the last millimetres in one 1 ms step, a transient the collision reflex took for a collision).
 It releases when the hand opens (σ below ``open_threshold``).
 
-The rods' active flags and parameters live in the plant's Context (they are the grasp state), and
-only the code that drives the Simulator can change them: call :meth:`GraspManager.Initialize` on a
+The rods' active flags and parameters live in the plant's Context (they are the grasp state; the
+draw's start time and initial lengths are kept by the manager per Context, and a Context cloned
+during a draw has it finished at its next update), and only the code that drives the Simulator can
+change them: call :meth:`GraspManager.Initialize` on a
 new context and :meth:`GraspManager.Update` between ``AdvanceTo`` calls (``AdvanceWithGrasp`` does
 both, every millisecond while a grasp is being drawn in, else every ``update_period``).
 """
@@ -231,6 +233,13 @@ class GraspManager:
                 rod.hand_body.index(), rod.p_HP, rod.object_body.index(), rod.p_OQ, max(float(length), 1e-4),
                 stiffness_fraction * rod.stiffness, stiffness_fraction * rod.damping))
 
+    def _finish_draw(self, plant_context, name) -> None:
+        """A held grasp whose draw this manager does not know of (a Context cloned during a draw)
+        gets its rods' nominal lengths and full stiffness at once."""
+        rod = self._rods[name][0]
+        if self._plant.GetDistanceConstraintParams(plant_context, rod.id).stiffness() < rod.stiffness:
+            self._set_rods(plant_context, name, [r.length for r in self._rods[name]], 1.0)
+
     def _draw(self, plant_context, t) -> None:
         """Moves the rods of the grasps being drawn in along their smooth step."""
         entry = self._draws.get(id(plant_context))
@@ -258,6 +267,8 @@ class GraspManager:
         held = self.grasped(plant_context)
         c = self._config
         if held is not None:
+            if not self.drawing(plant_context):
+                self._finish_draw(plant_context, held)
             if sigma < c.open_threshold:
                 self._set_active(plant_context, held, False)
                 entry = self._draws.get(id(plant_context))

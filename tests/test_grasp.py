@@ -182,3 +182,28 @@ def test_a_captured_drill_is_drawn_in_without_a_jerk(make_rig):
     distance, angle = rig.moca.grasp.capture_error(rig.plant_context, "drill::drill_grasp")
     # The drill's weight on six rods of 5e4 N/m, plus its gravity torque's tilt: well under 2 mm.
     assert distance < 2e-3 and angle < np.radians(1.0)
+
+
+def test_a_context_cloned_during_the_draw_finishes_it(make_rig):
+    """The draw's schedule is kept per Context: a clone taken halfway through a draw gets the rods'
+    nominal lengths and full stiffness at its first grasp update, and holds the drill on the grasp."""
+    from pydrake.systems.analysis import InitializeParams, Simulator
+
+    config = GraspConfig()
+    rig = make_drill_rig(make_rig, closure=1.0)
+    rig.simulator.Initialize()
+    place_drill_in_hand(rig, (0.02, 0.0, 0.0))
+    AdvanceWithGrasp(rig.simulator, 0.5 * config.draw_time, rig.plant, rig.moca.grasp)
+    assert rig.moca.grasp.drawing(rig.plant_context)
+    clone = rig.context.Clone()
+    simulator = Simulator(rig.diagram, clone)
+    params = InitializeParams()
+    params.suppress_initialization_events = True
+    simulator.Initialize(params)
+    plant_clone = rig.plant.GetMyContextFromRoot(clone)
+    assert not rig.moca.grasp.drawing(plant_clone)
+    AdvanceWithGrasp(simulator, 0.5 * config.draw_time + 0.5, rig.plant, rig.moca.grasp)
+    ids = rig.moca.grasp.constraint_ids("drill::drill_grasp")
+    assert all(rig.plant.GetDistanceConstraintParams(plant_clone, i).stiffness() == config.stiffness for i in ids)
+    distance, angle = rig.moca.grasp.capture_error(plant_clone, "drill::drill_grasp")
+    assert distance < 2e-3 and angle < np.radians(1.0)
