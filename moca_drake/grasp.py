@@ -49,6 +49,8 @@ from pydrake.multibody.tree import Frame, RevoluteJoint
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context
 
+from moca_drake.errors import CheckPositive
+
 GRASPABLE_SUFFIX = "_grasp"
 
 
@@ -83,11 +85,8 @@ class GraspConfig:
     draw_time: float = 0.3
 
     def Validate(self) -> None:
-        for name in ("capture_distance", "capture_angle", "update_period", "stiffness", "rod_length",
-                     "point_spacing", "draw_time"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"GraspConfig.{name} must be positive and finite, got {value}.")
+        CheckPositive(self, ("capture_distance", "capture_angle", "update_period", "stiffness", "rod_length",
+                     "point_spacing", "draw_time"))
         if not (math.isfinite(self.damping_ratio) and self.damping_ratio >= 0.0):
             raise ValueError(f"GraspConfig.damping_ratio must be finite and >= 0, got {self.damping_ratio}.")
         if not 0.0 <= self.open_threshold < self.close_threshold <= 1.0:

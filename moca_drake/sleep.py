@@ -48,6 +48,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import Context
 
+from moca_drake.errors import CheckPositive
+
 
 @dataclass
 class SleepConfig:
@@ -68,11 +70,8 @@ class SleepConfig:
     rest_check_period: float = 0.05
 
     def Validate(self) -> None:
-        for name in ("linear_speed", "angular_speed", "still_time", "wake_distance", "sleep_distance",
-                     "rest_check_period"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"SleepConfig.{name} must be positive and finite, got {value}.")
+        CheckPositive(self, ("linear_speed", "angular_speed", "still_time", "wake_distance", "sleep_distance",
+                     "rest_check_period"))
         if self.sleep_distance < self.wake_distance:
             raise ValueError(f"SleepConfig.sleep_distance ({self.sleep_distance}) must be at least wake_distance "
                              f"({self.wake_distance}).")
@@ -134,7 +133,6 @@ class SleepManager:
                     if plant.IsAnchored(plant.get_body(b)) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
         self._anchored = GeometrySet(anchored)
         robot_geometries = geometries(plant.get_body(b) for i in robot for b in plant.GetBodyIndices(i))
-        self._robot_geometries = robot_geometries
         # The geometry's owner: a sleeper's index, or -1 for the robot, None for the anchored world.
         self._owner = {g: -1 for g in robot_geometries}
         for k, s in enumerate(self._sleepers):
@@ -147,7 +145,9 @@ class SleepManager:
                 for m in self._owner:
                     if m not in s.geometries and inspector.CollisionFiltered(g, m):
                         self._filtered.append((k, g, m))
-        self._memory = {}  # id(plant context) -> (plant context, [time at rest since, or None])
+        # id(plant context) -> (the plant context, per sleeper the time it has been at rest since or
+        # None, [the time of the last look at the awake ones]); the context is held so its id stays its own.
+        self._memory = {}
 
     @property
     def config(self) -> SleepConfig:
