@@ -123,7 +123,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          "K_x high at the grasp; K_y and F_y high while piercing; several holes",
          f"K at the grasp {_xyz(drill.get('stiffness_at_drill_grasp_N_per_m'), 'N/m')}; while piercing "
          f"{_xyz(drill.get('stiffness_while_drilling_N_per_m'), 'N/m')}; holes {_get(drill, 'holes')} "
-         f"(thrust {', '.join(str(h['force_N']) for h in drill.get('hole_list', []))} N)",
+         f"(thrust {', '.join(str(h['force_N']) for h in drill.get('hole_list', []))} N, along the wall's normal, y); "
+         f"F_ext peak {_xyz(drill.get('peak_force_N'), 'N')} (z carries the tool's weight)",
          drill_note),
         ("Valve turning (Sec. V, video only)", "done by a second subject; results similar",
          f"valve turned {_get(valve, 'valve_angle_deg')}° against 2 N m of friction "
