@@ -47,7 +47,8 @@ def _summary(metrics: dict, outputs: dict) -> str:
                  f"base travel {metrics['base_travel_m']:.2f} m")
     for key, label in (("goal_distance_m", "distance to goal (m)"), ("path_error_max_m", "path error max (m)"),
                        ("dead_zone_drift_m", "drift in the dead-zone (m)"), ("door_angle_deg", "door angle (deg)"),
-                       ("door_clearance_min_m", "door-robot clearance min (m)"), ("tool_weight_N", "tool weight (N)"),
+                       ("door_clearance_min_m", "door-robot clearance min (m)"),
+                       ("door_platform_clearance_min_m", "door-platform clearance min (m)"), ("tool_weight_N", "tool weight (N)"),
                        ("holes", "holes"), ("valve_angle_deg", "valve angle (deg)")):
         if metrics.get(key) is not None:
             lines.append(f"  {label}: {metrics[key]}")

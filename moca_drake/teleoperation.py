@@ -534,8 +534,9 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
             plant, [plant.GetBodyByName("drill_body")], [plant.GetBodyByName("wall_body")]))
         builder.Connect(plant.get_contact_results_output_port(), tool.get_contact_results_input_port())
     if plant.HasBodyNamed("closet_door"):
+        platform = [plant.get_body(i) for i in plant.GetBodyIndices(plant.GetModelInstanceByName("summit_xl"))]
         clearance = systems["door_clearance_monitor"] = add("door_clearance_monitor", ClearanceMonitor(
-            plant, [plant.GetBodyByName("closet_door")], robot_bodies))
+            plant, [plant.GetBodyByName("closet_door")], robot_bodies, subset=platform))
         builder.Connect(moca.scene_graph.get_query_output_port(), clearance.get_query_object_input_port())
     return systems
 

@@ -8,9 +8,9 @@ from moca_drake.teleoperation import AddMonitors
 
 
 def test_door_clearance_equals_the_smallest_distance_over_all_pairs():
-    """The clearance monitor equals the minimum of
-    SceneGraph's signed distance over every door-robot geometry pair, for the robot placed at random
-    in front of the door: far, close and penetrating (negative) alike."""
+    """The clearance monitor equals the minimum of SceneGraph's signed distance over every
+    door-robot geometry pair, and its second column the minimum over the door-platform pairs, for
+    the robot placed at random in front of the door: far, close and penetrating (negative) alike."""
     builder = DiagramBuilder()
     moca = AddMocaPlant(builder, "door_opening")
     monitor = AddMonitors(builder, moca)["door_clearance_monitor"]
@@ -22,6 +22,8 @@ def test_door_clearance_equals_the_smallest_distance_over_all_pairs():
     robot = [g for name in ("summit_xl", "panda")
              for i in plant.GetBodyIndices(plant.GetModelInstanceByName(name))
              for g in plant.GetCollisionGeometriesForBody(plant.get_body(i))]
+    platform = [g for i in plant.GetBodyIndices(plant.GetModelInstanceByName("summit_xl"))
+                for g in plant.GetCollisionGeometriesForBody(plant.get_body(i))]
     door_x = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("closet_door")).translation()[0]
     rng = np.random.default_rng(4)
     signs = set()
@@ -36,7 +38,8 @@ def test_door_clearance_equals_the_smallest_distance_over_all_pairs():
         plant.GetJointByName("closet_door_hinge").set_angle(plant_context, rng.uniform(0.0, 1.5))
         query = query_port.Eval(moca.scene_graph.GetMyContextFromRoot(context))
         brute = min(query.ComputeSignedDistancePairClosestPoints(a, b).distance for a in door for b in robot)
-        clearance = monitor.GetOutputPort("clearance").Eval(monitor.GetMyContextFromRoot(context))[0]
-        assert clearance == brute
+        brute_platform = min(query.ComputeSignedDistancePairClosestPoints(a, b).distance for a in door for b in platform)
+        clearance, clearance_platform = monitor.GetOutputPort("clearance").Eval(monitor.GetMyContextFromRoot(context))
+        assert clearance == brute and clearance_platform == brute_platform
         signs.add(np.sign(brute))
     assert signs == {-1.0, 1.0}  # both separated and penetrating configurations were compared

@@ -64,9 +64,11 @@ def test_door_coupled_versus_decoupled():
     # grasp, and pulling the door stay under Franka's joint thresholds.
     assert coupled["reflex_tripped"] is False and coupled["reflex_peak_ratio"] < 1.0
     assert not decoupled["success"] and decoupled["door_angle_deg"] < 30.0
-    # It stops because it meets the platform: the door-robot clearance reaches contact (SAP's
-    # penetration is sub-millimetre at these forces).
-    assert decoupled["door_clearance_min_m"] <= 0.002
+    # It stops because it meets the platform: the door-platform clearance reaches contact (SAP's
+    # penetration is sub-millimetre at these forces), which the coupled run's platform never does
+    # (its wrist comes to the door at the handle, so the door-robot clearance alone cannot tell).
+    assert decoupled["door_platform_clearance_min_m"] <= 0.002
+    assert coupled["door_platform_clearance_min_m"] > 0.002
     assert moved(coupled) > 0.3
     assert moved(decoupled) < 0.05
     for m in results.values():

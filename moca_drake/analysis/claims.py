@@ -70,8 +70,9 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
     door_note = (f"K is highest along {door_axis}" + (", as in the paper (the operator's arm points forward)."
                                                       if door_axis == "x" else ", unlike the paper (x).")
                  if door_axis else "Not run.")
+    dec_platform = dec.get("door_platform_clearance_min_m", dec.get("door_clearance_min_m"))
     blocked = (dec.get("door_angle_deg") is not None and dec["door_angle_deg"] < 70.0
-               and dec.get("door_clearance_min_m") is not None and dec["door_clearance_min_m"] <= 0.002)
+               and dec_platform is not None and dec_platform <= 0.002)
     dec_note = ("Not run." if not dec else
                 "Reproduced: the door's free edge meets the platform (clearance at contact) and stops short of 70°."
                 if blocked else "Not reproduced in this run: the door did not stop against the platform.")
@@ -101,13 +102,14 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"door to {_get(door, 'door_angle_deg')}° ({_status(door)}, ≥ 70°), "
          f"{_get(door, 'door_angle_final_deg')}° after letting go; K median {_xyz(door.get('stiffness_median_N_per_m'), 'N/m')}; "
          f"F_ext RMS {_xyz(door.get('rms_force_N'), 'N')}, peak {_xyz(door.get('peak_force_N'), 'N')}; "
-         f"door–platform clearance min {_mm(_get(door, 'door_clearance_min_m'))}",
+         f"door–platform clearance min {_mm(_get(door, 'door_platform_clearance_min_m'))} (door–arm or platform "
+         f"{_mm(_get(door, 'door_clearance_min_m'))}: the wrist comes to the door at the handle)",
          door_note + " The forces are small: our door is frictionless (hinge damping 1.5 N m s only) and light, so pulling it takes a few newtons; "
          "the paper's door resisted more."),
         ("Section VI: without whole-body coupling the door hits the platform",
          "predicted (discussion, not measured)",
-         f"decoupled, same operator and seed: door stops at {_get(dec, 'door_angle_deg')}°, clearance "
-         f"{_mm(_get(dec, 'door_clearance_min_m'))}, the base {_get(dec, 'base_displacement_in_manipulation_m')} m "
+         f"decoupled, same operator and seed: door stops at {_get(dec, 'door_angle_deg')}°, door–platform clearance "
+         f"{_mm(dec_platform if dec_platform is not None else 'n/a')}, the base {_get(dec, 'base_displacement_in_manipulation_m')} m "
          f"from where Manipulation began, F_ext RMS {_xyz(dec.get('rms_force_N'), 'N')}, "
          f"max torque ratio {_get(dec, 'max_torque_ratio')}"
          + (f"; the collision reflex tripped at {dec.get('reflex_time_s')} s (joint {dec.get('reflex_joint')}) "

@@ -14,7 +14,8 @@ Definitions:
 - **Dead-zone drift** (navigation): how far the base moves during Wait tasks in Locomotion, while
   the operator stands and sways inside the dead-zone.
 - **Door clearance**: the smallest signed distance between the door's collision geometry and the
-  platform's and arm's (not the hand's: it holds the handle) over the run (negative: they touched).
+  platform's and arm's (not the hand's: it holds the handle) over the run (negative: they touched),
+  and the same to the platform alone (``door_platform_clearance_min_m``).
 - **Tool weight**: F_z of the observer's wrench while the operator holds the grasped drill still
   (the first Wait after the grasp), minus F_z just before the hand closed on it (the last 0.5 s
   of the CloseHand task's start), sign flipped: the weight the robot feels.
@@ -186,6 +187,8 @@ def DoorMetrics(log: dict, plant, mask=None) -> dict:
     out = {"door_angle_deg": _round(np.max(angle[sel]), 1), "door_angle_final_deg": _round(angle[sel][-1], 1)}
     if "door_clearance" in log:
         out["door_clearance_min_m"] = _round(np.min(log["door_clearance"][sel, 0]), 4)
+        if log["door_clearance"].shape[1] > 1:
+            out["door_platform_clearance_min_m"] = _round(np.min(log["door_clearance"][sel, 1]), 4)
     return out
 
 

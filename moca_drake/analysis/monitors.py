@@ -64,7 +64,9 @@ class ContactForceMonitor(LeafSystem):
 
 class ClearanceMonitor(LeafSystem):
     """The smallest distance between two sets of collision geometries (the door and the robot),
-    from SceneGraph's signed-distance query: negative when they penetrate.
+    from SceneGraph's signed-distance query: negative when they penetrate; with ``subset`` (bodies
+    of the second set), also the smallest distance to that subset alone (the door and the platform,
+    apart from the arm).
 
     Every pair is queried (about 1.3 µs each from Python, 80 pairs for the door and the robot):
     pruning them with bounding spheres and boxes cost more in Python than the queries it saved.
@@ -75,29 +77,36 @@ class ClearanceMonitor(LeafSystem):
         input_ports:
         - query_object
         output_ports:
-        - clearance (1, m)
+        - clearance (1, or 2 with a subset: all, subset; m)
     """
 
-    def __init__(self, plant: MultibodyPlant, bodies_a, bodies_b):
+    def __init__(self, plant: MultibodyPlant, bodies_a, bodies_b, subset=None):
         super().__init__()
+        inside = {b.index() for b in subset} if subset is not None else set()
         inspector_pairs = []
         for a in bodies_a:
             for b in bodies_b:
                 for ga in plant.GetCollisionGeometriesForBody(a):
                     for gb in plant.GetCollisionGeometriesForBody(b):
-                        inspector_pairs.append((ga, gb))
+                        inspector_pairs.append((ga, gb, b.index() in inside))
         if not inspector_pairs:
             raise ValueError("ClearanceMonitor: the bodies have no collision geometry.")
         self._pairs = inspector_pairs
+        self._size = 1 if subset is None else 2
         self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
-        self.DeclareVectorOutputPort("clearance", 1, self._calc)
+        self.DeclareVectorOutputPort("clearance", self._size, self._calc)
 
     def get_query_object_input_port(self):
         return self._query
 
     def _calc(self, context, output):
         query = self._query.Eval(context)
-        d = math.inf
-        for ga, gb in self._pairs:
-            d = min(d, query.ComputeSignedDistancePairClosestPoints(ga, gb).distance)
+        d, d_subset = math.inf, math.inf
+        for ga, gb, in_subset in self._pairs:
+            distance = query.ComputeSignedDistancePairClosestPoints(ga, gb).distance
+            d = min(d, distance)
+            if in_subset:
+                d_subset = min(d_subset, distance)
         output.SetAtIndex(0, d)
+        if self._size == 2:
+            output.SetAtIndex(1, d_subset)

@@ -72,8 +72,9 @@ SIGNALS = {
                             "MVN stream: stalled (0/1), age of the newest pose (s), datagrams dropped as "
                             "malformed, as out of order and by the kernel (a full receive buffer; NaN where "
                             "the OS does not say) so far"),
-    "door_clearance": Signal("door_clearance_monitor", "clearance", ("d",),
-                             "smallest distance between the door and the robot's platform and arm (not the hand, which holds the handle) (m)"),
+    "door_clearance": Signal("door_clearance_monitor", "clearance", ("d", "d_platform"),
+                             "smallest distance between the door and the robot's platform and arm (not the hand, which "
+                             "holds the handle), and between the door and the platform alone (m)"),
 }
 
 __doc__ += "\n".join(f"- ``{name}`` ({', '.join(s.columns) if len(s.columns) <= 7 else '36: ' + s.columns[0] + '..' + s.columns[-1]}): "
