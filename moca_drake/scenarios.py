@@ -318,7 +318,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     if html is not None:
         from moca_drake.visualization import FollowBase, SaveRecordingHtml
 
-        if follow_camera:
+        if follow_camera and "plant_state" in log:
             FollowBase(meshcat, log["t"], log["plant_state"][:, :2])
         SaveRecordingHtml(meshcat, html)
     task_log = operator.task_log(operator_context) if synthetic else []
