@@ -61,17 +61,23 @@ FOLLOW_CAMERA = ((-1.5, -2.3, 1.8), (0.6, 0.0, 0.7))
 FOLLOW_TIME_CONSTANT = 0.5
 
 
-def FollowBase(meshcat: Meshcat, times: np.ndarray, base_xy: np.ndarray, frames_per_second: float = 32.0) -> None:
-    """Makes the recording's camera follow the base: it starts at FOLLOW_CAMERA from the base's
-    first position and its mount ("/Cameras/default") moves with the low-passed base position
-    (``times`` (n,), ``base_xy`` (n, 2), world), one key per recording frame. Call before
-    SaveRecordingHtml; in the playback the camera can still be turned and zoomed with the mouse."""
+def FollowBase(meshcat: Meshcat, times: np.ndarray, base_xy: np.ndarray, frames_per_second: float = 32.0,
+               path: str = "/drake/moca") -> None:
+    """Keeps the base in view through the recording: the camera is set at FOLLOW_CAMERA from the
+    base's first position, and the scene (``path``, the visualizer's tree) is moved by minus the
+    low-passed base displacement, one key per recording frame (``times`` (n,), ``base_xy`` (n, 2),
+    world), so that the robot stays where the camera looks while the world goes by. (Moving the
+    camera instead does not follow: Meshcat's orbit controls keep it pointed at a fixed target.)
+    Meshcat's own grid and axes, which would stay put, are hidden; the scene's floor remains. Call
+    before SaveRecordingHtml; in the playback the camera can still be turned and zoomed."""
     times, base_xy = np.asarray(times, float), np.asarray(base_xy, float)
     if len(times) == 0:
         return
     p0 = np.array([base_xy[0, 0], base_xy[0, 1], 0.0])
     camera, target = (p0 + np.asarray(v) for v in FOLLOW_CAMERA)
     meshcat.SetCameraPose(camera, target)
+    meshcat.SetProperty("/Grid", "visible", False)
+    meshcat.SetProperty("/Axes", "visible", False)
     recording = meshcat.get_mutable_recording()
     frames = np.arange(0.0, times[-1] + 1e-9, 1.0 / frames_per_second)
     x = np.interp(frames, times, base_xy[:, 0]) - p0[0]
@@ -81,7 +87,7 @@ def FollowBase(meshcat: Meshcat, times: np.ndarray, base_xy: np.ndarray, frames_
     for k in range(len(frames)):
         fx += a * (x[k] - fx)
         fy += a * (y[k] - fy)
-        recording.SetTransform(k, "/Cameras/default", RigidTransform([fx, fy, 0.0]))
+        recording.SetTransform(k, path, RigidTransform([-fx, -fy, 0.0]))
 
 
 def SaveRecordingHtml(meshcat: Meshcat, path: str | Path) -> Path:
