@@ -166,6 +166,7 @@ def _cmd_run(args) -> int:
         ignored = [f"--{o}" for o in ("controller", "seed", "plot", "log") if getattr(args, o) is not None]
         ignored += ["--reflex" if args.reflex else "--no-reflex"] if args.reflex is not None else []
         ignored += ["--meshcat"] if args.meshcat else []
+        ignored += ["--view"] if args.view != "follow" else []
         if args.operator != "synthetic":
             ignored.append("--operator")
         if ignored:
@@ -209,7 +210,7 @@ def _cmd_run(args) -> int:
 
         metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
                               plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source,
-                              reflex=args.reflex is not False, warn=lambda message: tqdm.write(message, file=sys.stderr))
+                              reflex=args.reflex is not False, view=args.view, warn=lambda message: tqdm.write(message, file=sys.stderr))
         bar.total = bar.n  # the operator may finish before the scenario's duration
         bar.refresh()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
@@ -275,6 +276,9 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--reflex", action=argparse.BooleanOptionalAction, default=None,
                        help="the collision reflex (Franka's joint thresholds on the observer's estimate): on "
                             "unless --no-reflex (scenarios)")
+    p_run.add_argument("--view", choices=("follow", "robot", "scene"), default="follow",
+                       help="the --html playback's view: the robot kept in view (default), from its camera_link "
+                            "(what the paper's operator watched), or the scene's fixed view (scenarios)")
     p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.add_argument("--debug", action="store_true", help="show the traceback of an input error")

@@ -235,7 +235,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
                 operator: OperatorSource | None = None, reflex: bool = True, warn=None,
-                follow_camera: bool = True) -> dict:
+                view: str = "follow") -> dict:
     """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
     the figures where asked. ``progress(t, T)`` is called as the simulation advances.
 
@@ -246,7 +246,8 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     print on stderr) is called when the lag first exceeds LIVE_LAG_WARNING_S and each time it has
     doubled since, since a live operator's motion is then no longer replayed in real time.
     ``reflex=False`` leaves the collision reflex out (TeleoperationConfig.reflex, on by default).
-    ``follow_camera``: the playback's camera follows the base (else it stays on the scene's view).
+    ``view``: the playback's view: "follow" (the robot kept in view), "robot" (from its camera_link,
+    what the paper's operator saw) or "scene" (the scene's fixed view).
     """
     operator_source = operator or OperatorSource()
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
@@ -316,10 +317,12 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     wall = time.perf_counter() - start
     log, columns = ExtractLog(teleop.loggers, context, plant)
     if html is not None:
-        from moca_drake.visualization import FollowBase, SaveRecordingHtml
+        from moca_drake.visualization import FollowBase, RobotCameraView, SaveRecordingHtml
 
-        if follow_camera and "plant_state" in log:
+        if view == "follow" and "plant_state" in log:
             FollowBase(meshcat, log["t"], log["plant_state"][:, :2])
+        elif view == "robot" and "plant_state" in log:
+            RobotCameraView(meshcat, log["t"], log["plant_state"][:, :3], _camera_at_origin(plant))
         SaveRecordingHtml(meshcat, html)
     task_log = operator.task_log(operator_context) if synthetic else []
     metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
@@ -340,6 +343,16 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
 
         PlotRun(log, metrics, plot_path)
     return metrics
+
+
+def _camera_at_origin(plant):
+    """camera_link's pose in the world with the base at the origin (x = y = ψ = 0)."""
+    context = plant.CreateDefaultContext()
+    q = plant.GetPositions(context)
+    for name in ("base_x", "base_y", "base_yaw"):
+        q[plant.GetJointByName(name).position_start()] = 0.0
+    plant.SetPositions(context, q)
+    return plant.GetFrameByName("camera_link").CalcPoseInWorld(context)
 
 
 def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:

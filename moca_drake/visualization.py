@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams, Role, SceneGraph
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 
@@ -88,6 +88,34 @@ def FollowBase(meshcat: Meshcat, times: np.ndarray, base_xy: np.ndarray, frames_
         fx += a * (x[k] - fx)
         fy += a * (y[k] - fy)
         recording.SetTransform(k, path, RigidTransform([-fx, -fy, 0.0]))
+
+
+def RobotCameraView(meshcat: Meshcat, times: np.ndarray, base_xy_yaw: np.ndarray, X_WC0: RigidTransform,
+                    frames_per_second: float = 32.0, path: str = "/drake/moca") -> None:
+    """The playback seen from the robot's camera (camera_link: z the optical axis, y down), what the
+    paper's operator watched on a screen: Meshcat's camera is set at camera_link's first pose, and
+    the scene is moved by X_WC(0) X_WC(t)⁻¹ each recording frame, so that it is seen from where
+    camera_link is at t. ``X_WC0`` is camera_link's pose with the base at the origin;
+    X_WC(t) = [R_z(ψ), (x, y, 0)] X_WC0 from the base's (x, y, ψ) (``base_xy_yaw`` (n, 3)).
+    Meshcat's grid and axes are hidden. Call before SaveRecordingHtml."""
+    times, q = np.asarray(times, float), np.asarray(base_xy_yaw, float)
+    if len(times) == 0:
+        return
+
+    def X_WC(x, y, yaw):
+        return RigidTransform(RotationMatrix.MakeZRotation(yaw), [x, y, 0.0]) @ X_WC0
+
+    first = X_WC(*q[0])
+    eye = first.translation()
+    meshcat.SetCameraPose(eye, eye + first.rotation().matrix()[:, 2])
+    meshcat.SetProperty("/Grid", "visible", False)
+    meshcat.SetProperty("/Axes", "visible", False)
+    recording = meshcat.get_mutable_recording()
+    frames = np.arange(0.0, times[-1] + 1e-9, 1.0 / frames_per_second)
+    x, y = np.interp(frames, times, q[:, 0]), np.interp(frames, times, q[:, 1])
+    yaw = np.interp(frames, times, np.unwrap(q[:, 2]))
+    for k in range(len(frames)):
+        recording.SetTransform(k, path, first @ X_WC(x[k], y[k], yaw[k]).inverse())
 
 
 def SaveRecordingHtml(meshcat: Meshcat, path: str | Path) -> Path:

@@ -145,7 +145,7 @@ def test_a_port_in_use_is_one_line(capsys):
 
 def test_the_reflex_is_on_unless_asked_off(monkeypatch):
     """`moca-drake run` keeps the collision reflex unless --no-reflex; the locomotion demo, which
-    has none, refuses either form."""
+    has none, refuses either form; the playback's view is passed on, and an unknown one refused."""
     import moca_drake.scenarios as scenarios
     from moca_drake.cli import main
 
@@ -154,8 +154,11 @@ def test_the_reflex_is_on_unless_asked_off(monkeypatch):
 
     seen = []
 
+    views = []
+
     def fake_run(*args, **kwargs):
         seen.append(kwargs["reflex"])
+        views.append(kwargs["view"])
         raise Called
 
     monkeypatch.setattr(scenarios, "RunScenario", fake_run)
@@ -164,3 +167,9 @@ def test_the_reflex_is_on_unless_asked_off(monkeypatch):
             main(["run", "navigation", "--quiet", "--duration", "0.1", *options])
     assert seen == [True, False, True]
     assert main(["run", "locomotion", "--no-reflex"]) == 2
+    with pytest.raises(Called):
+        main(["run", "navigation", "--quiet", "--duration", "0.1", "--view", "robot"])
+    assert views == ["follow", "follow", "follow", "robot"]
+    with pytest.raises(SystemExit) as exit_info:
+        main(["run", "navigation", "--view", "sideways"])
+    assert exit_info.value.code == 2
