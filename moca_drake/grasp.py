@@ -86,7 +86,7 @@ class GraspConfig:
 
     def Validate(self) -> None:
         CheckPositive(self, ("capture_distance", "capture_angle", "update_period", "stiffness", "rod_length",
-                     "point_spacing", "draw_time"))
+                      "point_spacing", "draw_time"))
         if not (math.isfinite(self.damping_ratio) and self.damping_ratio >= 0.0):
             raise ValueError(f"GraspConfig.damping_ratio must be finite and >= 0, got {self.damping_ratio}.")
         if not 0.0 <= self.open_threshold < self.close_threshold <= 1.0:

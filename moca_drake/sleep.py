@@ -42,7 +42,6 @@ except the time since each sleeper came to rest, which the manager keeps per Con
 from dataclasses import dataclass, field
 import math
 
-import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
@@ -71,7 +70,7 @@ class SleepConfig:
 
     def Validate(self) -> None:
         CheckPositive(self, ("linear_speed", "angular_speed", "still_time", "wake_distance", "sleep_distance",
-                     "rest_check_period"))
+                      "rest_check_period"))
         if self.sleep_distance < self.wake_distance:
             raise ValueError(f"SleepConfig.sleep_distance ({self.sleep_distance}) must be at least wake_distance "
                              f"({self.wake_distance}).")

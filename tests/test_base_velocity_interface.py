@@ -6,7 +6,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from conftest import apply_force
-from moca_drake.plant import BaseGains, MocaPlantConfig
+from moca_drake.plant import BaseGains
 from moca_drake.robot.base_velocity_interface import BaseVelocityInterface, BaseVelocityInterfaceConfig
 
 

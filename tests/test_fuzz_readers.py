@@ -1,7 +1,6 @@
 """Property-based fuzzing of what reads operator data from outside: any bytes give a parsed
 frame (or recording) or the reader's typed error, never another exception."""
 
-import struct
 
 from hypothesis import HealthCheck, given, settings, strategies as st
 import numpy as np

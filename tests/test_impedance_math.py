@@ -18,7 +18,7 @@ from moca_drake.robot.impedance import (
     rotation_error,
     stiffness_matrix,
 )
-from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
+from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
 
 RNG = np.random.default_rng(11)
 STATES = [

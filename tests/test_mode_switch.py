@@ -1,9 +1,7 @@
 """The gesture mode switch (Section IV) and the motion planner (Section IV-B)."""
 
 import numpy as np
-import pytest
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
 from scipy.spatial.transform import Rotation
 
 from moca_drake.human.arm_model import ArmSegmentRotations

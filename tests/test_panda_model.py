@@ -108,7 +108,6 @@ def test_default_posture_is_q_ready(moca):
 
 
 def test_joint_limits_equal_franka_table(moca):
-    plant = moca.plant
     for joint, (q_min, q_max, dq_max, tau_max) in zip(moca.arm_joints, LIMITS):
         assert joint.position_lower_limits()[0] == pytest.approx(q_min)
         assert joint.position_upper_limits()[0] == pytest.approx(q_max)

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from pydrake.multibody.tree import SpatialInertia
 
 from conftest import apply_force
 

@@ -4,7 +4,7 @@ from the anthropometric tables) against its true centre of mass."""
 import numpy as np
 import pytest
 
-from moca_drake.human.body_model import NUM_SEGMENTS, CenterOfMass, MakeBodyModel, Subject
+from moca_drake.human.body_model import CenterOfMass, MakeBodyModel, Subject
 from moca_drake.human.postures import IndividualBody, RandomStaticPosture
 from moca_drake.human.sesc import MIN_POSTURES, IdentifySesc, SescModel, sesc_from_body
 
