@@ -25,11 +25,14 @@ constraints enter the step. It wakes, its joints unlocked and the filter removed
 geometry comes within ``wake_distance`` of it or a grasp engages on it. Its contacts then resume
 from the penetration it had when it fell asleep, i.e. from the equilibrium it was resting in.
 
-The distances come from SceneGraph's signed-distance query every ``update_period`` (the grasp's
-check, 10 ms) while a body sleeps, and every ``rest_check_period`` (50 ms) for the awake ones: with ``wake_distance`` 0.1 m, nothing can reach a sleeper between two checks unless
-a point of the robot moves faster than 10 m/s (the Panda's TCP is limited to 1.7 m/s, the base to
-1 m/s and 1.5 rad/s). Pairs that the model filters out (the hand and the bodies it holds by a point
-grasp, moca_drake.plant) are queried one by one.
+The distances are checked every ``update_period`` (the grasp's check, 10 ms) while a body sleeps,
+and every ``rest_check_period`` (50 ms) for the awake ones: with ``wake_distance`` 0.1 m, nothing
+can reach a sleeper between two checks unless a point of the robot moves faster than 10 m/s (the
+Panda's TCP is limited to 1.7 m/s, the base to 1 m/s and 1.5 rad/s). Each body has a bounding
+sphere about its origin that holds all its collision geometry; only the geometry pairs of a sleeper
+body and a moving body whose spheres come within the distance that matters are queried, one by one
+(SceneGraph's signed distance of the pair, filtered pairs such as the hand and a point-grasped body
+included), so a check costs a look at the bodies' poses while the robot is away.
 
 What a sleeper does while asleep is what the physics would do: a body at rest under static
 friction or on its stop, untouched, stays at rest. What it leaves out is the residual motion below
@@ -42,12 +45,14 @@ except the time since each sleeper came to rest, which the manager keeps per Con
 from dataclasses import dataclass, field
 import math
 
+import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import Context
 
 from moca_drake.errors import CheckPositive
+from moca_drake.proximity import GeometryBounds
 
 
 @dataclass
@@ -131,19 +136,12 @@ class SleepManager:
         anchored = [g for i in range(plant.num_model_instances()) for b in plant.GetBodyIndices(ModelInstanceIndex(i))
                     if plant.IsAnchored(plant.get_body(b)) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
         self._anchored = GeometrySet(anchored)
-        robot_geometries = geometries(plant.get_body(b) for i in robot for b in plant.GetBodyIndices(i))
-        # The geometry's owner: a sleeper's index, or -1 for the robot, None for the anchored world.
-        self._owner = {g: -1 for g in robot_geometries}
-        for k, s in enumerate(self._sleepers):
-            self._owner.update({g: k for g in s.geometries})
-        # Pairs the model filters out between a sleeper and a mover (the hand and a point-grasped
-        # body): SceneGraph's pairwise query skips them, so they are queried one by one.
-        self._filtered = []
-        for k, s in enumerate(self._sleepers):
-            for g in s.geometries:
-                for m in self._owner:
-                    if m not in s.geometries and inspector.CollisionFiltered(g, m):
-                        self._filtered.append((k, g, m))
+        # The collision geometry of what moves (the robot, tagged -1, and each sleeper, tagged with
+        # its index) with bounds on the distances of its pairs; filtered pairs count too (the hand
+        # and a point-grasped body are filtered, and their distance matters).
+        robot_bodies = [plant.get_body(b) for i in robot for b in plant.GetBodyIndices(i)]
+        self._bounds = GeometryBounds(plant, inspector, [(b, -1) for b in robot_bodies]
+                                      + [(b, k) for k, s in enumerate(self._sleepers) for b in s.bodies])
         # id(plant context) -> (the plant context, per sleeper the time it has been at rest since or
         # None, [the time of the last look at the awake ones]); the context is held so its id stays its own.
         self._memory = {}
@@ -207,21 +205,24 @@ class SleepManager:
         if all(moving):
             rest_since[:] = [None] * len(rest_since)
             return []  # nothing asleep and nothing at rest: no distance needed
-        # The distances matter up to wake_distance for the sleepers, sleep_distance for a body at rest.
-        candidates = any(not a and not m for a, m in zip(asleep, moving))
-        nearest = self._nearest_mover(sg_context, moving, c.sleep_distance if candidates else c.wake_distance)
+        # Whether a mover is within wake_distance of a sleeper, within sleep_distance of an awake
+        # body at rest; a grasped body wakes, or stays awake, whatever the distances.
+        grasped = [self._grasped(plant_context, s) for s in self._sleepers]
+        reach = [None if g else (c.wake_distance if a else (c.sleep_distance if look and not m else None))
+                 for a, m, g in zip(asleep, moving, grasped)]
+        near = self._near(plant_context, sg_context, moving, reach)
         events = []
         filters = self._scene_graph.collision_filter_manager(sg_context)
         for k, s in enumerate(self._sleepers):
             if asleep[k]:
-                if nearest[k] < c.wake_distance or self._grasped(plant_context, s):
+                if near[k] or grasped[k]:
                     self._wake(plant_context, filters, s)
                     rest_since[k] = None
                     events.append(f"wake:{s.name}")
                 continue
             if not look:
                 continue  # awake, and not looked at this time: its rest is judged at the next look
-            if moving[k] or self._grasped(plant_context, s) or nearest[k] < c.sleep_distance:
+            if moving[k] or grasped[k] or near[k]:
                 rest_since[k] = None
                 continue
             if rest_since[k] is None:
@@ -256,25 +257,25 @@ class SleepManager:
             if filters.IsActive(filter_id):
                 filters.RemoveDeclaration(filter_id)
 
-    def _nearest_mover(self, sg_context, moving, max_distance) -> list[float]:
-        """Per sleeper, the distance to the nearest geometry of the robot or of a moving sleeper
-        (inf beyond max_distance)."""
-        query = self._scene_graph.get_query_output_port().Eval(sg_context)
-        nearest = [math.inf] * len(self._sleepers)
-
-        def mover(owner):
-            return owner == -1 or (owner is not None and moving[owner])
-
-        owner = self._owner
-        for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance):
-            a = owner.get(pair.id_A)
-            b = owner.get(pair.id_B) if a is not None else None
-            if b is None or a == b:
-                continue  # the anchored world, or one body's own geometries
-            for k, other in ((a, b), (b, a)):
-                if k >= 0 and mover(other):
-                    nearest[k] = min(nearest[k], pair.distance)
-        for k, g, m in self._filtered:
-            if mover(self._owner[m]):
-                nearest[k] = min(nearest[k], query.ComputeSignedDistancePairClosestPoints(g, m).distance)
-        return nearest
+    def _near(self, plant_context, sg_context, moving, reach) -> list[bool]:
+        """Per sleeper with a distance that matters (``reach[k]`` not None), whether a geometry of
+        the robot or of a moving sleeper is closer than reach[k] to one of its own: the pairs whose
+        bounds (moca_drake.proximity) come that close are queried, the closest first, until one is."""
+        near = [False] * len(self._sleepers)
+        if all(r is None for r in reach):
+            return near
+        bounds = self._bounds
+        X = bounds.Frames(self._plant.get_body_poses_output_port().Eval(plant_context))
+        tag = bounds.tag
+        mover = np.append(np.array(moving, dtype=bool), True)[tag]  # the robot's tag, -1, picks True
+        query = None
+        for k, r in enumerate(reach):
+            if r is None:
+                continue
+            for a, b, _ in bounds.Pairs(X, tag == k, mover & (tag != k), below=r):
+                if query is None:
+                    query = self._scene_graph.get_query_output_port().Eval(sg_context)
+                if query.ComputeSignedDistancePairClosestPoints(bounds.geometry_ids[a], bounds.geometry_ids[b]).distance < r:
+                    near[k] = True
+                    break
+        return near

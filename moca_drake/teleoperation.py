@@ -536,8 +536,9 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
     if plant.HasBodyNamed("closet_door"):
         platform = [plant.get_body(i) for i in plant.GetBodyIndices(plant.GetModelInstanceByName("summit_xl"))]
         clearance = systems["door_clearance_monitor"] = add("door_clearance_monitor", ClearanceMonitor(
-            plant, [plant.GetBodyByName("closet_door")], robot_bodies, subset=platform))
+            plant, moca.scene_graph, [plant.GetBodyByName("closet_door")], robot_bodies, subset=platform))
         builder.Connect(moca.scene_graph.get_query_output_port(), clearance.get_query_object_input_port())
+        builder.Connect(plant.get_body_poses_output_port(), clearance.get_body_poses_input_port())
     return systems
 
 

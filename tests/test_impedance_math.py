@@ -11,7 +11,9 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from moca_drake.plant import Q_READY
 from moca_drake.robot.cartesian_impedance_base import pose_vector
 from moca_drake.robot.impedance import (
+    ImpedanceLimits,
     OrientationError,
+    clamp_stiffness,
     double_diagonalization_damping,
     operational_space,
     quaternion_error,
@@ -225,3 +227,25 @@ def test_impedance_law_eq_10_and_11(controller, q, v):
     tau = g_w + J.T @ (Lambda @ A_d + mu @ V_d - K @ x_err - D @ xd_err) + N @ (-Dn * v - Kn * (q - posture))
     np.testing.assert_allclose(tau_r, tau[3:], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(tau_base, tau[:3], rtol=1e-5, atol=1e-5)
+
+
+def test_clamp_stiffness_is_the_spectral_clamp():
+    """The compiled clamp equals V clip(e) Vᵀ of each symmetrized diagonal block (scipy's eigh),
+    drops the coupling blocks, and leaves a stiffness inside the ranges as it is."""
+    limits = ImpedanceLimits()
+    (lo_t, hi_t), (lo_r, hi_r) = limits.translational_stiffness_range, limits.rotational_stiffness_range
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        A = rng.normal(0.0, 1.0, (6, 6))
+        K = A @ A.T * rng.uniform(100.0, 2000.0) + rng.normal(0.0, 50.0, (6, 6))  # not symmetric
+        K[:3, :3] -= 800.0 * np.eye(3)  # some negative eigenvalues too
+        out = clamp_stiffness(K, limits)
+        for block, lo, hi in ((slice(0, 3), lo_t, hi_t), (slice(3, 6), lo_r, hi_r)):
+            e, V = scipy.linalg.eigh(0.5 * (K[block, block] + K[block, block].T))
+            expected = V @ np.diag(np.clip(e, lo, hi)) @ V.T
+            np.testing.assert_allclose(out[block, block], expected, atol=1e-9 * max(1.0, np.abs(e).max()))
+            assert np.all(np.linalg.eigvalsh(out[block, block]) >= lo - 1e-9)
+            assert np.all(np.linalg.eigvalsh(out[block, block]) <= hi + 1e-9)
+        assert not out[:3, 3:].any() and not out[3:, :3].any()
+    inside = np.diag([800.0, 1200.0, 500.0, 40.0, 60.0, 20.0])
+    np.testing.assert_allclose(clamp_stiffness(inside, limits), inside, rtol=1e-12, atol=1e-9)

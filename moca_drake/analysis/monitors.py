@@ -10,7 +10,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
+
+from moca_drake.proximity import GeometryBounds
 
 
 class ContactForceMonitor(LeafSystem):
@@ -68,42 +71,53 @@ class ClearanceMonitor(LeafSystem):
     of the second set), also the smallest distance to that subset alone (the door and the platform,
     apart from the arm).
 
-    Every pair is queried (about 1.3 µs each from Python, 80 pairs for the door and the robot):
-    pruning them with bounding spheres and boxes cost more in Python than the queries it saved.
+    Exact, without querying every pair (80 for the door and the robot): the pairs are taken in the
+    order of a lower bound of their distance (moca_drake.proximity, from the bodies' poses) and
+    queried until no bound is below the smallest distances found.
 
     .. pydrake_system::
 
         name: ClearanceMonitor
         input_ports:
         - query_object
+        - body_poses
         output_ports:
         - clearance (1, or 2 with a subset: all, subset; m)
     """
 
-    def __init__(self, plant: MultibodyPlant, bodies_a, bodies_b, subset=None):
+    def __init__(self, plant: MultibodyPlant, scene_graph, bodies_a, bodies_b, subset=None):
         super().__init__()
         inside = {b.index() for b in subset} if subset is not None else set()
-        inspector_pairs = []
-        for a in bodies_a:
-            for b in bodies_b:
-                for ga in plant.GetCollisionGeometriesForBody(a):
-                    for gb in plant.GetCollisionGeometriesForBody(b):
-                        inspector_pairs.append((ga, gb, b.index() in inside))
-        if not inspector_pairs:
+        # Tags: 0 the first set, 1 the second, 2 the second's subset.
+        self._bounds = GeometryBounds(plant, scene_graph.model_inspector(), [(b, 0) for b in bodies_a] + [
+            (b, 2 if b.index() in inside else 1) for b in bodies_b])
+        tag = self._bounds.tag
+        if not (tag == 0).any() or not (tag > 0).any():
             raise ValueError("ClearanceMonitor: the bodies have no collision geometry.")
-        self._pairs = inspector_pairs
+        self._in_a, self._in_b = tag == 0, tag > 0
         self._size = 1 if subset is None else 2
         self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
+        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self.DeclareVectorOutputPort("clearance", self._size, self._calc)
 
     def get_query_object_input_port(self):
         return self._query
 
+    def get_body_poses_input_port(self):
+        return self._poses
+
     def _calc(self, context, output):
         query = self._query.Eval(context)
-        d, d_subset = math.inf, math.inf
-        for ga, gb, in_subset in self._pairs:
-            distance = query.ComputeSignedDistancePairClosestPoints(ga, gb).distance
+        bounds = self._bounds
+        ids, tag = bounds.geometry_ids, bounds.tag
+        d, d_subset = math.inf, (math.inf if self._size == 2 else -math.inf)
+        for a, b, bound in bounds.Pairs(bounds.Frames(self._poses.Eval(context)), self._in_a, self._in_b):
+            in_subset = tag[b] == 2
+            if bound >= d and bound >= d_subset:
+                break  # the bounds come in increasing order: no later pair is closer than either
+            if bound >= d and not in_subset:
+                continue
+            distance = query.ComputeSignedDistancePairClosestPoints(ids[a], ids[b]).distance
             d = min(d, distance)
             if in_subset:
                 d_subset = min(d_subset, distance)

@@ -130,6 +130,32 @@ def _axis_rotation(axis, angle):
 
 
 @njit(cache=True)
+def _mv3(R, v):
+    """R v for a 3 x 3 R (written out: numba's @ calls BLAS, whose call costs more than 9 products)."""
+    out = np.empty(3)
+    for a in range(3):
+        out[a] = R[a, 0] * v[0] + R[a, 1] * v[1] + R[a, 2] * v[2]
+    return out
+
+
+@njit(cache=True)
+def _mm3(A, B):
+    """A B for 3 x 3 matrices, written out (see _mv3)."""
+    out = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = A[a, 0] * B[0, b] + A[a, 1] * B[1, b] + A[a, 2] * B[2, b]
+    return out
+
+
+@njit(cache=True)
+def _cross_dot(u, w, d):
+    """u · (w × d)."""
+    return (u[0] * (w[1] * d[2] - w[2] * d[1]) + u[1] * (w[2] * d[0] - w[0] * d[2])
+            + u[2] * (w[0] * d[1] - w[1] * d[0]))
+
+
+@njit(cache=True)
 def _endpoint_stiffness(q, a_cc, R_T8, p_sh, lengths, axes_local, origin_seg, origin, insert_seg, insert,
                         muscle_stiffness, moves_origin, moves_insert, rcond):
     """Eq. (17) in one native call: the arm's frames (ArmModel.frames), J_a, J_musc
@@ -139,17 +165,17 @@ def _endpoint_stiffness(q, a_cc, R_T8, p_sh, lengths, axes_local, origin_seg, or
     Rj[0] = R_T8
     axes = np.empty((7, 3))
     for j in range(7):
-        axes[j] = Rj[j] @ axes_local[j]
-        Rj[j + 1] = Rj[j] @ _axis_rotation(axes_local[j], q[j])
+        axes[j] = _mv3(Rj[j], axes_local[j])
+        Rj[j + 1] = _mm3(Rj[j], _axis_rotation(axes_local[j], q[j]))
     seg_R = np.empty((4, 3, 3))
     seg_R[0], seg_R[1], seg_R[2], seg_R[3] = R_T8, Rj[3], Rj[5], Rj[7]
     down = np.zeros(3)
     down[2] = -lengths[0]
-    p_elbow = p_sh + Rj[3] @ down
+    p_elbow = p_sh + _mv3(Rj[3], down)
     down[2] = -lengths[1]
-    p_wrist = p_elbow + Rj[5] @ down
+    p_wrist = p_elbow + _mv3(Rj[5], down)
     down[2] = -lengths[2]
-    p_end = p_wrist + Rj[7] @ down
+    p_end = p_wrist + _mv3(Rj[7], down)
     points = np.empty((7, 3))
     for j in range(7):
         points[j] = p_sh if j < 3 else (p_elbow if j < 5 else p_wrist)
@@ -157,19 +183,30 @@ def _endpoint_stiffness(q, a_cc, R_T8, p_sh, lengths, axes_local, origin_seg, or
     seg_O[0], seg_O[1], seg_O[2], seg_O[3] = p_sh, p_sh, p_elbow, p_wrist
     J_a = np.empty((3, 7))
     for j in range(7):
-        J_a[:, j] = np.cross(axes[j], p_end - points[j])
+        r = p_end - points[j]
+        w = axes[j]
+        J_a[0, j] = w[1] * r[2] - w[2] * r[1]
+        J_a[1, j] = w[2] * r[0] - w[0] * r[2]
+        J_a[2, j] = w[0] * r[1] - w[1] * r[0]
     m = origin.shape[0]
     J_m = np.empty((m, 7))
     for k in range(m):
-        p_o = seg_O[origin_seg[k]] + seg_R[origin_seg[k]] @ origin[k]
-        p_i = seg_O[insert_seg[k]] + seg_R[insert_seg[k]] @ insert[k]
+        p_o = seg_O[origin_seg[k]] + _mv3(seg_R[origin_seg[k]], origin[k])
+        p_i = seg_O[insert_seg[k]] + _mv3(seg_R[insert_seg[k]], insert[k])
         d = p_i - p_o
         u = d / math.sqrt(d.dot(d))
         for j in range(7):
             w = axes[j]
-            J_m[k, j] = (u.dot(np.cross(w, p_i - points[j])) * moves_insert[j, k]
-                         - u.dot(np.cross(w, p_o - points[j])) * moves_origin[j, k])
-    K_joint = J_m.T @ (np.expand_dims(a_cc * muscle_stiffness, 1) * J_m)
+            J_m[k, j] = (_cross_dot(u, w, p_i - points[j]) * moves_insert[j, k]
+                         - _cross_dot(u, w, p_o - points[j]) * moves_origin[j, k])
+    # K_joint = J_mᵀ diag(a_cc k) J_m (7 x 7), written out.
+    K_joint = np.zeros((7, 7))
+    for k in range(m):
+        s = a_cc * muscle_stiffness[k]
+        for i in range(7):
+            si = s * J_m[k, i]
+            for j in range(7):
+                K_joint[i, j] += si * J_m[k, j]
     J_pinv = np.linalg.pinv(J_a, rcond)
     K = J_pinv.T @ K_joint @ J_pinv
     return 0.5 * (K + K.T)

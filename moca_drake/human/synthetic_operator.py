@@ -41,11 +41,12 @@ from pydrake.systems.framework import LeafSystem
 from moca_drake.errors import InputError
 from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry, _axis_rotation
 from moca_drake.human.body_model import (
-    INDEX, NUM_SEGMENTS, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
+    INDEX, NUM_SEGMENTS, PARENT_INDEX, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
+    _forward_kinematics,
 )
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import Phase
-from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture
+from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture, _compose
 from moca_drake.human.support_polygon import MakeDeadZone
 from moca_drake.rotations import (
     quaternion_into,
@@ -297,14 +298,14 @@ class SyntheticOperator(LeafSystem):
 
     # --- the body ---------------------------------------------------------------------------------
     def _pose(self, lean, q_right, left):
-        rel = np.empty((NUM_SEGMENTS, 3, 3))
-        _relative_rotations(float(lean[0]), float(lean[1]), np.asarray(q_right, float), float(left), _POSE_SEGMENTS, rel)
-        R = OrientationsFromJointRotations(rel)
-        p0 = np.zeros(3)
-        p = ForwardKinematics(self.body, p0, R)
-        feet = FootPoints(self.body, p, R)
-        shift = -np.array([feet[:, 0].mean(), feet[:, 1].mean(), feet[:, 2].min()])
-        return p + shift, R
+        """Segment positions (23, 3) and orientations (23, 3, 3), the feet's midpoint under the
+        origin and the lowest foot point on the floor, in one compiled call (_operator_pose)."""
+        body = self.body
+        p, R = np.empty((NUM_SEGMENTS, 3)), np.empty((NUM_SEGMENTS, 3, 3))
+        _operator_pose(float(lean[0]), float(lean[1]), np.asarray(q_right, float), float(left), _POSE_SEGMENTS,
+                       PARENT_INDEX, np.ascontiguousarray(body.offsets, dtype=float), np.asarray(body.heel, float),
+                       np.asarray(body.toe_tip, float), _FOOT_SEGMENTS, p, R)
+        return p, R
 
     def _wrist_and_hand(self, p, R):
         """Wrist position relative to the right shoulder and the hand's orientation (world = Σ_O)."""
@@ -535,6 +536,8 @@ class SyntheticOperator(LeafSystem):
 
 
 #: The segments _relative_rotations sets: Pelvis, the feet, the right arm, the left upper arm and forearm.
+# The foot points of FootPoints: right heel (Foot), right toe tip (Toe), left heel, left toe tip.
+_FOOT_SEGMENTS = np.array([INDEX[n] for n in ("RightFoot", "RightToe", "LeftFoot", "LeftToe")])
 _POSE_SEGMENTS = np.array([INDEX[n] for n in ("Pelvis", "RightFoot", "LeftFoot", "RightUpperArm", "RightForeArm",
                                               "RightHand", "LeftUpperArm", "LeftForeArm")], dtype=np.int64)
 
@@ -570,6 +573,34 @@ def _relative_rotations(lean_pitch, lean_roll, q, left, segments, rel):
     rel[segments[5]] = _principal_rotation(1, False, q[5]) @ _principal_rotation(0, True, q[6])
     rel[segments[6]] = _principal_rotation(1, False, left) @ _principal_rotation(0, True, -0.12)
     rel[segments[7]] = _principal_rotation(1, False, 0.25)
+
+
+@njit(cache=True)
+def _operator_pose(lean_pitch, lean_roll, q, left, segments, parent, offsets, heel, toe_tip, feet, p, R):
+    """SyntheticOperator._pose: the joint rotations (_relative_rotations), the orientations down
+    the tree (postures._compose), the segment origins (body_model._forward_kinematics) and the
+    shift that puts the feet's midpoint (heels and toe tips, as FootPoints) under the origin and
+    the lowest of them on the floor."""
+    rel = np.empty((R.shape[0], 3, 3))
+    _relative_rotations(lean_pitch, lean_roll, q, left, segments, rel)
+    _compose(parent, rel, np.eye(3), R)
+    _forward_kinematics(parent, offsets, np.zeros(3), R, p)
+    sx, sy, z_min = 0.0, 0.0, math.inf
+    for k in range(4):
+        i = feet[k]
+        local = heel if k % 2 == 0 else toe_tip
+        for a in range(3):
+            x = p[i, a] + R[i, a, 0] * local[0] + R[i, a, 1] * local[1] + R[i, a, 2] * local[2]
+            if a == 0:
+                sx += x
+            elif a == 1:
+                sy += x
+            else:
+                z_min = min(z_min, x)
+    for i in range(p.shape[0]):
+        p[i, 0] -= 0.25 * sx
+        p[i, 1] -= 0.25 * sy
+        p[i, 2] -= z_min
 
 
 @njit(cache=True)

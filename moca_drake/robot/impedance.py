@@ -245,9 +245,32 @@ def clamp_stiffness(K: np.ndarray, limits: ImpedanceLimits) -> np.ndarray:
     """Symmetrizes K and clamps the eigenvalues of its translational and rotational blocks to the
     safe ranges; the translation-rotation coupling blocks are dropped."""
     out = np.zeros((6, 6))
-    for block, (lo, hi) in ((slice(0, 3), limits.translational_stiffness_range),
-                            (slice(3, 6), limits.rotational_stiffness_range)):
-        B = K[block, block]
-        e, V = np.linalg.eigh(0.5 * (B + B.T))
-        out[block, block] = (V * np.clip(e, lo, hi)) @ V.T
+    (lo_t, hi_t), (lo_r, hi_r) = limits.translational_stiffness_range, limits.rotational_stiffness_range
+    _clamp_stiffness(np.ascontiguousarray(K, dtype=float), float(lo_t), float(hi_t), float(lo_r), float(hi_r), out)
     return out
+
+
+@njit(cache=True)
+def _clamp_block(K, start, lo, hi, out):
+    """out's 3 x 3 diagonal block at ``start``: V clip(e, lo, hi) Vᵀ of the symmetric part of K's."""
+    B = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            B[i, j] = 0.5 * (K[start + i, start + j] + K[start + j, start + i])
+    e, V = np.linalg.eigh(B)
+    for k in range(3):
+        e[k] = min(max(e[k], lo), hi)
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += V[i, k] * e[k] * V[j, k]
+            out[start + i, start + j] = acc
+
+
+@njit(cache=True)
+def _clamp_stiffness(K, lo_t, hi_t, lo_r, hi_r, out):
+    """clamp_stiffness in one compiled call (two 3 x 3 symmetric eigendecompositions); out is zero
+    outside the two diagonal blocks."""
+    _clamp_block(K, 0, lo_t, hi_t, out)
+    _clamp_block(K, 3, lo_r, hi_r, out)
