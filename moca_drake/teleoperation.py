@@ -49,7 +49,7 @@ from moca_drake.robot.controller_model import NUM_TERMS, ControllerModel, ModelT
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
 from moca_drake.robot.robot_model import NUM_ARM, RobotModel
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
-from moca_drake.analysis.signal_log import AddSignalLoggers
+from moca_drake.analysis.signal_log import AddSignalLoggers, SignalLoggers
 
 
 class ModeToPortIndex(LeafSystem):
@@ -272,7 +272,7 @@ class Teleoperation:
     diagram: object
     moca: MocaPlant
     systems: dict  # name -> system
-    loggers: dict = field(default_factory=dict)  # signal name -> VectorLogSink
+    loggers: SignalLoggers | None = None  # the signal log (moca_drake.analysis.signal_log)
     # What the user should know about this diagram (e.g. a recording that cannot drive the base).
     notes: list = field(default_factory=list)
 
@@ -584,7 +584,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
     notes = []
     systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes, poses=poses))
     systems.update(AddMonitors(builder, moca))
-    loggers = {}
+    loggers = None
     if config.log_period is not None:
         loggers = AddSignalLoggers(builder, systems, plant, config.log_period)
 

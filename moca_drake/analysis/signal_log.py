@@ -1,7 +1,9 @@
-"""The log of a teleoperation run: every signal of Fig. 2 sampled by Drake VectorLogSinks.
+"""The log of a teleoperation run: every signal of Fig. 2 sampled by one Drake VectorLogSink.
 
-``AddSignalLoggers`` connects one logger per signal of ``SIGNALS`` (those whose system is in the
-diagram); ``ExtractLog`` reads them after the run into ``{name: array (samples x columns)}`` plus
+``AddSignalLoggers`` stacks the signals of ``SIGNALS`` (those whose system is in the diagram) and
+the plant's state in a Multiplexer logged by a single VectorLogSink (one system instead of one per
+signal: every system of the diagram costs the Simulator some work at every step, whether or not it
+has anything to do); ``ExtractLog`` reads it after the run into ``{name: array (samples x columns)}`` plus
 ``t``; ``SaveLog`` writes the log as NPZ (one array per signal, its column names beside it as
 ``<name>.columns``) or CSV (one column per signal component, named ``<signal>.<column>``).
 
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer
 
 _POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
 _WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
@@ -83,36 +85,53 @@ __doc__ += ("\n- ``plant_state``: the plant's whole state, columns as MultibodyP
             "(positions then velocities of every joint: base, arm, hand, door, valve, drill)\n")
 
 
-def AddSignalLoggers(builder: DiagramBuilder, systems: dict, plant, period: float) -> dict:
-    """One VectorLogSink per signal whose system is in ``systems`` (name -> system), plus the plant's
-    state; returns {signal name: logger}."""
-    loggers = {}
+@dataclass
+class SignalLoggers:
+    """The signal log's sink and where each signal lies in its rows."""
+
+    sink: object  # VectorLogSink
+    rows: dict  # signal name -> slice of the sink's rows
+
+    def __contains__(self, name) -> bool:
+        return name in self.rows
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+def AddSignalLoggers(builder: DiagramBuilder, systems: dict, plant, period: float) -> SignalLoggers:
+    """Every signal whose system is in ``systems`` (name -> system), plus the plant's state, into
+    one Multiplexer and one VectorLogSink sampling it every ``period``."""
+    ports = {}
     for name, signal in SIGNALS.items():
         system = systems.get(signal.system)
-        if system is None or not system.HasOutputPort(signal.port):
-            continue
-        logger = LogVectorOutput(system.GetOutputPort(signal.port), builder, period)
-        logger.set_name(f"log_{name}")
-        loggers[name] = logger
-    logger = LogVectorOutput(plant.get_state_output_port(), builder, period)
-    logger.set_name("log_plant_state")
-    loggers["plant_state"] = logger
-    return loggers
+        if system is not None and system.HasOutputPort(signal.port):
+            ports[name] = system.GetOutputPort(signal.port)
+    ports["plant_state"] = plant.get_state_output_port()
+    sizes = [port.size() for port in ports.values()]
+    mux = builder.AddNamedSystem("signal_log_mux", Multiplexer(sizes))
+    for i, port in enumerate(ports.values()):
+        builder.Connect(port, mux.get_input_port(i))
+    sink = LogVectorOutput(mux.get_output_port(), builder, period)
+    sink.set_name("signal_log")
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    return SignalLoggers(sink, {name: slice(int(a), int(b)) for name, a, b in zip(ports, starts[:-1], starts[1:])})
 
 
-def ExtractLog(loggers: dict, root_context, plant) -> tuple[dict, dict]:
-    """The logged samples as ({name: (N x columns) array, "t": (N,)}, {name: column names})."""
-    log, columns = {}, {}
-    t = None
-    for name, logger in loggers.items():
-        data = logger.FindLog(root_context)
-        if t is None:
-            t = data.sample_times().copy()
-        log[name] = data.data().T.copy()
-        columns[name] = tuple(plant.GetStateNames(False)) if name == "plant_state" else SIGNALS[name].columns
-    n = min([len(t)] + [len(v) for v in log.values()])
-    log = {k: v[:n] for k, v in log.items()}
-    log["t"] = t[:n]
+def ExtractLog(loggers: SignalLoggers | None, root_context, plant) -> tuple[dict, dict]:
+    """The logged samples as ({name: (N x columns) array, "t": (N,)}, {name: column names}); no
+    samples for no loggers (a diagram built with ``log_period`` None)."""
+    if loggers is None:
+        return {"t": np.zeros(0)}, {}
+    data = loggers.sink.FindLog(root_context)
+    samples = data.data()
+    log = {name: samples[rows].T.copy() for name, rows in loggers.rows.items()}
+    columns = {name: tuple(plant.GetStateNames(False)) if name == "plant_state" else SIGNALS[name].columns
+               for name in loggers.rows}
+    log["t"] = data.sample_times().copy()
     return log, columns
 
 

@@ -39,7 +39,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from moca_drake.errors import InputError
-from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry, _axis_rotation
+from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry, _axis_rotation, _mm3, _mv3
 from moca_drake.human.body_model import (
     INDEX, NUM_SEGMENTS, PARENT_INDEX, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
     _forward_kinematics,
@@ -629,22 +629,37 @@ def _arm_ik(q, R_T8, wrist_target, R_hand_target, oriented, iterations, damping,
     for _ in range(iterations):
         Rj[0] = R_T8
         for j in range(7):
-            axes[j] = Rj[j] @ axes_local[j]
-            Rj[j + 1] = Rj[j] @ _axis_rotation(axes_local[j], q[j])
+            axes[j] = _mv3(Rj[j], axes_local[j])
+            Rj[j + 1] = _mm3(Rj[j], _axis_rotation(axes_local[j], q[j]))
         down[2] = -lengths[0]
-        p_elbow = Rj[3] @ down
+        p_elbow = _mv3(Rj[3], down)
         down[2] = -lengths[1]
-        wrist = p_elbow + Rj[5] @ down
+        wrist = p_elbow + _mv3(Rj[5], down)
         J = np.zeros((6, 7))
         for j in range(5):
             point = np.zeros(3) if j < 3 else p_elbow  # the wrist moves with ω_j × (p_wrist - p_j)
-            J[:3, j] = np.cross(axes[j], wrist - point)
+            w, r = axes[j], wrist - point
+            J[0, j] = w[1] * r[2] - w[2] * r[1]
+            J[1, j] = w[2] * r[0] - w[0] * r[2]
+            J[2, j] = w[0] * r[1] - w[1] * r[0]
         e = np.zeros(6)
         e[:3] = wrist_target - wrist
         if oriented:
             J[3:, :] = axes.T
-            e[3:] = _rotation_log(R_hand_target @ Rj[7].T)
-        dq = J.T @ np.linalg.solve(J @ J.T + damping * damping * np.eye(6), e)
+            e[3:] = _rotation_log(_mm3(R_hand_target, Rj[7].T.copy()))
+        # dq = Jᵀ (J Jᵀ + λ² I)⁻¹ e, the products written out (small: see arm_model._mv3).
+        A = np.empty((6, 6))
+        for a in range(6):
+            for b in range(6):
+                acc = damping * damping if a == b else 0.0
+                for j in range(7):
+                    acc += J[a, j] * J[b, j]
+                A[a, b] = acc
+        y = np.linalg.solve(A, e)
+        dq = np.zeros(7)
+        for j in range(7):
+            for a in range(6):
+                dq[j] += J[a, j] * y[a]
         largest = np.max(np.abs(dq))
         if largest > max_joint_step:
             dq *= max_joint_step / largest

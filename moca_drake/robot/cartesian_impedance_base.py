@@ -9,7 +9,7 @@ import math
 from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from moca_drake.robot.compiled_model import _cartesian_coriolis_feedforward
 from moca_drake.robot.impedance import (
@@ -326,7 +326,7 @@ class CartesianImpedanceBase(LeafSystem):
         self._state_index = self.DeclareDiscreteState(initial)
         # The tick: this tick's command and next memory, from the memory and the inputs.
         self._tick = self.DeclareCacheEntry(
-            "tick", ValueProducer(allocate=lambda: AbstractValue.Make(BasicVector(_STATE_SIZE)), calc=self._calc_tick),
+            "tick", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(_STATE_SIZE)), calc=self._calc_tick),
             {self.all_input_ports_ticket(), self.discrete_state_ticket(self._state_index)})
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         ticket = {self.cache_entry_ticket(self._tick.cache_index())}
@@ -418,7 +418,7 @@ class CartesianImpedanceBase(LeafSystem):
 
     def _t(self, context) -> np.ndarray:
         """This tick's values (command and next memory), in the layout of the state."""
-        return self._tick.Eval(context).value()
+        return self._tick.Eval(context)
 
     def _update(self, context, discrete_state):
         # Drake hands the update the current state to modify.
@@ -440,7 +440,7 @@ class CartesianImpedanceBase(LeafSystem):
 
     def _calc_tick(self, context, value):
         s = self._s(context)
-        out = value.get_mutable_value().get_mutable_value()
+        out = value.get_mutable_value()  # the cache's array (a Python object: read back without a cast)
         if self._terms_port.HasValue(context):
             self._calc_tick_compiled(context, s, out)  # sets out = s first
         else:
