@@ -242,18 +242,30 @@ def _cmd_claims(args) -> int:
 
 
 def _cmd_faults(args) -> int:
-    """Runs the fault matrix through the loop and prints it (moca_drake.faults); exit 1 if a case
-    broke a bound."""
-    from moca_drake.faults import FaultCases, FaultTable, RunFaultCases, Violations
+    """Runs the fault matrix through the loop and prints it (moca_drake.faults): the operator's
+    poses corrupted in each mode, then (``--inputs``, the default) damaged MVNX and EMG files; exit
+    1 if a case broke a bound or a file that should be refused was not."""
+    import tempfile
+
+    from moca_drake.faults import (FaultCases, FaultTable, InputFaultCases, InputFaultTable, InputViolations,
+                                   RunFaultCases, RunInputFaultCases, Violations)
 
     cases = [c for c in FaultCases() if not args.mode or c.mode == args.mode]
-    print(f"running {len(cases)} cases ...", file=sys.stderr, flush=True)
+    inputs = InputFaultCases() if args.inputs and args.mode in (None, "locomotion") else []
+    print(f"running {len(cases) + len(inputs)} cases ...", file=sys.stderr, flush=True)
     results = RunFaultCases(cases)
+    print("Operator's poses corrupted in the loop:\n")
     print(FaultTable(results))
+    input_results = []
+    if inputs:
+        with tempfile.TemporaryDirectory(prefix="moca_faults_") as directory:
+            input_results = RunInputFaultCases(inputs, directory)
+        print("\nDamaged recordings (`--operator mvnx:FILE,emg:FILE`, the navigation scene):\n")
+        print(InputFaultTable(input_results))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(results, indent=2))
-    return 1 if any(Violations(r) for r in results) else 0
+        Path(args.json).write_text(json.dumps({"poses": results, "inputs": input_results}, indent=2))
+    return 1 if any(Violations(r) for r in results) or any(InputViolations(r) for r in input_results) else 0
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -291,6 +303,8 @@ def make_parser() -> argparse.ArgumentParser:
     p_faults = sub.add_parser("faults", help="bad operator input through the loop: the fault matrix (Markdown)")
     p_faults.add_argument("--mode", choices=("locomotion", "manipulation"), default=None, help="only this mode's cases")
     p_faults.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p_faults.add_argument("--no-inputs", dest="inputs", action="store_false",
+                          help="leave out the damaged MVNX and EMG files")
     p_faults.set_defaults(func=_cmd_faults)
     return parser
 

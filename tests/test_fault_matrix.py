@@ -26,3 +26,28 @@ def test_fault_matrix_keeps_every_bound(mode):
             assert result["losses"] >= 1, case.name  # every fault here is an operator no person could be
         if case.fault == "dropout":  # long enough for the whole stop
             assert result["stop_time_s"] is not None, case.name
+
+
+def test_damaged_recordings(tmp_path, capsys):
+    """The input files' cases (moca_drake.faults.InputFaultCases): every damage that leaves no
+    usable recording is refused before the loop with a message naming the file; the frames no
+    person can make are rejected by the gate (a loss, the base slowing) and the loop keeps every
+    bound; an EMG artefact changes nothing the bounds see. Through the CLI, a refused file is exit
+    code 2 with one line on stderr."""
+    from moca_drake.cli import main
+    from moca_drake.faults import InputFaultCases, InputViolations, RunInputFaultCases
+
+    cases = InputFaultCases()
+    results = RunInputFaultCases(cases, tmp_path)
+    assert {r["case"]: InputViolations(r) for r in results if InputViolations(r)} == {}
+    by_name = {r["case"]: r for r in results}
+    reference = by_name["MVNX: intact (reference)"]
+    assert reference["losses"] == 0 and reference["base_speed_ratio_max"] > 0.05  # the lean drives the base
+    for case in cases:
+        r = by_name[case.name]
+        if case.damage in ("huge", "jump"):
+            assert r["rejected_frames"] >= 1 and r["losses"] == 1, case.name
+    capsys.readouterr()
+    assert main(["run", "navigation", "--operator", f"mvnx:{tmp_path / 'truncated.mvnx'}", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "truncated.mvnx" in err[0] and "Traceback" not in err[0]

@@ -3,13 +3,12 @@
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
-from scipy.spatial.transform import Rotation
 
 from moca_drake.human.arm_model import ArmSegmentRotations
-from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, ForwardKinematics, MakeBodyModel
+from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, SEGMENTS, ForwardKinematics, MakeBodyModel
 from moca_drake.human.emg_csv import EmgCsvError, read_emg_csv
 from moca_drake.human.human_signal import unpack_poses
-from moca_drake.human.mvnx import MVN_TO_MODEL, BodyModelFromMvnx, MvnxError, read_mvnx
+from moca_drake.human.mvnx import BodyModelFromMvnx, MvnxError, WriteMvnx, read_mvnx
 from moca_drake.human.postures import StandingPose
 from moca_drake.human.recorded_operator import RecordedOperator
 
@@ -31,55 +30,32 @@ def frame_pose(t):
 
 
 def write_mvnx(path, frames=30, rate=60.0, corrupt=None, pose=None, configuration="FullBody"):
-    """An MVNX v4 file: MVN segment frames (arms in the T-pose convention), identity/tpose
-    calibration frames, normal frames with orientation, position and footContacts; the posture of
-    frame time t is ``pose(t)`` (positions, orientations, _), by default frame_pose."""
+    """An MVNX v4 file (moca_drake.human.mvnx.WriteMvnx) of the posture ``pose(t)`` (positions,
+    orientations, _), by default frame_pose, at ``rate``; ``corrupt`` damages it as named."""
     pose = pose or frame_pose
-    ns = "http://www.xsens.com/mvn/mvnx"
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>', f'<mvnx xmlns="{ns}" version="4">',
-             f'<subject label="test" frameRate="{rate:g}" segmentCount="23" configuration="{configuration}">', "<segments>"]
-    segments = list(SEGMENTS)
+    times = np.arange(frames) / rate
+    postures = [pose(t) for t in times]
+    WriteMvnx(path, times, np.array([p for p, _, _ in postures]), np.array([R for _, R, _ in postures]), BODY,
+              configuration=configuration, frame_rate=rate)
+    text = path.read_text()
+
+    def frame_field(index, name):
+        """The span of frame ``index``'s <name> text."""
+        start = text.index(f"<{name}>", text.index(f'index="{index}"')) + len(name) + 2
+        return start, text.index(f"</{name}>", start)
+
     if corrupt == "missing_segment":
-        segments.remove("LeftHand")
-    for i, name in enumerate(segments):
-        lines.append(f'<segment label="{name}" id="{i + 1}"><points>')
-        lines.append('<point label="origin"><pos_b>0 0 0</pos_b></point>')
-        for child, parent in PARENT.items():
-            if parent == name:
-                joint = {"L5": "jL5S1", "L3": "jL4L3", "T12": "jL1T12", "T8": "jT9T8", "Neck": "jT1C7",
-                         "Head": "jC1Head", "RightShoulder": "jRightT4Shoulder", "RightUpperArm": "jRightShoulder",
-                         "RightForeArm": "jRightElbow", "RightHand": "jRightWrist", "LeftShoulder": "jLeftT4Shoulder",
-                         "LeftUpperArm": "jLeftShoulder", "LeftForeArm": "jLeftElbow", "LeftHand": "jLeftWrist",
-                         "RightUpperLeg": "jRightHip", "RightLowerLeg": "jRightKnee", "RightFoot": "jRightAnkle",
-                         "RightToe": "jRightBallFoot", "LeftUpperLeg": "jLeftHip", "LeftLowerLeg": "jLeftKnee",
-                         "LeftFoot": "jLeftAnkle", "LeftToe": "jLeftBallFoot"}[child]
-                p = MVN_TO_MODEL[INDEX[name]] @ BODY.offsets[INDEX[child]]  # model → MVN frame
-                lines.append(f'<point label="{joint}"><pos_b>{p[0]:.6f} {p[1]:.6f} {p[2]:.6f}</pos_b></point>')
-        lines.append("</points></segment>")
-    lines.append("</segments><frames>")
-
-    def frame_xml(kind, index, t_ms, p, R):
-        q = Rotation.from_matrix(R @ np.transpose(MVN_TO_MODEL, (0, 2, 1))).as_quat(scalar_first=True)
-        qs = " ".join(f"{v:.6f}" for v in q.ravel())
-        ps = " ".join(f"{v:.6f}" for v in p.ravel())
-        if corrupt == "short_orientation" and index == "5":
-            qs = " ".join(qs.split()[:-4])
-        if corrupt == "not_a_number" and index == "7":
-            ps = ps.replace(ps.split()[3], "abc", 1)
-        extra = "<footContacts>1 1 1 1</footContacts>" if kind == "normal" else ""
-        return (f'<frame time="{t_ms}" index="{index}" tc="00:00:00:00" ms="0" type="{kind}">'
-                f"<orientation>{qs}</orientation><position>{ps}</position>{extra}</frame>")
-
-    p, R, _ = pose(0.0)
-    lines.append(frame_xml("identity", "", 0, p, np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))))
-    lines.append(frame_xml("tpose", "", 0, p, R))
-    for k in range(frames):
-        t = k / rate
-        p, R, _ = pose(t)
-        lines.append(frame_xml("normal", str(k), int(round(t * 1000)), p, R))
-    lines.append("</frames></subject></mvnx>")
-    text = "\n".join(lines)
-    if corrupt == "truncated":
+        start = text.index('<segment label="LeftHand"')
+        text = text[:start] + text[text.index("</segment>", start) + len("</segment>"):]
+    elif corrupt == "short_orientation":
+        a, b = frame_field(5, "orientation")
+        text = text[:a] + " ".join(text[a:b].split()[:-4]) + text[b:]
+    elif corrupt == "not_a_number":
+        a, b = frame_field(7, "position")
+        values = text[a:b].split()
+        values[3] = "abc"
+        text = text[:a] + " ".join(values) + text[b:]
+    elif corrupt == "truncated":
         text = text[: int(len(text) * 0.6)]
     path.write_text(text)
     return path

@@ -18,6 +18,7 @@ import numpy as np
 
 from moca_drake.errors import InputError
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, BodyModel, MakeBodyModel, Subject
+from moca_drake.rotations import rotations_to_quaternions
 
 
 class MvnxError(InputError):
@@ -141,7 +142,8 @@ def read_mvnx(path: str | Path) -> MvnxRecording:
                     calibration[kind] = (p.reshape(NUM_SEGMENTS, 3), q)
                 elem.clear()
     except ET.ParseError as e:
-        raise MvnxError(f"{path}: malformed XML after {last_frame}: {e}.") from None
+        where = "before the first frame" if last_frame.startswith("before") else f"after {last_frame}"
+        raise MvnxError(f"{path}: malformed XML {where}: {e}.") from None
     if frame_rate is None:
         raise MvnxError(f"{path}: no <subject> element with a frameRate.")
     if not segments:
@@ -233,3 +235,47 @@ def frame_time_checks(recording: MvnxRecording) -> float:
         raise MvnxError(f"{recording.path}: frames are {dt * 1000:.1f} ms apart, the frameRate says "
                         f"{1000.0 / recording.frame_rate:.1f} ms.")
     return dt
+
+
+def WriteMvnx(path: str | Path, times_s, positions, orientations, body: BodyModel, configuration: str = "FullBody",
+              frame_rate: float | None = None) -> Path:
+    """Writes an MVNX (version 4) recording that read_mvnx reads back: the 23 MVN segments with
+    their origin and child-joint points from ``body`` (in MVN's segment frames), identity and T-pose
+    calibration frames (frame 0's posture), and one normal frame per time (ms) with orientation
+    (w, x, y, z), position and foot contacts. ``positions`` (n, 23, 3) and ``orientations``
+    (n, 23, 3, 3) are in this project's segment frames (converted to MVN's). Used to turn a
+    simulated operator into a file (e.g. the fault matrix's damaged recordings, moca_drake.faults)."""
+    path = Path(path)
+    times_s = np.asarray(times_s, float)
+    positions = np.asarray(positions, float).reshape(-1, NUM_SEGMENTS, 3)
+    orientations = np.asarray(orientations, float).reshape(-1, NUM_SEGMENTS, 3, 3)
+    if not len(times_s) == len(positions) == len(orientations):
+        raise ValueError("WriteMvnx: times, positions and orientations need the same number of frames.")
+    rate = frame_rate or (1.0 / float(np.median(np.diff(times_s))) if len(times_s) > 1 else 60.0)
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', '<mvnx xmlns="http://www.xsens.com/mvn/mvnx" version="4">',
+             f'<subject label="moca-drake" frameRate="{rate:g}" segmentCount="{NUM_SEGMENTS}" '
+             f'configuration="{configuration}">', "<segments>"]
+    for i, name in enumerate(SEGMENTS):
+        lines.append(f'<segment label="{name}" id="{i + 1}"><points>')
+        lines.append('<point label="origin"><pos_b>0 0 0</pos_b></point>')
+        for child, joint in _CHILD_JOINT.items():
+            if PARENT[child] == name:
+                p = MVN_TO_MODEL[INDEX[name]] @ body.offsets[INDEX[child]]  # model frame → MVN frame
+                lines.append(f'<point label="{joint}"><pos_b>{p[0]:.6f} {p[1]:.6f} {p[2]:.6f}</pos_b></point>')
+        lines.append("</points></segment>")
+    lines.append("</segments><frames>")
+
+    def frame(kind, index, t_ms, p, R):
+        q = rotations_to_quaternions(R @ np.transpose(MVN_TO_MODEL, (0, 2, 1)))  # R_mvn = R_model Cᵀ
+        extra = "<footContacts>1 1 1 1</footContacts>" if kind == "normal" else ""
+        return (f'<frame time="{t_ms}" index="{index}" tc="00:00:00:00" ms="0" type="{kind}">'
+                f'<orientation>{" ".join(f"{v:.6f}" for v in q.ravel())}</orientation>'
+                f'<position>{" ".join(f"{v:.6f}" for v in p.ravel())}</position>{extra}</frame>')
+
+    lines.append(frame("identity", "", 0, positions[0], np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))))
+    lines.append(frame("tpose", "", 0, positions[0], orientations[0]))
+    for k, (t, p, R) in enumerate(zip(times_s, positions, orientations)):
+        lines.append(frame("normal", str(k), int(round(t * 1000.0)), p, R))
+    lines.append("</frames></subject></mvnx>")
+    path.write_text("\n".join(lines) + "\n")
+    return path
