@@ -243,16 +243,18 @@ def _cmd_claims(args) -> int:
 
 def _cmd_faults(args) -> int:
     """Runs the fault matrix through the loop and prints it (moca_drake.faults): the operator's
-    poses corrupted in each mode, then (``--inputs``, the default) damaged MVNX and EMG files; exit
-    1 if a case broke a bound or a file that should be refused was not."""
+    poses corrupted in each mode, then (unless ``--no-inputs``) damaged MVNX and EMG files and the
+    MVN stream's faults; exit 1 if a case broke a bound or a file that should be refused was not."""
     import tempfile
 
     from moca_drake.faults import (FaultCases, FaultTable, InputFaultCases, InputFaultTable, InputViolations,
-                                   RunFaultCases, RunInputFaultCases, Violations)
+                                   RunFaultCases, RunInputFaultCases, RunStreamFaultCases, StreamFaultCases,
+                                   StreamFaultTable, Violations)
 
     cases = [c for c in FaultCases() if not args.mode or c.mode == args.mode]
     inputs = InputFaultCases() if args.inputs and args.mode in (None, "locomotion") else []
-    print(f"running {len(cases) + len(inputs)} cases ...", file=sys.stderr, flush=True)
+    streams = StreamFaultCases() if inputs else []
+    print(f"running {len(cases) + len(inputs) + len(streams)} cases ...", file=sys.stderr, flush=True)
     results = RunFaultCases(cases)
     print("Operator's poses corrupted in the loop:\n")
     print(FaultTable(results))
@@ -262,10 +264,16 @@ def _cmd_faults(args) -> int:
             input_results = RunInputFaultCases(inputs, directory)
         print("\nDamaged recordings (`--operator mvnx:FILE,emg:FILE`, the navigation scene):\n")
         print(InputFaultTable(input_results))
+    stream_results = RunStreamFaultCases(streams) if streams else []
+    if streams:
+        print("\nThe MVN stream (`--operator stream:PORT`, a sender on loopback, the navigation scene, 3 s in real time):\n")
+        print(StreamFaultTable(stream_results))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"poses": results, "inputs": input_results}, indent=2))
-    return 1 if any(Violations(r) for r in results) or any(InputViolations(r) for r in input_results) else 0
+        Path(args.json).write_text(json.dumps({"poses": results, "inputs": input_results, "stream": stream_results},
+                                              indent=2))
+    broken = [r for r in results + stream_results if Violations(r)] + [r for r in input_results if InputViolations(r)]
+    return 1 if broken else 0
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -304,7 +312,7 @@ def make_parser() -> argparse.ArgumentParser:
     p_faults.add_argument("--mode", choices=("locomotion", "manipulation"), default=None, help="only this mode's cases")
     p_faults.add_argument("--json", default=None, help="also write the results to this JSON file")
     p_faults.add_argument("--no-inputs", dest="inputs", action="store_false",
-                          help="leave out the damaged MVNX and EMG files")
+                          help="leave out the damaged MVNX and EMG files and the stream's cases")
     p_faults.set_defaults(func=_cmd_faults)
     return parser
 

@@ -17,7 +17,8 @@ segment missing, NaN in a frame; EMG with NaN, sampled too slowly, too short, fl
 before the loop starts with one line naming the file (the CLI's exit code 2); one that leaves frames
 a person cannot make (positions at 1e30, a 5 m jump) or an artefact in the EMG runs the recording
 through the real loop, held to the same bounds as above. The stream's own cases (a counter that
-restarts or jumps, garbage, bursts, no sender) are tested on the receiver (tests/test_live_stream.py).
+restarts or jumps, garbage, bursts, no sender: StreamFaultCases) run the loop from a sender on
+loopback, paced to the wall clock as a live operator is, to the same bounds.
 """
 
 from dataclasses import dataclass
@@ -432,4 +433,123 @@ def InputFaultTable(results: list[dict]) -> str:
         rows.append(f"| {r['case']} | ran | {r['torque_ratio_max']:.2f} | {r['base_speed_ratio_max']:.2f} "
                     f"| {r['stiffness_min_N_per_m']:.0f}-{r['stiffness_max_N_per_m']:.0f} "
                     f"| {r['losses']}, {r['rejected_frames']} | {'; '.join(bad) or 'ok'} |")
+    return "\n".join(rows)
+
+
+@dataclass
+class StreamFaultCase:
+    name: str
+    fault: str  # none | restart | jump | garbage | burst | silent
+    stop_due: bool = False
+    start: float = 1.5  # s of the stream (the base is driving by then)
+    duration: float = 0.3  # s, for garbage and burst
+    mode: str = "locomotion"
+
+
+def StreamFaultCases() -> list[StreamFaultCase]:
+    return [
+        StreamFaultCase("stream: intact (reference)", "none"),
+        StreamFaultCase("stream: sender restarted (counter back to 1)", "restart"),
+        StreamFaultCase("stream: one counter jumps to 0xFFFFFFF0", "jump"),
+        StreamFaultCase("stream: 0.3 s of garbage datagrams", "garbage", stop_due=True),
+        StreamFaultCase("stream: 0.3 s at 2 kHz (a burst)", "burst"),
+        StreamFaultCase("stream: no sender", "silent"),
+    ]
+
+
+#: Each stream case runs 3 s, paced to the wall clock as a live operator is.
+_STREAM_RUN_S = 3.0
+
+
+def _Stream(case: StreamFaultCase, port: int, stop) -> None:
+    """Sends the leaning operator of the recording (_WriteRecording's posture) as MXTP02 at 60 Hz
+    to 127.0.0.1:port with the case's fault, until ``stop`` is set."""
+    import socket
+    import time
+
+    from moca_drake.human.mvn_stream import pack_mxtp02
+    from moca_drake.human.synthetic_operator import Q_ARM_DOWN, SyntheticOperator
+    from moca_drake.rotations import rotations_to_quaternions
+
+    if case.fault == "silent":
+        return
+    operator = SyntheticOperator([])
+    rng = np.random.default_rng(5)
+    start = time.perf_counter()
+    counter, restarted, jumped = 1, False, False
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+        while not stop.is_set():
+            t = time.perf_counter() - start
+            p, R = operator._pose(np.array([0.19 * min(max((t - 0.5) / 0.5, 0.0), 1.0), 0.0]), Q_ARM_DOWN, 0.0)
+            in_window = case.start <= t < case.start + case.duration
+            if case.fault == "restart" and t >= case.start and not restarted:
+                counter, restarted = 1, True
+            if case.fault == "jump" and t >= case.start and not jumped:
+                sender.sendto(pack_mxtp02(0xFFFFFFF0, int(1000 * t), p, rotations_to_quaternions(R)), ("127.0.0.1", port))
+                jumped = True
+            if case.fault == "garbage" and in_window:
+                sender.sendto(rng.bytes(int(rng.integers(1, 900))), ("127.0.0.1", port))
+            else:
+                sender.sendto(pack_mxtp02(counter, int(1000 * t), p, rotations_to_quaternions(R)), ("127.0.0.1", port))
+                counter += 1
+            time.sleep(1.0 / 2000.0 if case.fault == "burst" and in_window else 1.0 / 60.0)
+
+
+def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
+    """Runs each case as ``moca-drake run navigation --operator stream:PORT`` does (paced to the wall
+    clock, the loop logged at 1 kHz) with a sender on loopback (_Stream): what the robot did
+    (_Evaluate), the receiver's counts and the time the operator was lost."""
+    import socket
+    import threading
+
+    from moca_drake.grasp import AdvanceWithGrasp
+    from moca_drake.scenarios import LoadScenario, ScenarioPath
+    from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
+
+    config = LoadScenario(ScenarioPath("navigation"))
+    results = []
+    for case in cases:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
+                                            operator_source=OperatorSource(kind="stream", port=port), log_period=1e-3)
+        teleop = MakeTeleoperationDiagram(teleop_config, [])
+        plant = teleop.moca.plant
+        simulator = Simulator(teleop.diagram)
+        context = simulator.get_mutable_context()
+        teleop.moca.grasp.Initialize(plant.GetMyMutableContextFromRoot(context))
+        simulator.Initialize()
+        simulator.set_target_realtime_rate(1.0)
+        stop = threading.Event()
+        sender = threading.Thread(target=_Stream, args=(case, port, stop), daemon=True)
+        receiver = teleop["operator"].receiver
+        try:
+            sender.start()
+            simulator.ResetStatistics()
+            t = 0.0
+            while t < _STREAM_RUN_S - 1e-9:
+                t = min(t + 0.05, _STREAM_RUN_S)
+                AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp, teleop.moca.sleep)
+        finally:
+            stop.set()
+            sender.join(timeout=1.0)
+        result = _Evaluate(case, teleop, teleop_config, context)
+        result.update({"received": receiver.received, "malformed": receiver.dropped_malformed,
+                       "restarts": receiver.restarts, "out_of_order": receiver.dropped_out_of_order})
+        receiver.close()
+        results.append(result)
+    return results
+
+
+def StreamFaultTable(results: list[dict]) -> str:
+    rows = ["| case | datagrams received, malformed, restarts | max abs(tau)/tau_max | max planar speed / limit "
+            "| losses | stop after the loss (s) | verdict |", "|---|---|---|---|---|---|---|"]
+    for r in results:
+        stop = "-" if "lost_at_s" not in r else (
+            f"{r['stop_time_s']:.3f} (from {r['speed_at_loss_m_s']:.2f} m/s)" if r["stop_time_s"] is not None
+            else f"back after {r['lost_for_s']:.3f} s")
+        bad = Violations(r)
+        rows.append(f"| {r['case']} | {r['received']}, {r['malformed']}, {r['restarts']} | {r['torque_ratio_max']:.2f} "
+                    f"| {r['base_speed_ratio_max']:.2f} | {r['losses']} | {stop} | {'; '.join(bad) or 'ok'} |")
     return "\n".join(rows)

@@ -51,3 +51,21 @@ def test_damaged_recordings(tmp_path, capsys):
     assert main(["run", "navigation", "--operator", f"mvnx:{tmp_path / 'truncated.mvnx'}", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "truncated.mvnx" in err[0] and "Traceback" not in err[0]
+
+
+def test_stream_faults():
+    """The MVN stream's cases (moca_drake.faults.StreamFaultCases), a sender on loopback: a restarted
+    or jumping counter is a new run (counted, no loss of the operator); garbage is counted as
+    malformed and stops the base as a loss; a 2 kHz burst is taken without a loss; with no sender
+    the base never moves; every bound holds in each."""
+    from moca_drake.faults import RunStreamFaultCases, StreamFaultCases
+
+    results = {r["fault"]: r for r in RunStreamFaultCases(StreamFaultCases())}
+    assert {f: Violations(r) for f, r in results.items() if Violations(r)} == {}
+    assert results["none"]["losses"] == 0 and results["none"]["base_speed_ratio_max"] > 0.05
+    for fault in ("restart", "jump"):
+        assert results[fault]["restarts"] == 1 and results[fault]["losses"] == 0, fault
+    assert results["garbage"]["malformed"] > 0 and results["garbage"]["losses"] == 1
+    assert results["garbage"]["stop_time_s"] is not None
+    assert results["burst"]["losses"] == 0 and results["burst"]["received"] > results["none"]["received"]
+    assert results["silent"]["received"] == 0 and results["silent"]["base_speed_ratio_max"] == 0.0
