@@ -37,7 +37,9 @@ from moca_drake.human.human_signal import POSE_SIZE
 class FaultCase:
     name: str
     mode: str  # "locomotion" (navigation) or "manipulation" (door_opening)
-    fault: str  # none | dropout | nan_burst | huge | jump | far_pelvis | bad_quaternion | jitter
+    # none | dropout | nan_burst | huge | jump | far_pelvis | bad_quaternion | jitter (the poses) |
+    # nan_reference (the whole-body controller's stiffness reference, ReferenceFaultInjector)
+    fault: str
     start: float  # s, into the run
     duration: float  # s, of the fault window
     # A loss of the operator is due (the watchdog must stop the base).
@@ -63,11 +65,33 @@ def FaultCases() -> list[FaultCase]:
             FaultCase(f"{mode}: one frame, pelvis at 1e30", mode, "far_pelvis", t0, 1.0 / 80.0, stop_due=True),
             FaultCase(f"{mode}: zero quaternions 0.1 s", mode, "bad_quaternion", t0, 0.1, stop_due=True),
             FaultCase(f"{mode}: 0.2 s of frames 0.2 m apart (16 m/s)", mode, "jitter", t0, 0.2, stop_due=True),
+            FaultCase(f"{mode}: the controller's stiffness reference NaN for 0.2 s", mode, "nan_reference", t0, 0.2),
         ]
     return cases
 
 
 _FAULTS = ("none", "dropout", "nan_burst", "huge", "jump", "far_pelvis", "bad_quaternion", "jitter")
+
+
+class ReferenceFaultInjector(LeafSystem):
+    """Passes a vector through, NaN in [start, start + duration) (a numeric parameter, as in
+    FaultInjector): a controller's reference gone bad downstream of the operator's checks."""
+
+    def __init__(self, size: int):
+        super().__init__()
+        self._input = self.DeclareVectorInputPort("u", size)
+        self._index = self.DeclareNumericParameter(BasicVector([math.inf, math.inf]))
+        self.DeclareVectorOutputPort("y", size, self._calc)
+
+    def SetFault(self, context, start: float, duration: float) -> None:
+        context.get_mutable_numeric_parameter(self._index).SetFromVector([start, start + duration])
+
+    def _calc(self, context, output):
+        start, end = context.get_numeric_parameter(self._index).value()
+        if start <= context.get_time() < end:
+            output.SetFromVector(np.full(output.size(), math.nan))
+        else:
+            output.SetFromVector(self._input.Eval(context))
 
 
 class FaultInjector(LeafSystem):
@@ -128,8 +152,8 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
         teleop_config.operator.seed = config.seed
         teleop_config.planner.scale = config.planner_scale
         teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness
-        injector = FaultInjector()
-        teleop = MakeTeleoperationDiagram(teleop_config, tasks, pose_filter=injector)
+        injector, stiffness_injector = FaultInjector(), ReferenceFaultInjector(36)
+        teleop = MakeTeleoperationDiagram(teleop_config, tasks, pose_filter=injector, stiffness_filter=stiffness_injector)
         plant = teleop.moca.plant
         simulator = Simulator(teleop.diagram)
         context = simulator.get_mutable_context()
@@ -143,7 +167,11 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
             AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp, teleop.moca.sleep)
         for case in mine:
             branch = context.Clone()
-            injector.SetFault(injector.GetMyMutableContextFromRoot(branch), case.fault, case.start, case.duration)
+            if case.fault == "nan_reference":
+                stiffness_injector.SetFault(stiffness_injector.GetMyMutableContextFromRoot(branch), case.start,
+                                            case.duration)
+            else:
+                injector.SetFault(injector.GetMyMutableContextFromRoot(branch), case.fault, case.start, case.duration)
             sim = Simulator(teleop.diagram, branch)
             params = InitializeParams()
             params.suppress_initialization_events = True  # the run goes on: no re-initialization
@@ -183,6 +211,9 @@ def _Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
         "base_speed_ratio_max": float(np.max(np.hypot(v[:, 0], v[:, 1])) / limit),
         "stiffness_min_N_per_m": float(eig.min()), "stiffness_max_N_per_m": float(eig.max()),
         "losses": int(watchdog[-1, 2]), "rejected_frames": int(np.sum(log["pose_gate"][-1])),
+        # Time the whole-body controller sent its safe command for a bad reference or measurement.
+        "controller_fault_s": round(float(np.sum(log["impedance_fault"][:, 0] > 0.5)) * float(np.median(np.diff(log["t"]))), 4)
+        if "impedance_fault" in log else None,
         "stop_due": case.stop_due,
     }
     # The first loss at or after the fault's start, and how long the operator stayed lost.
@@ -236,8 +267,9 @@ def Violations(result: dict) -> list[str]:
 
 def FaultTable(results: list[dict]) -> str:
     rows = ["| case | NaN in a command | max abs(tau)/tau_max | max abs(dtau) per tick (N m) | max planar speed / limit "
-            "| stiffness (N/m) | losses, frames rejected | stop after the loss (s) | verdict |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            "| stiffness (N/m) | losses, frames rejected | stop after the loss (s) | controller's safe command (s) "
+            "| verdict |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         if "lost_at_s" not in r:
             stop = "-"
@@ -250,7 +282,8 @@ def FaultTable(results: list[dict]) -> str:
         rows.append(f"| {r['case']} | {'yes' if r['nan_in_commands'] else 'no'} | {r['torque_ratio_max']:.2f} "
                     f"| {r['torque_step_max_Nm']:.2f} | {r['base_speed_ratio_max']:.2f} "
                     f"| {r['stiffness_min_N_per_m']:.0f}-{r['stiffness_max_N_per_m']:.0f} "
-                    f"| {r['losses']}, {r['rejected_frames']} | {stop} | {'; '.join(bad) or 'ok'} |")
+                    f"| {r['losses']}, {r['rejected_frames']} | {stop} | {r['controller_fault_s']:.3f} "
+                    f"| {'; '.join(bad) or 'ok'} |")
     return "\n".join(rows)
 
 

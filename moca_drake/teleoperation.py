@@ -542,13 +542,16 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
     return systems
 
 
-def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, pose_filter=None) -> Teleoperation:
+def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, pose_filter=None,
+                             stiffness_filter=None) -> Teleoperation:
     """Builds the loop of Fig. 2: the plant (AddMocaPlant), the robot side (AddRobotSide), the
     operator of ``config.operator_source`` (AddOperatorSource; a synthetic operator works through
     ``tasks``), the human side (AddHumanSide), the measurements (AddMonitors) and the signal log.
     Every system is added by name (see ``Teleoperation.systems``). ``pose_filter``: a system with
     one input and one output of segment poses put between the operator and the plausibility gate
-    (moca_drake.faults.FaultInjector corrupts the poses there).
+    (moca_drake.faults.FaultInjector corrupts the poses there). ``stiffness_filter``: the same between
+    the tele-impedance's stiffness (in the world frame) and the whole-body controller's reference
+    (moca_drake.faults.ReferenceFaultInjector).
     """
     if config.controller not in ("coupled", "decoupled"):
         raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
@@ -584,6 +587,13 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
     notes = []
     systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes, poses=poses))
     systems.update(AddMonitors(builder, moca))
+    if stiffness_filter is not None:
+        stiffness = systems["base_to_world"].GetOutputPort("stiffness_in_world")
+        reference = systems["whole_body_impedance"].get_stiffness_desired_input_port()
+        builder.Disconnect(stiffness, reference)
+        systems["stiffness_filter"] = builder.AddNamedSystem("stiffness_filter", stiffness_filter)
+        builder.Connect(stiffness, stiffness_filter.get_input_port(0))
+        builder.Connect(stiffness_filter.get_output_port(0), reference)
     loggers = None
     if config.log_period is not None:
         loggers = AddSignalLoggers(builder, systems, plant, config.log_period)

@@ -5,7 +5,9 @@ or while the door is being pulled (door opening) and holds the run's 1 kHz log t
 bounds: no NaN in a command, |τ| ≤ τ_max, |Δτ| ≤ 1 N m per 1 ms tick, the planar desired speed
 within the admittance's limit, the stiffness set to the robot within [200, 3000] N/m, and, for a
 loss of the operator, the base never speeding up while lost and at rest within v / a_stop (at most
-0.3 s) plus two admittance periods of the detection when the loss lasts that long.
+0.3 s) plus two admittance periods of the detection when the loss lasts that long. A NaN in the
+whole-body controller's stiffness reference (downstream of the operator's checks) gives its safe
+command for as long, within the same bounds.
 """
 
 import pytest
@@ -22,6 +24,12 @@ def test_fault_matrix_keeps_every_bound(mode):
     for case, result in zip(cases, results):
         if case.fault == "none":
             assert result["losses"] == 0 and result["rejected_frames"] == 0, case.name
+        elif case.fault == "nan_reference":
+            # Downstream of the operator's checks: the whole-body controller's own fault, its safe
+            # command for the 0.2 s (in Manipulation; idle in Locomotion, it reads no reference).
+            assert result["losses"] == 0, case.name
+            expected = case.duration if mode == "manipulation" else 0.0
+            assert abs(result["controller_fault_s"] - expected) <= 2e-3, case.name
         else:
             assert result["losses"] >= 1, case.name  # every fault here is an operator no person could be
         if case.fault == "dropout":  # long enough for the whole stop

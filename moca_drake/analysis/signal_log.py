@@ -59,6 +59,9 @@ SIGNALS = {
     "task_index": Signal("operator", "task_index", ("task",), "the synthetic operator's current task"),
     "tool_force": Signal("tool_force_monitor", "force_on_target", ("fx", "fy", "fz", "px", "py", "pz"),
                          "contact force of the drill on the wall, W (N), and its contact point (m; NaN without contact)"),
+    "impedance_fault": Signal("whole_body_impedance", "fault", ("fault",),
+                              "the whole-body controller's fault flag: a reference or the measurement NaN or Inf, "
+                              "the safe command sent (0/1)"),
     "collision_reflex": Signal("collision_reflex", "status", ("tripped", "joint", "time", "peak_ratio"),
                                "collision reflex: tripped (0/1), joint that tripped it, time of the trip (s), "
                                "largest |τ_ext,i|/threshold_i so far (at 1 kHz)"),
