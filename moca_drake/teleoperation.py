@@ -412,7 +412,8 @@ def _recorded_mvc(emg_config, emg, trial=None) -> np.ndarray:
     mvc = mvc_from_recording(processor, source.samples, percentile=99.0)
     flat = [name for name, value in zip(EMG_CHANNELS, mvc) if not value > 0.0]
     if flat:
-        raise EmgCsvError(f"{source.path}: the {', '.join(flat)} channel carries no signal (its envelope is zero).")
+        raise EmgCsvError(f"{source.path}: the {flat[0]} channel carries no signal (its envelope is zero)." if len(flat) == 1
+                          else f"{source.path}: the {' and '.join(flat)} channels carry no signal (their envelopes are zero).")
     return mvc
 
 
