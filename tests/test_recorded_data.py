@@ -157,7 +157,7 @@ def test_playback_emits_the_emg_of_each_frame(tmp_path):
 @pytest.mark.parametrize("case, message", [
     ("slow", "too low for surface EMG"),
     ("short", "needs at least 1 s"),
-    ("flat", "carries no signal"),
+    ("flat", "channels carry no signal"),
     ("malformed", "line 4"),
 ])
 def test_bad_emg_files_are_one_line_naming_the_file(tmp_path, capsys, case, message):

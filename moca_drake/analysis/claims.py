@@ -146,7 +146,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
         ("Rates (Sec. V): impedance controllers at 1 kHz, admittance at 300 Hz, human interface at 80 Hz",
          "real time on the robot",
          f"the same rates in simulation; real-time factor of the whole loop {_get(mission, 'realtime_factor')} "
-         "(full mission)",
+         "(full mission, simulated over wall-clock time, the claims' run)",
          f"{_pace(mission)}: the plant's contact step and the Python systems at 1 kHz (the "
          "controllers' model, the impedance controllers, observer, collision reflex, torque limiter, base interface, "
          "hand driver) "
