@@ -164,6 +164,7 @@ def _cmd_run(args) -> int:
         from moca_drake.demo_locomotion import run_locomotion
 
         ignored = [f"--{o}" for o in ("controller", "seed", "plot", "log") if getattr(args, o) is not None]
+        ignored += ["--nullspace-compensation"] if args.nullspace_compensation else []
         ignored += ["--reflex" if args.reflex else "--no-reflex"] if args.reflex is not None else []
         ignored += ["--meshcat"] if args.meshcat else []
         ignored += ["--view"] if args.view != "follow" else []
@@ -187,6 +188,8 @@ def _cmd_run(args) -> int:
         config.controller = args.controller
     if args.seed is not None:
         config.seed = args.seed
+    if args.nullspace_compensation:
+        config.nullspace_compensation = True
     meshcat = None
     if args.meshcat or source.kind == "gamepad":
         from moca_drake.visualization import MakeMeshcat
@@ -288,6 +291,8 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--controller", choices=("coupled", "decoupled"), default=None,
                        help="the Manipulation-mode controller (scenarios)")
     p_run.add_argument("--seed", type=int, default=None, help="the synthetic operator's seed (scenarios)")
+    p_run.add_argument("--nullspace-compensation", action="store_true",
+                       help="the whole-body controller's null-space compensation, beyond the paper's law (scenarios)")
     p_run.add_argument("--operator", default="synthetic",
                        help="the operator: synthetic (default), mvnx:FILE[,emg:FILE[,mvc:FILE]], stream:PORT or gamepad (scenarios)")
     p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")

@@ -45,8 +45,8 @@ from pydrake.systems.framework import DiagramBuilder
 from moca_drake.grasp import AdvanceWithGrasp
 from moca_drake.human.synthetic_operator import CloseHand, DriveTo, FollowPath, MakeTasks, Push, ReachPose
 from moca_drake.analysis.metrics import (
-    CommonMetrics, DoorMetrics, DrillingDefinition, ForceMetrics, Holes, NavigationMetrics, PhaseMetrics,
-    StiffnessMetrics, ToolWeight, ValveMetrics,
+    BaseMotionMetrics, CommonMetrics, DoorMetrics, DrillingDefinition, ForceMetrics, Holes, NavigationMetrics,
+    PhaseMetrics, StiffnessMetrics, ToolWeight, ValveMetrics,
 )
 from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant
@@ -72,6 +72,9 @@ class ScenarioConfig:
     planner_scale: float = 1.0
     # The robot's rotational stiffness in Manipulation (N m/rad; Eq. 17 gives the translational part).
     rotational_stiffness: float = 30.0
+    #: The whole-body controller's null-space compensation (WholeBodyImpedanceConfig.nullspace_compensation):
+    #: off, the paper's law.
+    nullspace_compensation: bool = False
     tasks: list = field(default_factory=list)
     #: Goal of a navigation scenario: (x, y) the base must reach (goal_distance_m is measured).
     goal: tuple | None = None
@@ -258,6 +261,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     teleop_config.operator.seed = config.seed
     teleop_config.planner.scale = config.planner_scale
     teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness
+    teleop_config.whole_body.nullspace_compensation = bool(config.nullspace_compensation)
     live_view = meshcat is not None  # the caller shows it: keep it updating while recording
     if html is not None and meshcat is None:
         from moca_drake.visualization import MakeMeshcat
@@ -357,7 +361,8 @@ def _camera_at_origin(plant):
 
 def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
     """The metrics of a run (moca_drake.analysis.metrics) and its success by the scenario's criteria."""
-    metrics = {"scenario": config.name, "scene": config.scene, "controller": config.controller, "seed": config.seed}
+    metrics = {"scenario": config.name, "scene": config.scene, "controller": config.controller, "seed": config.seed,
+               "nullspace_compensation": bool(config.nullspace_compensation)}
     metrics.update(CommonMetrics(log, effort_limits))
     metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}
                         for _, name, t0, t1, ok in task_log]
@@ -366,6 +371,7 @@ def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, t
     metrics["grasp_events"] = [(round(t0, 2), e) for t0, e in events]
     metrics.update(ForceMetrics(log))
     metrics.update(StiffnessMetrics(log))
+    metrics.update(BaseMotionMetrics(log, plant))
     base = log["plant_state"][:, :3]
     course = [tuple(base[0, :2])] + [(task.x, task.y) for task in tasks if isinstance(task, DriveTo)]
     if config.scene == "navigation":

@@ -79,7 +79,8 @@ def test_controllers_compute_the_same_torque_on_both_paths(x, kind):
     if kind == "arm":
         controller = ArmImpedanceController()
     else:
-        controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(coupled=kind == "coupled"))
+        controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(
+            coupled=kind.startswith("coupled"), nullspace_compensation=kind.endswith("compensated")))
     model = controller.model
     q, v = x[:NUM_DOF], 0.3 * x[NUM_DOF:]
     model.SetState(q, v)
@@ -139,7 +140,7 @@ def _tick_runs(controller, x0, case, ticks=6):
 
 
 @pytest.mark.parametrize("case", ["track", "idle", "stop", "nan"])
-@pytest.mark.parametrize("kind", ["coupled", "decoupled", "arm"])
+@pytest.mark.parametrize("kind", ["coupled", "decoupled", "arm", "coupled_compensated", "decoupled_compensated"])
 def test_compiled_tick_equals_the_reference_tick(kind, case):
     """CartesianImpedanceBase's compiled tick and its Python reference give the same command,
     stiffness, fault flag and held terms over six ticks (the dynamics terms refreshed on the first
@@ -150,7 +151,8 @@ def test_compiled_tick_equals_the_reference_tick(kind, case):
     if kind == "arm":
         controller = ArmImpedanceController()
     else:
-        controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(coupled=kind == "coupled"))
+        controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(
+            coupled=kind.startswith("coupled"), nullspace_compensation=kind.endswith("compensated")))
     x0 = np.concatenate([STATES[1][:NUM_DOF] * 0.5, 0.3 * STATES[1][NUM_DOF:]])
     compiled, reference = _tick_runs(controller, x0, case)
     np.testing.assert_allclose(compiled, reference, rtol=0.0, atol=1e-6 * max(1.0, np.abs(reference).max()))

@@ -249,3 +249,51 @@ def test_clamp_stiffness_is_the_spectral_clamp():
         assert not out[:3, 3:].any() and not out[3:, :3].any()
     inside = np.diag([800.0, 1200.0, 500.0, 40.0, 60.0, 20.0])
     np.testing.assert_allclose(clamp_stiffness(inside, limits), inside, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("q, v", STATES)
+def test_eq_7_closed_loop_with_and_without_the_nullspace_compensation(q, v):
+    """On the model of Eq. (6) (M = diag(M_adm, M_r), C = diag(D_adm, C_r) from Christoffel symbols,
+    J̇ by central differences), the controller's torque gives the accelerations q̈ = M⁻¹(τ - C q̇ - g),
+    and from them the task-space residual r = Λ x̃̈ + (μ + D_d) x̃̇ + K x̃ (x̃̈ = J q̈ + J̇ q̇ - ẍ_d,
+    x̃̇ = J q̇ - ẋ_d, F_ext = 0). The paper's law leaves r = -Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇ (not the
+    zero of Eq. 7 unless q̇ is in J's row space); with nullspace_compensation, r = 0."""
+    from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig
+
+    residuals = {}
+    for compensate in (False, True):
+        controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(nullspace_compensation=compensate))
+        config, model = controller.config, controller.model
+        model.SetState(q, v)
+        X_WE = model.EndEffectorPose()
+        X_WD = RigidTransform(RollPitchYaw(0.02, -0.01, 0.015), [0.01, -0.005, 0.008]) @ X_WE
+        V_d = np.array([0.05, 0.02, -0.03, 0.1, 0.0, -0.05])
+        A_d = np.array([0.3, -0.2, 0.1, 0.0, 0.5, 0.2])
+        K = stiffness_matrix([600.0, 900.0, 400.0], [25.0, 30.0, 20.0])
+        g = -model.plant.CalcGravityGeneralizedForces(model._context)
+        tau_r, tau_base = controller._control(q, v, model, X_WD.translation(), tuple(pose_vector(X_WD)[3:]),
+                                              V_d, A_d, K, q + 0.1, g[3:])
+        # The plant side, independently of the controller's code.
+        M = whole_body_M(controller, q)
+        M_inv = np.linalg.inv(M)
+        J = jacobian_eq15(controller, q)
+        J_dot = jacobian_dot(controller, q, v)
+        C = scipy.linalg.block_diag(np.diag(config.admittance.damping), christoffel_C_arm(controller, q, v))
+        g_w = np.concatenate([np.zeros(3), g[3:]])
+        qdd = M_inv @ (np.concatenate([tau_base, tau_r]) - C @ v - g_w)
+        Lambda = np.linalg.inv(J @ M_inv @ J.T)
+        J_bar = M_inv @ J.T @ Lambda
+        mu = Lambda @ (J @ M_inv @ C - J_dot) @ J_bar
+        lam, V = scipy.linalg.eigh(K, Lambda)
+        V_inv = np.linalg.inv(V)
+        D = 2 * V_inv.T @ np.diag(np.asarray(config.damping_ratio) * np.sqrt(lam)) @ V_inv
+        aa = X_WE.rotation().multiply(X_WD.rotation().inverse()).ToAngleAxis()
+        x_err = np.concatenate([X_WE.translation() - X_WD.translation(), aa.angle() * aa.axis()])
+        xd_err = J @ v - V_d
+        xdd_err = J @ qdd + J_dot @ v - A_d
+        residuals[compensate] = Lambda @ xdd_err + (mu + D) @ xd_err + K @ x_err
+        leak = Lambda @ (J @ M_inv @ C - J_dot) @ (np.eye(10) - J_bar @ J) @ v
+        scale = np.abs(K @ x_err).max()  # the size of the terms that cancel
+    assert np.abs(leak).max() > 1e-3 * scale  # this q̇ has a null-space part that leaks
+    np.testing.assert_allclose(residuals[False], -leak, rtol=1e-4, atol=1e-6 * scale)
+    np.testing.assert_allclose(residuals[True], 0.0, atol=1e-6 * scale)

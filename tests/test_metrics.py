@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.analysis.metrics import DrillingDefinition, Holes, NavigationMetrics, PhaseSegments, ToolWeight
+from moca_drake.analysis.metrics import (
+    BaseMotionMetrics, DrillingDefinition, Holes, NavigationMetrics, PhaseSegments, ToolWeight,
+)
 from moca_drake.plant import AddMocaPlant
 
 RATE = 50.0
@@ -88,3 +90,32 @@ def test_navigation_path_error_lean_angle_and_drift():
     assert m["path_error_max_m"] == pytest.approx(0.05) and m["path_error_rms_m"] == pytest.approx(0.05)
     assert m["lean_motion_angle_deg"]["median"] == pytest.approx(10.0, abs=0.1)
     assert m["dead_zone_drift_m"] == pytest.approx(0.004 * 0.48, abs=1e-4)  # the worst wait
+
+
+def test_base_motion_metrics_select_manipulation_with_the_base_moving(drilling_plant):
+    """Only the samples in Manipulation with the base faster than 2 cm/s count: there the TCP is
+    3 mm and 4 mm (RMS 3.54 mm, max 4 mm) off its target and the force 5 N; elsewhere 1 m and 100 N,
+    which must not show."""
+    plant = drilling_plant
+    n = 100
+    t = np.arange(n) * 0.02
+    mode = np.zeros((n, 1))
+    mode[40:80] = 1.0
+    # The drilling scene's state: the drill's floating joint has 7 positions and 6 velocities.
+    state = np.zeros((n, plant.num_positions() + plant.num_velocities()))
+    state[30:70, plant.num_positions() + plant.GetJointByName("base_x").velocity_start()] = 0.1  # samples 30-69
+    pose = np.zeros((n, 7))
+    target = np.zeros((n, 7))
+    target[:, 0] = 1.0
+    pose[40:70, 0] = np.where(np.arange(40, 70) % 2 == 0, 0.997, 0.996) + 0.0
+    wrench = np.zeros((n, 6))
+    wrench[:, 2] = 100.0
+    wrench[40:70, 2] = 5.0
+    log = {"t": t, "mode": mode, "plant_state": state, "ee_pose": pose, "ee_pose_desired": target,
+           "ee_wrench_estimated": wrench}
+    m = BaseMotionMetrics(log, plant)
+    assert m["base_moving_s"] == pytest.approx(30 * 0.02)
+    assert m["base_moving_tcp_error_m"]["max"] == pytest.approx(0.004, abs=1e-6)
+    assert m["base_moving_tcp_error_m"]["rms"] == pytest.approx(np.sqrt((0.003 ** 2 + 0.004 ** 2) / 2), abs=1e-4)
+    assert m["base_moving_force_N"] == {"rms": 5.0, "max": 5.0}
+    assert BaseMotionMetrics({**log, "mode": np.zeros((n, 1))}, plant) == {}

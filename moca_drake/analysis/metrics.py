@@ -132,6 +132,32 @@ def ForceMetrics(log: dict, mask=None) -> dict:
             "rms_force_N": {a: _round(np.sqrt(np.mean(f[:, i] ** 2)), 2) for i, a in enumerate("xyz")}}
 
 
+#: The base counts as moving above this planar speed (m/s), for BaseMotionMetrics.
+BASE_MOVING_SPEED = 0.02
+
+
+def BaseMotionMetrics(log: dict, plant, mask=None) -> dict:
+    """In Manipulation (or under mask) while the base moves (planar speed above BASE_MOVING_SPEED):
+    how long, the TCP's position error to the planner's target (RMS and max) and the estimated
+    external force's norm (RMS and max). Where Eq. (7) does not hold (null-space motion, the
+    whole-body controller's nullspace_compensation off) this is where it shows."""
+    if mask is None:
+        mask = log["mode"][:, 0] > 0.5
+    # The base's planar velocity in the state (positions first: a floating body has 7 of them, 6
+    # velocities, so the velocities do not start at half the state).
+    columns = [plant.num_positions() + plant.GetJointByName(name).velocity_start() for name in ("base_x", "base_y")]
+    v = log["plant_state"][:, columns]
+    sel = mask & (np.hypot(v[:, 0], v[:, 1]) > BASE_MOVING_SPEED)
+    if not sel.any() or "ee_pose_desired" not in log:
+        return {}
+    e = np.linalg.norm(log["ee_pose"][sel, :3] - log["ee_pose_desired"][sel, :3], axis=1)
+    f = np.linalg.norm(log["ee_wrench_estimated"][sel, :3], axis=1)
+    dt = float(np.median(np.diff(log["t"]))) if len(log["t"]) > 1 else 0.0
+    return {"base_moving_s": _round(sel.sum() * dt, 2),
+            "base_moving_tcp_error_m": {"rms": _round(np.sqrt(np.mean(e ** 2)), 4), "max": _round(np.max(e), 4)},
+            "base_moving_force_N": {"rms": _round(np.sqrt(np.mean(f ** 2)), 2), "max": _round(np.max(f), 2)}}
+
+
 def StiffnessMetrics(log: dict, mask=None) -> dict:
     """The stiffness diagonal set to the robot: its median and max per axis in Manipulation."""
     if mask is None:
@@ -288,6 +314,7 @@ def PhaseMetrics(log: dict, plant, names: list | None, grasp_events, definition:
         if mode:
             phase.update(ForceMetrics(log, mask))
             phase.update(StiffnessMetrics(log, mask))
+            phase.update(BaseMotionMetrics(log, plant, mask))
         if plant.HasJointNamed("closet_door_hinge"):
             phase.update(DoorMetrics(log, plant, mask))
         phase["grasps"] = [e for t0, e in grasp_events if t[k0] <= t0 <= t[k1] + 0.02]

@@ -11,7 +11,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from moca_drake.robot.compiled_model import _cartesian_coriolis_feedforward
+from moca_drake.robot.compiled_model import _cartesian_coriolis_feedforward, _coriolis_wrench
 from moca_drake.robot.impedance import (
     MIN_EIGENVALUE,
     ImpedanceLimits,
@@ -108,6 +108,8 @@ def _at_rest(s) -> bool:
 
 # The control laws of the subclasses, for the compiled tick.
 LAW_WHOLE_BODY, LAW_DECOUPLED, LAW_ARM = 0, 1, 2
+# Added to a law's id: its null-space compensation on (WholeBodyImpedanceConfig.nullspace_compensation).
+LAW_COMPENSATED = 8
 # Offsets in the model_terms vector (controller_model.py).
 _T_Q, _T_V, _T_M, _T_G = 0, NUM_DOF, 2 * NUM_DOF, 2 * NUM_DOF + NUM_DOF * NUM_DOF
 _T_J = _T_G + 2 * NUM_DOF
@@ -123,6 +125,8 @@ def _law(law, terms, chain, p_D, q_D, V_d, A_d, K, posture, refresh, s, out, zet
     _control) on the compiled path: returns τ_r (with gravity) and writes the base virtual torque
     into tau_base; the held dynamics terms are recomputed when ``refresh`` and stored in ``out``."""
     P, parent, kind, frames, frame_body = chain
+    compensate = law >= LAW_COMPENSATED
+    law = law % LAW_COMPENSATED
     n, a = NUM_DOF, NUM_BASE
     q = terms[_T_Q:_T_Q + n]
     v = terms[_T_V:_T_V + n]
@@ -171,6 +175,14 @@ def _law(law, terms, chain, p_D, q_D, V_d, A_d, K, posture, refresh, s, out, zet
     if V_d.dot(V_d) > 0.0:
         _cartesian_coriolis_feedforward(P, parent, kind, frames, frame_body, q, v_jdot, J, V_d, Lambda,
                                         np.ascontiguousarray(M_inv @ J.T), d_adm, R, feedforward)
+    if compensate:
+        # + Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇: what the null-space motion puts into the task space.
+        Minv_JT = np.ascontiguousarray(M_inv @ J.T)
+        u = qd - Minv_JT @ (Lambda @ (J @ qd))
+        leak = np.empty(6)
+        _coriolis_wrench(P, parent, kind, frames, frame_body, q, v_jdot, J, np.ascontiguousarray(u), Lambda, Minv_JT,
+                         d_adm, R, leak)
+        feedforward += leak
     tau = np.empty(m)
     J_twist, v_twist = (J_w, v) if law != LAW_ARM else (J, qd)
     impedance_tick(J, M_inv, K, Lambda, D, p_E, q_E, p_D, q_D, angle_axis, max_position_error,

@@ -372,10 +372,18 @@ def _cartesian_coriolis_feedforward(P, parent, kind, frames, frame_body, q, v, J
     the arm alone (7 columns: C = C_r, u_full = (0, u)). C_r is at the arm's velocity with the
     base's motion left out (Eq. 6); R rotates J̇u's translation and rotation rows (the arm
     controller's ΣR; else the identity)."""
+    _coriolis_wrench(P, parent, kind, frames, frame_body, q, v, J, Minv_JT @ (Lambda @ V_d), Lambda, Minv_JT,
+                     d_adm, R, out)
+
+
+@njit(cache=True)
+def _coriolis_wrench(P, parent, kind, frames, frame_body, q, v, J, u, Lambda, Minv_JT, d_adm, R, out):
+    """out = Λ (J M⁻¹ C u - R J̇_w(q, v) u_full) for a joint velocity u over J's columns (see
+    _cartesian_coriolis_feedforward): u = J̄ ẋ_d gives μ ẋ_d; u = (I - J̄ J) q̇, the null-space
+    part of the velocity, gives what Eq. (7) leaves out (WholeBodyImpedanceConfig.nullspace_compensation)."""
     n = q.shape[0]
     m = J.shape[1]
     arm = n - 7
-    u = Minv_JT @ (Lambda @ V_d)
     u_full = np.zeros(n)
     u_full[n - m:] = u
     w = np.zeros(n)

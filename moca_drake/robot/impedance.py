@@ -1,6 +1,11 @@
 """Cartesian impedance mathematics shared by the whole-body and the arm controllers.
 
-Eq. (7), the desired closed loop:  Λ(x) x̃̈ + (μ(x, ẋ) + D_d) x̃̇ + K_d x̃ = F_ext.
+Eq. (7), the closed loop the paper designs for:  Λ(x) x̃̈ + (μ(x, ẋ) + D_d) x̃̇ + K_d x̃ = F_ext.
+The law of Eq. (10)-(12) gives it only when q̇ lies in J's row space: μ is defined through J̄,
+so the null-space part (I - J̄ J) q̇ of the velocity (the base moving under D_adm, the arm's
+self-motion) leaves  Λ x̃̈ + (μ + D_d) x̃̇ + K_d x̃ = F_ext - Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇
+(tests/test_impedance_math.py); WholeBodyImpedanceConfig.nullspace_compensation adds the torque
+Jᵀ Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇ that removes the right-hand side (off by default: the paper's law).
 Eq. (8)-(9), with J̄ = M⁻¹Jᵀ Λ the dynamically consistent inverse (redundant robots; J̄ = J⁻¹ if
 square):
     Λ = (J M⁻¹ Jᵀ)⁻¹,    μ = Λ (J M⁻¹ C - J̇) J̄.

@@ -6,6 +6,7 @@ import numpy as np
 
 from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.cartesian_impedance_base import (
+    LAW_COMPENSATED,
     LAW_DECOUPLED,
     LAW_WHOLE_BODY,
     CartesianImpedanceBase,
@@ -31,6 +32,13 @@ class WholeBodyImpedanceConfig(CartesianImpedanceConfig):
     # redundancy of the base to the admittance's own damping.
     base_nullspace_stiffness: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     base_nullspace_damping: list[float] = field(default_factory=lambda: [20.0, 20.0, 10.0])
+    # Off (the paper's law, the reference): Eq. (10)-(12) give the closed loop of Eq. (7) only
+    # without null-space motion; with a velocity q̇ outside J's row space (the base moving under
+    # D_adm, the arm's self-motion) the task-space error obeys
+    #     Λ x̃̈ + (μ + D_d) x̃̇ + K x̃ = F_ext - Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇,
+    # since μ is defined through J̄. On: Jᵀ Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇ is added to τ, and Eq. (7)
+    # holds for any q̇ (on the model of Eq. 6, with the dynamics terms current).
+    nullspace_compensation: bool = False
 
 
 class WholeBodyImpedanceController(CartesianImpedanceBase):
@@ -44,7 +52,9 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
 
         τ = g + Jᵀ (Λ ẍ_d + μ ẋ_d - K_d x̃ - D_d x̃̇) + N (-D_n q̇ - K_n (q - q_d,0)),
 
-    D_d from the double-diagonalisation design for ``damping_ratio``. τ's arm part drives the Panda;
+    D_d from the double-diagonalisation design for ``damping_ratio``. This gives Eq. (7) only without
+    null-space motion (moca_drake.robot.impedance); ``nullspace_compensation`` adds
+    Jᵀ Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇ to the task-space term, and Eq. (7) then holds for any q̇. τ's arm part drives the Panda;
     its base part is the virtual torque τ_vir,v for the admittance (Eq. 5), whose τ_ext,v comes from
     the external-torque observer, as the arm's τ_ext,r comes from physics.
 
@@ -94,7 +104,8 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         self._M_r_inv = np.zeros((NUM_ARM, NUM_ARM))
         self._zero_base = np.zeros(NUM_BASE)
         self._J_w = None  # the Jacobian of the tick in progress (recomputed every tick)
-        self._law_id = LAW_WHOLE_BODY if self._coupled else LAW_DECOUPLED
+        self._compensate = bool(config.nullspace_compensation)
+        self._law_id = (LAW_WHOLE_BODY if self._coupled else LAW_DECOUPLED) + (LAW_COMPENSATED if self._compensate else 0)
         self._Kn, self._Dn = np.ascontiguousarray(self._Kn, float), np.ascontiguousarray(self._Dn, float)
         self.set_name("whole_body_impedance" if self._coupled else "decoupled_impedance")
 
@@ -121,6 +132,15 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
         return Lambda @ (Minv_JT.T @ Cu - model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
 
+    def NullspaceLeak(self, J, qd, Lambda, Minv_JT, model=None) -> np.ndarray:
+        """Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇ at the model's state (the compensation of
+        ``nullspace_compensation``), from the plant's queries as CartesianCoriolisFeedforward."""
+        model = model or self._model
+        u = qd - Minv_JT @ (Lambda @ (J @ qd))
+        Cu = self.CoriolisTimes(u, model)
+        u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
+        return Lambda @ (Minv_JT.T @ Cu - model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
+
     def _control(self, q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None):
         J_w = self._J_w = model.WholeBodyJacobian()
         p_WE, q_WE = model.EndEffectorPositionQuaternion()
@@ -135,6 +155,8 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         feedforward = self._zero_wrench
         if V_d.dot(V_d) > 0.0:
             feedforward = self.CartesianCoriolisFeedforward(J, V_d, Lambda, M_inv @ J.T, model)
+        if self._compensate:
+            feedforward = feedforward + self.NullspaceLeak(J, qd, Lambda, M_inv @ J.T, model)
         tau = np.empty(J.shape[1])
         # The actual TCP twist J_w q̇ includes the base's motion in both modes.
         impedance_tick(J, M_inv, K, Lambda, D, p_WE, q_WE, p_WD, np.asarray(q_WD, float), self._angle_axis,
