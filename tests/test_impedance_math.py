@@ -191,6 +191,26 @@ def test_orientation_error(kind):
         np.testing.assert_allclose(e2, e, atol=1e-12)
 
 
+def independent_terms(controller, q, v, X_WE, X_WD, K):
+    """The terms of Eq. (6)-(12) at (q, v), assembled without the controller's code: M⁻¹, J (Eq. 15),
+    J̇ (differences), C = diag(D_adm, C_r) (Christoffel), Λ, J̄, μ, the double-diagonalisation D_d
+    for K, and the pose error x̃ (angle-axis) of X_WE from X_WD."""
+    config = controller.config
+    M_inv = np.linalg.inv(whole_body_M(controller, q))
+    J = jacobian_eq15(controller, q)
+    J_dot = jacobian_dot(controller, q, v)
+    C = scipy.linalg.block_diag(np.diag(config.admittance.damping), christoffel_C_arm(controller, q, v))
+    Lambda = np.linalg.inv(J @ M_inv @ J.T)
+    J_bar = M_inv @ J.T @ Lambda
+    mu = Lambda @ (J @ M_inv @ C - J_dot) @ J_bar
+    lam, V = scipy.linalg.eigh(K, Lambda)
+    V_inv = np.linalg.inv(V)
+    D = 2 * V_inv.T @ np.diag(np.asarray(config.damping_ratio) * np.sqrt(lam)) @ V_inv
+    aa = X_WE.rotation().multiply(X_WD.rotation().inverse()).ToAngleAxis()
+    x_err = np.concatenate([X_WE.translation() - X_WD.translation(), aa.angle() * aa.axis()])
+    return M_inv, J, J_dot, C, Lambda, J_bar, mu, D, x_err
+
+
 @pytest.mark.parametrize("q, v", STATES[:2])
 def test_impedance_law_eq_10_and_11(controller, q, v):
     """The controller's torque equals Eq. (10) + (11) assembled here independently."""
@@ -207,18 +227,7 @@ def test_impedance_law_eq_10_and_11(controller, q, v):
     tau_r, tau_base = controller._control(q, v, model, X_WD.translation(), tuple(pose_vector(X_WD)[3:]),
                                           V_d, A_d, K, posture, g[3:])
     # Independent assembly.
-    M = whole_body_M(controller, q)
-    M_inv = np.linalg.inv(M)
-    J = jacobian_eq15(controller, q)
-    Lambda = np.linalg.inv(J @ M_inv @ J.T)
-    J_bar = M_inv @ J.T @ Lambda
-    C = scipy.linalg.block_diag(np.diag(config.admittance.damping), christoffel_C_arm(controller, q, v))
-    mu = Lambda @ (J @ M_inv @ C - jacobian_dot(controller, q, v)) @ J_bar
-    lam, V = scipy.linalg.eigh(K, Lambda)
-    Vinv = np.linalg.inv(V)
-    D = 2 * Vinv.T @ np.diag(np.asarray(config.damping_ratio) * np.sqrt(lam)) @ Vinv
-    aa = X_WE.rotation().multiply(X_WD.rotation().inverse()).ToAngleAxis()
-    x_err = np.concatenate([X_WE.translation() - X_WD.translation(), aa.angle() * aa.axis()])
+    M_inv, J, _, _, Lambda, _, mu, D, x_err = independent_terms(controller, q, v, X_WE, X_WD, K)
     xd_err = J @ v - V_d
     Kn = np.concatenate([config.base_nullspace_stiffness, config.nullspace_stiffness])
     Dn = np.concatenate([config.base_nullspace_damping, config.nullspace_damping])
@@ -263,7 +272,7 @@ def test_eq_7_closed_loop_with_and_without_the_nullspace_compensation(q, v):
     residuals = {}
     for compensate in (False, True):
         controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(nullspace_compensation=compensate))
-        config, model = controller.config, controller.model
+        model = controller.model
         model.SetState(q, v)
         X_WE = model.EndEffectorPose()
         X_WD = RigidTransform(RollPitchYaw(0.02, -0.01, 0.015), [0.01, -0.005, 0.008]) @ X_WE
@@ -274,21 +283,9 @@ def test_eq_7_closed_loop_with_and_without_the_nullspace_compensation(q, v):
         tau_r, tau_base = controller._control(q, v, model, X_WD.translation(), tuple(pose_vector(X_WD)[3:]),
                                               V_d, A_d, K, q + 0.1, g[3:])
         # The plant side, independently of the controller's code.
-        M = whole_body_M(controller, q)
-        M_inv = np.linalg.inv(M)
-        J = jacobian_eq15(controller, q)
-        J_dot = jacobian_dot(controller, q, v)
-        C = scipy.linalg.block_diag(np.diag(config.admittance.damping), christoffel_C_arm(controller, q, v))
+        M_inv, J, J_dot, C, Lambda, J_bar, mu, D, x_err = independent_terms(controller, q, v, X_WE, X_WD, K)
         g_w = np.concatenate([np.zeros(3), g[3:]])
         qdd = M_inv @ (np.concatenate([tau_base, tau_r]) - C @ v - g_w)
-        Lambda = np.linalg.inv(J @ M_inv @ J.T)
-        J_bar = M_inv @ J.T @ Lambda
-        mu = Lambda @ (J @ M_inv @ C - J_dot) @ J_bar
-        lam, V = scipy.linalg.eigh(K, Lambda)
-        V_inv = np.linalg.inv(V)
-        D = 2 * V_inv.T @ np.diag(np.asarray(config.damping_ratio) * np.sqrt(lam)) @ V_inv
-        aa = X_WE.rotation().multiply(X_WD.rotation().inverse()).ToAngleAxis()
-        x_err = np.concatenate([X_WE.translation() - X_WD.translation(), aa.angle() * aa.axis()])
         xd_err = J @ v - V_d
         xdd_err = J @ qdd + J_dot @ v - A_d
         residuals[compensate] = Lambda @ xdd_err + (mu + D) @ xd_err + K @ x_err
