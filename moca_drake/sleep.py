@@ -28,11 +28,12 @@ from the penetration it had when it fell asleep, i.e. from the equilibrium it wa
 The distances are checked every ``update_period`` (the grasp's check, 10 ms) while a body sleeps,
 and every ``rest_check_period`` (50 ms) for the awake ones: with ``wake_distance`` 0.1 m, nothing
 can reach a sleeper between two checks unless a point of the robot moves faster than 10 m/s (the
-Panda's TCP is limited to 1.7 m/s, the base to 1 m/s and 1.5 rad/s). Each body has a bounding
-sphere about its origin that holds all its collision geometry; only the geometry pairs of a sleeper
-body and a moving body whose spheres come within the distance that matters are queried, one by one
-(SceneGraph's signed distance of the pair, filtered pairs such as the hand and a point-grasped body
-included), so a check costs a look at the bodies' poses while the robot is away.
+Panda's TCP is limited to 1.7 m/s, the base to 1 m/s and 1.5 rad/s). A lower bound of each pair's
+distance (a sleeper's geometry and one of the robot or of a moving sleeper) comes from the bodies'
+poses (moca_drake.proximity: bounding spheres, a box bounded by itself); only the pairs whose bound
+is within the distance that matters are queried, closest first, one by one (SceneGraph's signed
+distance of the pair, filtered pairs such as the hand and a point-grasped body included), so a
+check costs a look at the bodies' poses while the robot is away.
 
 What a sleeper does while asleep is what the physics would do: a body at rest under static
 friction or on its stop, untouched, stays at rest. What it leaves out is the residual motion below
@@ -275,7 +276,8 @@ class SleepManager:
             for a, b, _ in bounds.Pairs(X, tag == k, mover & (tag != k), below=r):
                 if query is None:
                     query = self._scene_graph.get_query_output_port().Eval(sg_context)
-                if query.ComputeSignedDistancePairClosestPoints(bounds.geometry_ids[a], bounds.geometry_ids[b]).distance < r:
+                pair = query.ComputeSignedDistancePairClosestPoints(bounds.geometry_ids[a], bounds.geometry_ids[b])
+                if pair.distance < r:
                     near[k] = True
                     break
         return near
