@@ -45,8 +45,8 @@ from pydrake.systems.framework import DiagramBuilder
 from moca_drake.grasp import AdvanceWithGrasp
 from moca_drake.human.synthetic_operator import CloseHand, DriveTo, FollowPath, MakeTasks, Push, ReachPose
 from moca_drake.analysis.metrics import (
-    BaseMotionMetrics, CommonMetrics, DoorMetrics, DrillingDefinition, ForceMetrics, Holes, NavigationMetrics,
-    PhaseMetrics, StiffnessMetrics, ToolWeight, ValveMetrics,
+    BaseMotionMetrics, CommonMetrics, DoorMetrics, DrillingDefinition, ForceMetrics, Holes, LeanMetrics,
+    NavigationMetrics, PhaseMetrics, StiffnessMetrics, ToolWeight, ValveMetrics,
 )
 from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant
@@ -372,6 +372,7 @@ def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, t
     metrics.update(ForceMetrics(log))
     metrics.update(StiffnessMetrics(log))
     metrics.update(BaseMotionMetrics(log, plant))
+    metrics.update(LeanMetrics(log, plant))
     base = log["plant_state"][:, :3]
     course = [tuple(base[0, :2])] + [(task.x, task.y) for task in tasks if isinstance(task, DriveTo)]
     if config.scene == "navigation":

@@ -83,14 +83,16 @@ def test_leaning_forward_drives_forward_and_standing_still_does_nothing(yaw):
     # Upright: the CoM is over the middle of the feet, inside the dead-zone.
     np.testing.assert_array_equal(vt.get_virtual_torque_output_port().Eval(vt.GetMyContextFromRoot(ctx)), 0.0)
     source.get_mutable_source_value(src_ctx).set_value(lean_pose(body, 0.25, yaw=yaw))
-    sim.AdvanceTo(2.0)
+    # The step's derivative decays with the 2 Hz filter's envelope exp(-0.707 2π 2 t): 2.5 s take
+    # the damping term below 1e-6 N.
+    sim.AdvanceTo(3.0)
     tau = vt.get_virtual_torque_output_port().Eval(vt.GetMyContextFromRoot(ctx))
     d = cop.GetOutputPort("cop_displacement").Eval(cop.GetMyContextFromRoot(ctx))
     assert d[0] > 0.005 and abs(d[1]) < 1e-6  # forward in the stance frame, whatever the heading
     np.testing.assert_allclose(tau, [300.0 * d[0], 0.0, 0.0], atol=1e-6)
     # Leaning left: +y.
     source.get_mutable_source_value(src_ctx).set_value(lean_pose(body, 0.0, roll=-0.20, yaw=yaw))
-    sim.AdvanceTo(3.5)
+    sim.AdvanceTo(5.5)
     tau = vt.get_virtual_torque_output_port().Eval(vt.GetMyContextFromRoot(ctx))
     assert tau[1] > 1.0 and abs(tau[0]) < 1e-6
 
@@ -162,3 +164,27 @@ def test_estimator_equals_the_numpy_pipeline():
         np.testing.assert_allclose(est.GetOutputPort("cop_estimated").Eval(ctx), com[:2], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(est.GetOutputPort("cop_displacement").Eval(ctx),
                                    zone.to_stance(zone.displacement(com[:2])), rtol=1e-9, atol=1e-12)
+
+
+def test_the_derivative_filter_is_the_butterworth_design():
+    """dΔCP/dt as the system filters it equals scipy's lfilter of the backward differences with
+    butter(2, 2 Hz, fs = 80 Hz), for a noisy lean; the filter passes the lean (1 Hz: gain 0.97)
+    and takes off the jitter (20 Hz: gain 0.01)."""
+    from scipy.signal import butter, freqz, lfilter
+
+    vt = VirtualTorques()
+    sim = Simulator(vt)
+    ctx = sim.get_mutable_context()
+    rng = np.random.default_rng(2)
+    n = 240
+    x = 0.05 * np.sin(2 * np.pi * 0.5 * np.arange(n) * H80) + rng.normal(0.0, 0.002, n)
+    got = []
+    for k in range(n):
+        vt.get_cop_displacement_input_port().FixValue(ctx, [x[k], 0.0])
+        sim.AdvanceTo(k * H80 + 1e-6)
+        got.append(ctx.get_discrete_state_vector().value()[2])
+    rate = np.diff(np.concatenate([[x[0]], x])) / H80
+    b, a = butter(2, 2.0, fs=80.0)
+    np.testing.assert_allclose(got, lfilter(b, a, rate), rtol=1e-9, atol=1e-12)
+    _, h = freqz(b, a, worN=[1.0, 20.0], fs=80.0)
+    assert abs(h[0]) > 0.95 and abs(h[1]) < 0.015

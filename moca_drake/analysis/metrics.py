@@ -158,6 +158,32 @@ def BaseMotionMetrics(log: dict, plant, mask=None) -> dict:
             "base_moving_force_N": {"rms": _round(np.sqrt(np.mean(f ** 2)), 2), "max": _round(np.max(f), 2)}}
 
 
+def LeanMetrics(log: dict, plant) -> dict:
+    """The lean's command in Locomotion: the ripple of τ_vir while leaning (ΔCP outside the
+    dead-zone): the RMS of |τ_vir - its 1 s moving mean|; and the lean-to-motion delay: from the
+    first sample with ΔCP outside the dead-zone to the first after it with the base faster than
+    0.05 m/s (the log's period is its resolution)."""
+    if "virtual_torque" not in log or "cop_displacement" not in log:
+        return {}
+    t = log["t"]
+    loco = log["mode"][:, 0] < 0.5
+    leaning = loco & (np.linalg.norm(log["cop_displacement"], axis=1) > 0.0)
+    out = {}
+    if leaning.sum() >= 2:
+        tau = log["virtual_torque"][:, :2]
+        k = max(1, int(round(1.0 / float(np.median(np.diff(t))))))
+        mean = np.column_stack([np.convolve(tau[:, i], np.ones(k) / k, mode="same") for i in range(2)])
+        ripple = np.linalg.norm(tau - mean, axis=1)[leaning]
+        out["virtual_torque_ripple_N"] = _round(np.sqrt(np.mean(ripple ** 2)), 2)
+        columns = [plant.num_positions() + plant.GetJointByName(n).velocity_start() for n in ("base_x", "base_y")]
+        speed = np.hypot(*log["plant_state"][:, columns].T)
+        first = int(np.flatnonzero(leaning)[0])
+        moving = np.flatnonzero(speed[first:] > 0.05)
+        if moving.size:
+            out["lean_to_motion_delay_s"] = _round(t[first + moving[0]] - t[first], 3)
+    return out
+
+
 def StiffnessMetrics(log: dict, mask=None) -> dict:
     """The stiffness diagonal set to the robot: its median and max per axis in Manipulation."""
     if mask is None:
