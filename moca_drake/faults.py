@@ -134,11 +134,29 @@ class FaultInjector(LeafSystem):
         output.SetFromVector(x)
 
 
+def _NewSimulator(teleop):
+    """A Simulator of the diagram, its grasp initialized, as RunScenario starts one."""
+    simulator = Simulator(teleop.diagram)
+    context = simulator.get_mutable_context()
+    teleop.moca.grasp.Initialize(teleop.moca.plant.GetMyMutableContextFromRoot(context))
+    simulator.Initialize()
+    return simulator, context
+
+
+def _Advance(simulator, teleop, end: float) -> None:
+    """Advances to ``end`` in the 50 ms chunks of RunScenario, grasps and sleeping bodies updated."""
+    from moca_drake.grasp import AdvanceWithGrasp
+
+    t = simulator.get_context().get_time()
+    while t < end - 1e-9:
+        t = min(t + 0.05, end)
+        AdvanceWithGrasp(simulator, t, teleop.moca.plant, teleop.moca.grasp, teleop.moca.sleep)
+
+
 def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
     """Runs the cases; returns what the robot did in each (see the module docstring). The cases of
     one mode share one diagram and the run up to 0.1 s before the earliest fault, then each goes on
     from a clone of that context with its own fault."""
-    from moca_drake.grasp import AdvanceWithGrasp
     from moca_drake.scenarios import LoadScenario, ResolveTasks, ScenarioPath
     from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 
@@ -154,17 +172,9 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
         teleop_config.tele_impedance.rotational_stiffness = config.rotational_stiffness
         injector, stiffness_injector = FaultInjector(), ReferenceFaultInjector(36)
         teleop = MakeTeleoperationDiagram(teleop_config, tasks, pose_filter=injector, stiffness_filter=stiffness_injector)
-        plant = teleop.moca.plant
-        simulator = Simulator(teleop.diagram)
-        context = simulator.get_mutable_context()
-        teleop.moca.grasp.Initialize(plant.GetMyMutableContextFromRoot(context))
-        simulator.Initialize()
+        simulator, context = _NewSimulator(teleop)
         mine = [c for c in cases if c.mode == mode]
-        shared = min(c.start for c in mine) - 0.1
-        t = 0.0
-        while t < shared - 1e-9:
-            t = min(t + 0.05, shared)
-            AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp, teleop.moca.sleep)
+        _Advance(simulator, teleop, min(c.start for c in mine) - 0.1)
         for case in mine:
             branch = context.Clone()
             if case.fault == "nan_reference":
@@ -176,11 +186,7 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
             params = InitializeParams()
             params.suppress_initialization_events = True  # the run goes on: no re-initialization
             sim.Initialize(params)
-            end = case.start + case.duration + 1.0
-            t = branch.get_time()
-            while t < end - 1e-9:
-                t = min(t + 0.05, end)
-                AdvanceWithGrasp(sim, t, plant, teleop.moca.grasp, teleop.moca.sleep)
+            _Advance(sim, teleop, case.start + case.duration + 1.0)
             results[case.name] = _Evaluate(case, teleop, teleop_config, sim.get_context())
     return [results[c.name] for c in cases]
 
@@ -381,8 +387,7 @@ def _Damage(case: InputFaultCase, mvnx: Path, emg: Path, directory: Path) -> tup
         path = directory / f"{name}.mvnx"
         path.write_text(text)
         return path, emg
-    lines = emg.read_text().splitlines()
-    header, rows = lines[0], np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    rows = np.array([[float(v) for v in line.split(",")] for line in emg.read_text().splitlines()[1:]])
     t, samples = rows[:, 0], rows[:, 1:]
     k = int(case.start * _EMG_RATE)
     if name == "nan":
@@ -395,9 +400,7 @@ def _Damage(case: InputFaultCase, mvnx: Path, emg: Path, directory: Path) -> tup
         t, samples = t[:400], samples[:400]
     elif name == "zero":
         samples[:] = 0.0
-    path = directory / f"{name}.csv"
-    path.write_text(header + "\n" + "\n".join(f"{ti:.4f},{a:.6g},{b:.6g}" for ti, (a, b) in zip(t, samples)) + "\n")
-    return mvnx, path
+    return mvnx, _WriteEmg(directory / f"{name}.csv", t, samples)
 
 
 def RunInputFaultCases(cases: list[InputFaultCase], directory: str | Path) -> list[dict]:
@@ -405,7 +408,6 @@ def RunInputFaultCases(cases: list[InputFaultCase], directory: str | Path) -> li
     ``moca-drake run navigation --operator mvnx:FILE,emg:FILE`` does (the navigation scene, the
     loop logged at 1 kHz): the error where one is due, else what the robot did (_Evaluate)."""
     from moca_drake.errors import InputError
-    from moca_drake.grasp import AdvanceWithGrasp
     from moca_drake.scenarios import LoadScenario, ScenarioPath
     from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 
@@ -427,15 +429,8 @@ def RunInputFaultCases(cases: list[InputFaultCase], directory: str | Path) -> li
             result["error_names_file"] = str(mvnx_path if case.file == "mvnx" else emg_path) in str(e)
             results.append(result)
             continue
-        plant = teleop.moca.plant
-        simulator = Simulator(teleop.diagram)
-        context = simulator.get_mutable_context()
-        teleop.moca.grasp.Initialize(plant.GetMyMutableContextFromRoot(context))
-        simulator.Initialize()
-        t, end = 0.0, float(teleop["operator"].duration)
-        while t < end - 1e-9:
-            t = min(t + 0.05, end)
-            AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp, teleop.moca.sleep)
+        simulator, context = _NewSimulator(teleop)
+        _Advance(simulator, teleop, float(teleop["operator"].duration))
         result.update(_Evaluate(case, teleop, teleop_config, context))
         result["error"] = None
         results.append(result)
@@ -535,7 +530,6 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
     import socket
     import threading
 
-    from moca_drake.grasp import AdvanceWithGrasp
     from moca_drake.scenarios import LoadScenario, ScenarioPath
     from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
 
@@ -548,11 +542,7 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
         teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
                                             operator_source=OperatorSource(kind="stream", port=port), log_period=1e-3)
         teleop = MakeTeleoperationDiagram(teleop_config, [])
-        plant = teleop.moca.plant
-        simulator = Simulator(teleop.diagram)
-        context = simulator.get_mutable_context()
-        teleop.moca.grasp.Initialize(plant.GetMyMutableContextFromRoot(context))
-        simulator.Initialize()
+        simulator, context = _NewSimulator(teleop)
         simulator.set_target_realtime_rate(1.0)
         stop = threading.Event()
         sender = threading.Thread(target=_Stream, args=(case, port, stop), daemon=True)
@@ -560,10 +550,7 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
         try:
             sender.start()
             simulator.ResetStatistics()
-            t = 0.0
-            while t < _STREAM_RUN_S - 1e-9:
-                t = min(t + 0.05, _STREAM_RUN_S)
-                AdvanceWithGrasp(simulator, t, plant, teleop.moca.grasp, teleop.moca.sleep)
+            _Advance(simulator, teleop, _STREAM_RUN_S)
         finally:
             stop.set()
             sender.join(timeout=1.0)

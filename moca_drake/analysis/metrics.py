@@ -132,6 +132,13 @@ def ForceMetrics(log: dict, mask=None) -> dict:
             "rms_force_N": {a: _round(np.sqrt(np.mean(f[:, i] ** 2)), 2) for i, a in enumerate("xyz")}}
 
 
+def _base_planar_speed(log: dict, plant) -> np.ndarray:
+    """The base's planar speed per sample, from the logged plant state (positions first: a floating
+    body has 7 positions and 6 velocities, so the velocities do not start at half the state)."""
+    columns = [plant.num_positions() + plant.GetJointByName(name).velocity_start() for name in ("base_x", "base_y")]
+    return np.hypot(*log["plant_state"][:, columns].T)
+
+
 #: The base counts as moving above this planar speed (m/s), for BaseMotionMetrics.
 BASE_MOVING_SPEED = 0.02
 
@@ -143,11 +150,7 @@ def BaseMotionMetrics(log: dict, plant, mask=None) -> dict:
     whole-body controller's nullspace_compensation off) this is where it shows."""
     if mask is None:
         mask = log["mode"][:, 0] > 0.5
-    # The base's planar velocity in the state (positions first: a floating body has 7 of them, 6
-    # velocities, so the velocities do not start at half the state).
-    columns = [plant.num_positions() + plant.GetJointByName(name).velocity_start() for name in ("base_x", "base_y")]
-    v = log["plant_state"][:, columns]
-    sel = mask & (np.hypot(v[:, 0], v[:, 1]) > BASE_MOVING_SPEED)
+    sel = mask & (_base_planar_speed(log, plant) > BASE_MOVING_SPEED)
     if not sel.any() or "ee_pose_desired" not in log:
         return {}
     e = np.linalg.norm(log["ee_pose"][sel, :3] - log["ee_pose_desired"][sel, :3], axis=1)
@@ -175,8 +178,7 @@ def LeanMetrics(log: dict, plant) -> dict:
         mean = np.column_stack([np.convolve(tau[:, i], np.ones(k) / k, mode="same") for i in range(2)])
         ripple = np.linalg.norm(tau - mean, axis=1)[leaning]
         out["virtual_torque_ripple_N"] = _round(np.sqrt(np.mean(ripple ** 2)), 2)
-        columns = [plant.num_positions() + plant.GetJointByName(n).velocity_start() for n in ("base_x", "base_y")]
-        speed = np.hypot(*log["plant_state"][:, columns].T)
+        speed = _base_planar_speed(log, plant)
         first = int(np.flatnonzero(leaning)[0])
         moving = np.flatnonzero(speed[first:] > 0.05)
         if moving.size:

@@ -172,12 +172,13 @@ def _law(law, terms, chain, p_D, q_D, V_d, A_d, K, posture, refresh, s, out, zet
         D = s[_DAMP_START:_DAMP_START + 36].copy().reshape(6, 6)
         M_inv[m - NUM_ARM:, m - NUM_ARM:] = M_r_inv
     feedforward = np.zeros(6)
-    if V_d.dot(V_d) > 0.0:
+    moving = V_d.dot(V_d) > 0.0
+    Minv_JT = np.ascontiguousarray(M_inv @ J.T) if moving or compensate else np.empty((0, 0))
+    if moving:
         _cartesian_coriolis_feedforward(P, parent, kind, frames, frame_body, q, v_jdot, J, V_d, Lambda,
-                                        np.ascontiguousarray(M_inv @ J.T), d_adm, R, feedforward)
+                                        Minv_JT, d_adm, R, feedforward)
     if compensate:
         # + Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇: what the null-space motion puts into the task space.
-        Minv_JT = np.ascontiguousarray(M_inv @ J.T)
         u = qd - Minv_JT @ (Lambda @ (J @ qd))
         leak = np.empty(6)
         _coriolis_wrench(P, parent, kind, frames, frame_body, q, v_jdot, J, np.ascontiguousarray(u), Lambda, Minv_JT,
