@@ -295,17 +295,18 @@ class GraspManager:
 
 
 def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant, grasp: GraspManager,
-                     sleep=None, sleep_events: list | None = None) -> list:
+                     sleep=None, sleep_events: list | None = None, events: list | None = None) -> list:
     """Advances ``simulator`` to ``t_final``, updating the grasp every ``grasp.config.update_period``
     (every 1 ms while a grasp is drawn in) and, with ``sleep`` (a moca_drake.sleep.SleepManager,
     e.g. MocaPlant.sleep), the sleeping scene bodies right after it (their events, as (time, event)
     pairs, appended to ``sleep_events``).
 
-    Returns the grasp events as (time, event) pairs.
+    Returns the grasp events as (time, event) pairs (appended to ``events`` when given, so that
+    they survive an exception out of the Simulator).
     """
     root = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(root)
-    events = []
+    events = [] if events is None else events
     period = grasp.config.update_period
     step = plant.time_step() if plant.time_step() > 0.0 else 1e-3
     next_check = root.get_time()

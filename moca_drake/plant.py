@@ -35,7 +35,7 @@ from pydrake.multibody.tree import (
 )
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer, Saturation
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer, PassThrough, Saturation
 
 from moca_drake.grasp import GRASPABLE_SUFFIX, GraspConfig, GraspManager
 from moca_drake.sleep import SleepConfig, SleepManager
@@ -154,6 +154,9 @@ class MocaPlant:
     #: System "robot_state": the measured (q_v, q_r, v_v, v_r) of base and arm (20), the state of
     #: the controller plant.
     robot_state: MatrixGain
+    #: With AddMocaPlant(interfaces=False): the PassThroughs "base" (the base's desired state, 6)
+    #: and "hand" (the synergy's desired angle and rate, 2) the servos follow; else None.
+    desired_state_inputs: dict | None = None
 
     def get_robot_state_output_port(self):
         return self.robot_state.get_output_port()
@@ -218,7 +221,7 @@ def _exclude_hand_point_grasp_collisions(plant, scene_graph, hand, graspable_fra
     scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(hand_geometries, held))
 
 
-def _AddBaseServo(builder, plant, summit_xl, base_joints, gains: BaseGains, base_interface) -> None:
+def _AddBaseServo(builder, plant, summit_xl, base_joints, gains: BaseGains, desired) -> None:
     """The base joints' explicit PD, u = clamp(Kp (q_d - q) + Kd (v_d - v), ±effort), from the
     velocity interface's desired state and the measured base state, in Drake's C++ primitives
     (a Multiplexer, a MatrixGain and a Saturation, "base_servo_*")."""
@@ -226,8 +229,8 @@ def _AddBaseServo(builder, plant, summit_xl, base_joints, gains: BaseGains, base
     kd = np.array([gains.kd_xy, gains.kd_xy, gains.kd_yaw])
     effort = np.array([_actuator_of(plant, j).effort_limit() for j in base_joints])
     K = np.hstack([np.diag(kp), np.diag(kd), -np.diag(kp), -np.diag(kd)])
-    _AddLinearServo(builder, "base_servo", base_interface.get_base_desired_state_output_port(),
-                    plant.get_state_output_port(summit_xl), K, effort, plant.get_actuation_input_port(summit_xl))
+    _AddLinearServo(builder, "base_servo", desired, plant.get_state_output_port(summit_xl), K, effort,
+                    plant.get_actuation_input_port(summit_xl))
 
 
 def _AddLinearServo(builder, name: str, desired, measured, K: np.ndarray, effort: np.ndarray, actuation) -> None:
@@ -243,7 +246,7 @@ def _AddLinearServo(builder, name: str, desired, measured, K: np.ndarray, effort
     builder.Connect(limit.get_output_port(), actuation)
 
 
-def _AddHandServo(builder, plant, softhand, synergy_joint, gains: HandGains, hand_driver) -> None:
+def _AddHandServo(builder, plant, softhand, synergy_joint, gains: HandGains, desired) -> None:
     """The SoftHand's explicit servo (``HandGains``) in Drake's C++ primitives ("softhand_servo_*"):
     u_syn = Kp (q_d - q_syn) + Kd (v_d - v_syn), u_thumb = Kp' (r q_syn - q_thumb) + Kd' (r v_syn - v_thumb),
     each clamped at its actuator's effort limit."""
@@ -259,8 +262,8 @@ def _AddHandServo(builder, plant, softhand, synergy_joint, gains: HandGains, han
     K = np.array([[g.synergy_kp, g.synergy_kd, -g.synergy_kp, 0.0, -g.synergy_kd, 0.0],
                   [0.0, 0.0, r * g.thumb_kp, -g.thumb_kp, r * g.thumb_kd, -g.thumb_kd]])
     effort = np.array([a.effort_limit() for a in actuators])
-    _AddLinearServo(builder, "softhand_servo", hand_driver.get_hand_desired_state_output_port(),
-                    plant.get_state_output_port(softhand), K, effort, plant.get_actuation_input_port(softhand))
+    _AddLinearServo(builder, "softhand_servo", desired, plant.get_state_output_port(softhand), K, effort,
+                    plant.get_actuation_input_port(softhand))
 
 
 def DoorHandleRadius(joint: RevoluteJoint, handle: Frame) -> float:
@@ -291,7 +294,7 @@ def _AddDoorFriction(plant, scene_instances, graspable_frames, force: float) -> 
 
 
 def AddMocaPlant(
-    builder: DiagramBuilder, scene: str = "empty", config: MocaPlantConfig | None = None
+    builder: DiagramBuilder, scene: str = "empty", config: MocaPlantConfig | None = None, interfaces: bool = True
 ) -> MocaPlant:
     """Adds MOCA in the named scene to ``builder``, with its base and hand interfaces.
 
@@ -305,6 +308,10 @@ def AddMocaPlant(
     zero velocity target. The arm's
     actuation input (7 joint torques) is left for a controller to connect. Call
     ``grasp.Initialize(plant_context)`` on every new context (see moca_drake.grasp).
+
+    ``interfaces=False`` leaves the base's velocity interface and the hand driver out (they run on
+    the loop's side of moca_drake.robot_process): the servos then take their desired states from
+    the PassThroughs ``base_desired_state`` and ``hand_desired_state`` (MocaPlant.desired_state_inputs).
 
     Raises:
         ValueError: for an unknown scene name.
@@ -378,17 +385,21 @@ def AddMocaPlant(
     _exclude_hand_point_grasp_collisions(plant, scene_graph, softhand, graspable_frames, grasp.config)
     sleep = SleepManager(plant, scene_graph, robot, grasp, config.sleep)
 
-    base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(config.base_interface))
-    builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())
-    _AddBaseServo(builder, plant, summit_xl, base_joints, config.base_gains, base_interface)
-
-    margin = config.hand_gains.joint_margin
-    # The driver ramps the synergy at the plant's rate, so its target moves in steps of 2 mrad
-    # (at 200 Hz the 10 mrad steps kicked the stiff finger servo to 10 rad/s for a millisecond).
-    hand_driver = builder.AddNamedSystem("softhand_driver", SoftHandDriver(
-        closed_position=synergy_joint.position_upper_limit() - margin,
-        open_position=synergy_joint.position_lower_limit() + margin, period=config.time_step))
-    _AddHandServo(builder, plant, softhand, synergy_joint, config.hand_gains, hand_driver)
+    base_interface = hand_driver = None
+    if interfaces:
+        base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(config.base_interface))
+        builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())
+        hand_driver = builder.AddNamedSystem("softhand_driver", MakeSoftHandDriver(synergy_joint, config))
+        base_desired = base_interface.get_base_desired_state_output_port()
+        hand_desired = hand_driver.get_hand_desired_state_output_port()
+        desired_inputs = None
+    else:
+        desired_inputs = {"base": builder.AddNamedSystem("base_desired_state", PassThrough(6)),
+                          "hand": builder.AddNamedSystem("hand_desired_state", PassThrough(2))}
+        base_desired = desired_inputs["base"].get_output_port()
+        hand_desired = desired_inputs["hand"].get_output_port()
+    _AddBaseServo(builder, plant, summit_xl, base_joints, config.base_gains, base_desired)
+    _AddHandServo(builder, plant, softhand, synergy_joint, config.hand_gains, hand_desired)
 
     for instance in friction_instances:
         n = plant.num_actuated_dofs(instance)
@@ -420,6 +431,7 @@ def AddMocaPlant(
         base_interface=base_interface,
         hand_driver=hand_driver,
         robot_state=robot_state,
+        desired_state_inputs=desired_inputs,
     )
 
 
@@ -434,6 +446,24 @@ class MocaControllerPlant:
     flange_frame: Frame
     #: Spatial inertia of the lumped hand (fingers open) about and expressed in softhand_palm.
     hand_inertia: SpatialInertia
+
+
+def MakeSoftHandDriver(synergy_joint, config: MocaPlantConfig) -> SoftHandDriver:
+    """The hand's driver (robot/softhand_driver.py) between the synergy joint's limits less the
+    servo's margin, sampled at the plant's rate: its target moves in steps of 2 mrad (at 200 Hz the
+    10 mrad steps kicked the stiff finger servo to 10 rad/s for a millisecond)."""
+    margin = config.hand_gains.joint_margin
+    return SoftHandDriver(closed_position=synergy_joint.position_upper_limit() - margin,
+                          open_position=synergy_joint.position_lower_limit() + margin, period=config.time_step)
+
+
+def HandSynergyJoint():
+    """The SoftHand's synergy joint in a plant of the hand alone (its limits, for a driver built
+    without the scene: moca_drake.robot_process)."""
+    hand_plant = MultibodyPlant(0.0)
+    (hand,) = ConfigureParser(Parser(hand_plant)).AddModels(url="package://moca_models/moca/softhand.urdf")
+    hand_plant.Finalize()
+    return hand_plant.GetJointByName(SYNERGY_JOINT, hand), hand_plant
 
 
 def _hand_lumped_inertia(gains: HandGains | None = None) -> tuple[SpatialInertia, RigidTransform]:

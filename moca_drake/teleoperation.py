@@ -604,7 +604,7 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
 
 
 def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, pose_filter=None,
-                             stiffness_filter=None, lcm=None, lcm_config=None) -> Teleoperation:
+                             stiffness_filter=None, lcm=None, lcm_config=None, robot_link=None) -> Teleoperation:
     """Builds the loop of Fig. 2: the plant (AddMocaPlant), the robot side (AddRobotSide), the
     operator of ``config.operator_source`` (AddOperatorSource; a synthetic operator works through
     ``tasks``), the human side (AddHumanSide), the measurements (AddMonitors) and the signal log.
@@ -616,7 +616,10 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
     joined to a robot (the real MOCA or ``moca-drake lcm-sim``) by LCM messages
     (moca_drake.lcm_robot.AddLcmRobotInterface, configured by ``lcm_config``): no monitors, no
     playback, and ``Teleoperation.moca`` is the LCM interface; the diagram holds no
-    LcmInterfaceSystem (the caller adds one where the LCM is pumped).
+    LcmInterfaceSystem (the caller adds one where the LCM is pumped). ``robot_link`` (a
+    moca_drake.robot_process.Channel): the loop without the plant, stepped in lockstep with the
+    simulated MOCA in a process of its own (moca_drake.robot_process.RobotProcess): no monitors, no
+    playback, and ``Teleoperation.moca`` is the link's interface.
     """
     if config.controller not in ("coupled", "decoupled"):
         raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
@@ -626,7 +629,12 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
     config.whole_body.admittance = config.admittance
     config.operator.planner_scale = config.planner.scale
     builder = DiagramBuilder()
-    if lcm is None:
+    if robot_link is not None:
+        from moca_drake.robot_process import AddProcessRobotInterface
+
+        moca = AddProcessRobotInterface(builder, robot_link, config.plant)
+        base_state, link_lost = moca.get_base_state_output_port(), None
+    elif lcm is None:
         moca = AddMocaPlant(builder, config.scene, config.plant)
         base_state, link_lost = moca.plant.get_state_output_port(moca.summit_xl), None
     else:
@@ -680,6 +688,8 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
             systems["overlay"] = AddTeleoperationOverlay(
                 builder, systems, meshcat, body, poses, config.overlay,
                 dead_zone_fraction=systems["cop_estimator"].dead_zone_fraction)
+    if robot_link is not None:
+        moca.Finalize(builder)  # the link's receiving end, the last system
     diagram = builder.Build()
     diagram.set_name("moca_teleoperation")
     return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers, notes=notes)

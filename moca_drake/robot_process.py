@@ -1,0 +1,497 @@
+"""The simulated MOCA in a process of its own, stepped in lockstep with the loop.
+
+Why: in one process the plant's step and the loop's Python systems share one core's caches, and
+each makes the other slower: the held plant of the drilling scene and the robot side's controllers
+(benchmarks/controller_tick.py's harness) cost 131 µs and 120 µs per 1 ms step each alone, and
+430-590 µs when one process steps both (benchmarks/process_split.py). With the plant in a second
+process, on the second core, the same pair costs 270 µs per step, strictly one after the other
+as the loop's causality asks; the loop keeps its caches, the plant keeps its own.
+
+The loop's semantics are kept exactly. At every 1 ms step t_k of the one-diagram loop the
+controllers read the plant's state x_k and the plant's step reads the controllers' command u_k
+(arm torque, the admittance's base velocity, the operator's hand closure), both evaluated on the
+context at t_k; the sleep and grasp checks (moca_drake.grasp.AdvanceWithGrasp) change the plant's
+context between steps. Here:
+
+- the robot's process (``RobotProcessMain``: AddMocaPlant, its sleep and grasp checks, and a
+  ``ControllerLink``) sends x_k in an unrestricted update at t_k, which Drake handles before the
+  step's discrete updates and after the checks, and waits for u_k, which the plant's step, the
+  base's velocity interface and the hand driver then read from the link's state;
+- the loop's process (MakeTeleoperationDiagram with ``robot_link``: a ``RobotLink`` in place of the
+  plant) sends u_k in the link's discrete update at t_k, evaluated on the context at t_k as the
+  plant's step would evaluate it, and waits for x_{k+1}, which becomes the link's state, the
+  ``robot_state`` and ``base_state`` every controller reads, from t_{k+1} on.
+
+The two processes exchange 26 numbers one way and 11 the other through shared memory: each
+message is written, then its step number, which the other side polls (spinning for a while, then
+yielding the core: with more processes than cores, as under ``pytest -n auto``, a spinning waiter
+would take the core from the one it waits for). Stores are seen in program order on x86-64, the
+machines this runs on. A dead peer or one that has not answered for ``timeout`` seconds is an
+error naming the side, never a hang; an error in the robot's process is raised in the loop's with
+its message.
+"""
+
+from dataclasses import dataclass
+import math
+import mmap
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import PassThrough
+
+from moca_drake.robot.base_velocity_interface import BaseVelocityInterface
+from moca_drake.robot.softhand_driver import SoftHandDriver
+
+#: What the robot sends: MocaPlant's robot_state (q_v, q_r, v_v, v_r: 20) and the base's state
+#: (x, y, ψ, ẋ, ẏ, ψ̇: 6). What the loop sends: the arm torque (7), the base velocity (3), the
+#: hand closure (1).
+ROBOT_STATE_SIZE, BASE_STATE_SIZE = 20, 6
+STATE_SIZE = ROBOT_STATE_SIZE + BASE_STATE_SIZE
+COMMAND_NAMES = ("arm_torque", "base_desired_state", "hand_desired_state")
+COMMAND_SIZES = (7, 6, 2)
+COMMAND_SIZE = sum(COMMAND_SIZES)
+_STATE_SEQ, _COMMAND_SEQ, _STOP, _ERROR, _HEADER = 0, 1, 2, 3, 4
+
+
+class RobotProcessError(RuntimeError):
+    """The robot's process failed, died or stopped answering."""
+
+
+class LinkStopped(Exception):
+    """The loop has stopped: the robot's process ends its run (not an error)."""
+
+
+class Channel:
+    """The shared memory between the two processes: a header (the state's and the command's step
+    numbers, the loop's stop flag with its time, the robot's error flag), the state and the command."""
+
+    SIZE = _HEADER + 1 + STATE_SIZE + COMMAND_SIZE
+
+    def __init__(self, path: str, create: bool = False, timeout: float = 60.0, spin: float = 5e-5):
+        """The channel in the file ``path`` (in /dev/shm where there is one: memory, not disk),
+        mapped into this process; ``create``: a new one, nothing sent yet (NaN step numbers)."""
+        self.path, self._owner = path, create
+        with open(path, "r+b" if not create else "w+b") as f:
+            if create:
+                f.truncate(8 * Channel.SIZE)
+            self._map = mmap.mmap(f.fileno(), 8 * Channel.SIZE)
+        self._buf = np.frombuffer(self._map, dtype=np.float64)
+        if create:
+            self._buf[:] = 0.0
+            self._buf[[_STATE_SEQ, _COMMAND_SEQ]] = math.nan
+        self._state = self._buf[_HEADER + 1:_HEADER + 1 + STATE_SIZE]
+        self._command = self._buf[_HEADER + 1 + STATE_SIZE:]
+        self.timeout, self.spin = float(timeout), float(spin)
+        self.peer_alive = lambda: True  # set by each side (the process handle, the parent's pid)
+        self.peer_name = "the other process"
+        self.waits, self.waited = 0, 0.0  # how often and how long (s) this side has waited
+
+    def close(self) -> None:
+        self._buf = self._state = self._command = None  # the views go before the mapping
+        self._map.close()
+        if self._owner:
+            os.unlink(self.path)
+
+    # --- the loop's side ---------------------------------------------------------------------
+    def put_command(self, k: float, u) -> None:
+        self._command[:] = u
+        self._buf[_COMMAND_SEQ] = k
+
+    def wait_state(self, k: float) -> np.ndarray:
+        self._wait(_STATE_SEQ, k)
+        return self._state.copy()
+
+    def stop(self, t: float) -> None:
+        """The loop ends at ``t``: the robot's process finishes its run there."""
+        self._buf[_HEADER] = t
+        self._buf[_STOP] = 1.0
+
+    # --- the robot's side --------------------------------------------------------------------
+    def put_state(self, k: float, x) -> None:
+        self._state[:] = x
+        self._buf[_STATE_SEQ] = k
+
+    def wait_command(self, k: float) -> np.ndarray:
+        self._wait(_COMMAND_SEQ, k, stoppable=True)
+        return self._command.copy()
+
+    def stopped_at(self) -> float | None:
+        return float(self._buf[_HEADER]) if self._buf[_STOP] == 1.0 else None
+
+    def set_error(self) -> None:
+        self._buf[_ERROR] = 1.0
+
+    # -----------------------------------------------------------------------------------------
+    def _wait(self, index: int, k: float, stoppable: bool = False) -> None:
+        buf = self._buf
+        if buf[index] == k:
+            self.waits += 1
+            return
+        start = time.perf_counter()
+        last_check = start
+        while buf[index] != k:
+            if stoppable and buf[_STOP] == 1.0:
+                raise LinkStopped()
+            now = time.perf_counter()
+            if now - start < self.spin:
+                continue
+            # Hand the core over if another process wants it (cheap, and no sleep: a waiter put to
+            # sleep wakes tens of microseconds late); after a long wait (the other process building
+            # its diagram), sleep.
+            if now - start < 0.02:
+                os.sched_yield()
+            else:
+                time.sleep(1e-4)
+            if now - last_check > 0.01:
+                last_check = now
+                if buf[_ERROR] == 1.0:
+                    raise RobotProcessError("the robot's process failed")
+                if not self.peer_alive():
+                    raise RobotProcessError(f"{self.peer_name} has ended without a word")
+                if now - start > self.timeout:
+                    raise RobotProcessError(f"{self.peer_name} has not answered for {self.timeout:.0f} s")
+        self.waits += 1
+        self.waited += time.perf_counter() - start
+
+
+class RobotLink(LeafSystem):
+    """The loop's end of the robot process, sending: its discrete update at t_k (dispatched first
+    of the loop's, the link being the loop's first system) sends the command u_k evaluated on the
+    context at t_k; the loop's other updates at t_k then run while the robot steps. The last
+    command sent is its state (for a log).
+
+    .. pydrake_system::
+
+        name: RobotLink
+        input_ports:
+        - arm_torque
+        - base_desired_state
+        - hand_desired_state
+        output_ports:
+        - command_sent
+    """
+
+    def __init__(self, channel: Channel, period: float = 1e-3):
+        super().__init__()
+        self._channel, self._h = channel, float(period)
+        self._inputs = [self.DeclareVectorInputPort(name, n) for name, n in zip(COMMAND_NAMES, COMMAND_SIZES)]
+        self._sent = self.DeclareDiscreteState(COMMAND_SIZE)
+        self.DeclareStateOutputPort("command_sent", self._sent)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+
+    def _update(self, context, discrete_state):
+        u, i = discrete_state.get_mutable_value(self._sent), 0
+        for port, n in zip(self._inputs, COMMAND_SIZES):
+            u[i:i + n] = port.Eval(context)
+            i += n
+        self._channel.put_command(round(context.get_time() / self._h), u)
+
+
+class RobotMeasurement(LeafSystem):
+    """The loop's end of the robot process, receiving: its discrete update at t_k (dispatched last:
+    the system is added to the loop's builder last) waits for the robot's x_{k+1}, which becomes its
+    state, the measured robot_state and base_state, from t_{k+1} on.
+
+    .. pydrake_system::
+
+        name: RobotMeasurement
+        output_ports:
+        - robot_state
+        - base_state
+    """
+
+    def __init__(self, channel: Channel, period: float = 1e-3):
+        super().__init__()
+        self._channel, self._h = channel, float(period)
+        self._robot = self.DeclareDiscreteState(ROBOT_STATE_SIZE)
+        self._base = self.DeclareDiscreteState(BASE_STATE_SIZE)
+        self.DeclareStateOutputPort("robot_state", self._robot)
+        self.DeclareStateOutputPort("base_state", self._base)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+
+    def SetMeasured(self, context, x) -> None:
+        """Sets the robot's state (26: robot_state, base_state) in ``context`` (before Initialize)."""
+        context.SetDiscreteState(self._robot, x[:ROBOT_STATE_SIZE])
+        context.SetDiscreteState(self._base, x[ROBOT_STATE_SIZE:])
+
+    def _update(self, context, discrete_state):
+        x = self._channel.wait_state(round(context.get_time() / self._h) + 1)
+        discrete_state.get_mutable_value(self._robot)[:] = x[:ROBOT_STATE_SIZE]
+        discrete_state.get_mutable_value(self._base)[:] = x[ROBOT_STATE_SIZE:]
+
+
+class ControllerLink(LeafSystem):
+    """The robot's end: its unrestricted update at t_k (handled before the step's discrete updates,
+    and after the sleep and grasp checks between steps) sends the measured x_k and waits for the
+    loop's u_k, which becomes its state: the commands the plant's step and servos read.
+
+    .. pydrake_system::
+
+        name: ControllerLink
+        input_ports:
+        - robot_state
+        - base_state
+        output_ports:
+        - arm_torque
+        - base_desired_state
+        - hand_desired_state
+    """
+
+    def __init__(self, channel: Channel, period: float = 1e-3):
+        super().__init__()
+        self._channel, self._h = channel, float(period)
+        self._robot = self.DeclareVectorInputPort("robot_state", ROBOT_STATE_SIZE)
+        self._base = self.DeclareVectorInputPort("base_state", BASE_STATE_SIZE)
+        self._groups = [self.DeclareDiscreteState(n) for n in COMMAND_SIZES]
+        for name, group in zip(COMMAND_NAMES, self._groups):
+            self.DeclareStateOutputPort(name, group)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self._h, 0.0, self._update)
+        self._x = np.empty(STATE_SIZE)
+
+    def measured(self, context) -> np.ndarray:
+        self._x[:ROBOT_STATE_SIZE] = self._robot.Eval(context)
+        self._x[ROBOT_STATE_SIZE:] = self._base.Eval(context)
+        return self._x
+
+    def _update(self, context, state):
+        k = round(context.get_time() / self._h)
+        self._channel.put_state(k, self.measured(context))
+        u = self._channel.wait_command(k)
+        i = 0
+        for group, n in zip(self._groups, COMMAND_SIZES):
+            state.get_mutable_discrete_state(group).SetFromVector(u[i:i + n])
+            i += n
+
+
+@dataclass
+class ProcessRobotInterface:
+    """The loop's end of the robot process: the ports MakeTeleoperationDiagram connects the loop
+    to, in place of the simulated MocaPlant's (as moca_drake.lcm_robot.LcmRobotInterface). The
+    base's velocity interface and the hand driver run here, on the loop's side (their outputs are
+    their state: the desired states the robot's servos follow); Finalize(builder) adds the
+    receiving end last."""
+
+    link: RobotLink
+    measurement: RobotMeasurement
+    base_interface: BaseVelocityInterface
+    hand_driver: SoftHandDriver
+    robot_state: PassThrough
+    base_state: PassThrough
+    effort_limits: np.ndarray
+    systems: dict
+    plant = None
+
+    def get_robot_state_output_port(self):
+        return self.robot_state.get_output_port()
+
+    def get_base_state_output_port(self):
+        return self.base_state.get_output_port()
+
+    def get_arm_actuation_input_port(self):
+        return self.link.GetInputPort("arm_torque")
+
+    def get_base_velocity_commanded_input_port(self):
+        return self.base_interface.get_base_velocity_commanded_input_port()
+
+    def get_hand_closure_commanded_input_port(self):
+        return self.hand_driver.get_closure_commanded_input_port()
+
+    def get_link_lost_output_port(self):
+        return None  # lockstep: a lost robot process is an error, not a state of the loop
+
+    def arm_effort_limits(self) -> np.ndarray:
+        return self.effort_limits.copy()
+
+    def Finalize(self, builder: DiagramBuilder) -> None:
+        """Adds the receiving end, the builder's last system (call just before Build())."""
+        builder.AddNamedSystem("robot_measurement", self.measurement)
+        builder.Connect(self.measurement.GetOutputPort("robot_state"), self.robot_state.get_input_port())
+        builder.Connect(self.measurement.GetOutputPort("base_state"), self.base_state.get_input_port())
+        self.systems["robot_measurement"] = self.measurement
+
+
+def AddProcessRobotInterface(builder: DiagramBuilder, channel: Channel, plant_config, add=None) -> ProcessRobotInterface:
+    """The loop's end of the robot process (ProcessRobotInterface); add it first to the loop's
+    builder, and call its Finalize(builder) last."""
+    from moca_drake.lcm_robot import ArmEffortLimits
+    from moca_drake.plant import HandSynergyJoint, MakeSoftHandDriver
+
+    add = add or builder.AddNamedSystem
+    period = plant_config.time_step
+    link = add("robot_link", RobotLink(channel, period))
+    robot_state = add("robot_state", PassThrough(ROBOT_STATE_SIZE))
+    base_state = add("base_state", PassThrough(BASE_STATE_SIZE))
+    base_interface = add("base_velocity_interface", BaseVelocityInterface(plant_config.base_interface))
+    builder.Connect(base_state.get_output_port(), base_interface.get_base_state_measured_input_port())
+    synergy, _ = HandSynergyJoint()
+    hand_driver = add("softhand_driver", MakeSoftHandDriver(synergy, plant_config))
+    builder.Connect(base_interface.get_base_desired_state_output_port(), link.GetInputPort("base_desired_state"))
+    builder.Connect(hand_driver.get_hand_desired_state_output_port(), link.GetInputPort("hand_desired_state"))
+    systems = {"robot_link": link, "robot_state": robot_state, "base_state": base_state,
+               "base_velocity_interface": base_interface, "softhand_driver": hand_driver}
+    return ProcessRobotInterface(link=link, measurement=RobotMeasurement(channel, period),
+                                 base_interface=base_interface, hand_driver=hand_driver, robot_state=robot_state,
+                                 base_state=base_state, effort_limits=ArmEffortLimits(), systems=systems)
+
+
+def _robot_main(job: dict, channel: Channel) -> dict:
+    """The robot's process: builds the simulated MOCA and steps it with the loop until it stops."""
+    from moca_drake.grasp import AdvanceWithGrasp
+    from moca_drake.plant import AddMocaPlant
+
+    builder = DiagramBuilder()
+    moca = AddMocaPlant(builder, job["scene"], job["plant_config"], interfaces=False)
+    plant = moca.plant
+    link = builder.AddNamedSystem("controller_link", ControllerLink(channel, plant.time_step()))
+    builder.Connect(moca.get_robot_state_output_port(), link.GetInputPort("robot_state"))
+    builder.Connect(plant.get_state_output_port(moca.summit_xl), link.GetInputPort("base_state"))
+    builder.Connect(link.GetOutputPort("arm_torque"), moca.get_arm_actuation_input_port())
+    for name, key in (("base_desired_state", "base"), ("hand_desired_state", "hand")):
+        builder.Connect(link.GetOutputPort(name), moca.desired_state_inputs[key].get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    link_context = link.GetMyMutableContextFromRoot(context)
+    moca.grasp.Initialize(plant_context)
+    # The initial state for the loop's Initialize(); nothing here reads a command before the first
+    # step's, which the link's update at t = 0 receives.
+    channel.put_state(0.0, link.measured(link_context))
+    simulator.Initialize()
+    events, sleep_events, t = [], [], 0.0
+    try:
+        while True:
+            # The loop's own chunks (RunScenario's), so that the checks fall where they fall there.
+            t += job["chunk"]
+            AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events, events=events)
+    except LinkStopped:
+        pass
+    t_stop = channel.stopped_at()
+    # The checks made at the stop itself (after the loop's last step) are not the loop's.
+    return {"events": [e for e in events if e[0] < t_stop - 1e-9],
+            "sleep_events": [e for e in sleep_events if e[0] < t_stop - 1e-9],
+            "time": context.get_time(), "plant_state": plant.GetPositionsAndVelocities(plant_context),
+            "waits": channel.waits, "waited_s": channel.waited}
+
+
+class RobotProcess:
+    """The robot's process for a loop built with ``robot_link=robot.channel``: Connect(link,
+    context) before the loop's Initialize(), Finish(t) after its last step (or Close())."""
+
+    def __init__(self, scene: str, plant_config, chunk: float = 0.05, timeout: float = 60.0):
+        """``chunk``: the loop's AdvanceTo() steps (its progress and stop checks: RunScenario's
+        0.05 s), by which the robot advances between its grasp and sleep checks as in one process."""
+        folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
+        fd, path = tempfile.mkstemp(prefix="moca-robot-", dir=folder)
+        os.close(fd)
+        self.channel = Channel(path, create=True, timeout=timeout)
+        self.channel.peer_name = "the robot's process"
+        self._job = path + ".job"
+        with open(self._job, "wb") as f:
+            pickle.dump({"scene": scene, "plant_config": plant_config, "timeout": timeout, "chunk": chunk}, f)
+        # A fresh interpreter (Drake's threads do not survive a fork), this module as its main.
+        self._process = subprocess.Popen([sys.executable, "-m", "moca_drake.robot_process", path],
+                                         stdin=subprocess.DEVNULL)
+        self.channel.peer_alive = lambda: self._process.poll() is None
+        self.results = None
+
+    def Connect(self, measurement: RobotMeasurement, context) -> None:
+        """The robot's initial state into the loop's ``measurement`` (its context in ``context``,
+        the loop's root context), before the loop's Initialize()."""
+        measurement.SetMeasured(measurement.GetMyMutableContextFromRoot(context), self.Wait(self.channel.wait_state, 0.0))
+
+    def Wait(self, f, *args):
+        """``f(*args)``, and on a failure of the robot's process its own error."""
+        try:
+            return f(*args)
+        except RobotProcessError as e:
+            error = self._error()
+            raise (RobotProcessError(f"in the robot's process: {error}") if error else e) from None
+
+    def Finish(self, t: float) -> dict:
+        """Stops the robot at ``t`` (the loop's time) and returns what it reports: the grasp and
+        sleep events, its time and its plant's state."""
+        if self.results is None:
+            self.channel.stop(t)
+            try:
+                self._process.wait(30.0)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                raise RobotProcessError("the robot's process did not end after the loop's stop") from None
+            result = self._read()
+            self._cleanup()
+            if "error" in result:
+                raise RobotProcessError(f"in the robot's process: {result['error']}")
+            self.results = result
+        return self.results
+
+    def Close(self) -> None:
+        """Ends the robot's process however the loop ended (an error in the loop included)."""
+        if self.results is None:
+            self.channel.stop(math.nan)
+            try:
+                self._process.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                self._process.wait()
+            self._cleanup()
+            self.results = {}
+
+    def _read(self) -> dict:
+        try:
+            with open(self._job + ".result", "rb") as f:
+                return pickle.load(f)
+        except FileNotFoundError:
+            return {"error": f"it ended (exit code {self._process.returncode}) without a result"}
+
+    def _error(self) -> str | None:
+        try:
+            self._process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            return None
+        return self._read().get("error")
+
+    def _cleanup(self) -> None:
+        self.channel.close()
+        for path in (self._job, self._job + ".result"):
+            if os.path.exists(path):
+                os.unlink(path)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.Close()
+
+
+def main(argv=None) -> int:
+    """The robot's process (started by RobotProcess): ``python -m moca_drake.robot_process PATH``."""
+    path = (argv or sys.argv[1:])[0]
+    with open(path + ".job", "rb") as f:
+        job = pickle.load(f)
+    channel = Channel(path, timeout=job["timeout"])
+    parent = os.getppid()
+    channel.peer_alive = lambda: os.getppid() == parent
+    channel.peer_name = "the loop's process"
+    try:
+        result, code = _robot_main(job, channel), 0
+    except BaseException as e:  # noqa: BLE001 - reported to the loop's process, which raises it
+        channel.set_error()
+        result, code = {"error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}, 1
+    with open(path + ".job.result.tmp", "wb") as f:
+        pickle.dump(result, f)
+    os.replace(path + ".job.result.tmp", path + ".job.result")
+    channel.close()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
