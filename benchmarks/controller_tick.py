@@ -162,6 +162,12 @@ def robot_side(manipulation: bool, ticks: int) -> dict:
     """The robot side of the loop per 1 ms tick (see the module docstring): AddRobotSide, as
     MakeTeleoperationDiagram adds it, on a moving measured state, with the base's velocity
     interface and servo of AddMocaPlant and the samples the plant's step takes."""
+    diagram, fixed = robot_side_diagram(manipulation)
+    return _time_loop(diagram, ticks, fixed=fixed)
+
+
+def robot_side_diagram(manipulation: bool):
+    """robot_side's harness: (diagram, {exported input: its fixed value})."""
     builder = DiagramBuilder()
     state = _moving_state_source(builder)
     select_base = np.zeros((6, 20))
@@ -209,7 +215,7 @@ def robot_side(manipulation: bool, ticks: int) -> dict:
     for port, n in ((systems["torque_rate_limiter"].GetOutputPort("torque_out"), 7), (effort.get_output_port(), 3)):
         hold = builder.AddSystem(ZeroOrderHold(1e-3, n))
         builder.Connect(port, hold.get_input_port())
-    return _time_loop(builder.Build(), ticks, fixed=fixed)
+    return builder.Build(), fixed
 
 
 def drake_idc_loop(ticks: int) -> dict:

@@ -11,7 +11,14 @@ Prints JSON: per scenario, the simulated time, the loop's wall time and real-tim
 plant-only real-time factor and µs per step, the loop's µs per step and the ratio loop / plant-only
 (how many plant steps' worth of time one loop step costs), and the scenario's success.
 
+With ``--processes both`` (the default) each scenario runs twice in a row: in one process, then
+with the simulated robot in a process of its own (``RunScenario(processes=2)``,
+moca_drake/robot_process.py), whose figures are under ``two_processes`` with the speed-up of the
+loop's real-time factor over the one-process run just before it (``speedup_two_processes``) and
+whether the two runs' metrics are the same (``same_metrics``: they must be, the split is exact).
+
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
+                                   [--processes 1|2|both]
 """
 
 import argparse
@@ -25,6 +32,7 @@ from plant_only import HeldPlant
 
 PLANT_CHUNK_S = 0.01  # plant-only simulated time per 50 ms of the loop
 GOAL_REALTIME_FACTOR = 2.0
+TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")  # differ from run to run
 
 
 class Interleaved:
@@ -55,33 +63,50 @@ class Interleaved:
         self._resumed = end
 
 
+def measure(name: str, duration: float | None, processes: int) -> tuple[dict, dict]:
+    """One run of the scenario, interleaved with its plant alone: (figures, the run's metrics)."""
+    config = LoadScenario(ScenarioPath(name))
+    probe = Interleaved(config.scene)
+    start = time.perf_counter()
+    metrics = RunScenario(config, duration=duration, progress=probe, processes=processes)
+    total = time.perf_counter() - start
+    loop_us = probe.loop_wall / probe.loop_sim * 1e3  # per 1 ms step
+    plant_us = probe.plant_wall / probe.plant_sim * 1e3
+    return {
+        "sim_time_s": metrics["sim_time_s"],
+        "loop_wall_time_s": round(probe.loop_wall, 2),
+        "realtime_factor": round(probe.loop_sim / probe.loop_wall, 3),
+        "loop_us_per_step": round(loop_us, 1),
+        "plant_only_us_per_step": round(plant_us, 1),
+        "plant_only_realtime_factor": round(1e3 / plant_us, 3),
+        "loop_over_plant_only": round(loop_us / plant_us, 2),
+        "success": metrics["success"],
+        "benchmark_wall_time_s": round(total, 1),
+    }, metrics
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenarios", nargs="*", default=None, help="default: all")
     parser.add_argument("--duration", type=float, default=None, help="simulated time per scenario (default: its own)")
+    parser.add_argument("--processes", choices=("1", "2", "both"), default="both",
+                        help="the robot in the loop's process (1), in its own (2), or both in turn (default)")
     args = parser.parse_args()
     results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
                "python": platform.python_version(), "machine": platform.machine()}
+    counts = {"1": (1,), "2": (2,), "both": (1, 2)}[args.processes]
     for name in args.scenarios or ScenarioNames():
-        config = LoadScenario(ScenarioPath(name))
-        probe = Interleaved(config.scene)
-        start = time.perf_counter()
-        metrics = RunScenario(config, duration=args.duration, progress=probe)
-        total = time.perf_counter() - start
-        loop_us = probe.loop_wall / probe.loop_sim * 1e3  # per 1 ms step
-        plant_us = probe.plant_wall / probe.plant_sim * 1e3
-        results[name] = {
-            "sim_time_s": metrics["sim_time_s"],
-            "loop_wall_time_s": round(probe.loop_wall, 2),
-            "realtime_factor": round(probe.loop_sim / probe.loop_wall, 3),
-            "loop_us_per_step": round(loop_us, 1),
-            "plant_only_us_per_step": round(plant_us, 1),
-            "plant_only_realtime_factor": round(1e3 / plant_us, 3),
-            "loop_over_plant_only": round(loop_us / plant_us, 2),
-            "success": metrics["success"],
-            "benchmark_wall_time_s": round(total, 1),
-        }
-    factors = [v["realtime_factor"] for k, v in results.items() if isinstance(v, dict)]
+        runs = {p: measure(name, args.duration, p) for p in counts}
+        figures, metrics = runs[counts[0]]
+        if len(counts) == 2:
+            two, two_metrics = runs[2]
+            figures["two_processes"] = two
+            figures["speedup_two_processes"] = round(two["realtime_factor"] / figures["realtime_factor"], 3)
+            figures["same_metrics"] = all(str(metrics[k]) == str(two_metrics.get(k)) for k in metrics
+                                          if k not in TIMING_METRICS)
+        results[name] = figures
+    factors = [max(v["realtime_factor"], v.get("two_processes", {}).get("realtime_factor", 0.0))
+               for k, v in results.items() if isinstance(v, dict)]
     results["goal"] = f"every scenario at least {GOAL_REALTIME_FACTOR}x real time"
     results["goal_met"] = bool(factors) and min(factors) >= GOAL_REALTIME_FACTOR
     print(json.dumps(results, indent=2))

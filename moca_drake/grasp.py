@@ -295,14 +295,17 @@ class GraspManager:
 
 
 def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant, grasp: GraspManager,
-                     sleep=None, sleep_events: list | None = None, events: list | None = None) -> list:
+                     sleep=None, sleep_events: list | None = None, events: list | None = None,
+                     checked=None) -> list:
     """Advances ``simulator`` to ``t_final``, updating the grasp every ``grasp.config.update_period``
     (every 1 ms while a grasp is drawn in) and, with ``sleep`` (a moca_drake.sleep.SleepManager,
     e.g. MocaPlant.sleep), the sleeping scene bodies right after it (their events, as (time, event)
     pairs, appended to ``sleep_events``).
 
     Returns the grasp events as (time, event) pairs (appended to ``events`` when given, so that
-    they survive an exception out of the Simulator).
+    they survive an exception out of the Simulator). ``checked(t, drawing)``, if given, is called
+    before each advance with its time and whether the grasp is being drawn in (the advance is then
+    1 ms).
     """
     root = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(root)
@@ -323,6 +326,9 @@ def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant
                     if sleep_events is not None:
                         sleep_events += [(t, e) for e in changes]
                 next_check = t + period
-        horizon = t + step if grasp.drawing(plant_context) else next_check
+        drawing = grasp.drawing(plant_context)
+        if checked is not None:
+            checked(t, drawing)
+        horizon = t + step if drawing else next_check
         simulator.AdvanceTo(min(horizon, t_final))
     return events

@@ -1,11 +1,12 @@
 """The simulated MOCA in a process of its own, stepped in lockstep with the loop.
 
 Why: in one process the plant's step and the loop's Python systems share one core's caches, and
-each makes the other slower: the held plant of the drilling scene and the robot side's controllers
-(benchmarks/controller_tick.py's harness) cost 131 µs and 120 µs per 1 ms step each alone, and
-430-590 µs when one process steps both (benchmarks/process_split.py). With the plant in a second
-process, on the second core, the same pair costs 270 µs per step, strictly one after the other
-as the loop's causality asks; the loop keeps its caches, the plant keeps its own.
+each makes the other slower. On a Xeon with 2 MiB of L2 cache per core, the held plant of the
+drilling scene and the robot side's controllers (benchmarks/controller_tick.py's harness) cost
+131 µs and 120 µs per 1 ms step each alone, and 430-590 µs when one process stepped both; with
+the plant in a second process, on the second core, the same pair cost 270 µs per step, strictly
+one after the other as the loop's causality asks (docs/speed.md, round 6). The loop keeps its
+caches, the plant keeps its own; how much that buys depends on the machine's caches.
 
 The loop's semantics are kept exactly. At every 1 ms step t_k of the one-diagram loop the
 controllers read the plant's state x_k and the plant's step reads the controllers' command u_k
@@ -13,7 +14,7 @@ controllers read the plant's state x_k and the plant's step reads the controller
 context at t_k; the sleep and grasp checks (moca_drake.grasp.AdvanceWithGrasp) change the plant's
 context between steps. Here:
 
-- the robot's process (``RobotProcessMain``: AddMocaPlant, its sleep and grasp checks, and a
+- the robot's process (``_robot_main``: AddMocaPlant, its sleep and grasp checks, and a
   ``ControllerLink``) sends x_k in an unrestricted update at t_k, which Drake handles before the
   step's discrete updates and after the checks, and waits for u_k, which the plant's step, the
   base's velocity interface and the hand driver then read from the link's state;
@@ -58,7 +59,10 @@ STATE_SIZE = ROBOT_STATE_SIZE + BASE_STATE_SIZE
 COMMAND_NAMES = ("arm_torque", "base_desired_state", "hand_desired_state")
 COMMAND_SIZES = (7, 6, 2)
 COMMAND_SIZE = sum(COMMAND_SIZES)
-_STATE_SEQ, _COMMAND_SEQ, _STOP, _ERROR, _HEADER = 0, 1, 2, 3, 4
+_STATE_SEQ, _COMMAND_SEQ, _STOP, _ERROR, _STOP_TIME, _DURATION, _CHECKS_WRITTEN, _CHECKS_READ, _CHECKS = range(9)
+#: The robot's grasp checks not yet read by the loop: (time, drawing) in a ring of this many.
+CHECK_RING = 16
+_HEADER = _CHECKS + 2 * CHECK_RING
 
 
 class RobotProcessError(RuntimeError):
@@ -73,7 +77,7 @@ class Channel:
     """The shared memory between the two processes: a header (the state's and the command's step
     numbers, the loop's stop flag with its time, the robot's error flag), the state and the command."""
 
-    SIZE = _HEADER + 1 + STATE_SIZE + COMMAND_SIZE
+    SIZE = _HEADER + STATE_SIZE + COMMAND_SIZE
 
     def __init__(self, path: str, create: bool = False, timeout: float = 60.0, spin: float = 5e-5):
         """The channel in the file ``path`` (in /dev/shm where there is one: memory, not disk),
@@ -86,9 +90,9 @@ class Channel:
         self._buf = np.frombuffer(self._map, dtype=np.float64)
         if create:
             self._buf[:] = 0.0
-            self._buf[[_STATE_SEQ, _COMMAND_SEQ]] = math.nan
-        self._state = self._buf[_HEADER + 1:_HEADER + 1 + STATE_SIZE]
-        self._command = self._buf[_HEADER + 1 + STATE_SIZE:]
+            self._buf[[_STATE_SEQ, _COMMAND_SEQ, _DURATION]] = math.nan
+        self._state = self._buf[_HEADER:_HEADER + STATE_SIZE]
+        self._command = self._buf[_HEADER + STATE_SIZE:]
         self.timeout, self.spin = float(timeout), float(spin)
         self.peer_alive = lambda: True  # set by each side (the process handle, the parent's pid)
         self.peer_name = "the other process"
@@ -96,7 +100,10 @@ class Channel:
 
     def close(self) -> None:
         self._buf = self._state = self._command = None  # the views go before the mapping
-        self._map.close()
+        try:
+            self._map.close()
+        except BufferError:
+            pass  # a view still held (by an exception's traceback): freed with it
         if self._owner:
             os.unlink(self.path)
 
@@ -109,12 +116,45 @@ class Channel:
         self._wait(_STATE_SEQ, k)
         return self._state.copy()
 
+    def drawing_at(self, t: float) -> bool:
+        """Whether the robot's grasp is being drawn in after its next check, which must be at
+        ``t`` (the robot's AdvanceWithGrasp then advances 1 ms at a time, and so does the loop:
+        AdvanceInLockstep); waits for that check."""
+        buf, n = self._buf, self._buf[_CHECKS_READ]
+        self._wait(_CHECKS_WRITTEN, None, after=n)
+        i = _CHECKS + 2 * (int(n) % CHECK_RING)
+        checked_at, drawing = float(buf[i]), buf[i + 1] == 1.0
+        buf[_CHECKS_READ] = n + 1
+        if checked_at != t:
+            raise RobotProcessError(f"the robot's process checked its grasp at t = {checked_at!r} s where the loop "
+                                    f"stood at t = {t!r} s: the two are out of step")
+        return drawing
+
     def stop(self, t: float) -> None:
         """The loop ends at ``t``: the robot's process finishes its run there."""
-        self._buf[_HEADER] = t
+        self._buf[_STOP_TIME] = t
         self._buf[_STOP] = 1.0
 
+    def set_duration(self, T: float) -> None:
+        """The run's duration (where the loop's last chunk ends), before the loop's first command."""
+        self._buf[_DURATION] = T
+
     # --- the robot's side --------------------------------------------------------------------
+    def set_checked(self, t: float, drawing: bool) -> None:
+        """After each of the robot's grasp checks (at its time ``t``): the check and whether the
+        grasp is being drawn in, into the ring (waiting if the loop has CHECK_RING unread), then
+        the count."""
+        buf, n = self._buf, self._buf[_CHECKS_WRITTEN]
+        self._wait(_CHECKS_READ, None, after=n - CHECK_RING, stoppable=True)
+        i = _CHECKS + 2 * (int(n) % CHECK_RING)
+        buf[i], buf[i + 1] = t, 1.0 if drawing else 0.0
+        buf[_CHECKS_WRITTEN] = n + 1
+
+    def wait_duration(self) -> float:
+        """The run's duration (where the loop's last chunk ends), once the loop has set it."""
+        self._wait(_DURATION, None, stoppable=True)
+        return float(self._buf[_DURATION])
+
     def put_state(self, k: float, x) -> None:
         self._state[:] = x
         self._buf[_STATE_SEQ] = k
@@ -124,20 +164,27 @@ class Channel:
         return self._command.copy()
 
     def stopped_at(self) -> float | None:
-        return float(self._buf[_HEADER]) if self._buf[_STOP] == 1.0 else None
+        return float(self._buf[_STOP_TIME]) if self._buf[_STOP] == 1.0 else None
 
     def set_error(self) -> None:
         self._buf[_ERROR] = 1.0
 
     # -----------------------------------------------------------------------------------------
-    def _wait(self, index: int, k: float, stoppable: bool = False) -> None:
+    def _wait(self, index: int, k: float | None, stoppable: bool = False, after: float | None = None) -> None:
+        """Until buf[index] is k (None: until it is set, no longer NaN; or beyond ``after``)."""
         buf = self._buf
-        if buf[index] == k:
+
+        def ready():
+            if after is not None:
+                return buf[index] > after
+            return not math.isnan(buf[index]) if k is None else buf[index] == k
+
+        if ready():
             self.waits += 1
             return
         start = time.perf_counter()
         last_check = start
-        while buf[index] != k:
+        while not ready():
             if stoppable and buf[_STOP] == 1.0:
                 raise LinkStopped()
             now = time.perf_counter()
@@ -356,6 +403,14 @@ def _robot_main(job: dict, channel: Channel) -> dict:
     builder.Connect(link.GetOutputPort("arm_torque"), moca.get_arm_actuation_input_port())
     for name, key in (("base_desired_state", "base"), ("hand_desired_state", "hand")):
         builder.Connect(link.GetOutputPort(name), moca.desired_state_inputs[key].get_input_port())
+    loggers = None
+    if job["log_period"] is not None:
+        # The plant's part of the signal log (its state, the scenario's measurements), sampled
+        # when the loop samples its own (the same period, from t = 0).
+        from moca_drake.analysis.signal_log import AddSignalLoggers
+        from moca_drake.teleoperation import AddMonitors
+
+        loggers = AddSignalLoggers(builder, AddMonitors(builder, moca), plant, job["log_period"])
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -364,19 +419,29 @@ def _robot_main(job: dict, channel: Channel) -> dict:
     moca.grasp.Initialize(plant_context)
     # The initial state for the loop's Initialize(); nothing here reads a command before the first
     # step's, which the link's update at t = 0 receives.
-    channel.put_state(0.0, link.measured(link_context))
+    channel.put_state(-1.0, link.measured(link_context))  # x_0 before any check: the loop's Connect
     simulator.Initialize()
     events, sleep_events, t = [], [], 0.0
     try:
+        # The loop's own chunks (RunScenario's: the last one ends at the run's duration, which
+        # the loop's Connect sets), so that the checks, and the samples at the last chunk's end,
+        # fall where they fall there. After each check, whether the grasp is being drawn in (the
+        # robot then advances 1 ms at a time, and the loop with it: AdvanceInLockstep).
+        T = channel.wait_duration()
         while True:
-            # The loop's own chunks (RunScenario's), so that the checks fall where they fall there.
-            t += job["chunk"]
-            AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events, events=events)
+            t = min(t + job["chunk"], T) if t < T - 1e-9 else t + job["chunk"]
+            AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events, events=events,
+                             checked=channel.set_checked)
     except LinkStopped:
         pass
     t_stop = channel.stopped_at()
+    log = columns = None
+    if loggers is not None:
+        from moca_drake.analysis.signal_log import ExtractLog
+
+        log, columns = ExtractLog(loggers, context, plant)
     # The checks made at the stop itself (after the loop's last step) are not the loop's.
-    return {"events": [e for e in events if e[0] < t_stop - 1e-9],
+    return {"log": log, "columns": columns, "events": [e for e in events if e[0] < t_stop - 1e-9],
             "sleep_events": [e for e in sleep_events if e[0] < t_stop - 1e-9],
             "time": context.get_time(), "plant_state": plant.GetPositionsAndVelocities(plant_context),
             "waits": channel.waits, "waited_s": channel.waited}
@@ -386,9 +451,13 @@ class RobotProcess:
     """The robot's process for a loop built with ``robot_link=robot.channel``: Connect(link,
     context) before the loop's Initialize(), Finish(t) after its last step (or Close())."""
 
-    def __init__(self, scene: str, plant_config, chunk: float = 0.05, timeout: float = 60.0):
+    def __init__(self, scene: str, plant_config, chunk: float = 0.05, log_period: float | None = None,
+                 timeout: float = 60.0):
         """``chunk``: the loop's AdvanceTo() steps (its progress and stop checks: RunScenario's
-        0.05 s), by which the robot advances between its grasp and sleep checks as in one process."""
+        0.05 s, the last one ending at the run's duration: Connect()), by which the robot advances
+        between its grasp and sleep checks as in one process.
+        ``log_period``: the robot logs the plant's state and the scenario's measurements
+        (AddMonitors) as often, returned by Finish() (MergeLogs)."""
         folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
         fd, path = tempfile.mkstemp(prefix="moca-robot-", dir=folder)
         os.close(fd)
@@ -396,17 +465,20 @@ class RobotProcess:
         self.channel.peer_name = "the robot's process"
         self._job = path + ".job"
         with open(self._job, "wb") as f:
-            pickle.dump({"scene": scene, "plant_config": plant_config, "timeout": timeout, "chunk": chunk}, f)
+            pickle.dump({"scene": scene, "plant_config": plant_config, "timeout": timeout, "chunk": chunk,
+                         "log_period": log_period}, f)
         # A fresh interpreter (Drake's threads do not survive a fork), this module as its main.
         self._process = subprocess.Popen([sys.executable, "-m", "moca_drake.robot_process", path],
                                          stdin=subprocess.DEVNULL)
         self.channel.peer_alive = lambda: self._process.poll() is None
         self.results = None
 
-    def Connect(self, measurement: RobotMeasurement, context) -> None:
+    def Connect(self, measurement: RobotMeasurement, context, duration: float = math.inf) -> None:
         """The robot's initial state into the loop's ``measurement`` (its context in ``context``,
-        the loop's root context), before the loop's Initialize()."""
-        measurement.SetMeasured(measurement.GetMyMutableContextFromRoot(context), self.Wait(self.channel.wait_state, 0.0))
+        the loop's root context), before the loop's Initialize(); ``duration``: where the loop's
+        last chunk ends (unless it stops before)."""
+        self.channel.set_duration(duration)
+        measurement.SetMeasured(measurement.GetMyMutableContextFromRoot(context), self.Wait(self.channel.wait_state, -1.0))
 
     def Wait(self, f, *args):
         """``f(*args)``, and on a failure of the robot's process its own error."""
@@ -470,6 +542,41 @@ class RobotProcess:
 
     def __exit__(self, *exc):
         self.Close()
+
+
+def AdvanceInLockstep(simulator: Simulator, t_final: float, channel: Channel, period: float, step: float = 1e-3) -> None:
+    """The loop's AdvanceTo(t_final) in the steps the robot's process takes to it: as
+    moca_drake.grasp.AdvanceWithGrasp does there (and the one-process loop here), a stop at every
+    grasp and sleep check (every ``period``, the grasp's update_period) and at every step while a
+    grasp is drawn in. The steps' ends decide which periodic samples fall on a boundary, so the
+    loop's log is the one-process loop's to the last sample."""
+    root = simulator.get_context()
+    next_check = root.get_time()
+    while root.get_time() < t_final - 1e-12:
+        t = root.get_time()  # the same floating-point times as the robot's, step for step
+        if t >= next_check - 1e-12:
+            next_check = t + period
+        horizon = t + step if channel.drawing_at(t) else next_check
+        simulator.AdvanceTo(min(horizon, t_final))
+
+
+def MergeLogs(log: dict, columns: dict, robot_log: dict, robot_columns: dict) -> None:
+    """The robot's part of the signal log into the loop's (the same sample times)."""
+    if robot_log is None:
+        return
+    # At the loop's stop time itself the robot may have sampled where the loop did not: its
+    # Simulator's last step there ends on its own events' times, not the loop's.
+    if log["t"].size:
+        kept = robot_log["t"] <= log["t"][-1]
+        robot_log = {name: values[kept] for name, values in robot_log.items()}
+    if robot_log["t"].shape != log["t"].shape or not np.array_equal(robot_log["t"], log["t"]):
+        raise RobotProcessError(f"the robot's log ({robot_log['t'].size} samples) and the loop's "
+                                f"({log['t'].size}) were not sampled at the same times "
+                                f"(last {robot_log['t'][-2:]} and {log['t'][-2:]})")
+    for name, values in robot_log.items():
+        if name != "t":
+            log[name] = values
+            columns[name] = robot_columns[name]
 
 
 def main(argv=None) -> int:

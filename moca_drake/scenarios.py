@@ -379,7 +379,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
                 operator: OperatorSource | None = None, reflex: bool = True, warn=None,
-                view: str = "follow", overlay=None) -> dict:
+                view: str = "follow", overlay=None, processes: int = 1) -> dict:
     """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
     the figures where asked. ``progress(t, T)`` is called as the simulation advances.
 
@@ -393,8 +393,14 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     ``view``: the playback's view: "follow" (the robot kept in view), "robot" (from its camera_link,
     what the paper's operator saw) or "scene" (the scene's fixed view). ``overlay``: what is drawn
     beside the robot in the playback and the live view (moca_drake.overlay.OverlayConfig; default:
-    everything).
+    everything). ``processes=2`` steps the simulated MOCA in a process of its own, in lockstep with
+    the loop (moca_drake.robot_process: the same results, bit for bit, faster on a machine with two
+    cores); not with a playback or a live view (their scene is the robot's).
     """
+    if processes not in (1, 2):
+        raise ValueError(f"RunScenario: processes is 1 or 2, got {processes!r}.")
+    if processes == 2 and (html is not None or meshcat is not None):
+        raise ValueError("RunScenario: a playback or a live view needs the robot in the loop's process (processes=1).")
     operator_source = operator or OperatorSource()
     tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
     teleop_config = ScenarioTeleoperationConfig(config, operator_source)
@@ -407,18 +413,38 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
         from moca_drake.visualization import MakeMeshcat
 
         meshcat = MakeMeshcat(quiet=True)  # a recording only: no "listening at" line
-    teleop = MakeTeleoperationDiagram(teleop_config, tasks, meshcat=meshcat)
+    robot = None
+    if processes == 2:
+        from moca_drake.robot_process import RobotProcess
+
+        robot = RobotProcess(config.scene, teleop_config.plant, log_period=teleop_config.log_period)
+    try:
+        return _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duration, metrics_path, log_path,
+                        plot_path, meshcat, live_view, progress, warn, view)
+    finally:
+        if robot is not None:
+            robot.Close()
+
+
+def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duration, metrics_path, log_path, plot_path,
+             meshcat, live_view, progress, warn, view) -> dict:
+    teleop = MakeTeleoperationDiagram(teleop_config, tasks, meshcat=meshcat,
+                                      robot_link=None if robot is None else robot.channel)
     diagram, moca = teleop.diagram, teleop.moca
-    plant = moca.plant
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    moca.grasp.Initialize(plant_context)
+    if robot is None:
+        plant = moca.plant
+        moca.grasp.Initialize(plant.GetMyMutableContextFromRoot(context))
+    else:
+        # The plant steps in the robot's process; this one's (never stepped) serves the metrics
+        # its structure and default poses.
+        scratch = AddMocaPlant(DiagramBuilder(), config.scene, teleop_config.plant)
+        plant, check_period = scratch.plant, scratch.grasp.config.update_period
     if html is not None:
         from moca_drake.visualization import StartRecording
 
         StartRecording(meshcat, live=live_view)
-    simulator.Initialize()
     operator = teleop["operator"]
     operator_context = operator.GetMyContextFromRoot(context)
     synthetic = operator_source.kind == "synthetic"
@@ -428,6 +454,9 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
         T = float(operator.duration)
     else:
         T = float(config.duration)
+    if robot is not None:
+        robot.Connect(moca.measurement, context, T)
+    simulator.Initialize()
     if operator_source.live:
         simulator.set_target_realtime_rate(1.0)
         simulator.ResetStatistics()  # pace from now, not from Initialize()
@@ -441,7 +470,12 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     events, sleep_events, start, t = [], [], time.perf_counter(), 0.0
     while t < T - 1e-9:
         t = min(t + 0.05, T)
-        events += AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events)
+        if robot is None:
+            events += AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events)
+        else:
+            from moca_drake.robot_process import AdvanceInLockstep
+
+            robot.Wait(AdvanceInLockstep, simulator, t, robot.channel, check_period)
         if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
             silence_warned = True
             warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
@@ -474,6 +508,12 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     if trigno is not None:
         trigno.close()  # STOP, then the sockets
     log, columns = ExtractLog(teleop.loggers, context, plant)
+    if robot is not None:
+        from moca_drake.robot_process import MergeLogs
+
+        result = robot.Finish(context.get_time())
+        events, sleep_events = result["events"], result["sleep_events"]
+        MergeLogs(log, columns, result["log"], result["columns"])
     if html is not None:
         from moca_drake.visualization import FollowBase, RobotCameraView, SaveRecordingHtml
 
