@@ -1,6 +1,7 @@
 """The benchmark tables of README.md and docs/speed.md, generated from the benchmarks' JSON.
 
     python benchmarks/report.py AFTER_DIR [--before BEFORE_DIR] [--table scenarios|ticks|plant|all]
+    python benchmarks/report.py RUN_DIR --processes [MORE_RUN_DIRS ...]
 
 Each folder holds the JSON the benchmarks printed, one file per script: scenarios.json,
 plant_step.json, controller_tick.json, human_interface.json (missing files leave their rows
@@ -136,6 +137,27 @@ def ticks_table(tick: dict | None, human: dict | None, plant: dict | None,
     return "\n".join(rows)
 
 
+def processes_table(runs: list[dict]) -> str:
+    """The scenarios benchmark with ``--processes both``: the first run's real-time factors, its
+    plant-only factor and loop / plant-only ratios with the robot in the loop's process and in its
+    own, and the speed-up of the second in every run given."""
+    head = ("| scenario | real-time factor, 1 process | 2 processes | plant-only factor | loop step / plant-only "
+            "step, 1 process | 2 processes | speed-up" + (", runs " + " / ".join(str(i + 1) for i in range(len(runs)))
+                                                         if len(runs) > 1 else "") + " |")
+    rows = [head, "|---|---|---|---|---|---|---|"]
+    for name in SCENARIO_ORDER:
+        a = runs[0].get(name)
+        if not isinstance(a, dict) or "two_processes" not in a:
+            continue
+        two = a["two_processes"]
+        speedups = " / ".join(f"{_fmt(r[name]['speedup_two_processes'])}x" if isinstance(r.get(name), dict)
+                              and "speedup_two_processes" in r[name] else "n/a" for r in runs)
+        rows.append(f"| {name} | {_fmt(a['realtime_factor'])} | {_fmt(two['realtime_factor'])} "
+                    f"| {_fmt(a['plant_only_realtime_factor'])} | {_fmt(a['loop_over_plant_only'])} "
+                    f"| {_fmt(two['loop_over_plant_only'])} | {speedups} |")
+    return "\n".join(rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("after", type=Path)
@@ -147,7 +169,13 @@ def main() -> None:
     parser.add_argument("--paired-again", type=Path, nargs=2, default=None, metavar=("AFTER", "BEFORE"),
                         help="a second side-by-side run of the scenarios benchmark (the cores swapped), shown "
                              "beside the first")
+    parser.add_argument("--processes", type=Path, nargs="*", default=None, metavar="DIR",
+                        help="only the one-process / two-process table of these runs of the scenarios benchmark "
+                             "(AFTER first)")
     args = parser.parse_args()
+    if args.processes is not None:
+        print(processes_table([_load(folder, "scenarios") for folder in [args.after, *args.processes]]))
+        return
     out = []
     if args.table in ("scenarios", "all") and _load(args.after, "scenarios"):
         paired = (_load(args.paired[0], "scenarios"), _load(args.paired[1], "scenarios")) if args.paired else None

@@ -186,7 +186,7 @@ def _cmd_run(args) -> int:
         ignored += ["--view"] if args.view != "follow" else []
         ignored += ["--overlay"] if args.overlay is not None else []
         ignored += ["--robot"] if args.robot != "sim" else []
-        ignored += ["--processes"] if args.processes != "auto" else []
+        ignored += ["--processes"] if args.processes != "1" else []
         if args.operator != "synthetic":
             ignored.append("--operator")
         if ignored:
@@ -237,22 +237,13 @@ def _cmd_run(args) -> int:
         metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
                               plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source,
                               reflex=args.reflex is not False, view=args.view, overlay=overlay,
-                              processes=_processes(args, meshcat),
+                              processes=int(args.processes),
                               warn=lambda message: tqdm.write(message, file=sys.stderr))
         bar.total = bar.n  # the operator may finish before the scenario's duration
         bar.refresh()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
                              "metrics": args.metrics}))
     return 0 if metrics["success"] else 1
-
-
-def _processes(args, meshcat) -> int:
-    """`run --processes`: "auto" steps the robot in a process of its own (the same results, bit for
-    bit) when the machine has a second core and nothing is drawn (a playback's or a live view's
-    scene is the robot's); otherwise in the loop's process."""
-    if args.processes != "auto":
-        return int(args.processes)
-    return 2 if (os.cpu_count() or 1) >= 2 and args.html is None and meshcat is None else 1
 
 
 def _apply_scenario_options(args, config) -> None:
@@ -440,9 +431,10 @@ def make_parser() -> argparse.ArgumentParser:
                        help="the --html playback's view: the robot kept in view (default), from its camera_link "
                             "(what the paper's operator watched), or the scene's fixed view (scenarios)")
     p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
-    p_run.add_argument("--processes", choices=("auto", "1", "2"), default="auto",
-                       help="2: the simulated robot in a process of its own, on the second core (the same results); "
-                            "auto (default): 2 on two cores or more without --html or a live view, else 1")
+    p_run.add_argument("--processes", choices=("1", "2"), default="1",
+                       help="2: the simulated robot in a process of its own, on a second core, the same results "
+                            "to the last sample (faster where the caches are small: docs/speed.md); not with "
+                            "--html or a live view (default 1)")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.add_argument("--debug", action="store_true", help="show the traceback of an input error")
     p_run.set_defaults(func=_cmd_run)

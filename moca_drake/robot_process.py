@@ -522,7 +522,9 @@ class RobotProcess:
             with open(self._job + ".result", "rb") as f:
                 return pickle.load(f)
         except FileNotFoundError:
-            return {"error": f"it ended (exit code {self._process.returncode}) without a result"}
+            code = self._process.returncode
+            how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+            return {"error": f"it ended ({how}) without a result"}
 
     def _error(self) -> str | None:
         try:

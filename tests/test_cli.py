@@ -80,6 +80,8 @@ def test_claims_table_marks_missing_runs(tmp_path, capsys):
     (["--html", "x.htm"], "--html"), (["--metrics", "m.yaml"], "--metrics"),
     (["--operator", "stream:notaport"], "stream"), (["--operator", "stream:70000"], "stream:70000"),
     (["--door-force", "-5"], "--door-force"), (["--door-force", "inf"], "--door-force"),
+    (["--processes", "2", "--html", "x.html"], "--processes 2: not with --html"),
+    (["--processes", "2", "--meshcat"], "--processes 2: not with --meshcat"),
 ])
 def test_bad_options_are_refused_before_anything_runs(argv, named, capsys):
     """One line naming the option, exit code 2, and no simulation (this returns at once)."""
@@ -174,3 +176,18 @@ def test_the_reflex_is_on_unless_asked_off(monkeypatch):
     with pytest.raises(SystemExit) as exit_info:
         main(["run", "navigation", "--view", "sideways"])
     assert exit_info.value.code == 2
+
+
+def test_run_with_the_robot_in_its_own_process(tmp_path, capsys):
+    """`run --processes 2`: the run ends, its summary printed, its metrics those of the robot in
+    the loop's process (tests/test_robot_process.py holds the two to the last sample)."""
+    import json
+
+    out = {}
+    for processes in ("1", "2"):
+        path = tmp_path / f"nav_{processes}.json"
+        main(["run", "navigation", "--duration", "1.0", "--quiet", "--processes", processes, "--metrics", str(path)])
+        out[processes] = json.loads(path.read_text())
+    assert "navigation" in capsys.readouterr().out
+    timing = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
+    assert {k: v for k, v in out["1"].items() if k not in timing} == {k: v for k, v in out["2"].items() if k not in timing}

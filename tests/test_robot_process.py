@@ -8,8 +8,12 @@ import os
 import numpy as np
 import pytest
 
-from moca_drake.robot_process import Channel, RobotProcess, RobotProcessError
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+from pydrake.systems.analysis import Simulator
+
+from moca_drake.robot_process import AdvanceInLockstep, Channel, RobotProcess, RobotProcessError
+from moca_drake.scenarios import (LoadScenario, ResolveTasks, RunScenario, ScenarioPath,
+                                  ScenarioTeleoperationConfig)
+from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
 
 TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
 
@@ -83,4 +87,27 @@ def test_two_processes_end_with_the_loop_and_refuse_a_playback():
     before = _shm_files()
     metrics = RunScenario(config, duration=0.3, processes=2)
     assert metrics["sim_time_s"] == pytest.approx(0.3, abs=1e-9)
+    assert _shm_files() == before
+
+
+def test_a_robot_process_that_dies_mid_run_ends_the_loop_with_a_clear_error():
+    """The robot's process killed while the loop runs: the loop's wait for its next state ends
+    with an error naming the robot's process (within its 10 ms liveness check), not a hang."""
+    import time
+
+    config = LoadScenario(ScenarioPath("navigation"))
+    teleop_config = ScenarioTeleoperationConfig(config, OperatorSource())
+    before = _shm_files()
+    with RobotProcess(config.scene, teleop_config.plant, timeout=30.0) as robot:
+        teleop = MakeTeleoperationDiagram(teleop_config, ResolveTasks(config.tasks, config.scene),
+                                          robot_link=robot.channel)
+        simulator = Simulator(teleop.diagram)
+        robot.Connect(teleop.moca.measurement, simulator.get_mutable_context(), 10.0)
+        simulator.Initialize()
+        robot.Wait(AdvanceInLockstep, simulator, 0.1, robot.channel, 0.01)
+        robot._process.kill()
+        start = time.perf_counter()
+        with pytest.raises(RobotProcessError, match=r"in the robot's process: it ended \(killed by signal 9\)"):
+            robot.Wait(AdvanceInLockstep, simulator, 0.2, robot.channel, 0.01)
+        assert time.perf_counter() - start < 5.0
     assert _shm_files() == before
