@@ -28,7 +28,7 @@ def _run(name, duration, processes, tmp_path):
     return metrics, np.load(log)
 
 
-@pytest.mark.parametrize("name, duration", [("valve_turning", 9.0)])
+@pytest.mark.parametrize("name, duration", [("valve_turning", 6.5)])  # the grasp at 6.1 s
 def test_two_processes_give_the_one_process_results_exactly(name, duration, tmp_path):
     """The same scenario, the robot in the loop's process and in its own: every metric and every
     logged sample (the plant's whole state included, grasp and contact in the window) equal, not
