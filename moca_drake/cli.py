@@ -127,6 +127,10 @@ def _check_run_options(args) -> None:
     if args.lcm_url is not None and args.robot != "lcm":
         raise InputError(f"--lcm-url {args.lcm_url}: only with --robot lcm.")
     if args.processes == "2":
+        import platform
+
+        if platform.machine().lower() not in ("x86_64", "amd64"):
+            raise InputError(f"--processes 2: needs an x86-64 machine, not {platform.machine()}.")
         shown = [o for o, on in (("--html", args.html is not None), ("--meshcat", args.meshcat),
                                  ("--operator gamepad", args.operator.startswith("gamepad")),
                                  ("--robot lcm", args.robot == "lcm")) if on]
@@ -433,8 +437,8 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
     p_run.add_argument("--processes", choices=("1", "2"), default="1",
                        help="2: the simulated robot in a process of its own, on a second core, the same results "
-                            "to the last sample (faster where the caches are small: docs/speed.md); not with "
-                            "--html or a live view (default 1)")
+                            "to the last sample (faster on some machines: benchmarks/process_split.py, "
+                            "docs/speed.md); not with --html or a live view (default 1)")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.add_argument("--debug", action="store_true", help="show the traceback of an input error")
     p_run.set_defaults(func=_cmd_run)

@@ -1,12 +1,13 @@
 """The simulated MOCA in a process of its own, stepped in lockstep with the loop.
 
 Why: in one process the plant's step and the loop's Python systems share one core's caches, and
-each makes the other slower. On a Xeon with 2 MiB of L2 cache per core, the held plant of the
+may make each other slower. On a Xeon with 2 MiB of L2 cache per core, the held plant of the
 drilling scene and the robot side's controllers (benchmarks/controller_tick.py's harness) cost
-131 µs and 120 µs per 1 ms step each alone, and 430-590 µs when one process stepped both; with
-the plant in a second process, on the second core, the same pair cost 270 µs per step, strictly
-one after the other as the loop's causality asks (docs/speed.md, round 6). The loop keeps its
-caches, the plant keeps its own; how much that buys depends on the machine's caches.
+131-198 µs and 120-153 µs per 1 ms step each alone, and 430-590 µs when one process stepped
+both; with the plant in a second process, on the second core, the same pair cost 270 µs per
+step, strictly one after the other as the loop's causality asks, and the door's loop ran 1.37x
+faster. On an AMD EPYC with 512 KiB of L2 per core there was no such interference and no gain
+(docs/speed.md, round 6; benchmarks/process_split.py measures the machine at hand).
 
 The loop's semantics are kept exactly. At every 1 ms step t_k of the one-diagram loop the
 controllers read the plant's state x_k and the plant's step reads the controllers' command u_k
@@ -14,20 +15,24 @@ controllers read the plant's state x_k and the plant's step reads the controller
 context at t_k; the sleep and grasp checks (moca_drake.grasp.AdvanceWithGrasp) change the plant's
 context between steps. Here:
 
-- the robot's process (``_robot_main``: AddMocaPlant, its sleep and grasp checks, and a
-  ``ControllerLink``) sends x_k in an unrestricted update at t_k, which Drake handles before the
-  step's discrete updates and after the checks, and waits for u_k, which the plant's step, the
-  base's velocity interface and the hand driver then read from the link's state;
-- the loop's process (MakeTeleoperationDiagram with ``robot_link``: a ``RobotLink`` in place of the
-  plant) sends u_k in the link's discrete update at t_k, evaluated on the context at t_k as the
-  plant's step would evaluate it, and waits for x_{k+1}, which becomes the link's state, the
-  ``robot_state`` and ``base_state`` every controller reads, from t_{k+1} on.
+- the robot's process (``_robot_main``: AddMocaPlant without its interfaces, its sleep and grasp
+  checks, and a ``ControllerLink``) sends x_k in an unrestricted update at t_k, which Drake
+  handles before the step's discrete updates and after the checks, and waits for u_k, which
+  becomes the link's state: the arm's actuation and the base's and the hand's servos' desired
+  states, which the plant's step reads;
+- the loop's process (MakeTeleoperationDiagram with ``robot_link``: AddProcessRobotInterface in
+  place of the plant, with the base's velocity interface and the hand driver) sends u_k in
+  ``RobotLink``'s discrete update at t_k, evaluated on the context at t_k as the plant's step
+  would evaluate it, and ``RobotMeasurement`` (the loop's last system) waits for x_{k+1}, which
+  becomes its state, the ``robot_state`` and ``base_state`` every controller reads from t_{k+1} on;
+- the loop advances in the robot's steps (AdvanceInLockstep: the robot passes each grasp check's
+  time and whether a grasp is drawn in), so that its periodic samples fall as in one process.
 
-The two processes exchange 26 numbers one way and 11 the other through shared memory: each
+The two processes exchange 26 numbers one way and 15 the other through shared memory: each
 message is written, then its step number, which the other side polls (spinning for a while, then
 yielding the core: with more processes than cores, as under ``pytest -n auto``, a spinning waiter
-would take the core from the one it waits for). Stores are seen in program order on x86-64, the
-machines this runs on. A dead peer or one that has not answered for ``timeout`` seconds is an
+would take the core from the one it waits for). The protocol relies on stores being seen in
+program order, as on x86-64; RobotProcess refuses other machines. A dead peer or one that has not answered for ``timeout`` seconds is an
 error naming the side, never a hang; an error in the robot's process is raised in the loop's with
 its message.
 """
@@ -37,6 +42,7 @@ import math
 import mmap
 import os
 import pickle
+import platform
 import subprocess
 import sys
 import tempfile
@@ -52,8 +58,8 @@ from moca_drake.robot.base_velocity_interface import BaseVelocityInterface
 from moca_drake.robot.softhand_driver import SoftHandDriver
 
 #: What the robot sends: MocaPlant's robot_state (q_v, q_r, v_v, v_r: 20) and the base's state
-#: (x, y, ψ, ẋ, ẏ, ψ̇: 6). What the loop sends: the arm torque (7), the base velocity (3), the
-#: hand closure (1).
+#: (x, y, ψ, ẋ, ẏ, ψ̇: 6). What the loop sends: the arm torque (7), the base's desired state (6)
+#: and the hand's (2), the outputs of the base interface and the hand driver.
 ROBOT_STATE_SIZE, BASE_STATE_SIZE = 20, 6
 STATE_SIZE = ROBOT_STATE_SIZE + BASE_STATE_SIZE
 COMMAND_NAMES = ("arm_torque", "base_desired_state", "hand_desired_state")
@@ -63,6 +69,9 @@ _STATE_SEQ, _COMMAND_SEQ, _STOP, _ERROR, _STOP_TIME, _DURATION, _CHECKS_WRITTEN,
 #: The robot's grasp checks not yet read by the loop: (time, drawing) in a ring of this many.
 CHECK_RING = 16
 _HEADER = _CHECKS + 2 * CHECK_RING
+#: The first exchange waits for the other side to build its diagram (a cold numba cache, a loaded
+#: machine): longer than a step's timeout.
+FIRST_EXCHANGE_TIMEOUT_S = 600.0
 
 
 class RobotProcessError(RuntimeError):
@@ -75,7 +84,8 @@ class LinkStopped(Exception):
 
 class Channel:
     """The shared memory between the two processes: a header (the state's and the command's step
-    numbers, the loop's stop flag with its time, the robot's error flag), the state and the command."""
+    numbers, the loop's stop flag with its time, the robot's error flag, the run's duration, the
+    ring of the robot's grasp checks with its write and read counts), the state and the command."""
 
     SIZE = _HEADER + STATE_SIZE + COMMAND_SIZE
 
@@ -112,14 +122,15 @@ class Channel:
         self._command[:] = u
         self._buf[_COMMAND_SEQ] = k
 
-    def wait_state(self, k: float) -> np.ndarray:
-        self._wait(_STATE_SEQ, k)
+    def wait_state(self, k: float, timeout: float | None = None) -> np.ndarray:
+        self._wait(_STATE_SEQ, k, timeout=timeout)
         return self._state.copy()
 
     def drawing_at(self, t: float) -> bool:
         """Whether the robot's grasp is being drawn in after its next check, which must be at
-        ``t`` (the robot's AdvanceWithGrasp then advances 1 ms at a time, and so does the loop:
-        AdvanceInLockstep); waits for that check."""
+        ``t`` (the robot's AdvanceWithGrasp then advances one plant step at a time, and so does
+        the loop: AdvanceInLockstep); waits for that check. The robot writes an entry before every
+        one of its AdvanceTo() calls; one missing would show as the wait's timeout."""
         buf, n = self._buf, self._buf[_CHECKS_READ]
         self._wait(_CHECKS_WRITTEN, None, after=n)
         i = _CHECKS + 2 * (int(n) % CHECK_RING)
@@ -152,7 +163,7 @@ class Channel:
 
     def wait_duration(self) -> float:
         """The run's duration (where the loop's last chunk ends), once the loop has set it."""
-        self._wait(_DURATION, None, stoppable=True)
+        self._wait(_DURATION, None, stoppable=True, timeout=max(self.timeout, FIRST_EXCHANGE_TIMEOUT_S))
         return float(self._buf[_DURATION])
 
     def put_state(self, k: float, x) -> None:
@@ -170,9 +181,11 @@ class Channel:
         self._buf[_ERROR] = 1.0
 
     # -----------------------------------------------------------------------------------------
-    def _wait(self, index: int, k: float | None, stoppable: bool = False, after: float | None = None) -> None:
+    def _wait(self, index: int, k: float | None, stoppable: bool = False, after: float | None = None,
+              timeout: float | None = None) -> None:
         """Until buf[index] is k (None: until it is set, no longer NaN; or beyond ``after``)."""
         buf = self._buf
+        timeout = self.timeout if timeout is None else timeout
 
         def ready():
             if after is not None:
@@ -203,8 +216,8 @@ class Channel:
                     raise RobotProcessError("the robot's process failed")
                 if not self.peer_alive():
                     raise RobotProcessError(f"{self.peer_name} has ended without a word")
-                if now - start > self.timeout:
-                    raise RobotProcessError(f"{self.peer_name} has not answered for {self.timeout:.0f} s")
+                if now - start > timeout:
+                    raise RobotProcessError(f"{self.peer_name} has not answered for {timeout:.0f} s")
         self.waits += 1
         self.waited += time.perf_counter() - start
 
@@ -419,7 +432,6 @@ def _robot_main(job: dict, channel: Channel) -> dict:
     moca.grasp.Initialize(plant_context)
     # The initial state for the loop's Initialize(); nothing here reads a command before the first
     # step's, which the link's update at t = 0 receives.
-    channel.put_state(-1.0, link.measured(link_context))  # x_0 before any check: the loop's Connect
     simulator.Initialize()
     events, sleep_events, t = [], [], 0.0
     try:
@@ -427,6 +439,7 @@ def _robot_main(job: dict, channel: Channel) -> dict:
         # the loop's Connect sets), so that the checks, and the samples at the last chunk's end,
         # fall where they fall there. After each check, whether the grasp is being drawn in (the
         # robot then advances 1 ms at a time, and the loop with it: AdvanceInLockstep).
+        # x_0 goes to the loop's Connect in the first step's update, after the checks at t = 0.
         T = channel.wait_duration()
         while True:
             t = min(t + job["chunk"], T) if t < T - 1e-9 else t + job["chunk"]
@@ -458,6 +471,9 @@ class RobotProcess:
         between its grasp and sleep checks as in one process.
         ``log_period``: the robot logs the plant's state and the scenario's measurements
         (AddMonitors) as often, returned by Finish() (MergeLogs)."""
+        if platform.machine().lower() not in ("x86_64", "amd64"):
+            raise RobotProcessError(f"the robot's process needs an x86-64 machine (its shared-memory protocol relies "
+                                    f"on stores seen in program order), not {platform.machine()}")
         folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
         fd, path = tempfile.mkstemp(prefix="moca-robot-", dir=folder)
         os.close(fd)
@@ -478,7 +494,8 @@ class RobotProcess:
         the loop's root context), before the loop's Initialize(); ``duration``: where the loop's
         last chunk ends (unless it stops before)."""
         self.channel.set_duration(duration)
-        measurement.SetMeasured(measurement.GetMyMutableContextFromRoot(context), self.Wait(self.channel.wait_state, -1.0))
+        x0 = self.Wait(self.channel.wait_state, 0.0, max(self.channel.timeout, FIRST_EXCHANGE_TIMEOUT_S))
+        measurement.SetMeasured(measurement.GetMyMutableContextFromRoot(context), x0)
 
     def Wait(self, f, *args):
         """``f(*args)``, and on a failure of the robot's process its own error."""
@@ -548,9 +565,9 @@ class RobotProcess:
 
 def AdvanceInLockstep(simulator: Simulator, t_final: float, channel: Channel, period: float, step: float = 1e-3) -> None:
     """The loop's AdvanceTo(t_final) in the steps the robot's process takes to it: as
-    moca_drake.grasp.AdvanceWithGrasp does there (and the one-process loop here), a stop at every
-    grasp and sleep check (every ``period``, the grasp's update_period) and at every step while a
-    grasp is drawn in. The steps' ends decide which periodic samples fall on a boundary, so the
+    moca_drake.grasp.AdvanceWithGrasp does in the robot's process and in the one-process loop, a
+    stop at every grasp and sleep check (every ``period``, the grasp's update_period) and at every
+    plant step (``step``, the plant's time step) while a grasp is drawn in. The steps' ends decide which periodic samples fall on a boundary, so the
     loop's log is the one-process loop's to the last sample."""
     root = simulator.get_context()
     next_check = root.get_time()

@@ -375,6 +375,11 @@ def _drill_tasks(plant, context, fields: dict) -> list:
     return tasks
 
 
+#: The loop's AdvanceTo() chunk: its progress, stop and live-lag checks (and the grasp and sleep
+#: checks' restart), the same in the robot's process.
+CHUNK_S = 0.05
+
+
 def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
@@ -394,8 +399,9 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     what the paper's operator saw) or "scene" (the scene's fixed view). ``overlay``: what is drawn
     beside the robot in the playback and the live view (moca_drake.overlay.OverlayConfig; default:
     everything). ``processes=2`` steps the simulated MOCA in a process of its own, in lockstep with
-    the loop (moca_drake.robot_process: the same results, bit for bit, faster on a machine with two
-    cores); not with a playback or a live view (their scene is the robot's).
+    the loop (moca_drake.robot_process: the same results, bit for bit; faster on some two-core
+    machines, 1.37x on a Xeon with 2 MiB of L2 per core, not on an EPYC with 512 KiB:
+    benchmarks/process_split.py); not with a playback or a live view (their scene is the robot's).
     """
     if processes not in (1, 2):
         raise ValueError(f"RunScenario: processes is 1 or 2, got {processes!r}.")
@@ -417,7 +423,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     if processes == 2:
         from moca_drake.robot_process import RobotProcess
 
-        robot = RobotProcess(config.scene, teleop_config.plant, log_period=teleop_config.log_period)
+        robot = RobotProcess(config.scene, teleop_config.plant, chunk=CHUNK_S, log_period=teleop_config.log_period)
     try:
         return _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duration, metrics_path, log_path,
                         plot_path, meshcat, live_view, progress, warn, view)
@@ -441,6 +447,7 @@ def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duratio
         # its structure and default poses.
         scratch = AddMocaPlant(DiagramBuilder(), config.scene, teleop_config.plant)
         plant, check_period = scratch.plant, scratch.grasp.config.update_period
+        step = plant.time_step()
     if html is not None:
         from moca_drake.visualization import StartRecording
 
@@ -469,13 +476,13 @@ def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duratio
     lag_max, lag_warned = 0.0, LIVE_LAG_WARNING_S / 2.0
     events, sleep_events, start, t = [], [], time.perf_counter(), 0.0
     while t < T - 1e-9:
-        t = min(t + 0.05, T)
+        t = min(t + CHUNK_S, T)
         if robot is None:
             events += AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events)
         else:
             from moca_drake.robot_process import AdvanceInLockstep
 
-            robot.Wait(AdvanceInLockstep, simulator, t, robot.channel, check_period)
+            robot.Wait(AdvanceInLockstep, simulator, t, robot.channel, check_period, step)
         if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
             silence_warned = True
             warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
