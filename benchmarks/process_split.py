@@ -8,7 +8,8 @@ process, and in two processes taking turns as the loop does (moca_drake/robot_pr
   of one core's caches: the plant's data and the controllers' in turn, every millisecond);
 - ``two_processes``: the plant in a child process, the robot side here, strictly one after the
   other every step through moca_drake.robot_process.Channel (the robot side ticks, then the plant
-  steps while this process waits, as in the loop's lockstep).
+  steps while this process waits, as in the loop's lockstep);
+- ``round_trip``: a message to the child and its answer, nothing stepped (the channel's cost).
 
 Without interference ``one_process`` would be the sum of the two alone; ``interference_us`` is
 what it costs beyond that, and ``two_over_one`` the ratio of one process's step to two processes'
@@ -37,6 +38,7 @@ from pydrake.systems.analysis import Simulator
 
 STATE = np.zeros(26)
 COMMAND = np.zeros(15)
+PING = np.concatenate([[1.0], np.zeros(14)])
 
 
 class Harness:
@@ -83,8 +85,8 @@ def child(path: str, scene: str) -> None:
     k = 0
     try:
         while True:
-            channel.wait_command(float(k))
-            plant.step()
+            if channel.wait_command(float(k))[0] == 0.0:  # else a ping: answered at once
+                plant.step()
             channel.put_state(float(k), STATE)
             k += 1
     except Exception:  # noqa: BLE001 - the stop flag (LinkStopped) or the parent gone
@@ -119,8 +121,15 @@ def main() -> None:
         channel.wait_state(float(k))
         k += 1
 
+    def ping():
+        nonlocal k
+        channel.put_command(float(k), PING)
+        channel.wait_state(float(k))
+        k += 1
+
     figures = {"plant_alone": [], "robot_side_alone": [], "one_process": [], "two_processes": []}
     try:
+        round_trip = per_step(5000, ping)
         for _ in range(args.rounds):
             figures["plant_alone"].append(per_step(args.steps, plant.step))
             figures["robot_side_alone"].append(per_step(args.steps, harness.step))
@@ -136,6 +145,7 @@ def main() -> None:
         "python": platform.python_version(), "machine": platform.machine(), "processor": _processor(),
         "scene": args.scene, "steps": args.steps, "rounds": args.rounds,
         **{f"{name}_us": value for name, value in median.items()},
+        "round_trip_us": round(round_trip, 1),
         "interference_us": round(median["one_process"] - median["plant_alone"] - median["robot_side_alone"], 1),
         "two_over_one": round(median["one_process"] / median["two_processes"], 3),
         "rounds_us": {name: [round(x, 1) for x in v] for name, v in figures.items()},

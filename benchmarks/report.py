@@ -137,13 +137,12 @@ def ticks_table(tick: dict | None, human: dict | None, plant: dict | None,
     return "\n".join(rows)
 
 
-def processes_table(runs: list[dict]) -> str:
+def processes_table(runs: list[dict], names: list[str]) -> str:
     """The scenarios benchmark with ``--processes both``: the first run's real-time factors, its
     plant-only factor and loop / plant-only ratios with the robot in the loop's process and in its
-    own, and the speed-up of the second in every run given."""
-    head = ("| scenario | real-time factor, 1 process | 2 processes | plant-only factor | loop step / plant-only "
-            "step, 1 process | 2 processes | speed-up" + (", runs " + " / ".join(str(i + 1) for i in range(len(runs)))
-                                                         if len(runs) > 1 else "") + " |")
+    own, and the speed-up of the second in every run given (``names``: the runs' folders)."""
+    head = ("| scenario | real-time factor, 1 process | 2 processes | plant-only factor | loop / plant-only "
+            "step, 1 process | 2 processes | speed-up" + (", " + " / ".join(names) if len(runs) > 1 else "") + " |")
     rows = [head, "|---|---|---|---|---|---|---|"]
     for name in SCENARIO_ORDER:
         a = runs[0].get(name)
@@ -174,7 +173,8 @@ def main() -> None:
                              "(AFTER first)")
     args = parser.parse_args()
     if args.processes is not None:
-        print(processes_table([_load(folder, "scenarios") for folder in [args.after, *args.processes]]))
+        folders = [args.after, *args.processes]
+        print(processes_table([_load(folder, "scenarios") for folder in folders], [f.name for f in folders]))
         return
     out = []
     if args.table in ("scenarios", "all") and _load(args.after, "scenarios"):
