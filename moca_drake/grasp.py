@@ -305,7 +305,7 @@ def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant
     Returns the grasp events as (time, event) pairs (appended to ``events`` when given, so that
     they survive an exception out of the Simulator). ``checked(t, drawing)``, if given, is called
     before each advance with its time and whether the grasp is being drawn in (the advance is then
-    1 ms).
+    one plant step).
     """
     root = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(root)

@@ -430,15 +430,13 @@ def _robot_main(job: dict, channel: Channel) -> dict:
     plant_context = plant.GetMyMutableContextFromRoot(context)
     link_context = link.GetMyMutableContextFromRoot(context)
     moca.grasp.Initialize(plant_context)
-    # The initial state for the loop's Initialize(); nothing here reads a command before the first
-    # step's, which the link's update at t = 0 receives.
     simulator.Initialize()
     events, sleep_events, t = [], [], 0.0
     try:
         # The loop's own chunks (RunScenario's: the last one ends at the run's duration, which
         # the loop's Connect sets), so that the checks, and the samples at the last chunk's end,
         # fall where they fall there. After each check, whether the grasp is being drawn in (the
-        # robot then advances 1 ms at a time, and the loop with it: AdvanceInLockstep).
+        # robot then advances one plant step at a time, and the loop with it: AdvanceInLockstep).
         # x_0 goes to the loop's Connect in the first step's update, after the checks at t = 0.
         T = channel.wait_duration()
         while True:
@@ -567,8 +565,9 @@ def AdvanceInLockstep(simulator: Simulator, t_final: float, channel: Channel, pe
     """The loop's AdvanceTo(t_final) in the steps the robot's process takes to it: as
     moca_drake.grasp.AdvanceWithGrasp does in the robot's process and in the one-process loop, a
     stop at every grasp and sleep check (every ``period``, the grasp's update_period) and at every
-    plant step (``step``, the plant's time step) while a grasp is drawn in. The steps' ends decide which periodic samples fall on a boundary, so the
-    loop's log is the one-process loop's to the last sample."""
+    plant step (``step``, the plant's time step) while a grasp is drawn in. Where each AdvanceTo()
+    ends decides which periodic samples Drake takes at a boundary, so the loop's log is the
+    one-process loop's to the last sample."""
     root = simulator.get_context()
     next_check = root.get_time()
     while root.get_time() < t_final - 1e-12:
@@ -583,8 +582,9 @@ def MergeLogs(log: dict, columns: dict, robot_log: dict, robot_columns: dict) ->
     """The robot's part of the signal log into the loop's (the same sample times)."""
     if robot_log is None:
         return
-    # At the loop's stop time itself the robot may have sampled where the loop did not: its
-    # Simulator's last step there ends on its own events' times, not the loop's.
+    # The robot's Simulator may take the samples due at the loop's stop time after the loop has
+    # stopped (in its next AdvanceTo, before it learns of the stop); the loop's own last step
+    # decided whether they are in the loop's log.
     if log["t"].size:
         kept = robot_log["t"] <= log["t"][-1]
         robot_log = {name: values[kept] for name, values in robot_log.items()}

@@ -443,8 +443,10 @@ def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duratio
         plant = moca.plant
         moca.grasp.Initialize(plant.GetMyMutableContextFromRoot(context))
     else:
-        # The plant steps in the robot's process; this one's (never stepped) serves the metrics
-        # its structure and default poses.
+        from moca_drake.robot_process import AdvanceInLockstep, MergeLogs
+
+        # The plant steps in the robot's process; this one, never stepped, gives the metrics the
+        # plant's structure and default poses, and the loop the grasp checks' period.
         scratch = AddMocaPlant(DiagramBuilder(), config.scene, teleop_config.plant)
         plant, check_period = scratch.plant, scratch.grasp.config.update_period
         step = plant.time_step()
@@ -480,8 +482,6 @@ def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duratio
         if robot is None:
             events += AdvanceWithGrasp(simulator, t, plant, moca.grasp, moca.sleep, sleep_events)
         else:
-            from moca_drake.robot_process import AdvanceInLockstep
-
             robot.Wait(AdvanceInLockstep, simulator, t, robot.channel, check_period, step)
         if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
             silence_warned = True
@@ -516,8 +516,6 @@ def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duratio
         trigno.close()  # STOP, then the sockets
     log, columns = ExtractLog(teleop.loggers, context, plant)
     if robot is not None:
-        from moca_drake.robot_process import MergeLogs
-
         result = robot.Finish(context.get_time())
         events, sleep_events = result["events"], result["sleep_events"]
         MergeLogs(log, columns, result["log"], result["columns"])
