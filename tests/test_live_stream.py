@@ -106,11 +106,13 @@ def test_joystick(axes, expected):
     np.testing.assert_allclose(js.GetOutputPort("virtual_torque").Eval(sim.get_context()), expected, atol=1e-9)
 
 
-def test_a_live_stream_paces_the_loop_to_the_wall_clock():
+@pytest.mark.parametrize("processes", [1, 2])
+def test_a_live_stream_paces_the_loop_to_the_wall_clock(processes):
     """The whole loop with the MVN stream as its operator (a sender on loopback streaming a standing
     person at 60 Hz) runs paced to the wall clock: 1.5 s of simulated time take at least 1.5 s,
     the reported largest lag is at least the lag at the end of the run, and the lag warning is
-    given exactly when that lag exceeds its threshold."""
+    given exactly when that lag exceeds its threshold. With the robot in its own process the loop
+    paces, and the robot follows it step for step."""
     import threading
 
     from moca_drake.human.synthetic_operator import SyntheticOperator
@@ -139,7 +141,8 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock():
     try:
         start = time.perf_counter()
         metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), duration=1.5,
-                              operator=OperatorSource(kind="stream", port=port), warn=warnings.append)
+                              operator=OperatorSource(kind="stream", port=port), warn=warnings.append,
+                              processes=processes)
         wall = time.perf_counter() - start
     finally:
         stop.set()
