@@ -2,7 +2,6 @@
 are those of the one-process loop bit for bit, and a failure on either side ends both with the
 robot's own message."""
 
-import glob
 import os
 
 import numpy as np
@@ -18,8 +17,23 @@ from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
 TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
 
 
-def _shm_files() -> set:
-    return set(glob.glob("/dev/shm/moca-robot-*"))
+@pytest.fixture
+def robot_files(monkeypatch):
+    """The files of every RobotProcess started in the test (its shared memory, its job and its
+    result): a list, filled as they start. Other tests' processes (pytest-xdist) are not in it."""
+    started = []
+    original = RobotProcess.__init__
+
+    def recording(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        started.extend([self.channel.path, self._job, self._job + ".result"])
+
+    monkeypatch.setattr(RobotProcess, "__init__", recording)
+    return started
+
+
+def _left(files) -> list:
+    return [f for f in files if os.path.exists(f)]
 
 
 def _run(name, duration, processes, tmp_path):
@@ -29,11 +43,10 @@ def _run(name, duration, processes, tmp_path):
 
 
 @pytest.mark.parametrize("name, duration", [("valve_turning", 6.5)])  # the grasp at 6.1 s
-def test_two_processes_give_the_one_process_results_exactly(name, duration, tmp_path):
+def test_two_processes_give_the_one_process_results_exactly(name, duration, tmp_path, robot_files):
     """The same scenario, the robot in the loop's process and in its own: every metric and every
     logged sample (the plant's whole state included, grasp and contact in the window) equal, not
     merely close: the split changes where the plant steps, not what it computes."""
-    before = _shm_files()
     one, log_one = _run(name, duration, 1, tmp_path)
     two, log_two = _run(name, duration, 2, tmp_path)
     assert sorted(log_one.files) == sorted(log_two.files)
@@ -45,17 +58,16 @@ def test_two_processes_give_the_one_process_results_exactly(name, duration, tmp_
     differing = {k: (one[k], two.get(k)) for k in one if k not in TIMING_METRICS and str(one[k]) != str(two.get(k))}
     assert not differing
     assert one["grasp_events"] == two["grasp_events"] and one["grasp_events"], "the window holds a grasp"
-    assert _shm_files() == before  # the shared memory is removed
+    assert robot_files and not _left(robot_files)  # the shared memory and the job's files removed
 
 
-def test_an_error_in_the_robot_process_is_raised_in_the_loop_with_its_message():
+def test_an_error_in_the_robot_process_is_raised_in_the_loop_with_its_message(robot_files):
     """A scene the robot's process cannot build: the loop's wait ends with that process's error
     (its type and message), not with a hang or a bare 'process died'."""
-    before = _shm_files()
     with pytest.raises(RobotProcessError, match=r"in the robot's process: .*no_such_scene"):
         with RobotProcess("no_such_scene", None, timeout=30.0) as robot:
             robot.Wait(robot.channel.wait_state, 0.0)
-    assert _shm_files() == before
+    assert robot_files and not _left(robot_files)
 
 
 def test_a_robot_process_left_without_its_loop_ends(tmp_path):
@@ -77,27 +89,25 @@ def test_a_robot_process_left_without_its_loop_ends(tmp_path):
     assert not os.path.exists(path)
 
 
-def test_two_processes_end_with_the_loop_and_refuse_a_playback():
+def test_two_processes_end_with_the_loop_and_refuse_a_playback(robot_files):
     """A run with the robot in its own process ends at the loop's time and leaves nothing behind
     (the shared memory, the job's files); a playback, whose scene is the robot's, is refused with
     processes=2 by name."""
     config = LoadScenario(ScenarioPath("navigation"))
     with pytest.raises(ValueError, match="processes=1"):
         RunScenario(config, duration=0.1, processes=2, html="never.html")
-    before = _shm_files()
     metrics = RunScenario(config, duration=0.3, processes=2)
     assert metrics["sim_time_s"] == pytest.approx(0.3, abs=1e-9)
-    assert _shm_files() == before
+    assert robot_files and not _left(robot_files)
 
 
-def test_a_robot_process_that_dies_mid_run_ends_the_loop_with_a_clear_error():
+def test_a_robot_process_that_dies_mid_run_ends_the_loop_with_a_clear_error(robot_files):
     """The robot's process killed while the loop runs: the loop's wait for its next state ends
     with an error naming the robot's process (within its 10 ms liveness check), not a hang."""
     import time
 
     config = LoadScenario(ScenarioPath("navigation"))
     teleop_config = ScenarioTeleoperationConfig(config, OperatorSource())
-    before = _shm_files()
     with RobotProcess(config.scene, teleop_config.plant, timeout=30.0) as robot:
         teleop = MakeTeleoperationDiagram(teleop_config, ResolveTasks(config.tasks, config.scene),
                                           robot_link=robot.channel)
@@ -110,4 +120,4 @@ def test_a_robot_process_that_dies_mid_run_ends_the_loop_with_a_clear_error():
         with pytest.raises(RobotProcessError, match=r"in the robot's process: it ended \(killed by signal 9\)"):
             robot.Wait(AdvanceInLockstep, simulator, 0.2, robot.channel, 0.01)
         assert time.perf_counter() - start < 5.0
-    assert _shm_files() == before
+    assert robot_files and not _left(robot_files)
