@@ -294,41 +294,54 @@ class GraspManager:
         return f"grasp:{best}"
 
 
+def AdvanceInChecks(simulator: Simulator, t_final: float, period: float, step: float, check) -> None:
+    """Advances ``simulator`` to ``t_final`` in the steps of the grasp and sleep checks: before each
+    advance ``check(t, due)`` runs at the current time t (``due``: a periodic check, every
+    ``period`` from the call's start) and returns whether a grasp is being drawn in; the advance
+    is then one plant ``step``, else to the next periodic check. The one schedule of both
+    AdvanceWithGrasp and the loop of a robot in its own process (moca_drake.robot_process), so
+    that their AdvanceTo() calls end at the same times."""
+    root = simulator.get_context()
+    next_check = root.get_time()
+    while root.get_time() < t_final - 1e-12:
+        t = root.get_time()
+        due = t >= next_check - 1e-12
+        if due:
+            next_check = t + period
+        horizon = t + step if check(t, due) else next_check
+        simulator.AdvanceTo(min(horizon, t_final))
+
+
 def AdvanceWithGrasp(simulator: Simulator, t_final: float, plant: MultibodyPlant, grasp: GraspManager,
                      sleep=None, sleep_events: list | None = None, events: list | None = None,
                      checked=None) -> list:
     """Advances ``simulator`` to ``t_final``, updating the grasp every ``grasp.config.update_period``
     (every 1 ms while a grasp is drawn in) and, with ``sleep`` (a moca_drake.sleep.SleepManager,
     e.g. MocaPlant.sleep), the sleeping scene bodies right after it (their events, as (time, event)
-    pairs, appended to ``sleep_events``).
+    pairs, appended to ``sleep_events``): AdvanceInChecks.
 
     Returns the grasp events as (time, event) pairs (appended to ``events`` when given, so that
     they survive an exception out of the Simulator). ``checked(t, drawing)``, if given, is called
-    before each advance with its time and whether the grasp is being drawn in (the advance is then
-    one plant step).
+    after each check with its time and whether the grasp is being drawn in.
     """
     root = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(root)
     events = [] if events is None else events
-    period = grasp.config.update_period
     step = plant.time_step() if plant.time_step() > 0.0 else 1e-3
-    next_check = root.get_time()
-    while root.get_time() < t_final - 1e-12:
-        t = root.get_time()
-        drawing = grasp.drawing(plant_context)
-        if t >= next_check - 1e-12 or drawing:
+
+    def check(t, due):
+        if due or grasp.drawing(plant_context):
             event = grasp.Update(plant_context)
             if event is not None:
                 events.append((t, event))
-            if t >= next_check - 1e-12:
-                if sleep is not None:
-                    changes = sleep.Update(root)
-                    if sleep_events is not None:
-                        sleep_events += [(t, e) for e in changes]
-                next_check = t + period
+            if due and sleep is not None:
+                changes = sleep.Update(root)
+                if sleep_events is not None:
+                    sleep_events.extend((t, e) for e in changes)
         drawing = grasp.drawing(plant_context)
         if checked is not None:
             checked(t, drawing)
-        horizon = t + step if drawing else next_check
-        simulator.AdvanceTo(min(horizon, t_final))
+        return drawing
+
+    AdvanceInChecks(simulator, t_final, grasp.config.update_period, step, check)
     return events

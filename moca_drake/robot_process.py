@@ -54,6 +54,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import PassThrough
 
+from moca_drake.grasp import AdvanceInChecks
 from moca_drake.robot.base_velocity_interface import BaseVelocityInterface
 from moca_drake.robot.softhand_driver import SoftHandDriver
 
@@ -562,20 +563,12 @@ class RobotProcess:
 
 
 def AdvanceInLockstep(simulator: Simulator, t_final: float, channel: Channel, period: float, step: float = 1e-3) -> None:
-    """The loop's AdvanceTo(t_final) in the steps the robot's process takes to it: as
-    moca_drake.grasp.AdvanceWithGrasp does in the robot's process and in the one-process loop, a
-    stop at every grasp and sleep check (every ``period``, the grasp's update_period) and at every
-    plant step (``step``, the plant's time step) while a grasp is drawn in. Where each AdvanceTo()
-    ends decides which periodic samples Drake takes at a boundary, so the loop's log is the
-    one-process loop's to the last sample."""
-    root = simulator.get_context()
-    next_check = root.get_time()
-    while root.get_time() < t_final - 1e-12:
-        t = root.get_time()  # the same floating-point times as the robot's, step for step
-        if t >= next_check - 1e-12:
-            next_check = t + period
-        horizon = t + step if channel.drawing_at(t) else next_check
-        simulator.AdvanceTo(min(horizon, t_final))
+    """The loop's AdvanceTo(t_final) in the steps the robot's process takes to it: the schedule of
+    AdvanceWithGrasp there and in the one-process loop (moca_drake.grasp.AdvanceInChecks: a stop
+    at every grasp and sleep check, every ``period``, and at every plant ``step`` while a grasp is
+    drawn in, which the robot reports). Where each AdvanceTo() ends decides which periodic samples
+    Drake takes at a boundary, so the loop's log is the one-process loop's to the last sample."""
+    AdvanceInChecks(simulator, t_final, period, step, lambda t, due: channel.drawing_at(t))
 
 
 def MergeLogs(log: dict, columns: dict, robot_log: dict, robot_columns: dict) -> None:
