@@ -32,7 +32,7 @@ import time
 import numpy as np
 
 from controller_tick import robot_side_diagram
-from moca_drake.robot_process import Channel
+from moca_drake.robot_process import Channel, LinkStopped
 from plant_only import HeldPlant
 from pydrake.systems.analysis import Simulator
 
@@ -89,7 +89,7 @@ def child(path: str, scene: str) -> None:
                 plant.step()
             channel.put_state(float(k), STATE)
             k += 1
-    except Exception:  # noqa: BLE001 - the stop flag (LinkStopped) or the parent gone
+    except LinkStopped:  # the parent's stop; any other error ends this process with its traceback
         pass
     channel.close()
 

@@ -27,12 +27,11 @@ import json
 import platform
 import time
 
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, ScenarioPath
+from moca_drake.scenarios import TIMING_METRICS, LoadScenario, RunScenario, ScenarioNames, ScenarioPath
 from plant_only import HeldPlant
 
 PLANT_CHUNK_S = 0.01  # plant-only simulated time per 50 ms of the loop
 GOAL_REALTIME_FACTOR = 2.0
-TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")  # differ from run to run
 
 
 class Interleaved:

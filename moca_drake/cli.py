@@ -129,7 +129,9 @@ def _check_run_options(args) -> None:
     if args.processes == "2":
         import platform
 
-        if platform.machine().lower() not in ("x86_64", "amd64"):
+        from moca_drake.robot_process import Supported
+
+        if not Supported():
             raise InputError(f"--processes 2: needs an x86-64 machine, not {platform.machine()}.")
         shown = [o for o, on in (("--html", args.html is not None), ("--meshcat", args.meshcat),
                                  ("--operator gamepad", args.operator.startswith("gamepad")),

@@ -32,7 +32,8 @@ The two processes exchange 26 numbers one way and 15 the other through shared me
 message is written, then its step number, which the other side polls (spinning for a while, then
 yielding the core: with more processes than cores, as under ``pytest -n auto``, a spinning waiter
 would take the core from the one it waits for). The protocol relies on stores being seen in
-program order, as on x86-64; RobotProcess refuses other machines. A dead peer or one that has not answered for ``timeout`` seconds is an
+program order, as on x86-64; RobotProcess refuses other machines (Supported()). A dead peer or
+one that has not answered for ``timeout`` seconds is an
 error naming the side, never a hang; an error in the robot's process is raised in the loop's with
 its message.
 """
@@ -73,6 +74,11 @@ _HEADER = _CHECKS + 2 * CHECK_RING
 #: The first exchange waits for the other side to build its diagram (a cold numba cache, a loaded
 #: machine): longer than a step's timeout.
 FIRST_EXCHANGE_TIMEOUT_S = 600.0
+
+
+def Supported() -> bool:
+    """Whether this machine can run the robot's process: x86-64 (stores seen in program order)."""
+    return platform.machine().lower() in ("x86_64", "amd64")
 
 
 class RobotProcessError(RuntimeError):
@@ -470,7 +476,7 @@ class RobotProcess:
         between its grasp and sleep checks as in one process.
         ``log_period``: the robot logs the plant's state and the scenario's measurements
         (AddMonitors) as often, returned by Finish() (MergeLogs)."""
-        if platform.machine().lower() not in ("x86_64", "amd64"):
+        if not Supported():
             raise RobotProcessError(f"the robot's process needs an x86-64 machine (its shared-memory protocol relies "
                                     f"on stores seen in program order), not {platform.machine()}")
         folder = "/dev/shm" if os.path.isdir("/dev/shm") else None

@@ -375,6 +375,9 @@ def _drill_tasks(plant, context, fields: dict) -> list:
     return tasks
 
 
+#: The metrics that depend on the wall clock, not on the simulation (they differ from run to run).
+TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
+
 #: The loop's AdvanceTo() chunk: its progress, stop and live-lag checks (and the grasp and sleep
 #: checks' restart), the same in the robot's process.
 CHUNK_S = 0.05

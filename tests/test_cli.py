@@ -189,5 +189,7 @@ def test_run_with_the_robot_in_its_own_process(tmp_path, capsys):
         main(["run", "navigation", "--duration", "1.0", "--quiet", "--processes", processes, "--metrics", str(path)])
         out[processes] = json.loads(path.read_text())
     assert "navigation" in capsys.readouterr().out
-    timing = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
-    assert {k: v for k, v in out["1"].items() if k not in timing} == {k: v for k, v in out["2"].items() if k not in timing}
+    from moca_drake.scenarios import TIMING_METRICS
+
+    assert ({k: v for k, v in out["1"].items() if k not in TIMING_METRICS}
+            == {k: v for k, v in out["2"].items() if k not in TIMING_METRICS})

@@ -10,11 +10,10 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from moca_drake.robot_process import AdvanceInLockstep, Channel, RobotProcess, RobotProcessError
-from moca_drake.scenarios import (LoadScenario, ResolveTasks, RunScenario, ScenarioPath,
+from moca_drake.scenarios import (TIMING_METRICS, LoadScenario, ResolveTasks, RunScenario, ScenarioPath,
                                   ScenarioTeleoperationConfig)
 from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
 
-TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
 
 
 @pytest.fixture
