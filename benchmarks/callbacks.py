@@ -6,7 +6,9 @@ Each method of the project's LeafSystem classes whose name starts with one under
 with a timer before the diagram is built; nested calls are subtracted from their caller's time, so
 the figures add up. The wrappers cost about 0.3 µs a call, included. What is not here is the
 plant's C++ step and Drake's framework (event dispatch, port evaluation, the pybind11 calls into
-Python): the rest of the wall time, printed as ``other_us_per_ms``.
+Python): the rest of the wall time, printed as ``other_us_per_ms``. The first call of each
+callback is reported apart (``first_call_ms``, in all ``first_calls_s``) and left out of the
+other figures: it loads the numba kernels it calls from their cache, or compiles them.
 
 Prints one JSON object: the scenario, simulated and wall time, and per callback its calls per
 simulated second, µs per call and µs per simulated ms, the largest first.
@@ -27,8 +29,10 @@ from pydrake.systems.framework import LeafSystem
 
 
 def instrument():
-    """Wraps the callbacks; returns (exclusive seconds, calls) counters keyed by Class.method."""
-    times, counts, stack = collections.Counter(), collections.Counter(), []
+    """Wraps the callbacks; returns (exclusive seconds, calls, exclusive seconds of the first call)
+    counters keyed by Class.method. The first call of each is counted apart: it loads the numba
+    kernels it calls from their cache (or compiles them), tens to hundreds of ms once."""
+    times, counts, first, stack = collections.Counter(), collections.Counter(), collections.Counter(), []
     perf = time.perf_counter
 
     def wrap(key, f):
@@ -40,7 +44,10 @@ def instrument():
             finally:
                 elapsed = perf() - start
                 children = stack.pop()
-                times[key] += elapsed - children
+                if key in counts:
+                    times[key] += elapsed - children
+                else:
+                    first[key] = elapsed - children
                 counts[key] += 1
                 if stack:
                     stack[-1] += elapsed
@@ -56,7 +63,7 @@ def instrument():
             for name, f in list(vars(cls).items()):
                 if inspect.isfunction(f) and name.startswith("_") and not name.startswith("__"):
                     setattr(cls, name, wrap(f"{cls.__name__}.{name}", f))
-    return times, counts
+    return times, counts, first
 
 
 def main() -> None:
@@ -64,7 +71,7 @@ def main() -> None:
     parser.add_argument("--scenario", default="full_mission")
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds")
     args = parser.parse_args()
-    times, counts = instrument()
+    times, counts, first = instrument()
     from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
 
     start = time.perf_counter()
@@ -72,14 +79,16 @@ def main() -> None:
     wall = time.perf_counter() - start
     sim = float(metrics["sim_time_s"])
     callbacks = {key: {"calls_per_s": round(counts[key] / sim, 1),
-                       "us_per_call": round(times[key] / counts[key] * 1e6, 1),
-                       "us_per_ms": round(times[key] / sim * 1e3, 1)}
-                 for key, _ in times.most_common()}
-    python = sum(times.values())
+                       "us_per_call": round(times[key] / max(counts[key] - 1, 1) * 1e6, 1),
+                       "us_per_ms": round(times[key] / sim * 1e3, 1),
+                       "first_call_ms": round(first[key] * 1e3, 1)}
+                 for key in sorted(counts, key=lambda k: -times[k])}
+    python, once = sum(times.values()), sum(first.values())
     print(json.dumps({
         "benchmark": "callbacks", "scenario": args.scenario, "sim_time_s": sim, "wall_time_s": round(wall, 2),
         "realtime_factor": metrics["realtime_factor"], "wall_us_per_ms": round(wall / sim * 1e3, 1),
-        "python_us_per_ms": round(python / sim * 1e3, 1), "other_us_per_ms": round((wall - python) / sim * 1e3, 1),
+        "python_us_per_ms": round(python / sim * 1e3, 1), "other_us_per_ms": round((wall - python - once) / sim * 1e3, 1),
+        "first_calls_s": round(once, 2),
         "callbacks": callbacks}, indent=2))
 
 
