@@ -159,10 +159,39 @@ def _check_run_options(args) -> None:
             raise InputError(f"--{option} {value}: the directory {folder} is not writable.")
 
 
-def _kernels_cached() -> bool:
-    """Whether numba's cache of the package's compiled kernels exists (else the first run compiles)."""
-    package = Path(__file__).resolve().parent
-    return any(package.glob("robot/__pycache__/*.nbi")) and any(package.glob("human/__pycache__/*.nbi"))
+def _compile_kernels(quiet: bool) -> None:
+    """Compiles the kernels numba's cache lacks (a first run, or the source changed) on every core
+    before a run, instead of one by one at their first calls in the loop (moca_drake.kernels)."""
+    from moca_drake import kernels
+
+    missing = kernels.Missing()
+    if not missing:
+        return
+    jobs = min(os.cpu_count() or 1, len(missing))
+    if not quiet:
+        print(f"moca-drake: compiling {len(missing)} kernels (numba, {jobs} processes; cached for the next runs), "
+              "about a minute on two cores ...", file=sys.stderr, flush=True)
+    result = kernels.Compile(missing, jobs=jobs)
+    if not quiet:
+        print(f"moca-drake: compiled in {result['wall_s']:.0f} s.", file=sys.stderr, flush=True)
+
+
+def _cmd_compile(args) -> int:
+    """`compile`: the kernels numba's cache lacks, compiled now on every core (moca_drake.kernels)."""
+    from moca_drake import kernels
+
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs {args.jobs}: must be 1 or more.")
+    listed = kernels.Load()
+    missing = kernels.Missing(listed)
+    if not missing:
+        print(f"moca-drake compile: all {len(listed)} kernels are in numba's cache.")
+        return 0
+    print(f"moca-drake compile: {len(missing)} of {len(listed)} kernels ...", flush=True)
+    result = kernels.Compile(missing, jobs=args.jobs)
+    print(f"moca-drake compile: compiled {result['kernels']} kernels in {result['wall_s']:.1f} s "
+          f"({result['jobs']} processes).")
+    return 0
 
 
 def _scenario_file(name: str) -> Path:
@@ -197,6 +226,7 @@ def _cmd_run(args) -> int:
             ignored.append("--operator")
         if ignored:
             raise InputError(f"the locomotion demo takes only --duration, --html and --metrics, not {', '.join(ignored)}.")
+        _compile_kernels(args.quiet)
         result = run_locomotion(duration=args.duration if args.duration is not None else 12.0, html=args.html)
         d = {"scenario": "locomotion", **result.as_dict()}
         if args.metrics is not None:
@@ -210,6 +240,7 @@ def _cmd_run(args) -> int:
     source = OperatorSource.Parse(args.operator)
     config = LoadScenario(path)
     _apply_scenario_options(args, config)
+    _compile_kernels(args.quiet)
     if args.robot == "lcm":
         return _run_over_lcm(args, config, source)
     if args.door_force is not None:
@@ -228,9 +259,6 @@ def _cmd_run(args) -> int:
     from tqdm import tqdm
 
     T = args.duration if args.duration is not None else config.duration
-    if not args.quiet and not _kernels_cached():
-        print("moca-drake: first run: compiling the compiled kernels (numba; cached for the next runs), "
-              "about 20 s ...", file=sys.stderr, flush=True)
     # The run ends when the operator has done its tasks (or at T): no percentage or ETA, the
     # simulated time and the pace (simulated seconds per second: the real-time factor).
     until = {"synthetic": "until the operator's tasks are done, ", "mvnx": "until the recording ends, "}.get(
@@ -338,6 +366,7 @@ def _cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be 1 or more.")
     runs = PlanSweep(path, ParseSeeds(args.seeds), ParseSets(args.set))
+    _compile_kernels(args.quiet)  # once here, not in every worker at the same time
     where = f"the Dask scheduler at {args.address}" if args.address else \
         f"{args.workers or os.cpu_count()} local worker processes"
     print(f"sweep {path.stem}: {len(runs)} runs on {where}", file=sys.stderr, flush=True)
@@ -481,6 +510,10 @@ def make_parser() -> argparse.ArgumentParser:
     p_faults.add_argument("--no-inputs", dest="inputs", action="store_false",
                           help="leave out the damaged MVNX and EMG files and the stream's cases")
     p_faults.set_defaults(func=_cmd_faults)
+    p_compile = sub.add_parser("compile", help="compile the numba kernels numba's cache lacks, on every core "
+                                               "(a first run does it too)")
+    p_compile.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p_compile.set_defaults(func=_cmd_compile)
     return parser
 
 
