@@ -171,7 +171,12 @@ def _compile_kernels(quiet: bool) -> None:
     if not quiet:
         print(f"moca-drake: compiling {len(missing)} kernels (numba, {jobs} processes; cached for the next runs), "
               "about a minute on two cores ...", file=sys.stderr, flush=True)
-    result = kernels.Compile(missing, jobs=jobs)
+    try:
+        result = kernels.Compile(missing, jobs=jobs)
+    except Exception as e:  # noqa: BLE001 - the run still compiles each kernel at its first call
+        print(f"moca-drake: warning: compiling the kernels in worker processes failed ({type(e).__name__}: {e}); "
+              "the run compiles each at its first call instead.", file=sys.stderr, flush=True)
+        return
     if not quiet:
         print(f"moca-drake: compiled in {result['wall_s']:.0f} s.", file=sys.stderr, flush=True)
 
