@@ -7,7 +7,8 @@ kernel):
 
 - ``lazy_s``: the run alone; each kernel compiles at its first call, in the run's one process.
 - ``ahead_s``: ``kernels.Compile(jobs)`` and then the same run, its kernels loaded from the cache
-  (``compile_s`` of it is the compile, ``run_s`` the run).
+  (``ahead_compile_s`` of it is the compile, ``ahead_run_s`` the run; ``ahead_each_s`` each
+  kernel's compile in its worker).
 - ``warm_s``: the same run once more, the cache full (what every later run pays).
 
 Prints one JSON object; ``speedup`` is lazy_s / ahead_s, both measured in this run.
@@ -34,7 +35,8 @@ between = time.perf_counter()
 RunScenario(LoadScenario(ScenarioPath(scenario)), duration=duration)
 end = time.perf_counter()
 print(json.dumps({"compile_s": round(between - start, 2), "run_s": round(end - between, 2),
-                  "kernels": compiled["kernels"] if compiled else None}))
+                  "kernels": compiled["kernels"] if compiled else None,
+                  "each_s": compiled["compile_s"] if compiled else None}))
 """
 
 
@@ -63,7 +65,8 @@ def main() -> None:
         "cpu_count": os.cpu_count(), "kernels": ahead["kernels"],
         "lazy_s": lazy["process_s"], "ahead_s": ahead["process_s"], "warm_s": warm["process_s"],
         "ahead_compile_s": ahead["compile_s"], "ahead_run_s": ahead["run_s"], "lazy_run_s": lazy["run_s"],
-        "warm_run_s": warm["run_s"], "speedup": round(lazy["process_s"] / ahead["process_s"], 2)}, indent=2))
+        "warm_run_s": warm["run_s"], "speedup": round(lazy["process_s"] / ahead["process_s"], 2),
+        "ahead_each_s": dict(sorted(ahead["each_s"].items(), key=lambda kv: -kv[1]))}, indent=2))
 
 
 if __name__ == "__main__":

@@ -159,43 +159,41 @@ def _check_run_options(args) -> None:
             raise InputError(f"--{option} {value}: the directory {folder} is not writable.")
 
 
-def _compile_kernels(quiet: bool) -> None:
-    """Compiles the kernels numba's cache lacks (a first run, or the source changed) on every core
-    before a run, instead of one by one at their first calls in the loop (moca_drake.kernels)."""
+def _compile_kernels(quiet: bool, jobs: int | None = None, command: bool = False) -> None:
+    """Compiles the kernels numba's cache lacks (a first run, or a kernel changed) on every core
+    before a run, instead of one by one at their first calls in the loop (moca_drake.kernels).
+    Before a run a failure only warns (the run compiles them at their first calls); the
+    ``compile`` command (``command``) raises it."""
     from moca_drake import kernels
 
-    missing = kernels.Missing()
+    who, out = ("moca-drake compile", sys.stdout) if command else ("moca-drake", sys.stderr)
+    listed = kernels.Load()
+    missing = kernels.Missing(listed)
     if not missing:
+        if command:
+            print(f"{who}: all {len(listed)} kernels are in numba's cache.", file=out)
         return
-    jobs = min(os.cpu_count() or 1, len(missing))
+    jobs = min(jobs or kernels.Cores(), len(missing))
     if not quiet:
-        print(f"moca-drake: compiling {len(missing)} kernels (numba, {jobs} processes; cached for the next runs), "
-              "about a minute on two cores ...", file=sys.stderr, flush=True)
+        print(f"{who}: compiling {len(missing)} of the {len(listed)} kernels (numba, {jobs} "
+              f"process{'es' if jobs > 1 else ''}; once: they are cached for the next runs) ...", file=out, flush=True)
     try:
         result = kernels.Compile(missing, jobs=jobs)
     except Exception as e:  # noqa: BLE001 - the run still compiles each kernel at its first call
-        print(f"moca-drake: warning: compiling the kernels in worker processes failed ({type(e).__name__}: {e}); "
-              "the run compiles each at its first call instead.", file=sys.stderr, flush=True)
+        if command:
+            raise
+        print(f"{who}: warning: compiling the kernels ahead failed ({type(e).__name__}: {e}); the run compiles "
+              "the ones still missing at their first calls.", file=out, flush=True)
         return
     if not quiet:
-        print(f"moca-drake: compiled in {result['wall_s']:.0f} s.", file=sys.stderr, flush=True)
+        print(f"{who}: compiled {result['kernels']} kernels in {result['wall_s']:.1f} s.", file=out, flush=True)
 
 
 def _cmd_compile(args) -> int:
     """`compile`: the kernels numba's cache lacks, compiled now on every core (moca_drake.kernels)."""
-    from moca_drake import kernels
-
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: must be 1 or more.")
-    listed = kernels.Load()
-    missing = kernels.Missing(listed)
-    if not missing:
-        print(f"moca-drake compile: all {len(listed)} kernels are in numba's cache.")
-        return 0
-    print(f"moca-drake compile: {len(missing)} of {len(listed)} kernels ...", flush=True)
-    result = kernels.Compile(missing, jobs=args.jobs)
-    print(f"moca-drake compile: compiled {result['kernels']} kernels in {result['wall_s']:.1f} s "
-          f"({result['jobs']} processes).")
+    _compile_kernels(quiet=False, jobs=args.jobs, command=True)
     return 0
 
 
@@ -371,7 +369,8 @@ def _cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be 1 or more.")
     runs = PlanSweep(path, ParseSeeds(args.seeds), ParseSets(args.set))
-    _compile_kernels(args.quiet)  # once here, not in every worker at the same time
+    if args.address is None:
+        _compile_kernels(args.quiet)  # once here, not in every local worker at the same time
     where = f"the Dask scheduler at {args.address}" if args.address else \
         f"{args.workers or os.cpu_count()} local worker processes"
     print(f"sweep {path.stem}: {len(runs)} runs on {where}", file=sys.stderr, flush=True)
@@ -531,6 +530,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"moca-drake: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: no traceback (a compile's workers are stopped with it)
+        print("moca-drake: interrupted.", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

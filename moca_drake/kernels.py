@@ -1,29 +1,30 @@
 """The package's compiled kernels, compiled ahead of a run on every core.
 
 The loop's arithmetic runs in numba kernels (``@njit(cache=True)``): each is compiled on its first
-call and kept in numba's cache (``__pycache__/*.nbi``, ``*.nbc`` beside its module), so a run loads
-it in milliseconds. The first run on a machine, or after the source changed, compiles them all: on
-the development machine about 95 s in one process (about 70 signatures, the kernels they call
-compiled with them), serial, before the loop can start.
+call and kept in numba's cache (``*.nbi``, ``*.nbc`` in ``__pycache__`` beside its module, or under
+``NUMBA_CACHE_DIR``), so a run loads it in milliseconds. The first run on a machine, or after a
+kernel changed, compiles them: on the development machine 83-95 s for the mission's, one after
+the other in the loop's process, before the loop can go on (benchmarks/compile.py).
 
 `Compile` does that work ahead of a run in worker processes, one per core by default, from the list
 of signatures the loop calls (``kernels.json``, written by ``python -m moca_drake.kernels
 --record``): every worker compiles whole kernels, the longest first, and numba's cache makes each
 result visible to the other processes and to the run that follows. A kernel whose signature is not
 in the list is still compiled at its first call, as before; the list only decides what is done
-ahead. ``moca-drake compile`` runs it; ``moca-drake run`` runs it on a first run; ``.ci/run`` before
-the tests (whose worker processes would otherwise each compile the same kernels at once).
+ahead. ``moca-drake compile`` runs it; ``moca-drake run`` and ``sweep`` run it when the cache lacks
+a listed kernel; ``.ci/run`` before the tests (whose worker processes would otherwise each compile
+the same kernels at once).
 """
 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import dataclasses
 import importlib
 import json
 import multiprocessing
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -51,7 +52,18 @@ class Kernel:
 
 
 def _to_spec(t):
+    """The JSON form of a numba argument type; raises for a type it would not give back exactly."""
+    spec = _spec(t)
+    if _from_spec(spec) != t:
+        raise TypeError(f"cannot record an argument of numba type {t!r} (it would come back as {_from_spec(spec)!r})")
+    return spec
+
+
+def _spec(t):
     from numba.core import types
+
+    if isinstance(t, types.Literal):  # only kernels called from kernels take literals
+        raise TypeError(f"cannot record an argument of numba type {t!r}")
 
     if isinstance(t, types.Array):
         return [str(t.dtype), int(t.ndim), str(t.layout), not t.mutable]
@@ -116,45 +128,74 @@ def Missing(kernels: list[Kernel] | None = None) -> list[Kernel]:
     return missing
 
 
-def _compile_in_worker(kernel: Kernel) -> tuple[str, float]:
+def Cores() -> int:
+    """The cores this process may run on (a container's or a job's CPU set, not the host's)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _ignore_interrupt() -> None:
+    # Ctrl-C reaches the whole process group: the parent stops the workers (Pool.terminate).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _compile_one(kernel: Kernel) -> tuple[str, float]:
     start = time.perf_counter()
     Dispatcher(kernel).compile(Signature(kernel))
     return kernel.label, time.perf_counter() - start
 
 
-def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None, progress=None) -> dict:
+def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None) -> dict:
     """Compiles ``kernels`` (default: the recorded list's missing ones) in ``jobs`` worker
-    processes (default: one per core), the longest first; each result goes to numba's cache.
-    ``progress(done, total)`` is called as kernels finish. Returns the wall time, the number of
-    kernels and the compile seconds each took in its worker."""
+    processes (default: one per core; with one job, in this process), the longest first; each
+    result goes to numba's cache. Returns the number of kernels, the jobs, the wall time and the
+    seconds each kernel's compile took where it ran.
+
+    The workers are started with ``spawn``: a script that calls this at its top level needs the
+    ``if __name__ == "__main__":`` guard (the CLI and the benchmarks have it). On an error in a
+    worker, or Ctrl-C, the other workers are stopped at once and the error is raised; what was
+    compiled stays in the cache."""
     kernels = Missing() if kernels is None else list(kernels)
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(kernels) or 1))
+    jobs = max(1, min(jobs or Cores(), len(kernels) or 1))
     start = time.perf_counter()
-    each = {}
-    if kernels:
-        order = sorted(kernels, key=lambda k: -k.seconds)
+    order = sorted(kernels, key=lambda k: -k.seconds)
+    if jobs == 1:
+        done = [_compile_one(k) for k in order]
+    else:
         # spawn: a fresh interpreter per worker (no forked LLVM or Drake state).
-        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for done, future in enumerate(concurrent.futures.as_completed(
-                    [pool.submit(_compile_in_worker, k) for k in order]), 1):
-                label, seconds = future.result()
-                each[label] = each.get(label, 0.0) + seconds
-                if progress is not None:
-                    progress(done, len(order))
-    return {"kernels": len(kernels), "jobs": jobs, "wall_s": round(time.perf_counter() - start, 2),
-            "compile_s": {k: round(v, 2) for k, v in each.items()}}
+        pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_ignore_interrupt)
+        try:
+            done = list(pool.imap_unordered(_compile_one, order))
+            pool.close()
+        except BaseException:
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
+    each = {}
+    for label, seconds in done:
+        each[label] = round(each.get(label, 0.0) + seconds, 2)
+    return {"kernels": len(kernels), "jobs": jobs, "wall_s": round(time.perf_counter() - start, 2), "compile_s": each}
 
 
 # --- recording the list ---------------------------------------------------------------------------
-def _record_here(durations: float) -> list[dict]:
-    """Runs the loop's workloads in this process, its numba cache empty, and returns every
-    signature of the package's kernels compiled from Python, each with the seconds its compiling
-    took (the kernels it calls compiled with it; a kernel called only from other kernels is
-    compiled, and cached, with them)."""
+def _record_here(durations: float) -> dict:
+    """Runs the loop's workloads (the five scenarios and the locomotion demo, ``durations`` s each)
+    in this process. Returns the seconds each compile called from Python took (the kernels it calls
+    compiled with it), and every signature of the package's kernels that numba's cache was asked
+    for: with the cache empty that includes the kernels compiled inside others, with it full only
+    the ones the loop calls from Python (an outer kernel is loaded whole)."""
     from numba.core import dispatcher as numba_dispatcher
+    from numba.core.registry import CPUDispatcher
 
-    seen, depth = {}, []
+    seconds, depth = {}, []
     original = numba_dispatcher.Dispatcher.compile
+
+    def key(dispatcher, sig):
+        args = [_to_spec(t) for t in (sig if isinstance(sig, tuple) else sig.args)]
+        return json.dumps([dispatcher.py_func.__module__, dispatcher.py_func.__name__, args])
 
     def timed(self, sig):
         outermost = not depth
@@ -164,11 +205,9 @@ def _record_here(durations: float) -> list[dict]:
             return original(self, sig)
         finally:
             depth.pop()
-            module = self.py_func.__module__
-            if outermost and module.startswith("moca_drake"):
-                args = json.dumps([_to_spec(t) for t in (sig if isinstance(sig, tuple) else sig.args)])
-                key = (module, self.py_func.__name__, args)
-                seen[key] = seen.get(key, 0.0) + time.perf_counter() - start
+            if outermost and self.py_func.__module__.startswith("moca_drake"):
+                k = key(self, sig)
+                seconds[k] = seconds.get(k, 0.0) + time.perf_counter() - start
 
     numba_dispatcher.Dispatcher.compile = timed
     try:
@@ -180,20 +219,40 @@ def _record_here(durations: float) -> list[dict]:
         run_locomotion(duration=durations)
     finally:
         numba_dispatcher.Dispatcher.compile = original
-    out = [{"module": m, "name": n, "args": json.loads(a), "seconds": round(t, 2)} for (m, n, a), t in seen.items()]
-    return sorted(out, key=lambda e: (e["module"], e["name"], json.dumps(e["args"])))
+    import gc
+
+    asked = set()
+    for obj in gc.get_objects():
+        if isinstance(obj, CPUDispatcher) and obj.py_func.__module__.startswith("moca_drake"):
+            for sig in list(obj.stats.cache_hits) + list(obj.stats.cache_misses):
+                try:
+                    asked.add(key(obj, sig))
+                except TypeError as e:  # a kernel called from kernels only (literal arguments)
+                    print(f"not listed: {obj.py_func.__name__}{tuple(sig)}: {e}", file=sys.stderr)
+    return {"seconds": seconds, "asked": sorted(asked)}
 
 
 def Record(path: str | Path = LIST_PATH, durations: float = 0.3) -> list[dict]:
-    """Records the list: the five scenarios and the locomotion demo for ``durations`` s each, in a
-    child process whose numba cache is a fresh temporary folder (so every kernel compiles)."""
+    """Records the list from the loop's workloads (the five scenarios and the locomotion demo for
+    ``durations`` s each) run twice, in child processes sharing a fresh temporary numba cache: the
+    first, the cache empty, times each compile; the second, the cache full, names the signatures
+    the loop calls from Python (those it loads; the kernels they call come with them). A kernel
+    those runs do not call from Python (one first called later in a run, or only with a recording,
+    the LCM robot or the robot in its own process) is not listed, and compiles at its first call."""
     with tempfile.TemporaryDirectory(prefix="moca_kernels_") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        out = subprocess.run([sys.executable, "-m", "moca_drake.kernels", "--record-here", str(durations)],
-                             env=env, check=True, stdout=subprocess.PIPE, text=True).stdout
-    entries = json.loads(out.strip().splitlines()[-1])
+        runs = [json.loads(subprocess.run(
+            [sys.executable, "-m", "moca_drake.kernels", "--record-here", str(durations)], env=env, check=True,
+            stdout=subprocess.PIPE, text=True).stdout.strip().splitlines()[-1]) for _ in range(2)]
+    cold, warm = runs
+    entries = []
+    for k in warm["asked"]:
+        module, name, args = json.loads(k)
+        # A kernel first compiled inside another has no time of its own: it came with its caller.
+        entries.append({"module": module, "name": name, "args": args, "seconds": round(cold["seconds"].get(k, 0.0), 2)})
+    entries.sort(key=lambda e: (e["module"], e["name"], json.dumps(e["args"])))
     Path(path).write_text(json.dumps({
-        "about": "The kernel signatures the loop calls, compiled ahead by moca_drake.kernels.Compile; "
+        "about": "The kernel signatures the loop calls from Python, compiled ahead by moca_drake.kernels.Compile; "
                  "written by `python -m moca_drake.kernels --record`.",
         "kernels": entries}, indent=1) + "\n")
     return entries

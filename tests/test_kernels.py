@@ -22,10 +22,34 @@ def test_the_list_names_cached_kernels_with_signatures_numba_takes():
     for kernel in listed:
         dispatcher = kernels.Dispatcher(kernel)
         assert dispatcher._cache.__class__.__name__ == "FunctionCache", f"{kernel.label} is not cache=True"
-        signature = kernels.Signature(kernel)
-        assert len(signature) == len(inspect.signature(dispatcher.py_func).parameters), kernel.label
-        # The recorded argument types are the ones the kernel was compiled for: they convert back.
-        assert [kernels._to_spec(t) for t in signature] == list(kernel.args), kernel.label
+        assert len(kernels.Signature(kernel)) == len(inspect.signature(dispatcher.py_func).parameters), kernel.label
+
+
+def test_the_list_holds_every_signature_the_loop_calls():
+    # In a fresh process, the listed kernels compiled (or found cached) first; then every kernel
+    # signature the mission's loop calls from Python, loaded or compiled, must be a listed one: a
+    # kernel added, or called with other types, and not recorded would fail here.
+    script = """
+import json
+from numba.core.registry import CPUDispatcher
+from moca_drake import kernels
+from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+kernels.Compile(jobs=1)
+RunScenario(LoadScenario(ScenarioPath("full_mission")), duration=0.3)
+import gc
+called = set()
+for obj in gc.get_objects():
+    if isinstance(obj, CPUDispatcher) and obj.py_func.__module__.startswith("moca_drake"):
+        for sig in list(obj.stats.cache_hits) + list(obj.stats.cache_misses):
+            called.add((obj.py_func.__module__, obj.py_func.__name__, repr(tuple(sig))))
+listed = {(k.module, k.name, repr(kernels.Signature(k))) for k in kernels.Load()}
+print(json.dumps({"called": len(called), "unlisted": sorted(map(list, called - listed))}))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["called"] >= 20
+    assert result["unlisted"] == [], "not in kernels.json (python -m moca_drake.kernels --record)"
 
 
 def test_a_compile_in_worker_processes_fills_the_cache_other_processes_load(tmp_path):
@@ -53,6 +77,41 @@ def test_the_compile_command_leaves_nothing_to_compile(capsys):
     capsys.readouterr()
     assert main(["compile"]) == 0
     assert f"all {len(kernels.Load())} kernels are in numba's cache" in capsys.readouterr().out
+
+
+def test_a_kernel_that_fails_to_compile_stops_the_workers_and_is_raised():
+    import multiprocessing
+
+    from numba.core.errors import TypingError
+
+    bad = kernels.Kernel("moca_drake.robot.softhand_driver", "_ramp", ("float64",) * 7, seconds=9.0)
+    good = min(kernels.Load(), key=lambda k: k.seconds)
+    with pytest.raises(TypingError):
+        kernels.Compile([bad, good], jobs=2)
+    assert multiprocessing.active_children() == []
+
+
+def test_before_a_run_a_failed_compile_warns_and_the_run_goes_on(monkeypatch, capsys):
+    from moca_drake import cli
+
+    def broken(missing, jobs):
+        raise OSError("no room left")
+
+    monkeypatch.setattr(kernels, "Missing", lambda listed: listed[:2])
+    monkeypatch.setattr(kernels, "Compile", broken)
+    cli._compile_kernels(quiet=False)
+    err = capsys.readouterr().err
+    assert "compiling 2 of the" in err and "warning: compiling the kernels ahead failed (OSError: no room left)" in err
+    with pytest.raises(OSError):
+        cli._compile_kernels(quiet=False, command=True)
+
+
+def test_a_type_the_list_cannot_give_back_is_refused():
+    from numba.core import types
+
+    assert kernels._to_spec(types.Array(types.float64, 2, "C", readonly=True)) == ["float64", 2, "C", True]
+    with pytest.raises(TypeError):
+        kernels._to_spec(types.Array(types.float64, 1, "C", aligned=False))
 
 
 @pytest.mark.parametrize("jobs", ["0", "-3"])
