@@ -3,7 +3,7 @@
 The loop's arithmetic runs in numba kernels (``@njit(cache=True)``): each is compiled on its first
 call and kept in numba's cache (``*.nbi``, ``*.nbc`` in ``__pycache__`` beside its module, or under
 ``NUMBA_CACHE_DIR``), so a run loads it in milliseconds. The first run on a machine, or after a
-kernel changed, compiles them: on the development machine 83-95 s for the mission's, one after
+kernel changed, compiles them: on the development machine 80-95 s for the mission's, one after
 the other in the loop's process, before the loop can go on (benchmarks/compile.py).
 
 `Compile` does that work ahead of a run in worker processes, one per core by default, from the list
