@@ -328,6 +328,7 @@ def _cmd_lcm_sim(args) -> int:
         raise InputError(f"--duration {args.duration}: must be a positive number of seconds.")
     if args.door_force is not None and not (math.isfinite(args.door_force) and args.door_force >= 0.0):
         raise InputError(f"--door-force {args.door_force}: must be a force in N, 0 or more.")
+    _compile_kernels(quiet=False)
     print(f"moca-drake: the simulated MOCA in {args.scene} behind LCM at {args.lcm_url}, until the controller's "
           f"commands stop" + (f" or {args.duration:g} s" if args.duration else ""), file=sys.stderr, flush=True)
     print(json.dumps(RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force),
@@ -342,6 +343,8 @@ def _cmd_claims(args) -> int:
     from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
 
     folder = Path(args.dir)
+    if args.run:
+        _compile_kernels(quiet=False)
     for name, (scenario, controller, compensation) in RUNS.items():
         path = folder / f"{name}.json"
         if args.run and (args.rerun or not path.is_file()):
@@ -408,6 +411,7 @@ def _cmd_faults(args) -> int:
                                    StreamFaultTable, Violations)
 
     cases = [c for c in FaultCases() if not args.mode or c.mode == args.mode]
+    _compile_kernels(quiet=False)
     inputs = InputFaultCases() if args.inputs and args.mode in (None, "locomotion") else []
     streams = StreamFaultCases() if inputs else []
     print(f"running {len(cases) + len(inputs) + len(streams)} cases ...", file=sys.stderr, flush=True)

@@ -11,8 +11,8 @@ of signatures the loop calls (``kernels.json``, written by ``python -m moca_drak
 --record``): every worker compiles whole kernels, the longest first, and numba's cache makes each
 result visible to the other processes and to the run that follows. A kernel whose signature is not
 in the list is still compiled at its first call, as before; the list only decides what is done
-ahead. ``moca-drake compile`` runs it; ``moca-drake run`` and ``sweep`` run it when the cache lacks
-a listed kernel; ``.ci/run`` before the tests (whose worker processes would otherwise each compile
+ahead. ``moca-drake compile`` runs it; the commands that run the loop (``run``, ``sweep``,
+``lcm-sim``, ``claims --run``, ``faults``) run it when the cache lacks a listed kernel; ``.ci/run`` before the tests (whose worker processes would otherwise each compile
 the same kernels at once).
 """
 
