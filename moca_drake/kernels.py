@@ -12,8 +12,10 @@ of signatures the loop calls (``kernels.json``, written by ``python -m moca_drak
 result visible to the other processes and to the run that follows. A kernel whose signature is not
 in the list is still compiled at its first call, as before; the list only decides what is done
 ahead. ``moca-drake compile`` runs it; the commands that run the loop (``run``, ``sweep``,
-``lcm-sim``, ``claims --run``, ``faults``) run it when the cache lacks a listed kernel; ``.ci/run`` before the tests (whose worker processes would otherwise each compile
-the same kernels at once).
+``lcm-sim``, ``claims --run``, ``faults``) run it when the cache lacks a listed kernel; ``.ci/run``
+before the tests (whose worker processes would otherwise each compile the same kernels at once).
+``Cached`` reads numba's cache index through numba's internals (numba 0.68); where they differ,
+every kernel counts as missing and ``Compile`` only loads what is cached.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ LIST_PATH = Path(__file__).with_name("kernels.json")
 class Kernel:
     """One signature of one kernel: ``module.name`` called with ``args``, each ``"float64"``,
     ``"int64"``, ``"bool"``, an array ``[dtype, ndim, layout, readonly]`` or a tuple
-    ``{"tuple": [...]}``; ``seconds`` is what
-    compiling it took when the list was recorded (the order of the work, not a promise)."""
+    ``{"tuple": [...]}``; ``seconds`` is what compiling it took when the list was recorded (the
+    order of the work, not a promise)."""
 
     module: str
     name: str
@@ -64,7 +66,6 @@ def _spec(t):
 
     if isinstance(t, types.Literal):  # only kernels called from kernels take literals
         raise TypeError(f"cannot record an argument of numba type {t!r}")
-
     if isinstance(t, types.Array):
         return [str(t.dtype), int(t.ndim), str(t.layout), not t.mutable]
     if isinstance(t, types.BaseTuple):
