@@ -177,8 +177,12 @@ def _compile_kernels(quiet: bool, jobs: int | None = None, command: bool = False
     if not quiet:
         print(f"{who}: compiling {len(missing)} of the {len(listed)} kernels (numba, {jobs} "
               f"process{'es' if jobs > 1 else ''}; once: they are cached for the next runs) ...", file=out, flush=True)
+    from tqdm import tqdm
+
     try:
-        result = kernels.Compile(missing, jobs=jobs)
+        with tqdm(total=len(missing), unit="kernel", desc=who, file=out, disable=quiet,
+                  bar_format="{desc}: {n}/{total} kernels [{elapsed}]") as bar:
+            result = kernels.Compile(missing, jobs=jobs, progress=lambda label: bar.update(1))
     except Exception as e:  # noqa: BLE001 - the run still compiles each kernel at its first call
         if command:
             raise

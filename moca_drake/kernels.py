@@ -148,11 +148,12 @@ def _compile_one(kernel: Kernel) -> tuple[str, float]:
     return kernel.label, time.perf_counter() - start
 
 
-def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None) -> dict:
+def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None, progress=None) -> dict:
     """Compiles ``kernels`` (default: the recorded list's missing ones) in ``jobs`` worker
     processes (default: one per core; with one job, in this process), the longest first; each
-    result goes to numba's cache. Returns the number of kernels, the jobs, the wall time and the
-    seconds each kernel's compile took where it ran.
+    result goes to numba's cache; ``progress(label)``, if given, is called as each is done.
+    Returns the number of kernels, the jobs, the wall time and the seconds each kernel's compile
+    took where it ran.
 
     The workers are started with ``spawn``: a script that calls this at its top level needs the
     ``if __name__ == "__main__":`` guard (the CLI and the benchmarks have it). On an error in a
@@ -162,13 +163,22 @@ def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None) -> dic
     jobs = max(1, min(jobs or Cores(), len(kernels) or 1))
     start = time.perf_counter()
     order = sorted(kernels, key=lambda k: -k.seconds)
+    done = []
+
+    def finished(result):
+        done.append(result)
+        if progress is not None:
+            progress(result[0])
+
     if jobs == 1:
-        done = [_compile_one(k) for k in order]
+        for kernel in order:
+            finished(_compile_one(kernel))
     else:
         # spawn: a fresh interpreter per worker (no forked LLVM or Drake state).
         pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_ignore_interrupt)
         try:
-            done = list(pool.imap_unordered(_compile_one, order))
+            for result in pool.imap_unordered(_compile_one, order):
+                finished(result)
             pool.close()
         except BaseException:
             pool.terminate()
