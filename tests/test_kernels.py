@@ -94,7 +94,7 @@ def test_a_kernel_that_fails_to_compile_stops_the_workers_and_is_raised():
 def test_before_a_run_a_failed_compile_warns_and_the_run_goes_on(monkeypatch, capsys):
     from moca_drake import cli
 
-    def broken(missing, jobs):
+    def broken(missing, jobs, progress=None):
         raise OSError("no room left")
 
     monkeypatch.setattr(kernels, "Missing", lambda listed: listed[:2])
