@@ -192,6 +192,35 @@ def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None, progre
 
 
 # --- recording the list ---------------------------------------------------------------------------
+def _key(module: str, name: str, sig) -> str:
+    """One signature as the list names it (JSON of module, name and argument specs)."""
+    return json.dumps([module, name, [_to_spec(t) for t in sig]])
+
+
+def Key(kernel: Kernel) -> str:
+    """``kernel`` as Asked() names it."""
+    return _key(kernel.module, kernel.name, Signature(kernel))
+
+
+def Asked() -> set[str]:
+    """Every signature of the package's kernels that numba's cache has been asked for in this
+    process (loaded or compiled), as Key() names it. With the listed kernels cached, these are the
+    ones called from Python: an outer kernel loads whole, the kernels it calls with it."""
+    import gc
+
+    from numba.core.registry import CPUDispatcher
+
+    asked = set()
+    for obj in gc.get_objects():
+        if isinstance(obj, CPUDispatcher) and obj.py_func.__module__.startswith("moca_drake"):
+            for sig in list(obj.stats.cache_hits) + list(obj.stats.cache_misses):
+                try:
+                    asked.add(_key(obj.py_func.__module__, obj.py_func.__name__, sig))
+                except TypeError as e:  # a kernel called from kernels only (literal arguments)
+                    print(f"not listed: {obj.py_func.__name__}{tuple(sig)}: {e}", file=sys.stderr)
+    return asked
+
+
 def _record_here(durations: float) -> dict:
     """Runs the loop's workloads (the five scenarios and the locomotion demo, ``durations`` s each)
     in this process. Returns the seconds each compile called from Python took (the kernels it calls
@@ -199,14 +228,9 @@ def _record_here(durations: float) -> dict:
     for: with the cache empty that includes the kernels compiled inside others, with it full only
     the ones the loop calls from Python (an outer kernel is loaded whole)."""
     from numba.core import dispatcher as numba_dispatcher
-    from numba.core.registry import CPUDispatcher
 
     seconds, depth = {}, []
     original = numba_dispatcher.Dispatcher.compile
-
-    def key(dispatcher, sig):
-        args = [_to_spec(t) for t in (sig if isinstance(sig, tuple) else sig.args)]
-        return json.dumps([dispatcher.py_func.__module__, dispatcher.py_func.__name__, args])
 
     def timed(self, sig):
         outermost = not depth
@@ -217,7 +241,7 @@ def _record_here(durations: float) -> dict:
         finally:
             depth.pop()
             if outermost and self.py_func.__module__.startswith("moca_drake"):
-                k = key(self, sig)
+                k = _key(self.py_func.__module__, self.py_func.__name__, sig if isinstance(sig, tuple) else sig.args)
                 seconds[k] = seconds.get(k, 0.0) + time.perf_counter() - start
 
     numba_dispatcher.Dispatcher.compile = timed
@@ -230,17 +254,7 @@ def _record_here(durations: float) -> dict:
         run_locomotion(duration=durations)
     finally:
         numba_dispatcher.Dispatcher.compile = original
-    import gc
-
-    asked = set()
-    for obj in gc.get_objects():
-        if isinstance(obj, CPUDispatcher) and obj.py_func.__module__.startswith("moca_drake"):
-            for sig in list(obj.stats.cache_hits) + list(obj.stats.cache_misses):
-                try:
-                    asked.add(key(obj, sig))
-                except TypeError as e:  # a kernel called from kernels only (literal arguments)
-                    print(f"not listed: {obj.py_func.__name__}{tuple(sig)}: {e}", file=sys.stderr)
-    return {"seconds": seconds, "asked": sorted(asked)}
+    return {"seconds": seconds, "asked": sorted(Asked())}
 
 
 def Record(path: str | Path = LIST_PATH, durations: float = 0.3) -> list[dict]:

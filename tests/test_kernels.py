@@ -31,19 +31,12 @@ def test_the_list_holds_every_signature_the_loop_calls():
     # kernel added, or called with other types, and not recorded would fail here.
     script = """
 import json
-from numba.core.registry import CPUDispatcher
 from moca_drake import kernels
 from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
 kernels.Compile(jobs=1)
 RunScenario(LoadScenario(ScenarioPath("full_mission")), duration=0.3)
-import gc
-called = set()
-for obj in gc.get_objects():
-    if isinstance(obj, CPUDispatcher) and obj.py_func.__module__.startswith("moca_drake"):
-        for sig in list(obj.stats.cache_hits) + list(obj.stats.cache_misses):
-            called.add((obj.py_func.__module__, obj.py_func.__name__, repr(tuple(sig))))
-listed = {(k.module, k.name, repr(kernels.Signature(k))) for k in kernels.Load()}
-print(json.dumps({"called": len(called), "unlisted": sorted(map(list, called - listed))}))
+called = kernels.Asked()
+print(json.dumps({"called": len(called), "unlisted": sorted(called - {kernels.Key(k) for k in kernels.Load()})}))
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
