@@ -47,6 +47,7 @@ from moca_drake.robot.robot_model import RobotModel
 from moca_drake.teleoperation import AddRobotSide, TeleoperationConfig
 from moca_drake.robot.admittance import Admittance
 from moca_drake.robot.arm_impedance import ArmImpedanceController
+from moca_drake.robot.collision_reflex import CollisionReflexConfig
 from moca_drake.robot.base_velocity_interface import BaseVelocityInterface
 from moca_drake.robot.cartesian_impedance_base import pose_vector
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
@@ -135,14 +136,21 @@ def drake_inverse_dynamics(ticks: int) -> dict:
 
 
 def _moving_state_source(builder):
-    """A C++ source of robot states (q, v) that change every tick (a slow sweep about Q, V)."""
+    """A C++ source of robot states (q, v) that change every tick (a slow sweep about Q, V), sampled
+    every 1 ms as the plant's discrete state is (between ticks, at the 300 Hz admittance's events,
+    the measured state is the last tick's, so nothing robot-side is recomputed there)."""
     times = np.linspace(0.0, 20.0, 81)
     states = np.array([np.concatenate([Q + 0.05 * np.sin(0.7 * t + np.arange(10)), V * np.cos(0.3 * t)])
                        for t in times]).T
-    return builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, states)))
+    sweep = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, states)))
+    sample = builder.AddSystem(ZeroOrderHold(1e-3, states.shape[0]))
+    builder.Connect(sweep.get_output_port(), sample.get_input_port())
+    return sample
 
 
-def _time_loop(diagram, ticks: int, warmup: int = 500, chunk: int = 50, fixed=None) -> dict:
+def _time_loop(diagram, ticks: int, warmup: int = 500, chunk: int = 50, fixed=None, check=None) -> dict:
+    """The median and p99 wall time per tick over ``chunk``-tick AdvanceTo calls; ``check(diagram,
+    context)``, if given, runs after the timed ticks (to confirm what they ran)."""
     simulator = Simulator(diagram)
     for name, value in (fixed or {}).items():
         diagram.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
@@ -155,6 +163,8 @@ def _time_loop(diagram, ticks: int, warmup: int = 500, chunk: int = 50, fixed=No
         t += chunk * 1e-3
         simulator.AdvanceTo(t)
         samples.append((time.perf_counter() - start) / chunk)
+    if check is not None:
+        check(diagram, simulator.get_context())
     return _stats(samples)
 
 
@@ -163,7 +173,23 @@ def robot_side(manipulation: bool, ticks: int) -> dict:
     MakeTeleoperationDiagram adds it, on a moving measured state, with the base's velocity
     interface and servo of AddMocaPlant and the samples the plant's step takes."""
     diagram, fixed = robot_side_diagram(manipulation)
-    return _time_loop(diagram, ticks, fixed=fixed)
+    return _time_loop(diagram, ticks, fixed=fixed, check=_check_control_law)
+
+
+def _check_control_law(diagram, context) -> None:
+    """Raises unless the timed ticks ran the mode's control law: the reflex never tripped and the
+    active controller reports no fault (a stopped or faulted controller computes only its safe
+    command, which is cheaper than the law)."""
+    reflex = diagram.GetSubsystemByName("collision_reflex")
+    status = reflex.get_status_output_port().Eval(reflex.GetMyContextFromRoot(context))
+    if status[0] != 0.0:
+        raise RuntimeError(f"controller_tick: the harness's collision reflex tripped at t = {status[2]:.3f} s "
+                           f"(joint {status[1]:.0f}); the ticks timed would be the safe command, not the law.")
+    for name in ("arm_impedance", "whole_body_impedance"):
+        controller = diagram.GetSubsystemByName(name)
+        fault = controller.get_fault_output_port().Eval(controller.GetMyContextFromRoot(context))
+        if fault[0] != 0.0:
+            raise RuntimeError(f"controller_tick: {name} reports a fault; the ticks timed are not its law.")
 
 
 def robot_side_diagram(manipulation: bool):
@@ -177,6 +203,12 @@ def robot_side_diagram(manipulation: bool):
     builder.Connect(state.get_output_port(), base_state.get_input_port())
     config = TeleoperationConfig()
     config.whole_body.admittance = config.admittance
+    # The measured state is a sweep, not the plant's response to the command, so the observer's
+    # residual (τ̂_ext) is the command's difference from the sweep's torques: tens of N m in
+    # Manipulation, where libfranka's thresholds trip the reflex and both controllers would command
+    # only their safe torque. Thresholds that cannot trip keep the reflex's tick in the timing
+    # and the controllers on their laws (_check_control_law holds the run to that).
+    config.reflex = CollisionReflexConfig(joint_torque_thresholds=[1e9] * 7)
     systems = AddRobotSide(builder, config, state.get_output_port(), base_state.get_output_port(),
                            RobotModel().arm_effort_limits)
     whole_body, to_world = systems["whole_body_impedance"], systems["base_to_world"]
