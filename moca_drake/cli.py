@@ -198,6 +198,12 @@ def _cmd_compile(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: must be 1 or more.")
     _compile_kernels(quiet=False, jobs=args.jobs, command=True)
+    from moca_drake import numba_cache
+
+    removed = numba_cache.Prune()
+    if removed:
+        print(f"moca-drake compile: removed {len(removed)} cache entries of earlier versions of the kernels' "
+              f"sources ({numba_cache.CacheBase()}).")
     return 0
 
 

@@ -1,9 +1,10 @@
 """The package's compiled kernels, compiled ahead of a run on every core.
 
 The loop's arithmetic runs in numba kernels (``@njit(cache=True)``): each is compiled on its first
-call and kept in numba's cache (``*.nbi``, ``*.nbc`` in ``__pycache__`` beside its module, or under
-``NUMBA_CACHE_DIR``), so a run loads it in milliseconds. The first run on a machine, or after a
-kernel changed, compiles them: on the development machine 80-95 s for the mission's, one after
+call and kept in numba's cache (``*.nbi``, ``*.nbc``), so a run loads it in milliseconds. The
+cache's directory is keyed by the sources the kernels are compiled from, their callees and
+constants in other modules included (moca_drake.numba_cache: numba's own key misses those). The
+first run on a machine, or after a kernel or anything it calls changed, compiles them: on the development machine 80-95 s for the mission's, one after
 the other in the loop's process, before the loop can go on (benchmarks/compile.py).
 
 `Compile` does that work ahead of a run in worker processes, one per core by default, from the list

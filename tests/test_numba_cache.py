@@ -1,0 +1,88 @@
+"""numba's cache keyed by the kernels' sources (moca_drake.numba_cache): a change to a kernel's
+callee in another module, which numba's own key misses, must not leave the caller's old code in
+use."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+from moca_drake import numba_cache
+
+CALLER = """
+from numba import njit
+from pkg.callee import f
+
+@njit(cache=True)
+def g(x):
+    return f(x) + 1.0
+"""
+CALLEE = """
+from numba import njit
+
+SCALE = {scale}
+
+@njit(cache=True)
+def f(x):
+    return SCALE * x
+"""
+RUN = """
+import json, os
+from pathlib import Path
+import pkg
+from moca_drake import numba_cache
+if {configure}:
+    numba_cache.Configure(Path(pkg.__file__).parent)
+from pkg.caller import g
+print(json.dumps({{"g": g(1.0), "cache": os.environ.get("NUMBA_CACHE_DIR")}}))
+"""
+
+
+def _run(tmp_path, configure: bool) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tmp_path), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("MOCA_DRAKE_NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", RUN.format(configure=configure)], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    import json
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _package(tmp_path, scale: float) -> None:
+    pkg = tmp_path / "pkg"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "caller.py").write_text(textwrap.dedent(CALLER))
+    (pkg / "callee.py").write_text(textwrap.dedent(CALLEE.format(scale=scale)))
+
+
+def test_a_change_to_a_callee_in_another_module_reaches_its_cached_caller(tmp_path):
+    _package(tmp_path, 2.0)
+    first = _run(tmp_path, configure=True)
+    assert first["g"] == 3.0
+    _package(tmp_path, 5.0)  # only the callee's module changes
+    second = _run(tmp_path, configure=True)
+    assert second["g"] == 6.0, "the cached caller kept the old callee"
+    assert second["cache"] != first["cache"]
+    _package(tmp_path, 2.0)  # the first sources again: their cache is found again
+    assert _run(tmp_path, configure=True) == first
+
+
+def test_the_key_covers_the_kernels_callees_and_constants_and_not_the_command_line():
+    sources = {str(p.relative_to(numba_cache.PACKAGE_DIR)) for p in numba_cache.KernelSources()}
+    # The whole-body tick (cartesian_impedance_base) calls the laws of impedance.py and the chain of
+    # compiled_model.py, and reads NUM_ARM/NUM_DOF from robot_model.py (no kernel of its own).
+    for name in ("robot/cartesian_impedance_base.py", "robot/impedance.py", "robot/compiled_model.py",
+                 "robot/robot_model.py", "rotations.py", "human/tele_impedance.py"):
+        assert name in sources
+    for name in ("cli.py", "scenarios.py", "analysis/figures.py"):
+        assert name not in sources
+
+
+def test_the_package_uses_the_directory_of_its_current_sources():
+    directory = numba_cache.Configure()
+    assert directory.name == f"numba-{numba_cache.SourceKey()}"
+    assert os.environ["NUMBA_CACHE_DIR"] == str(directory)
+    import numba.core.config
+
+    assert numba.core.config.CACHE_DIR == str(directory)
