@@ -308,8 +308,15 @@ def _coriolis_times(P, parent, kind, q, w, u, out):
     p_WB = np.empty((n, 3))
     S = np.empty((n, 6))
     I_O = np.empty((n, 6, 6))
-    V, A, F = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
     _kinematics(P, parent, kind, q, R_WB, p_WB, S, I_O)
+    _coriolis_times_at(parent, S, I_O, w, u, out)
+
+
+@njit(cache=True)
+def _coriolis_times_at(parent, S, I_O, w, u, out):
+    """_coriolis_times from the chain's kinematics at q (_kinematics' S and I_O)."""
+    n = w.shape[0]
+    V, A, F = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
     b_plus = np.empty(n)
     b_minus = np.empty(n)
     zero = np.zeros(6)
@@ -328,6 +335,13 @@ def _jacobian_dot_times(P, parent, kind, frames, frame_body, q, v, u, out):
     S = np.empty((n, 6))
     I_O = np.empty((n, 6, 6))
     _kinematics(P, parent, kind, q, R_WB, p_WB, S, I_O)
+    _jacobian_dot_times_at(parent, frames, frame_body, R_WB, p_WB, S, v, u, out)
+
+
+@njit(cache=True)
+def _jacobian_dot_times_at(parent, frames, frame_body, R_WB, p_WB, S, v, u, out):
+    """_jacobian_dot_times from the chain's kinematics at q (_kinematics' R_WB, p_WB and S)."""
+    n = v.shape[0]
     body = frame_body[0]
     R = np.empty((3, 3))
     p = np.empty(3)
@@ -390,14 +404,20 @@ def _coriolis_wrench(P, parent, kind, frames, frame_body, q, v, J, u, Lambda, Mi
     w[arm:] = v[arm:]
     u_arm = np.zeros(n)
     u_arm[arm:] = u_full[arm:]
+    # The chain's kinematics at q once, for both C u and J̇ u.
+    R_WB = np.empty((n, 3, 3))
+    p_WB = np.empty((n, 3))
+    S = np.empty((n, 6))
+    I_O = np.empty((n, 6, 6))
+    _kinematics(P, parent, kind, q, R_WB, p_WB, S, I_O)
     Cu_arm = np.empty(n)
-    _coriolis_times(P, parent, kind, q, w, u_arm, Cu_arm)
+    _coriolis_times_at(parent, S, I_O, w, u_arm, Cu_arm)
     Cu = np.empty(m)
     Cu[m - 7:] = Cu_arm[arm:]
     if m == n:
         Cu[:arm] = d_adm * u[:arm]
     Jdot_u = np.empty(6)
-    _jacobian_dot_times(P, parent, kind, frames, frame_body, q, v, u_full, Jdot_u)
+    _jacobian_dot_times_at(parent, frames, frame_body, R_WB, p_WB, S, v, u_full, Jdot_u)
     rhs = Minv_JT.T @ Cu
     rhs[:3] -= R @ Jdot_u[:3]
     rhs[3:] -= R @ Jdot_u[3:]
