@@ -15,7 +15,8 @@ those import at module level, directly or not (hashed by content, so a checkout 
 sources finds its cache again). A change to any of them starts an empty cache, which the next
 ``moca-drake compile`` (or the next run, which compiles what is missing) fills. The directory is
 ``__pycache__/numba-<key>`` in the package (or under ``NUMBA_CACHE_DIR`` when that is set, for a
-read-only installation); `Prune` removes the package's directories of other keys.
+read-only installation); `Prune` removes the package's directories of other keys but the two last
+compiled into.
 """
 
 from __future__ import annotations
@@ -105,19 +106,24 @@ def Configure(root: Path = PACKAGE_DIR) -> Path:
     return Path(directory)
 
 
-def Prune(root: Path = PACKAGE_DIR) -> list[Path]:
+def Prune(root: Path = PACKAGE_DIR, keep: int = 2) -> list[Path]:
     """Removes the keyed cache directories of other versions of the sources from the package's
-    ``__pycache__``, and numba's files beside the modules from before the cache was keyed (not from
-    a user's NUMBA_CACHE_DIR, which other checkouts may share); returns what it removed."""
+    ``__pycache__`` but the ``keep`` most recently compiled into (a branch one switches back to),
+    and numba's files beside the modules from before the cache was keyed (not from a user's
+    NUMBA_CACHE_DIR, which other checkouts may share); returns what it removed."""
     base = root / "__pycache__"
     if CacheBase(root) != base or not base.is_dir():
         return []
     current = f"{_PREFIX}{SourceKey(root)}"
+    others = [path for path in base.glob(f"{_PREFIX}*") if path.is_dir() and path.name != current]
+
+    def written(path: Path) -> float:  # when a kernel was last compiled into it
+        return max((f.stat().st_mtime for f in path.rglob("*.nbi")), default=path.stat().st_mtime)
+
     removed = []
-    for path in base.glob(f"{_PREFIX}*"):
-        if path.is_dir() and path.name != current:
-            shutil.rmtree(path, ignore_errors=True)
-            removed.append(path)
+    for path in sorted(others, key=written, reverse=True)[keep:]:
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(path)
     # numba's files beside the modules, from before the cache was keyed.
     for cache in root.rglob("__pycache__"):
         for path in (*cache.glob("*.nbi"), *cache.glob("*.nbc")):

@@ -16,6 +16,21 @@ from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 from moca_drake.plant import AddMocaPlant, MakeMocaControllerPlant, MocaPlantConfig
 
 
+def pytest_configure(config):
+    """The numba kernels numba's cache lacks (a fresh clone, a kernel's sources changed: moca_drake.
+    numba_cache), compiled once on every core before the tests (moca_drake.kernels), as ``moca-drake
+    compile`` does: else each of pytest-xdist's workers compiles the same kernels at its first calls."""
+    if hasattr(config, "workerinput"):  # a pytest-xdist worker: the main process has done it
+        return
+    from moca_drake import kernels
+
+    missing = kernels.Missing(kernels.Load())
+    if missing:
+        start = time.monotonic()
+        kernels.Compile(missing)
+        print(f"conftest: compiled {len(missing)} numba kernels ahead in {time.monotonic() - start:.0f} s.")
+
+
 def wait_for(predicate, timeout=1.0, poll=0.002):
     """Polls ``predicate`` until it holds or ``timeout`` (s) has passed; returns whether it held."""
     end = time.monotonic() + timeout

@@ -86,3 +86,28 @@ def test_the_package_uses_the_directory_of_its_current_sources():
     import numba.core.config
 
     assert numba.core.config.CACHE_DIR == str(directory)
+
+
+def test_prune_keeps_the_current_and_the_two_last_compiled_keys(tmp_path, monkeypatch):
+    import time
+
+    root = tmp_path / "pkg"
+    (root / "__pycache__").mkdir(parents=True)
+    (root / "a.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return x\n")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    current = root / "__pycache__" / f"numba-{numba_cache.SourceKey(root)}"
+    current.mkdir()
+    older = []
+    for i in range(4):
+        path = root / "__pycache__" / f"numba-old{i}"
+        path.mkdir()
+        (path / "f.nbi").write_text("")
+        stamp = time.time() - 100 * (4 - i)  # old3 the most recent
+        os.utime(path / "f.nbi", (stamp, stamp))
+        older.append(path)
+    (root / "__pycache__" / "a.f-3.py311.nbi").write_text("")  # from before the keyed cache
+    removed = numba_cache.Prune(root)
+    assert current.is_dir() and older[3].is_dir() and older[2].is_dir()
+    assert not older[0].exists() and not older[1].exists()
+    assert not (root / "__pycache__" / "a.f-3.py311.nbi").exists()
+    assert len(removed) == 3
