@@ -13,6 +13,10 @@ Locomotion (arm controller active) and Manipulation (whole-body controller, with
 which adds μ ẋ_d). ``drake_idc_loop``: Drake's C++ InverseDynamicsController on the same 10-DoF
 controller plant in the same harness, for scale (the ratio).
 
+``compiled_tick_moving_target_*``: the whole-body controller's compiled tick (the kernel alone,
+hot) on the arguments of a Manipulation tick of that harness, holding its dynamics terms and
+recomputing them (once every ``dynamics_update_ticks``).
+
 The other figures time one system alone, inputs fixed. The impedance controllers alone have no
 ControllerModel to read, so they evaluate their own model from the plant's queries and take the
 tick's Python reference path (what a standalone controller does; in the loop the compiled tick
@@ -250,6 +254,44 @@ def robot_side_diagram(manipulation: bool):
     return builder.Build(), fixed
 
 
+def compiled_tick(ticks: int) -> dict:
+    """The whole-body controller's compiled tick alone (the kernel, hot, no port reads), with the
+    moving target of robot_side's Manipulation: on a tick that holds the dynamics terms and on one
+    that recomputes them (every dynamics_update_ticks-th). Its arguments are those of a tick of the
+    harness, taken as the controller passes them."""
+    import moca_drake.robot.cartesian_impedance_base as base
+
+    taken = {}
+    kernel = base._compiled_tick_refs
+
+    def take(*args):
+        if args[4][0] < 0.5 and not args[5]:  # the active controller's, not stopped
+            taken["args"] = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+        return kernel(*args)
+
+    base._compiled_tick_refs = take
+    try:
+        diagram, fixed = robot_side_diagram(True)
+        simulator = Simulator(diagram)
+        for name, value in fixed.items():
+            diagram.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
+        simulator.Initialize()
+        simulator.AdvanceTo(0.05)
+    finally:
+        base._compiled_tick_refs = kernel
+    args = taken["args"]
+    result = {}
+    for name, tick in (("held", 1.0), ("refresh", 0.0)):
+        args[2][base._TICK] = tick
+        for _ in range(200):
+            kernel(*args)
+        start = time.perf_counter()
+        for _ in range(ticks):
+            kernel(*args)
+        result[name] = round((time.perf_counter() - start) / ticks * 1e6, 2)
+    return result
+
+
 def drake_idc_loop(ticks: int) -> dict:
     """Drake's C++ InverseDynamicsController in the robot_side harness."""
     builder = DiagramBuilder()
@@ -286,6 +328,9 @@ def main() -> None:
     for mode in ("locomotion", "manipulation"):
         result[f"robot_side_{mode}_over_drake_idc"] = round(
             result[f"robot_side_{mode}_us_median"] / result["drake_idc_loop_us_median"], 1)
+    tick = compiled_tick(4 * n)
+    result["compiled_tick_moving_target_held_us"] = tick["held"]
+    result["compiled_tick_moving_target_refresh_us"] = tick["refresh"]
     wb = WholeBodyImpedanceController()
     for name, value in (("whole_body", impedance(wb, 0.0, n)), ("whole_body_moving_target", impedance(wb, 0.05, n)),
                         ("decoupled", impedance(WholeBodyImpedanceController(WholeBodyImpedanceConfig(coupled=False)), 0.0, n)),
