@@ -16,7 +16,8 @@ sources finds its cache again). A change to any of them starts an empty cache, w
 ``moca-drake compile`` (or the next run, which compiles what is missing) fills. The directory is
 ``__pycache__/numba-<key>`` in the package (or under ``NUMBA_CACHE_DIR`` when that is set, for a
 read-only installation); `Prune` removes the package's directories of other keys but the two last
-compiled into.
+compiled into. numba's cache directory is one per process: other numba code run in a process that
+has imported the package caches there too.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 # A kernel's decorator, or a decorator made of numba's (``_kernel = njit(cache=True)``).
 _KERNEL = re.compile(rb"^[ \t]*@(?:numba\.)?(?:njit|jit|vectorize|guvectorize|cfunc|stencil)\b"
                      rb"|^\w+\s*=\s*(?:numba\.)?(?:njit|jit)\(", re.M)
-_IMPORT = re.compile(rb"^from\s+([\w.]+)\s+import\s+\(?([^)\n]*(?:\n[^)\n]*)*?)\)?\s*$|^import\s+([\w.]+)", re.M)
+# A module-level import: ``from a.b import (c, d)`` (the parentheses may span lines) or ``import a.b``.
+_IMPORT = re.compile(rb"^from\s+([\w.]+)\s+import\s+(\([^)]*\)|[^\n]*)|^import\s+([\w.]+)", re.M)
 _PREFIX = "numba-"
 _MARK = "MOCA_DRAKE_NUMBA_CACHE_DIR"  # the NUMBA_CACHE_DIR that Configure set
 
@@ -60,10 +62,15 @@ def KernelSources(root: Path = PACKAGE_DIR) -> list[Path]:
             if not (source == package or source.startswith(package + ".")):
                 continue
             found.add(source)
-            for item in (m.group(2) or b"").replace(b"\n", b",").split(b","):
+            names = re.sub(rb"#[^\n]*", b"", m.group(2) or b"").strip(b"() \t\n")
+            for item in names.replace(b"\n", b",").split(b","):
                 item = item.split(b" as ")[0].strip().decode()
                 if f"{source}.{item}" in modules:  # `from package.sub import module`
                     found.add(f"{source}.{item}")
+        for name in list(found):  # importing a.b.c runs a and a.b first
+            while "." in name:
+                name = name.rpartition(".")[0]
+                found.add(name)
         return {f for f in found if f in modules}
 
     closure = {name for name in modules if _KERNEL.search(text[name])}

@@ -27,7 +27,12 @@ def pytest_configure(config):
     missing = kernels.Missing(kernels.Load())
     if missing:
         start = time.monotonic()
-        kernels.Compile(missing)
+        try:
+            kernels.Compile(missing)
+        except Exception as e:  # noqa: BLE001 - the tests that call a kernel meet the error themselves
+            print(f"conftest: compiling the numba kernels ahead failed ({type(e).__name__}: {e}); "
+                  "each compiles at its first call.")
+            return
         print(f"conftest: compiled {len(missing)} numba kernels ahead in {time.monotonic() - start:.0f} s.")
 
 

@@ -111,3 +111,16 @@ def test_prune_keeps_the_current_and_the_two_last_compiled_keys(tmp_path, monkey
     assert not older[0].exists() and not older[1].exists()
     assert not (root / "__pycache__" / "a.f-3.py311.nbi").exists()
     assert len(removed) == 3
+
+
+def test_the_sources_follow_module_level_imports_of_every_form(tmp_path):
+    root = tmp_path / "pkg"
+    (root / "sub").mkdir(parents=True)
+    for name in ("__init__.py", "sub/__init__.py", "c.py", "d.py", "unused.py"):
+        (root / name).write_text("X = 1\n")
+    (root / "sub" / "e.py").write_text("import pkg.d\n")  # reached through b
+    (root / "b.py").write_text("from pkg.sub.e import X\n")
+    (root / "a.py").write_text("from pkg import (\n    b,  # the laws\n    c as constants,\n)\n"
+                               "from numba import njit\n\n\n@njit(cache=True)\ndef f(x):\n    return x\n")
+    sources = {str(p.relative_to(root)) for p in numba_cache.KernelSources(root)}
+    assert sources == {"__init__.py", "a.py", "b.py", "c.py", "d.py", "sub/__init__.py", "sub/e.py"}
