@@ -172,6 +172,7 @@ def _compile_kernels(quiet: bool, jobs: int | None = None, command: bool = False
     if not missing:
         if command:
             print(f"{who}: all {len(listed)} kernels are in numba's cache.", file=out)
+            _prune_caches(who, out)
         return
     jobs = min(jobs or kernels.Cores(), len(missing))
     if not quiet:
@@ -191,6 +192,17 @@ def _compile_kernels(quiet: bool, jobs: int | None = None, command: bool = False
         return
     if not quiet:
         print(f"{who}: compiled {result['kernels']} kernels in {result['wall_s']:.1f} s.", file=out, flush=True)
+    _prune_caches(who, out if not quiet else None)
+
+
+def _prune_caches(who: str, out) -> None:
+    """The package's numba caches of earlier sources removed but the two last (moca_drake.numba_cache)."""
+    from moca_drake import numba_cache
+
+    removed = numba_cache.Prune()
+    if removed and out is not None:
+        print(f"{who}: removed {len(removed)} cache entries of earlier versions of the kernels' sources "
+              f"({numba_cache.CacheBase()}).", file=out)
 
 
 def _cmd_compile(args) -> int:
@@ -198,12 +210,6 @@ def _cmd_compile(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: must be 1 or more.")
     _compile_kernels(quiet=False, jobs=args.jobs, command=True)
-    from moca_drake import numba_cache
-
-    removed = numba_cache.Prune()
-    if removed:
-        print(f"moca-drake compile: removed {len(removed)} cache entries of earlier versions of the kernels' "
-              f"sources ({numba_cache.CacheBase()}).")
     return 0
 
 

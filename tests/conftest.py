@@ -22,18 +22,23 @@ def pytest_configure(config):
     compile`` does: else each of pytest-xdist's workers compiles the same kernels at its first calls."""
     if hasattr(config, "workerinput"):  # a pytest-xdist worker: the main process has done it
         return
-    from moca_drake import kernels
+    option = config.option
+    if any(getattr(option, name, False) for name in ("collectonly", "help", "showfixtures", "version")):
+        return
+    from moca_drake import kernels, numba_cache
 
-    missing = kernels.Missing(kernels.Load())
-    if missing:
-        start = time.monotonic()
-        try:
-            kernels.Compile(missing)
-        except Exception as e:  # noqa: BLE001 - the tests that call a kernel meet the error themselves
-            print(f"conftest: compiling the numba kernels ahead failed ({type(e).__name__}: {e}); "
-                  "each compiles at its first call.")
+    start = time.monotonic()
+    try:
+        missing = kernels.Missing(kernels.Load())
+        if not missing:
             return
-        print(f"conftest: compiled {len(missing)} numba kernels ahead in {time.monotonic() - start:.0f} s.")
+        kernels.Compile(missing)
+    except Exception as e:  # noqa: BLE001 - the tests that call a kernel meet the error themselves
+        print(f"conftest: compiling the numba kernels ahead failed ({type(e).__name__}: {e}); "
+              "each compiles at its first call.")
+        return
+    numba_cache.Prune()
+    print(f"conftest: compiled {len(missing)} numba kernels ahead in {time.monotonic() - start:.0f} s.")
 
 
 def wait_for(predicate, timeout=1.0, poll=0.002):

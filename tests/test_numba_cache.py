@@ -116,11 +116,36 @@ def test_prune_keeps_the_current_and_the_two_last_compiled_keys(tmp_path, monkey
 def test_the_sources_follow_module_level_imports_of_every_form(tmp_path):
     root = tmp_path / "pkg"
     (root / "sub").mkdir(parents=True)
-    for name in ("__init__.py", "sub/__init__.py", "c.py", "d.py", "unused.py"):
+    for name in ("__init__.py", "sub/__init__.py", "c.py", "d.py", "f.py", "g.py", "h.py", "unused.py",
+                 "late.py"):
         (root / name).write_text("X = 1\n")
-    (root / "sub" / "e.py").write_text("import pkg.d\n")  # reached through b
+    (root / "sub" / "e.py").write_text("import pkg.d\nfrom .. import f, g\n")  # reached through b
     (root / "b.py").write_text("from pkg.sub.e import X\n")
-    (root / "a.py").write_text("from pkg import (\n    b,  # the laws\n    c as constants,\n)\n"
-                               "from numba import njit\n\n\n@njit(cache=True)\ndef f(x):\n    return x\n")
+    (root / "a.py").write_text(
+        "from pkg import (\n    b,  # the laws (see c)\n    c as constants,\n)\n"
+        "try:\n    from . import h\nexcept ImportError:\n    h = None\n"
+        "import numba as nb\n\n\n@nb.njit(cache=True)\ndef f(x):\n    return x\n\n\n"
+        "def later():\n    from pkg import late  # inside a function: not a global a kernel reads\n")
+    (root / ".#a.py").symlink_to(tmp_path / "nowhere")  # an editor's lock file: a broken link
     sources = {str(p.relative_to(root)) for p in numba_cache.KernelSources(root)}
-    assert sources == {"__init__.py", "a.py", "b.py", "c.py", "d.py", "sub/__init__.py", "sub/e.py"}
+    assert sources == {"__init__.py", "a.py", "b.py", "c.py", "d.py", "f.py", "g.py", "h.py",
+                       "sub/__init__.py", "sub/e.py"}
+
+
+def test_a_base_that_cannot_be_written_moves_the_cache_to_the_users(tmp_path, monkeypatch):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")  # NUMBA_CACHE_DIR/numba-<key> cannot be made under a file
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(blocked))
+    monkeypatch.delenv("MOCA_DRAKE_NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    import numba.core.config
+
+    before = numba.core.config.CACHE_DIR
+    try:
+        directory = numba_cache.Configure()
+        assert directory == tmp_path / "xdg" / "moca-drake" / f"numba-{numba_cache.SourceKey()}"
+        assert directory.is_dir() and os.environ["NUMBA_CACHE_DIR"] == str(directory)
+    finally:
+        monkeypatch.undo()
+        os.environ["NUMBA_CACHE_DIR"] = os.environ["MOCA_DRAKE_NUMBA_CACHE_DIR"] = before
+        numba.core.config.CACHE_DIR = before
