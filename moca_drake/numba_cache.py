@@ -11,12 +11,12 @@ find it cached.
 
 `Configure` gives numba a cache directory of its own for each version of the sources that can
 reach a kernel: every module of the package that defines a kernel, and every module of the package
-those import at module level, directly or not (hashed by content, so a checkout of the same
-sources finds its cache again). A change to any of them starts an empty cache, which the next
-``moca-drake compile`` (or the next run, which compiles what is missing) fills. The directory is
-``__pycache__/numba-<key>`` in the package (or under ``NUMBA_CACHE_DIR`` when that is set, for a
-read-only installation); `Prune` removes the package's directories of other keys but the two last
-compiled into. numba's cache directory is one per process: other numba code run in a process that
+those import at their top level, directly or not, with the packages above them (hashed by content,
+so a checkout of the same sources finds its cache again). A change to any of them starts an empty
+cache, which the next ``moca-drake compile`` (or the next run, or ``pytest``, which compile what is
+missing) fills. The directory is ``__pycache__/numba-<key>`` in the package, or under
+``NUMBA_CACHE_DIR`` when that is set, or under ``~/.cache/moca-drake`` when neither can be written;
+`Prune` removes the package's directories of other keys but the two last compiled into. numba's cache directory is one per process: other numba code run in a process that
 has imported the package caches there too.
 """
 
