@@ -108,6 +108,7 @@ def KernelSources(root: Path = PACKAGE_DIR) -> list[Path]:
             if found not in closure:
                 closure.add(found)
                 stack.append(found)
+    closure.discard(__name__)  # this module: no kernel reads anything of it
     return sorted(modules[name] for name in closure)
 
 
