@@ -25,20 +25,13 @@ def pytest_configure(config):
     option = config.option
     if any(getattr(option, name, False) for name in ("collectonly", "help", "showfixtures", "version")):
         return
-    from moca_drake import kernels, numba_cache
+    from moca_drake.cli import _compile_kernels  # what `moca-drake run` does first (it warns on a failure)
 
-    start = time.monotonic()
     try:
-        missing = kernels.Missing(kernels.Load())
-        if not missing:
-            return
-        kernels.Compile(missing)
-    except Exception as e:  # noqa: BLE001 - the tests that call a kernel meet the error themselves
+        _compile_kernels(quiet=False)
+    except Exception as e:  # noqa: BLE001 - a broken kernels.json: the tests that call a kernel meet it
         print(f"conftest: compiling the numba kernels ahead failed ({type(e).__name__}: {e}); "
               "each compiles at its first call.")
-        return
-    numba_cache.Prune()
-    print(f"conftest: compiled {len(missing)} numba kernels ahead in {time.monotonic() - start:.0f} s.")
 
 
 def wait_for(predicate, timeout=1.0, poll=0.002):
