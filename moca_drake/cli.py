@@ -43,8 +43,17 @@ def _summary(metrics: dict, outputs: dict) -> str:
     if "realtime_lag_max_s" in metrics:
         lines.append(f"  paced to the live operator: largest lag behind the wall clock {metrics['realtime_lag_max_s']:.2f} s")
     done = sum(1 for task in metrics["tasks"] if task["completed"])
-    lines.append(f"  operator tasks completed {done}/{metrics.get('tasks_total', len(metrics['tasks']))}; "
-                 f"base travel {metrics['base_travel_m']:.2f} m")
+    total = metrics.get("tasks_total", len(metrics["tasks"]))
+    lines.append((f"  operator tasks completed {done}/{total}; " if total else "  ")
+                 + f"base travel {metrics['base_travel_m']:.2f} m")
+    if "recording_duration_s" in metrics:
+        lines.append(f"  the recording: {metrics['recording_duration_s']:.2f} s"
+                     + (f", ended at {metrics['recording_ended_s']:.2f} s (the operator gone from then: the base "
+                        "stopped)" if "recording_ended_s" in metrics else ", played to its end"))
+    if metrics.get("emg") == "none":
+        lines.append("  no EMG: the stiffness stayed at the tele-impedance's floor (the arm at its most compliant)")
+    if metrics.get("operator_acquired") is False:
+        lines.append("  the operator was never acquired: no valid frame in the whole run (the robot did not move)")
     for key, label in (("goal_distance_m", "distance to goal (m)"), ("path_error_max_m", "path error max (m)"),
                        ("dead_zone_drift_m", "drift in the dead-zone (m)"), ("door_angle_deg", "door angle (deg)"),
                        ("door_clearance_min_m", "door-robot clearance min (m)"),
@@ -277,21 +286,37 @@ def _cmd_run(args) -> int:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
     from tqdm import tqdm
 
+    # A recording plays to its end unless --duration says otherwise (RunScenario reads its length).
     T = args.duration if args.duration is not None else config.duration
+    run_for = args.duration if source.kind == "mvnx" else T
     # The run ends when the operator has done its tasks (or at T): no percentage or ETA, the
     # simulated time and the pace (simulated seconds per second: the real-time factor).
     until = {"synthetic": "until the operator's tasks are done, ", "mvnx": "until the recording ends, "}.get(
         source.kind, "")
     with tqdm(total=round(T, 2), unit="sim s", desc=path.stem, disable=args.quiet, mininterval=0.5,
               bar_format="{desc}: {n:.1f} sim s (" + until + "at most {total:.1f}) [{elapsed}, {rate_noinv_fmt}]") as bar:
-        def progress(t, _T):
+        def progress(t, total):
+            bar.total = round(total, 2)
             bar.update(round(t - bar.n, 3))
 
-        metrics = RunScenario(config, html=args.html, duration=T, metrics_path=args.metrics, log_path=args.log,
-                              plot_path=args.plot, meshcat=meshcat, progress=progress, operator=source,
-                              reflex=args.reflex is not False, view=args.view, overlay=overlay,
-                              processes=int(args.processes),
-                              warn=lambda message: tqdm.write(message, file=sys.stderr))
+        from moca_drake.human.calibration import CalibrationError
+
+        try:
+            metrics = RunScenario(config, html=args.html, duration=run_for, metrics_path=args.metrics,
+                                  log_path=args.log, plot_path=args.plot, meshcat=meshcat, progress=progress,
+                                  operator=source, reflex=args.reflex is not False, view=args.view, overlay=overlay,
+                                  processes=int(args.processes),
+                                  warn=lambda message: tqdm.write(message, file=sys.stderr))
+        except CalibrationError as e:
+            # The operator never stood in: nothing ran, the robot never moved; a lost operator.
+            bar.disable = True
+            print(f"moca-drake: {path.stem}: FAILED: the operator was never calibrated: {e}", file=sys.stderr)
+            if args.metrics is not None:
+                Path(args.metrics).write_text(json.dumps(
+                    {"scenario": config.name, "success": False, "operator": source.kind, "operator_acquired": False,
+                     "operator_losses": 1, "sim_time_s": 0.0, "failures": [f"the operator was never calibrated: {e}"]},
+                    indent=2))
+            return 1
         bar.total = bar.n  # the operator may finish before the scenario's duration
         bar.refresh()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,

@@ -31,6 +31,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS
 from moca_drake.human.human_signal import POSE_SIZE
+from moca_drake.robot.impedance import ImpedanceLimits
 
 
 @dataclass
@@ -44,6 +45,13 @@ class FaultCase:
     duration: float  # s, of the fault window
     # A loss of the operator is due (the watchdog must stop the base).
     stop_due: bool = False
+    # Whether the mode may change during the case (False: an arm swing must not switch modes).
+    switch_allowed: bool = True
+    # Cases of one mode and group share a diagram and the run up to their earliest fault.
+    group: str = ""
+    # Whether the collision reflex may trip: only where the fault drives the arm against the
+    # environment it holds (the door), where stopping is the robot's right answer.
+    reflex_allowed: bool = False
 
 
 #: When each mode's scenario is where the case wants it: the base driving (navigation), the door
@@ -67,10 +75,41 @@ def FaultCases() -> list[FaultCase]:
             FaultCase(f"{mode}: 0.2 s of frames 0.2 m apart (16 m/s)", mode, "jitter", t0, 0.2, stop_due=True),
             FaultCase(f"{mode}: the controller's stiffness reference NaN for 0.2 s", mode, "nan_reference", t0, 0.2),
         ]
+    cases += [
+        # Real motion the gate must pass and the robot must survive: a walker's arm swing (1 Hz,
+        # ±0.9 rad about the shoulder: the hand out of the gesture cylinder for about 0.3 s of each
+        # swing, at up to 3.4 m/s) must not switch to Manipulation; an arm flung back and forth
+        # while the door is pulled (2 Hz, ±0.8 rad: the hand at up to 6 m/s) must not whip the arm.
+        FaultCase("locomotion: the right arm swinging as in walking, 3 s", "locomotion", "swing_walk", 3.0, 3.0,
+                  switch_allowed=False),
+        FaultCase("manipulation: the right arm flung back and forth before the grasp, 1.5 s", "manipulation",
+                  "swing_fling", 4.0, 1.5, group="free"),
+        FaultCase("manipulation: the right arm flung back and forth while pulling the door, 1.5 s", "manipulation",
+                  "swing_fling", 7.0, 1.5, reflex_allowed=True),
+    ]
     return cases
 
 
-_FAULTS = ("none", "dropout", "nan_burst", "huge", "jump", "far_pelvis", "bad_quaternion", "jitter")
+_FAULTS = ("none", "dropout", "nan_burst", "huge", "jump", "far_pelvis", "bad_quaternion", "jitter", "swing_walk",
+           "swing_fling")
+#: The swings' frequency (Hz) and amplitude (rad) about the right shoulder's lateral axis.
+_SWINGS = {"swing_walk": (1.0, 0.9), "swing_fling": (2.0, 0.8)}
+
+
+def _swing_right_arm(a: np.ndarray, angle: float) -> None:
+    """Rotates the right arm (upper arm, forearm, hand: origins and orientations) rigidly by
+    ``angle`` about the lateral axis (the pelvis's y) through the shoulder joint, in place."""
+    from moca_drake.rotations import quaternion_to_rotation, rotation_to_quaternion
+
+    R_P = quaternion_to_rotation(a[INDEX["Pelvis"], 3:])
+    axis = R_P[:, 1]
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    R = np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+    shoulder = a[INDEX["RightUpperArm"], :3].copy()
+    for name in ("RightUpperArm", "RightForeArm", "RightHand"):
+        i = INDEX[name]
+        a[i, :3] = shoulder + R @ (a[i, :3] - shoulder)
+        a[i, 3:] = rotation_to_quaternion(R @ quaternion_to_rotation(a[i, 3:]))
 
 
 class ReferenceFaultInjector(LeafSystem):
@@ -131,6 +170,9 @@ class FaultInjector(LeafSystem):
                 a[:, 3:] = 0.0
             elif fault == "jitter":  # the whole body ±0.1 m, alternating frame by frame
                 a[:, 0] += 0.1 if int(round(t * 80.0)) % 2 else -0.1
+            elif fault in _SWINGS and math.isfinite(a.sum()):
+                f, amplitude = _SWINGS[fault]
+                _swing_right_arm(a, amplitude * math.sin(2.0 * math.pi * f * (t - start)))
         output.SetFromVector(x)
 
 
@@ -161,7 +203,7 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
     from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
 
     results = {}
-    for mode in dict.fromkeys(c.mode for c in cases):
+    for mode, group in dict.fromkeys((c.mode, c.group) for c in cases):
         scenario, _ = _SCENARIO[mode]
         config = LoadScenario(ScenarioPath(scenario))
         tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
@@ -169,7 +211,7 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
         injector, stiffness_injector = FaultInjector(), ReferenceFaultInjector(36)
         teleop = MakeTeleoperationDiagram(teleop_config, tasks, pose_filter=injector, stiffness_filter=stiffness_injector)
         simulator, context = _NewSimulator(teleop)
-        mine = [c for c in cases if c.mode == mode]
+        mine = [c for c in cases if c.mode == mode and c.group == group]
         _Advance(simulator, teleop, min(c.start for c in mine) - 0.1)
         for case in mine:
             branch = context.Clone()
@@ -217,6 +259,11 @@ def _Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
         "controller_fault_s": round(float(np.sum(log["impedance_fault"][:, 0] > 0.5)) * float(np.median(np.diff(log["t"]))), 4)
         if "impedance_fault" in log else None,
         "stop_due": case.stop_due,
+        "switch_allowed": getattr(case, "switch_allowed", True),
+        "reflex_allowed": getattr(case, "reflex_allowed", False),
+        "mode_changes": int(np.count_nonzero(np.diff(log["mode"][:, 0]))),
+        "reflex_tripped": bool(log["collision_reflex"][-1, 0] > 0.5) if "collision_reflex" in log else False,
+        **_Speeds(log, teleop),
     }
     # The first loss at or after the fault's start, and how long the operator stayed lost.
     lost = watchdog[:, 0] > 0.5
@@ -238,6 +285,26 @@ def _Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
     return result
 
 
+def _Speeds(log: dict, teleop) -> dict:
+    """The arm's largest joint speed as a fraction of Franka's dq_max, and the TCP's largest speed
+    relative to the platform (its position in the base frame, differentiated over the log's 1 ms)."""
+    plant = teleop.moca.plant
+    names = plant.GetStateNames(False)
+    x = log["plant_state"]
+    v = np.column_stack([x[:, names.index(f"panda_joint{i}_w")] for i in range(1, 8)])
+    limits = ImpedanceLimits()
+    ratios = np.max(np.abs(v) / np.asarray(limits.joint_velocity_limits), axis=0)
+    ratio = float(ratios.max())
+    base = np.column_stack([x[:, names.index(f"base_{a}")] for a in ("x_x", "y_x", "yaw_q")])
+    c, s_ = np.cos(base[:, 2]), np.sin(base[:, 2])
+    d = log["ee_pose"][:, :3] - np.column_stack([base[:, 0], base[:, 1], np.zeros(len(base))])
+    p_B = np.column_stack([c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1], d[:, 2]])
+    dt = np.diff(log["t"])
+    speed = np.linalg.norm(np.diff(p_B, axis=0), axis=1) / np.where(dt > 0, dt, np.inf)
+    return {"joint_speed_ratio_max": ratio, "joint_speed_ratio_joint": int(np.argmax(ratios)) + 1,
+            "tcp_speed_max_m_s": float(np.max(speed)) if speed.size else 0.0}
+
+
 #: The bounds every case is held to, from the controllers' limits: |τ| ≤ τ_max; |Δτ| ≤ 1000 N m/s
 #: for 1 ms; the planar speed within the admittance's limit; the translational stiffness within
 #: the tele-impedance's [200, 3000] N/m; a due stop within v / a_stop (≤ 0.3 s) plus two admittance
@@ -254,6 +321,14 @@ def Violations(result: dict) -> list[str]:
         out.append(f"base speed {result['base_speed_ratio_max']:.3f} of its limit")
     if not 200.0 - 1e-6 <= result["stiffness_min_N_per_m"] <= result["stiffness_max_N_per_m"] <= 3000.0 + 1e-6:
         out.append("stiffness outside [200, 3000] N/m")
+    if result.get("joint_speed_ratio_max", 0.0) > 1.0:
+        out.append(f"a joint at {result['joint_speed_ratio_max']:.2f} of its speed limit")
+    if result.get("tcp_speed_max_m_s", 0.0) > ImpedanceLimits().tcp_speed_limit:
+        out.append(f"the TCP at {result['tcp_speed_max_m_s']:.2f} m/s")
+    if result.get("reflex_tripped") and not result.get("reflex_allowed"):
+        out.append("the collision reflex tripped")
+    if not result.get("switch_allowed", True) and result.get("mode_changes"):
+        out.append("the mode changed")
     if result["stop_due"]:
         if "lost_at_s" not in result:
             out.append("no loss detected")
@@ -477,7 +552,8 @@ def StreamFaultCases() -> list[StreamFaultCase]:
         StreamFaultCase("stream: one counter jumps to 0xFFFFFFF0", "jump"),
         StreamFaultCase("stream: 0.3 s of garbage datagrams", "garbage", stop_due=True),
         StreamFaultCase("stream: 0.3 s at 2 kHz (a burst)", "burst"),
-        StreamFaultCase("stream: no sender", "silent"),
+        StreamFaultCase("stream: a second sender flooding the port at 2 kHz for 1 s", "second_sender", duration=1.0),
+        StreamFaultCase("stream: no sender (calibrated from a file)", "silent"),
     ]
 
 
@@ -485,9 +561,10 @@ def StreamFaultCases() -> list[StreamFaultCase]:
 _STREAM_RUN_S = 3.0
 
 
-def _Stream(case: StreamFaultCase, port: int, stop) -> None:
-    """Sends the leaning operator of the recording (_WriteRecording's posture) as MXTP02 at 60 Hz
-    to 127.0.0.1:port with the case's fault, until ``stop`` is set."""
+def _Stream(case: StreamFaultCase, port: int, stop, started) -> None:
+    """Sends the operator as MXTP02 at 60 Hz to 127.0.0.1:port until ``stop`` is set: standing
+    still (the calibration) until ``started`` is set (the loop runs), then leaning forward as in
+    the recording (_WriteRecording's posture) with the case's fault, its times from the start."""
     import socket
     import time
 
@@ -499,22 +576,33 @@ def _Stream(case: StreamFaultCase, port: int, stop) -> None:
         return
     operator = SyntheticOperator([])
     rng = np.random.default_rng(5)
-    start = time.perf_counter()
+    clock = time.perf_counter()
+    start = None
     counter, restarted, jumped = 1, False, False
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
         while not stop.is_set():
-            t = time.perf_counter() - start
+            if start is None and started.is_set():
+                start = time.perf_counter()
+            t = -1.0 if start is None else time.perf_counter() - start
+            stamp = int(1000 * (time.perf_counter() - clock))
             p, R = operator._pose(np.array([0.19 * min(max((t - 0.5) / 0.5, 0.0), 1.0), 0.0]), Q_ARM_DOWN, 0.0)
             in_window = case.start <= t < case.start + case.duration
             if case.fault == "restart" and t >= case.start and not restarted:
                 counter, restarted = 1, True
             if case.fault == "jump" and t >= case.start and not jumped:
-                sender.sendto(pack_mxtp02(0xFFFFFFF0, int(1000 * t), p, rotations_to_quaternions(R)), ("127.0.0.1", port))
+                sender.sendto(pack_mxtp02(0xFFFFFFF0, stamp, p, rotations_to_quaternions(R)), ("127.0.0.1", port))
                 jumped = True
             if case.fault == "garbage" and in_window:
                 sender.sendto(rng.bytes(int(rng.integers(1, 900))), ("127.0.0.1", port))
+            elif case.fault == "second_sender" and in_window:  # another sender on the port, a flood
+                for _ in range(33):  # 2 kHz of plausible datagrams from another address:port
+                    other.sendto(pack_mxtp02(counter + 31, stamp, p + 0.3, rotations_to_quaternions(R)),
+                                 ("127.0.0.1", port))
+                sender.sendto(pack_mxtp02(counter, stamp, p, rotations_to_quaternions(R)), ("127.0.0.1", port))
+                counter += 1
             else:
-                sender.sendto(pack_mxtp02(counter, int(1000 * t), p, rotations_to_quaternions(R)), ("127.0.0.1", port))
+                sender.sendto(pack_mxtp02(counter, stamp, p, rotations_to_quaternions(R)), ("127.0.0.1", port))
                 counter += 1
             time.sleep(1.0 / 2000.0 if case.fault == "burst" and in_window else 1.0 / 60.0)
 
@@ -524,7 +612,9 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
     clock, the loop logged at 1 kHz) with a sender on loopback (_Stream): what the robot did
     (_Evaluate), the receiver's counts and the time the operator was lost."""
     import socket
+    import tempfile
     import threading
+    import time
 
     from moca_drake.scenarios import LoadScenario, ScenarioPath
     from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
@@ -535,37 +625,49 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1]
-        teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
-                                            operator_source=OperatorSource(kind="stream", port=port), log_period=1e-3)
-        teleop = MakeTeleoperationDiagram(teleop_config, [])
-        simulator, context = _NewSimulator(teleop)
-        simulator.set_target_realtime_rate(1.0)
-        stop = threading.Event()
-        sender = threading.Thread(target=_Stream, args=(case, port, stop), daemon=True)
-        receiver = teleop["operator"].receiver
-        try:
-            sender.start()
-            simulator.ResetStatistics()
-            _Advance(simulator, teleop, _STREAM_RUN_S)
-        finally:
-            stop.set()
-            sender.join(timeout=1.0)
+        stop, started = threading.Event(), threading.Event()
+        sender = threading.Thread(target=_Stream, args=(case, port, stop, started), daemon=True)
+        with tempfile.TemporaryDirectory(prefix="moca_stream_") as directory:
+            source = OperatorSource(kind="stream", port=port)
+            if case.fault == "silent":  # nobody to calibrate on: the subject's own file
+                source.calibration = str(_WriteRecording(Path(directory))[0])
+            teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
+                                                operator_source=source, log_period=1e-3)
+            sender.start()  # the operator stands still: the calibration (MakeTeleoperationDiagram)
+            try:
+                teleop = MakeTeleoperationDiagram(teleop_config, [])
+                simulator, context = _NewSimulator(teleop)
+                simulator.set_target_realtime_rate(1.0)
+                receiver = teleop["operator"].receiver
+                started.set()
+                simulator.ResetStatistics()
+                wall = time.perf_counter()
+                _Advance(simulator, teleop, _STREAM_RUN_S)
+                wall = time.perf_counter() - wall
+            finally:
+                stop.set()
+                sender.join(timeout=1.0)
         result = _Evaluate(case, teleop, teleop_config, context)
         result.update({"received": receiver.received, "malformed": receiver.dropped_malformed,
-                       "restarts": receiver.restarts, "out_of_order": receiver.dropped_out_of_order})
+                       "restarts": receiver.restarts, "out_of_order": receiver.dropped_out_of_order,
+                       "foreign": receiver.foreign_datagrams, "senders": 1 + len(receiver.foreign_senders),
+                       "realtime_factor": round(_STREAM_RUN_S / wall, 3),
+                       "calibration_waited_s": teleop.calibration.waited_s})
         receiver.close()
         results.append(result)
     return results
 
 
 def StreamFaultTable(results: list[dict]) -> str:
-    rows = ["| case | datagrams received, malformed, restarts | max abs(tau)/tau_max | max planar speed / limit "
-            "| losses | stop after the loss (s) | verdict |", "|---|---|---|---|---|---|---|"]
+    rows = ["| case | datagrams received, malformed, restarts, from other senders | real-time factor "
+            "| max abs(tau)/tau_max | max planar speed / limit | losses | stop after the loss (s) | verdict |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in results:
         stop = "-" if "lost_at_s" not in r else (
             f"{r['stop_time_s']:.3f} (from {r['speed_at_loss_m_s']:.2f} m/s)" if r["stop_time_s"] is not None
             else f"back after {r['lost_for_s']:.3f} s")
         bad = Violations(r)
-        rows.append(f"| {r['case']} | {r['received']}, {r['malformed']}, {r['restarts']} | {r['torque_ratio_max']:.2f} "
+        rows.append(f"| {r['case']} | {r['received']}, {r['malformed']}, {r['restarts']}, {r['foreign']} "
+                    f"| {r['realtime_factor']:.2f} | {r['torque_ratio_max']:.2f} "
                     f"| {r['base_speed_ratio_max']:.2f} | {r['losses']} | {stop} | {'; '.join(bad) or 'ok'} |")
     return "\n".join(rows)

@@ -50,7 +50,7 @@ from moca_drake.grasp import AdvanceWithGrasp
 from moca_drake.human.synthetic_operator import CloseHand, DriveTo, FollowPath, MakeTasks, Push, ReachPose
 from moca_drake.analysis.metrics import (
     BaseMotionMetrics, CommonMetrics, DoorMetrics, DrillingDefinition, ForceMetrics, Holes, LeanMetrics,
-    NavigationMetrics, PhaseMetrics, StiffnessMetrics, ToolWeight, ValveMetrics,
+    NavigationMetrics, OperatorMetrics, PhaseMetrics, StiffnessMetrics, ToolWeight, ValveMetrics,
 )
 from moca_drake.models import SCENES
 from moca_drake.plant import AddMocaPlant, MocaPlantConfig
@@ -437,8 +437,9 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
 
 def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duration, metrics_path, log_path, plot_path,
              meshcat, live_view, progress, warn, view) -> dict:
+    warn = warn or (lambda message: print(message, file=sys.stderr, flush=True))
     teleop = MakeTeleoperationDiagram(teleop_config, tasks, meshcat=meshcat,
-                                      robot_link=None if robot is None else robot.channel)
+                                      robot_link=None if robot is None else robot.channel, notify=warn)
     diagram, moca = teleop.diagram, teleop.moca
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -534,6 +535,19 @@ def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duratio
     metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
                              moca.arm_effort_limits())
     metrics["operator"] = operator_source.kind
+    if teleop.calibration is not None:
+        c = teleop.calibration
+        metrics["calibration"] = {"source": c.source, "stature_m": round(float(c.body.subject.height), 3),
+                                  "tracks_legs": c.tracks_legs, "frames": c.frames, "waited_s": c.waited_s}
+    if operator_source.kind == "mvnx":
+        # The recording's end is its end: the frames after it are not implausible ones.
+        end = float(operator.duration) + float(operator.frame_period)
+        metrics["recording_duration_s"] = round(float(operator.duration), 3)
+        if context.get_time() > end:
+            metrics["recording_ended_s"] = round(end, 3)
+            metrics.update(OperatorMetrics(log, until=end))
+    if operator_source.kind in ("mvnx", "stream") and not operator_source.emg and operator_source.trigno is None:
+        metrics["emg"] = "none"  # the stiffness stays at the tele-impedance's floor
     metrics["sleep_events"] = [(round(t0, 2), e) for t0, e in sleep_events]
     metrics["wall_time_s"] = round(wall, 2)
     metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)

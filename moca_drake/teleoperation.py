@@ -27,7 +27,6 @@ from moca_drake.human.cop_estimator import CopEstimator
 from moca_drake.human.emg import EmgProcessor, mvc_from_recording
 from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig
 from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig
-from moca_drake.human.body_model import MakeBodyModel, Subject
 from moca_drake.human.emg_csv import read_emg_csv
 from moca_drake.human.human_signal import EMG_CHANNELS
 from moca_drake.human.mvnx import BodyModelFromMvnx, read_mvnx
@@ -188,8 +187,10 @@ class OperatorSource:
       the 99th percentile of the artefact-rejected envelope of the MVC trial (``mvc``, CSV, as the
       EMG) when given, else of the recording's own.
       No hand command is recorded: the hand stays open.
-    - ``stream``: a live MVN network stream (MXTP02) on 127.0.0.1:``port``; body model and SESC as
-      for a recording of a ``subject_mass`` subject of default height; no hand command. EMG from a
+    - ``stream``: a live MVN network stream (MXTP02) on 127.0.0.1:``port``; the body model
+      calibrated to the operator (from ``calibration``, an MVNX file of the subject, or the
+      stream's first still seconds; ``subject_mass`` for the masses), the SESC that body's; an
+      upper-body suit detected then; no hand command. EMG from a
       Delsys Trigno SDK server when ``trigno`` is given (moca_drake.human.trigno), normalized by the
       MVC trial ``mvc`` (CSV, recorded with the same sensors); without it none (the stiffness stays
       at its floor).
@@ -208,6 +209,11 @@ class OperatorSource:
     # The address the MVN stream is received on: this machine only unless asked (stream:HOST:PORT,
     # e.g. 0.0.0.0 for MVN on another computer).
     host: str = "127.0.0.1"
+    # The stream's calibration to the operator (moca_drake.human.calibration): from an MVNX file of
+    # the same subject (stream:PORT,calibration:FILE.mvnx), else from the stream's first still
+    # seconds (``calibration_config``).
+    calibration: str | None = None
+    calibration_config: "CalibrationConfig | None" = None
 
     @staticmethod
     def Parse(text: str) -> "OperatorSource":
@@ -248,9 +254,11 @@ class OperatorSource:
                     source.trigno = TrignoConfig.Parse(name[len("trigno:"):])
                 elif kind == "mvc" and name and source.mvc is None:
                     source.mvc = name
+                elif kind == "calibration" and name and source.calibration is None:
+                    source.calibration = name
                 else:
                     raise InputError(f"--operator {text!r}: after stream:PORT emg:trigno:HOST[:CMD_PORT:DATA_PORT]"
-                                     f"[/BICEPS/TRICEPS] and then mvc:FILE can follow, got {part!r}.")
+                                     f"[/BICEPS/TRICEPS], mvc:FILE and calibration:FILE.mvnx can follow, got {part!r}.")
             if source.trigno is not None and source.mvc is None:
                 raise InputError(f"--operator {text!r}: live EMG needs an MVC trial recorded with the same sensors: "
                                  "add ,mvc:FILE (`moca-drake trigno-record HOST --out FILE.csv` records one).")
@@ -306,6 +314,8 @@ class Teleoperation:
     loggers: SignalLoggers | None = None  # the signal log (moca_drake.analysis.signal_log)
     # What the user should know about this diagram (e.g. a recording that cannot drive the base).
     notes: list = field(default_factory=list)
+    # The operator's calibration (a live stream's: moca_drake.human.calibration.Calibration).
+    calibration: object = None
 
     def __getitem__(self, name):
         return self.systems[name]
@@ -462,14 +472,18 @@ def _recorded_mvc(emg_config, emg, trial=None) -> np.ndarray:
     return mvc
 
 
-def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", tasks, add=None):
+def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", tasks, add=None, notify=None,
+                      calibrations: list | None = None):
     """Adds the operator of ``config.operator_source`` ("operator": a SyntheticOperator working
     through ``tasks``, a RecordedOperator of an MVNX recording, or a LiveOperator of an MVN stream)
     and calibrates what the human side needs from it, as an experimenter calibrates a subject before
     a session: returns (operator, body model, SESC). A synthetic operator's SESC is identified from
     its own calibration postures and its EMG MVC (set in ``config.tele_impedance.emg.mvc``) from its
     own MVC recording; a recording's MVC is the 99th percentile of the envelope of its MVC trial
-    (or of the recording itself), artefacts rejected."""
+    (or of the recording itself), artefacts rejected. A live stream is calibrated to the operator
+    (moca_drake.human.calibration: from ``source.calibration``, an MVNX file of the subject, or
+    from the stream's first still seconds, ``notify(message)`` told as it waits); the calibration
+    is appended to ``calibrations``."""
     add = add or builder.AddNamedSystem
     source = config.operator_source
     processor = EmgProcessor(config.tele_impedance.emg)
@@ -502,9 +516,23 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
                                  "sensors (moca-drake trigno-record).")
             config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, trial))
             emg = add("trigno_emg", TrignoEmg(TrignoClient(source.trigno), period=config.operator.period))
-        operator = add("operator", LiveOperator(MvnStreamReceiver(source.port, host=source.host)))
+        from moca_drake.human.calibration import CalibrateFromFile, CalibrateFromStream
+
+        receiver = MvnStreamReceiver(source.port, host=source.host)
+        try:
+            if source.calibration is not None:
+                calibration = CalibrateFromFile(source.calibration, source.subject_mass)
+            else:
+                calibration = CalibrateFromStream(receiver, source.subject_mass, source.calibration_config,
+                                                  notify=notify)
+        except BaseException:
+            receiver.close()
+            raise
+        if calibrations is not None:
+            calibrations.append(calibration)
+        operator = add("operator", LiveOperator(receiver, tracks_legs=calibration.tracks_legs))
         operator.emg_source = emg  # the tele-impedance takes its EMG from here (AddHumanSide)
-        body = MakeBodyModel(Subject(mass=source.subject_mass))
+        body = calibration.body
         sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
     else:
         raise ValueError(f"OperatorSource.kind must be synthetic, mvnx, stream or gamepad, got {source.kind!r}.")
@@ -604,7 +632,8 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
 
 
 def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, pose_filter=None,
-                             stiffness_filter=None, lcm=None, lcm_config=None, robot_link=None) -> Teleoperation:
+                             stiffness_filter=None, lcm=None, lcm_config=None, robot_link=None,
+                             notify=None) -> Teleoperation:
     """Builds the loop of Fig. 2: the plant (AddMocaPlant), the robot side (AddRobotSide), the
     operator of ``config.operator_source`` (AddOperatorSource; a synthetic operator works through
     ``tasks``), the human side (AddHumanSide), the measurements (AddMonitors) and the signal log.
@@ -643,7 +672,8 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
         moca = AddLcmRobotInterface(builder, lcm, lcm_config)
         base_state, link_lost = moca.get_base_state_output_port(), moca.get_link_lost_output_port()
     plant = moca.plant
-    operator, body, sesc = AddOperatorSource(builder, config, tasks)
+    calibrations = []
+    operator, body, sesc = AddOperatorSource(builder, config, tasks, notify=notify, calibrations=calibrations)
     # Every pose source through the plausibility gate; the watchdog watches what the gate passes.
     gate = builder.AddNamedSystem("pose_gate", PoseGate(body, config.pose_gate, period=config.operator.period,
                                                         check_legs=getattr(operator, "tracks_legs", True)))
@@ -653,6 +683,8 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
         builder.Connect(source_poses, pose_filter.get_input_port(0))
         source_poses = pose_filter.get_output_port(0)
     builder.Connect(source_poses, gate.get_segment_poses_input_port())
+    if operator.HasOutputPort("frame_time"):  # the frames' own time stamps (recordings, streams)
+        builder.Connect(operator.GetOutputPort("frame_time"), gate.get_frame_time_input_port())
     poses = gate.GetOutputPort("segment_poses")
     watchdog = builder.AddNamedSystem("operator_watchdog", OperatorWatchdog(
         OperatorWatchdogConfig(period=config.operator.period)))
@@ -663,7 +695,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
     builder.Connect(systems["admittance"].get_base_velocity_commanded_output_port(),
                     moca.get_base_velocity_commanded_input_port())
     systems["operator"], systems["pose_gate"], systems["operator_watchdog"] = operator, gate, watchdog
-    notes = []
+    notes = [calibrations[0].Describe()] if calibrations else []
     systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes, poses=poses))
     if plant is not None:
         systems.update(AddMonitors(builder, moca))
@@ -692,4 +724,5 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
         moca.Finalize(builder)  # the link's receiving end, the last system
     diagram = builder.Build()
     diagram.set_name("moca_teleoperation")
-    return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers, notes=notes)
+    return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers, notes=notes,
+                         calibration=calibrations[0] if calibrations else None)

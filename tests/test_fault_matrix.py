@@ -7,7 +7,9 @@ within the admittance's limit, the stiffness set to the robot within [200, 3000]
 loss of the operator, the base never speeding up while lost and at rest within v / a_stop (at most
 0.3 s) plus two admittance periods of the detection when the loss lasts that long. A NaN in the
 whole-body controller's stiffness reference (downstream of the operator's checks) gives its safe
-command for as long, within the same bounds.
+command for as long, within the same bounds. A walker's arm swing must not switch modes, and an arm
+flung back and forth in Manipulation must keep every joint within Franka's dq_max and the TCP
+within 1 m/s, with no collision reflex in free space (against the held door the reflex may stop it).
 """
 
 import pytest
@@ -30,6 +32,12 @@ def test_fault_matrix_keeps_every_bound(mode):
             assert result["losses"] == 0, case.name
             expected = case.duration if mode == "manipulation" else 0.0
             assert abs(result["controller_fault_s"] - expected) <= 2e-3, case.name
+        elif case.fault.startswith("swing"):
+            # Real motion: the gate passes it (no loss, nothing rejected); the bounds above include
+            # the joint speeds (≤ Franka's dq_max), the TCP's speed (≤ 1 m/s), no collision
+            # reflex in free space and, for the walker's swing, no mode change.
+            assert result["losses"] == 0 and result["rejected_frames"] == 0, case.name
+            assert result["joint_speed_ratio_max"] <= 1.0 and result["tcp_speed_max_m_s"] <= 1.0, case.name
         else:
             assert result["losses"] >= 1, case.name  # every fault here is an operator no person could be
         if case.fault == "dropout":  # long enough for the whole stop
@@ -64,8 +72,10 @@ def test_damaged_recordings(tmp_path, capsys):
 def test_stream_faults():
     """The MVN stream's cases (moca_drake.faults.StreamFaultCases), a sender on loopback: a restarted
     or jumping counter is a new run (counted, no loss of the operator); garbage is counted as
-    malformed and stops the base as a loss; a 2 kHz burst is taken without a loss; with no sender
-    the base never moves; every bound holds in each."""
+    malformed and stops the base as a loss; a 2 kHz burst is taken without a loss; a second sender
+    flooding the port at 2 kHz is ignored (counted, no loss, no counter jump taken as a restart);
+    with no sender the base never moves; every bound holds in each. Each run starts with the
+    operator standing still, the stream's calibration."""
     from moca_drake.faults import RunStreamFaultCases, StreamFaultCases
 
     results = {r["fault"]: r for r in RunStreamFaultCases(StreamFaultCases())}
@@ -77,3 +87,6 @@ def test_stream_faults():
     assert results["garbage"]["stop_time_s"] is not None
     assert results["burst"]["losses"] == 0 and results["burst"]["received"] > results["none"]["received"]
     assert results["silent"]["received"] == 0 and results["silent"]["base_speed_ratio_max"] == 0.0
+    flood = results["second_sender"]
+    assert flood["senders"] == 2 and flood["foreign"] >= 500 and flood["restarts"] == 0 and flood["losses"] == 0
+    assert flood["base_speed_ratio_max"] > 0.05  # the operator's own lean still drives the base

@@ -37,7 +37,7 @@ def test_receives_poses_and_counts_drops(link):
     assert len(pack_mxtp02(1, 0, P, Q)) == 760
     send(pack_mxtp02(10, 100, P, Q))
     assert wait_for(lambda: rx.received == 1)
-    p, q, age = rx.latest()
+    p, q, age, _ = rx.latest()
     np.testing.assert_allclose(p, P, atol=1e-6)
     bad = bytearray(pack_mxtp02(11, 110, P, Q))
     send(b"MXTP01" + bytes(bad[6:]))  # another message type
@@ -153,7 +153,9 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock(processes):
     lag = metrics["realtime_lag_max_s"]
     assert lag >= metrics["wall_time_s"] - metrics["sim_time_s"] - 0.01
     assert lag <= wall
-    assert bool(warnings) == (lag > LIVE_LAG_WARNING_S)
+    lag_warnings = [w for w in warnings if "behind the live operator" in w]
+    assert bool(lag_warnings) == (lag > LIVE_LAG_WARNING_S)
+    assert any("calibrating" in w for w in warnings) and any("calibrated to the operator" in w for w in warnings)
 
 
 def test_a_restarted_or_jumping_counter_is_a_new_run_not_a_blackout():
@@ -198,9 +200,9 @@ def test_the_receive_buffer_holds_a_burst_and_kernel_drops_are_counted(monkeypat
         release = threading.Event()
         handle = receiver._handle
 
-        def held(data, now):
+        def held(data, now, address=None):
             release.wait(5.0)
-            handle(data, now)
+            handle(data, now, address)
         monkeypatch.setattr(receiver, "_handle", held)
         sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for k in range(n):

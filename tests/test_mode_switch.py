@@ -49,7 +49,8 @@ def test_every_transition():
     assert set(s.hold(pose(), 1.0)) == {Phase.kLocomotion}
     phases = s.hold(pose(right=1.5), 1.0)
     first = phases.index(Phase.kManipulation)
-    assert 0.2 <= first * FRAME <= 0.35  # debounced: 20 frames
+    hold = ModeSwitchConfig().hold_frames * FRAME
+    assert hold - FRAME <= first * FRAME <= hold + FRAME  # the raised arm held for 0.5 s
     assert phases[-1] == Phase.kManipulation
     # Lowering the right arm alone does not leave Manipulation.
     assert set(s.hold(pose(), 1.0)) == {Phase.kManipulation}
@@ -68,6 +69,25 @@ def test_a_brief_gesture_is_ignored():
     s = Switch()
     s.hold(pose(right=1.5), 0.15)  # shorter than the debounce
     assert s.hold(pose(), 0.5)[-1] == Phase.kLocomotion
+
+
+def test_a_swinging_arm_does_not_switch_but_a_held_one_does():
+    """A walker's arm swing: the right hand swings forward out of the cylinder and back, at a
+    walking cadence (period 1.1 s), out for about 0.35 s of each swing; 10 s of it never
+    switches (the hand never stays within hold_radius for hold_frames). Then the arm raised and
+    held: Manipulation after the hold."""
+    s = Switch()
+    config = ModeSwitchConfig()
+    phases, outside = [], []
+    for k in range(int(10.0 / FRAME)):
+        flexion = 0.75 + 0.75 * np.sin(2 * np.pi * k * FRAME / 1.1)
+        phases += s.hold(pose(right=flexion), FRAME)
+        outside.append(s.system.GetOutputPort("hands_outside").Eval(s.ctx)[0])
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, outside, 0])))[::2]
+    assert runs.max() * FRAME >= 0.3  # the debounce alone (0.25 s) would have switched
+    assert set(phases) == {Phase.kLocomotion}
+    phases = s.hold(pose(right=1.5), 1.0)
+    assert phases.index(Phase.kManipulation) * FRAME <= config.hold_frames * FRAME + 0.4
 
 
 def test_no_chatter_near_the_cylinder():
@@ -97,7 +117,8 @@ def test_no_chatter_near_the_cylinder():
 
 
 def test_motion_planner_replays_the_hand_in_the_robot_base_frame():
-    planner = MotionPlanner(MotionPlannerConfig(filter_cutoff_hz=0.0))  # the mapping itself, unfiltered
+    # The mapping itself: unfiltered, its speed limits out of the way.
+    planner = MotionPlanner(MotionPlannerConfig(filter_cutoff_hz=0.0, max_speed=10.0, max_angular_speed=10.0))
     sim = Simulator(planner)
     ctx = sim.get_mutable_context()
     X_WE0 = np.array([1.0, 2.0, 0.9, 1.0, 0.0, 0.0, 0.0])

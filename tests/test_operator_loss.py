@@ -145,15 +145,52 @@ def test_a_recording_without_leg_tracking_leaves_locomotion_neutral(leaning_reco
     assert any("UpperBody" in note and "Locomotion" in note for note in teleop.notes)
 
 
-def test_a_stream_with_no_sender_warns_and_the_base_stays():
-    """`--operator stream:PORT` with nothing sending: a warning after NO_SENDER_WARNING_S, the
-    operator lost throughout, the base still (it never had a valid frame to drive on)."""
+def test_a_stream_with_no_sender_is_never_calibrated(tmp_path, capsys, monkeypatch):
+    """`--operator stream:PORT` with nothing sending: no calibration, so the loop never starts;
+    the CLI says so on one line (FAILED, exit 1) and its metrics count the operator as never
+    acquired."""
+    import json
+
+    from moca_drake import cli
+    from moca_drake.human import calibration
+    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+    from moca_drake.teleoperation import OperatorSource
+
+    source = OperatorSource(kind="stream", port=0, calibration_config=calibration.CalibrationConfig(timeout=0.5))
+    with pytest.raises(calibration.CalibrationError,
+                       match=r"stream:127\.0\.0\.1:\d+: no calibration in 0.5 s: no MVN datagram"):
+        RunScenario(LoadScenario(ScenarioPath("navigation")), duration=1.0, operator=source, warn=lambda m: None)
+    short = calibration.CalibrationConfig
+    monkeypatch.setattr(calibration, "CalibrationConfig", lambda: short(timeout=0.5))
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # a free port, nobody sending to it
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    capsys.readouterr()
+    assert cli.main(["run", "navigation", "--operator", f"stream:{port}", "--quiet",
+                     "--metrics", str(tmp_path / "m.json")]) == 1
+    err = [line for line in capsys.readouterr().err.splitlines() if "FAILED" in line]
+    assert len(err) == 1 and "never calibrated" in err[0] and "Traceback" not in err[0]
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    assert metrics["success"] is False and metrics["operator_acquired"] is False
+
+
+def test_a_calibrated_stream_with_no_sender_warns_and_the_base_stays(tmp_path):
+    """`--operator stream:PORT,calibration:FILE` with nothing sending: a warning after
+    NO_SENDER_WARNING_S, the operator lost throughout and never acquired, the base still (it never
+    had a valid frame to drive on)."""
+    from test_recorded_data import write_mvnx
+
     from moca_drake.scenarios import NO_SENDER_WARNING_S, LoadScenario, RunScenario, ScenarioPath
     from moca_drake.teleoperation import OperatorSource
 
+    calibration = write_mvnx(tmp_path / "subject.mvnx", frames=30)
     messages = []
     metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), duration=NO_SENDER_WARNING_S + 0.5,
-                          operator=OperatorSource(kind="stream", port=0), warn=messages.append)
+                          operator=OperatorSource(kind="stream", port=0, calibration=str(calibration)),
+                          warn=messages.append)
+    assert metrics["operator_acquired"] is False and metrics["calibration"]["source"] == str(calibration)
     assert any("no MVN datagram" in m and "127.0.0.1" in m for m in messages)
     assert metrics["operator_lost_at_end"] and metrics["operator_losses"] == 0  # never there, so never lost
     assert metrics["base_travel_m"] < 1e-3

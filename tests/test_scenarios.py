@@ -147,20 +147,25 @@ def test_full_mission(tmp_path):
 def test_recorded_operator_drives_the_loop(tmp_path):
     """An MVNX recording with EMG in place of the synthetic operator: the loop runs for the
     recording's length; the subject raises the right arm forward, out of the mode switch's
-    cylinder, which switches to Manipulation (the gesture), and the end-effector target follows the
-    hand up from there; nothing non-finite reaches the plant."""
-    from test_recorded_data import write_emg, write_mvnx
+    cylinder, and holds it there, which switches to Manipulation (the gesture), and the
+    end-effector target follows the hand up from there; nothing non-finite reaches the plant."""
+    from test_recorded_data import frame_pose, write_emg, write_mvnx
 
     from moca_drake.teleoperation import OperatorSource
 
-    mvnx = write_mvnx(tmp_path / "subject.mvnx", frames=80, rate=80.0)
+    def raise_hold_raise(t):
+        """The arm rises, is held still (the gesture), then rises on: the held raise switches."""
+        return frame_pose(t if t < 0.9 else 0.9 if t < 1.6 else t - 0.7)
+
+    mvnx = write_mvnx(tmp_path / "subject.mvnx", frames=180, rate=80.0, pose=raise_hold_raise)
     t = np.arange(0, 1.2, 1e-3)  # the MVC normalisation needs at least 1 s of EMG
     write_emg(tmp_path / "emg.csv", [(round(ti, 4), 0.1 * np.sin(300 * ti), 0.05 * np.cos(310 * ti)) for ti in t])
     metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), log_path=tmp_path / "log.npz",
                           operator=OperatorSource.Parse(f"mvnx:{mvnx},emg:{tmp_path / 'emg.csv'}"))
     assert metrics["operator"] == "mvnx"
-    assert metrics["sim_time_s"] == pytest.approx(79 / 80.0, abs=0.03)
+    assert metrics["sim_time_s"] == pytest.approx(179 / 80.0, abs=0.03)
     assert metrics["mode_switches"] == 1
+    assert metrics.get("emg") != "none" and "recording_ended_s" not in metrics  # played to its end, not beyond
     log = np.load(tmp_path / "log.npz")
     manipulation = log["mode"][:, 0] > 0.5
     hand_rise = log["hand_in_shoulder"][-1, 2] - log["hand_in_shoulder"][manipulation][0, 2]

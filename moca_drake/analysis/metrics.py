@@ -82,19 +82,26 @@ def CommonMetrics(log: dict, effort_limits) -> dict:
     }
 
 
-def OperatorMetrics(log: dict) -> dict:
-    """The operator's signal: frames the watchdog found invalid, times it lost the operator (each a
-    commanded stop of the base), whether the run ended with the operator lost; for a live stream,
-    the largest age of the newest pose, the time it was stalled and the datagrams dropped."""
+def OperatorMetrics(log: dict, until: float | None = None) -> dict:
+    """The operator's signal: whether a valid frame ever came (``operator_acquired``: a source
+    lost from the start counts no loss, but was never there), frames the watchdog found invalid,
+    times it lost the operator (each a commanded stop of the base), whether the run ended with the
+    operator lost; for a live stream, the largest age of the newest pose, the time it was stalled
+    and the datagrams dropped. ``until``: the counts as they stood then (a recording's end: what
+    follows it is the recording having ended, not frames rejected)."""
     out = {}
+    last = -1
+    if until is not None and len(log["t"]):
+        last = max(int(np.searchsorted(log["t"], until, side="right")) - 1, 0)
     if "operator_watchdog" in log and len(log["t"]):
-        lost, invalid, losses, _, loss_time = log["operator_watchdog"][-1]
+        lost, invalid, losses, _, loss_time = log["operator_watchdog"][last]
         out.update({"operator_invalid_frames": int(invalid), "operator_losses": int(losses),
-                    "operator_lost_at_end": bool(lost > 0.5)})
+                    "operator_lost_at_end": bool(lost > 0.5),
+                    "operator_acquired": bool(np.any(log["operator_watchdog"][:, 0] < 0.5))})
         if losses > 0:
             out["operator_last_loss_s"] = _round(loss_time)
     if "pose_gate" in log and len(log["t"]):
-        counts = log["pose_gate"][-1]
+        counts = log["pose_gate"][last]
         out["operator_rejected_frames"] = {name: int(v) for name, v in zip(
             ("bad_values", "bad_lengths", "too_fast", "out_of_workspace"), counts)}
     if "stream_status" in log and len(log["t"]):

@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS
-from moca_drake.human.human_signal import POSE_SIZE
+from moca_drake.human.human_signal import POSE_SIZE, frame_valid
 
 
 class Phase(enum.IntEnum):
@@ -24,11 +24,17 @@ class ModeSwitchConfig:
     # its horizontal distance exceeds radius + hysteresis and "inside" again below radius - hysteresis.
     radius: float = 0.36
     hysteresis: float = 0.03
-    # A transition needs its condition on this many consecutive frames (0.25 s at 80 Hz) ...
+    # A transition needs its condition on this many consecutive valid frames (0.25 s at 80 Hz) ...
     debounce_frames: int = 20
     # ... except resuming Manipulation from kSwitchingBack (left arm lowered, right still up), which
-    # needs 0.75 s: lowering both arms together, the left hand often gets inside first.
+    # needs 0.75 s: lowering both arms together, the left hand often gets inside first ...
     resume_frames: int = 60
+    # ... and entering Manipulation, the gesture that hands the arm to the operator: the right hand
+    # raised outside the cylinder and held there, within hold_radius (m, relative to T8) of where
+    # the hold began, for hold_frames (0.5 s at 80 Hz). A hand that swings out while walking stays
+    # outside for at most 0.28 s and moves on (a real capture of a brisk walk, docs/design.md).
+    hold_frames: int = 40
+    hold_radius: float = 0.15
 
 
 class ModeSwitch(LeafSystem):
@@ -40,8 +46,12 @@ class ModeSwitch(LeafSystem):
     robot arm is still being teleoperated); lowering the left alone from kSwitchingBack resumes
     Manipulation (after ``resume_frames``, longer than the others, since both arms coming down
     together often bring the left hand inside first). Each hand's inside/outside flag has
-    hysteresis; each transition is debounced.
-    Non-finite poses change nothing (the phase holds).
+    hysteresis; each transition is debounced over consecutive valid frames, and entering
+    Manipulation needs the raised hand held still beyond the outer radius (within ``hold_radius``
+    for ``hold_frames``): an arm swinging while the operator walks does not switch, nor does a hand
+    that came to rest in the hysteresis band after a swing. An invalid frame (NaN, Inf, a degenerate
+    quaternion: what the pose gate passes for a rejected frame) holds the phase and restarts every
+    debounce and hold.
 
     .. pydrake_system::
 
@@ -63,9 +73,16 @@ class ModeSwitch(LeafSystem):
         self._r_out, self._r_in = c.radius + c.hysteresis, c.radius - c.hysteresis
         self._n = int(c.debounce_frames)
         self._n_resume = int(c.resume_frames)
+        self._n_hold = int(c.hold_frames)
+        self._hold_radius = float(c.hold_radius)
+        if not (self._n >= 1 and self._n_resume >= 1 and self._n_hold >= 1 and self._hold_radius > 0.0
+                and 0.0 <= c.hysteresis < c.radius):
+            raise ValueError(f"ModeSwitchConfig: frame counts and hold radius must be positive and the hysteresis "
+                             f"below the radius, got {c}.")
         self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
-        # State: phase, right outside, left outside, debounce counter, switches so far.
-        self._state = self.DeclareDiscreteState(5)
+        # State: phase, right outside, left outside, debounce counter, switches so far, the hold's
+        # anchor (the right hand relative to T8 where the hold began, 3).
+        self._state = self.DeclareDiscreteState(8)
         self.DeclarePeriodicDiscreteUpdateEvent(c.period, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         v = lambda c: c.get_discrete_state(self._state).value()  # noqa: E731
@@ -82,9 +99,11 @@ class ModeSwitch(LeafSystem):
 
     def _update(self, context, discrete_state):
         s = discrete_state.get_mutable_value(self._state)
-        a = self._poses.Eval(context).reshape(NUM_SEGMENTS, 7)
-        if not math.isfinite(a.sum()):
+        x = self._poses.Eval(context)
+        if not frame_valid(np.ascontiguousarray(x, dtype=float)):
+            s[3] = 0.0  # a "consecutive" run of frames is broken by an invalid one
             return
+        a = x.reshape(NUM_SEGMENTS, 7)
         for k, hand in ((1, "RightHand"), (2, "LeftHand")):
             d = self._distance(a, hand)
             if d > self._r_out:
@@ -93,15 +112,27 @@ class ModeSwitch(LeafSystem):
                 s[k] = 0.0
         right, left = s[1] > 0.5, s[2] > 0.5
         phase = Phase(int(s[0]))
-        target = {Phase.kLocomotion: Phase.kManipulation if right else None,
+        # The hold needs the hand beyond the outer radius on every frame: a hand that came to rest
+        # inside the hysteresis band after a swing keeps its flag but is not a raised arm.
+        raised = self._distance(a, "RightHand") > self._r_out
+        target = {Phase.kLocomotion: Phase.kManipulation if raised else None,
                   Phase.kManipulation: Phase.kSwitchingBack if left else None,
                   Phase.kSwitchingBack: (Phase.kLocomotion if not (right or left)
                                          else Phase.kManipulation if right and not left else None)}[phase]
         if target is None:
             s[3] = 0.0
             return
+        needed = self._n
+        if phase is Phase.kLocomotion:
+            # The hold: restarted wherever the hand leaves the ball around where it began.
+            p_TH = a[INDEX["RightHand"], :3] - a[INDEX["T8"], :3]
+            if s[3] == 0.0 or np.linalg.norm(p_TH - s[5:8]) > self._hold_radius:
+                s[5:8] = p_TH
+                s[3] = 0.0
+            needed = self._n_hold
+        elif phase is Phase.kSwitchingBack and target is Phase.kManipulation:
+            needed = self._n_resume
         s[3] += 1.0
-        needed = self._n_resume if (phase is Phase.kSwitchingBack and target is Phase.kManipulation) else self._n
         if s[3] >= needed:
             s[0] = float(target)
             s[3] = 0.0

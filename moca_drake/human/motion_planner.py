@@ -13,6 +13,10 @@ from moca_drake.human.tele_impedance import operator_heading
 from moca_drake.rotations import quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion
 
 
+# State entries beyond the poses (see MotionPlanner.__init__).
+_LATCHED, _LEASH = 46, 47
+
+
 @dataclass
 class MotionPlannerConfig:
     period: float = 1.0 / 80.0
@@ -25,9 +29,19 @@ class MotionPlannerConfig:
     filter_cutoff_hz: float = 2.0
     # Speed limits of the target (m/s, rad/s), after the filter: a safety limit against jumps in
     # the operator's data (a capture glitch, an arm flung out); a hand moving the target at up to
-    # 0.5 m/s (at scale 2) is not affected.
-    max_speed: float = 1.0
-    max_angular_speed: float = 3.0
+    # 0.5 m/s (at scale 2) is not affected. 0.8 m/s is where the controllers' TCP speed limit
+    # starts to act (ImpedanceLimits.tcp_speed_soft_fraction of tcp_speed_limit); 2 rad/s keeps the
+    # wrist's joints (Franka's 2.61 rad/s) within their soft limit when the hand's turn is
+    # replayed on them.
+    max_speed: float = 0.8
+    max_angular_speed: float = 2.0
+    # The leash: the target stays within this distance (m) and angle (rad) of the measured TCP, so
+    # that a jump or swing of the operator's hand cannot stretch the arm towards a far target (the
+    # hand's mapping resumes as soon as the hand comes back within reach). Twice the controllers'
+    # error saturation (ImpedanceLimits.max_position_error, max_orientation_error): the leash does
+    # not act while the arm follows the hand or presses a surface.
+    max_lead: float = 0.2
+    max_lead_angle: float = 1.0
 
 
 class MotionPlanner(LeafSystem):
@@ -44,10 +58,13 @@ class MotionPlanner(LeafSystem):
     base frame at entry (the operator faces the robot's camera view). The desired twist is the
     frame-to-frame difference over the period. The target is low-passed (first order,
     ``filter_cutoff_hz``) against tremor and capture noise, then its speed is limited
-    (``max_speed``, ``max_angular_speed``) before it is output. While the operator
+    (``max_speed``, ``max_angular_speed``) and the target is kept within ``max_lead`` and
+    ``max_lead_angle`` of the measured TCP (the leash) before it is output. While the operator
     switches back (phase 2) the target holds and the twist is zero; in Locomotion the target follows
     the measured end-effector pose (so that the Manipulation controller never starts on a stale
-    target). A bad frame holds the target.
+    target). A bad frame holds the target; the entry is latched on the first valid frame in
+    Manipulation with a valid measured pose (until then the target follows the robot, as in
+    Locomotion), so an invalid frame at the switch only delays the latch.
 
     .. pydrake_system::
 
@@ -62,10 +79,12 @@ class MotionPlanner(LeafSystem):
         - ee_twist_desired
         - hand_position_in_shoulder
         - base_yaw_at_entry
+        - leash_ticks
 
     Poses are (x, y, z, qw, qx, qy, qz) in the world; ``base_pose_measured`` is (x, y, ψ);
     ``hand_position_in_shoulder`` is p_SH in Σ_O (Fig. 5's x_H^S); ``base_yaw_at_entry`` is ψ0, the
-    rotation with which the operator's frame maps onto the world (for the stiffness too).
+    rotation with which the operator's frame maps onto the world (for the stiffness too);
+    ``leash_ticks`` counts the frames on which the leash held the target back.
     """
 
     def __init__(self, config: MotionPlannerConfig | None = None):
@@ -79,8 +98,8 @@ class MotionPlanner(LeafSystem):
         self._ee = self.DeclareVectorInputPort("ee_pose_measured", 7)
         self._base = self.DeclareVectorInputPort("base_pose_measured", 3)
         # State: phase (1), entry: X_WE0 (7), ψ0 (1), R_WO0 (9), p_SH0 (3), R_WH0 (9);
-        # target (7), twist (6), p_SH in Σ_O (3).
-        self._state = self.DeclareDiscreteState(46)
+        # target (7), twist (6), p_SH in Σ_O (3), entry latched (1), leash engaged: ticks (1).
+        self._state = self.DeclareDiscreteState(48)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         t = {self.discrete_state_ticket(self._state)}
@@ -89,6 +108,7 @@ class MotionPlanner(LeafSystem):
         self.DeclareVectorOutputPort("ee_twist_desired", 6, lambda c, o: o.SetFromVector(v(c)[37:43]), t)
         self.DeclareVectorOutputPort("hand_position_in_shoulder", 3, lambda c, o: o.SetFromVector(v(c)[43:46]), t)
         self.DeclareVectorOutputPort("base_yaw_at_entry", 1, lambda c, o: o.SetAtIndex(0, v(c)[8]), t)
+        self.DeclareVectorOutputPort("leash_ticks", 1, lambda c, o: o.SetAtIndex(0, v(c)[_LEASH]), t)
 
     def get_segment_poses_input_port(self):
         return self._poses
@@ -112,34 +132,35 @@ class MotionPlanner(LeafSystem):
         phase = int(self._phase.Eval(context)[0])
         unpacked = unpack_poses(self._poses.Eval(context))
         s[37:43] = 0.0
+        s[0] = phase
+        ee = self._ee.Eval(context)
+        ee_valid = math.isfinite(ee.sum()) and ee[3:].dot(ee[3:]) > 0.25
+        if phase == Phase.kLocomotion:
+            s[_LATCHED] = 0.0
+        if phase == Phase.kLocomotion or (phase == Phase.kManipulation and s[_LATCHED] < 0.5):
+            # The target follows the robot, so that the Manipulation controller, enabled at the
+            # mode switch's tick (the planner latches the entry pose then, or on the first valid
+            # frame after it), starts on a target within one tick's motion of the end-effector.
+            if ee_valid:
+                s[30:37] = ee
         if unpacked is None:
-            s[0] = phase
             return
         p, R = unpacked
         R_WO = operator_heading(R[INDEX["Pelvis"]])
         p_SH = p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]]
         s[43:46] = R_WO.T @ p_SH
         R_WH = R[INDEX["RightHand"]]
-        if phase == Phase.kManipulation and int(s[0]) == Phase.kLocomotion:
-            ee = self._ee.Eval(context)
+        if phase == Phase.kManipulation and s[_LATCHED] < 0.5:
             base = self._base.Eval(context)
-            if math.isfinite(ee.sum() + base.sum()):
+            if ee_valid and math.isfinite(base.sum()):
                 s[1:8] = ee
                 s[8] = base[2]
                 s[9:18] = R_WO.ravel()
                 s[18:21] = p_SH
                 s[21:30] = R_WH.ravel()
                 s[30:37] = ee  # the target starts where the robot is: no jump, no twist spike
-        s[0] = phase
-        if phase == Phase.kLocomotion:
-            # The target follows the robot, so that the Manipulation controller, enabled at the
-            # mode switch's tick (the planner latches the entry pose one tick later), starts on a
-            # target within one tick's motion of the end-effector, not on a stale one.
-            ee = self._ee.Eval(context)
-            if math.isfinite(ee.sum()):
-                s[30:37] = ee
-            return
-        if phase != Phase.kManipulation:
+                s[_LATCHED] = 1.0
+        if phase != Phase.kManipulation or s[_LATCHED] < 0.5:
             return
         R_WO0 = s[9:18].reshape(3, 3)
         psi0 = s[8]
@@ -154,7 +175,6 @@ class MotionPlanner(LeafSystem):
             R_WD = Rz @ dR @ Rz.T @ R_WE0
         else:
             R_WD = R_WE0
-        target[3:] = rotation_to_quaternion(R_WD)
         previous = s[30:37].copy()
         R_prev = quaternion_to_rotation(previous[3:])
         a = self._alpha
@@ -168,8 +188,26 @@ class MotionPlanner(LeafSystem):
         if n > self._config.max_angular_speed * self._h:
             w *= self._config.max_angular_speed * self._h / n
         R_f = rotation_exp(w) @ R_prev
+        leashed = False
+        if ee_valid:
+            # The leash: the target within max_lead and max_lead_angle of the measured TCP.
+            lead = target[:3] - ee[:3]
+            n = float(np.linalg.norm(lead))
+            if n > self._config.max_lead:
+                target[:3] = ee[:3] + lead * (self._config.max_lead / n)
+                leashed = True
+            R_E = quaternion_to_rotation(ee[3:])
+            e = rotation_log(R_f @ R_E.T)
+            n = float(np.linalg.norm(e))
+            if n > self._config.max_lead_angle:
+                R_f = rotation_exp(e * (self._config.max_lead_angle / n)) @ R_E
+                leashed = True
         target[3:] = rotation_to_quaternion(R_f)
+        if leashed:
+            s[_LEASH] += 1.0
+            # The twist of the target as it moved, not as the hand asked.
+            step = target[:3] - previous[:3]
+            w = rotation_log(R_f @ R_prev.T)
         s[37:40] = step / self._h
         s[40:43] = w / self._h
         s[30:37] = target
-

@@ -13,6 +13,10 @@ counts, segment ids, non-finite values) and out-of-order ones (a sample counter 
 ``REORDER_WINDOW`` samples behind the last accepted one: a datagram the network delivered late). A
 counter further behind is a new run of the sender (MVN restarted, or a counter that jumped ahead
 and came back): the stream resumes from it at once, and ``restarts`` counts these.
+The stream is locked to its first sender (address, port): datagrams from any other are counted
+(``foreign_datagrams``, ``foreign_senders``) and ignored at the cost of one comparison, so a second
+MVN on the port or a flood cannot interleave with the operator's frames; a new sender is taken
+over only after the locked one has been silent for SENDER_SILENCE_S (MVN restarted).
 ``LiveOperator`` turns it into the human-frame signal; when no pose has arrived for
 ``stall_timeout`` (100 ms) the poses become NaN, so every downstream system takes its safe path.
 """
@@ -49,6 +53,12 @@ _SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40 if sys.platform.startswith("lin
 #: rather than as a new run of the sender: 30 samples, 0.5 s at MVN's 60 Hz (UDP reorders by a
 #: few datagrams at most).
 REORDER_WINDOW = 30
+#: The stream is locked to its first sender (address, port); another sender is taken over only
+#: after the locked one has been silent this long (s): MVN restarted on a new port.
+SENDER_SILENCE_S = 2.0
+#: A datagram's items as numpy reads them: int32 segment id, float32 x, y, z, qw, qx, qy, qz.
+_ITEMS = np.dtype([("id", ">i4"), ("v", ">f4", (7,))])
+_IDS = np.arange(1, NUM_SEGMENTS + 1)
 
 
 def pack_mxtp02(sample_counter: int, time_ms: int, positions: np.ndarray, quaternions_wxyz: np.ndarray) -> bytes:
@@ -93,6 +103,13 @@ class MvnStreamReceiver:
         self.dropped_malformed = 0
         self.dropped_out_of_order = 0
         self.restarts = 0
+        #: The sender the stream is locked to (address, port), once one has sent.
+        self.sender = None
+        self._sender_seen = 0.0
+        #: Datagrams from other senders (ignored), and those senders (at most 16 listed).
+        self.foreign_datagrams = 0
+        self.foreign_senders: list = []
+        self.sender_changes = 0
         self._running = True
         self._thread = threading.Thread(target=self._run, name="mvn-stream", daemon=True)
         self._thread.start()
@@ -112,7 +129,7 @@ class MvnStreamReceiver:
         space = socket.CMSG_SPACE(4) if self._overflow_counted else 0
         while self._running:
             try:
-                data, ancillary, _, _ = self._sock.recvmsg(65536, space)
+                data, ancillary, _, address = self._sock.recvmsg(65536, space)
             except socket.timeout:
                 continue
             except OSError:
@@ -120,9 +137,29 @@ class MvnStreamReceiver:
             for level, kind, value in ancillary:
                 if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
                     self.dropped_by_kernel = struct.unpack("I", value[:4])[0]
-            self._handle(data, time.monotonic())
+            self._handle(data, time.monotonic(), address)
 
-    def _handle(self, data: bytes, now: float) -> None:
+    def _accept_sender(self, address, now: float) -> bool:
+        """Whether a datagram from ``address`` belongs to the stream: the first sender of the run,
+        or a new one once the locked sender has been silent for SENDER_SILENCE_S. Another sender's
+        datagram costs this check only (a second MVN, a flood on the port: counted, ignored)."""
+        if address is None or address == self.sender:
+            self._sender_seen = now
+            return True
+        if self.sender is None or now - self._sender_seen > SENDER_SILENCE_S:
+            if self.sender is not None:
+                self.sender_changes += 1
+                self._last_counter = -1  # the new sender's counter starts its own run
+            self.sender, self._sender_seen = address, now
+            return True
+        self.foreign_datagrams += 1
+        if address not in self.foreign_senders and len(self.foreign_senders) < 16:
+            self.foreign_senders.append(address)
+        return False
+
+    def _handle(self, data: bytes, now: float, address=None) -> None:
+        if not self._accept_sender(address, now):
+            return
         parsed = self.parse(data)
         with self._lock:
             if parsed is None:
@@ -147,28 +184,35 @@ class MvnStreamReceiver:
             return None
         if payload != len(data) - HEADER.size or payload != items * ITEM.size:
             return None
-        positions = np.empty((NUM_SEGMENTS, 3))
-        quaternions = np.empty((NUM_SEGMENTS, 4))
-        for k in range(NUM_SEGMENTS):
-            sid, x, y, z, qw, qx, qy, qz = ITEM.unpack_from(data, HEADER.size + k * ITEM.size)
-            if sid != k + 1:
-                return None
-            positions[k] = (x, y, z)
-            quaternions[k] = (qw, qx, qy, qz)
-        if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(quaternions))):
+        # One vectorised read of the body segments (a few µs: a flood of datagrams costs little).
+        a = np.frombuffer(data, dtype=_ITEMS, count=NUM_SEGMENTS, offset=HEADER.size)
+        if not np.array_equal(a["id"], _IDS):
             return None
+        v = a["v"].astype(float)
+        if not np.all(np.isfinite(v)):
+            return None
+        positions, quaternions = v[:, :3], v[:, 3:]
         norms = np.linalg.norm(quaternions, axis=1)
         if np.any(np.abs(norms - 1.0) > 1e-2):
             return None
         return positions * self._scale, quaternions, counter, time_code
 
     def latest(self):
-        """(positions, quaternions, age in s) of the newest pose, or None before the first."""
+        """(positions, quaternions, age in s, time code in s) of the newest pose, or None before
+        the first."""
         with self._lock:
             if self._latest is None:
                 return None
-            p, q, _, _, t = self._latest
-            return p, q, time.monotonic() - t
+            p, q, _, time_code, t = self._latest
+            return p, q, time.monotonic() - t, time_code / 1000.0
+
+    def latest_sample(self):
+        """(sample counter, positions, quaternions, time code in s) of the newest pose, or None."""
+        with self._lock:
+            if self._latest is None:
+                return None
+            p, q, counter, time_code, _ = self._latest
+            return counter, p, q, time_code / 1000.0
 
     def stalled(self) -> bool:
         """True if no pose has arrived for stall_timeout (or none yet)."""
@@ -191,14 +235,20 @@ class LiveOperator(LeafSystem):
         - segment_poses
         - stream_status
         - emg
+        - frame_time
     """
 
-    def __init__(self, receiver: MvnStreamReceiver):
+    def __init__(self, receiver: MvnStreamReceiver, tracks_legs: bool = True, source_path: str = "",
+                 configuration: str = ""):
         super().__init__()
         self._rx = receiver
+        self._tracks_legs = bool(tracks_legs)
+        self._source_path = source_path or f"stream:{receiver.host}:{receiver.port}"
+        self._configuration = configuration or ("FullBody" if tracks_legs else "UpperBody (detected)")
         self.emg_source = None  # a system whose "emg" output the tele-impedance takes instead (TrignoEmg)
         self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc_poses)
         self.DeclareVectorOutputPort("stream_status", 5, self._calc_status)
+        self.DeclareVectorOutputPort("frame_time", 1, self._calc_frame_time)
         self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))),
                                        lambda c, v: v.set_value(np.zeros((0, 2))))
 
@@ -206,14 +256,33 @@ class LiveOperator(LeafSystem):
     def receiver(self) -> MvnStreamReceiver:
         return self._rx
 
+    @property
+    def tracks_legs(self) -> bool:
+        """Whether the stream measures the legs (found at calibration: an upper-body suit's legs
+        are the pelvis's values)."""
+        return self._tracks_legs
+
+    @property
+    def source_path(self) -> str:
+        return self._source_path
+
+    @property
+    def configuration(self) -> str:
+        return self._configuration
+
     def _calc_poses(self, context, output):
         latest = self._rx.latest()
         if latest is None or latest[2] > self._rx.stall_timeout:
             output.SetFromVector(np.full(POSE_SIZE, np.nan))
             return
-        p, q, _ = latest
+        p, q = latest[0], latest[1]
         R = to_model_orientations(Rotation.from_quat(q, scalar_first=True).as_matrix())
         output.SetFromVector(pack_poses(p, Rotation.from_matrix(R).as_quat(scalar_first=True)))
+
+    def _calc_frame_time(self, context, output):
+        latest = self._rx.latest()
+        stale = latest is None or latest[2] > self._rx.stall_timeout
+        output.SetAtIndex(0, math.nan if stale else latest[3])
 
     def _calc_status(self, context, output):
         latest = self._rx.latest()

@@ -25,7 +25,10 @@ class PoseGateConfig:
     length_tolerance_relative: float = 0.3
     length_tolerance_absolute: float = 0.03
     # No segment origin moves faster than this between accepted frames (m/s): a person's hand peaks
-    # at about 5-7 m/s in a throw.
+    # at about 5-7 m/s in a throw, a foot at 7-8 m/s in a kick. The time between two frames is
+    # their own time stamps' difference (the ``frame_time`` input: MVN's time code, the MVNX
+    # frame's time), not the gate's tick, so a 60, 120 or 240 Hz capture sampled at 80 Hz (zero,
+    # one or several frames per tick) is judged at the speed the person moved.
     max_segment_speed: float = 10.0
     # Every position inside this box of the motion-capture world (m): |x|, |y| within the half
     # size, z within the range.
@@ -40,16 +43,28 @@ class PoseGateConfig:
 # Verdicts.
 _OK, _BAD_VALUES, _BAD_LENGTHS, _BAD_SPEED, _BAD_WORKSPACE = range(5)
 # State layout: the reference frame's positions (69), its time, whether there is one; the candidate
-# frame's positions (69), its time, the candidates' run; the counts per verdict (4).
+# frame's positions (69), its time, the candidates' run; the counts per verdict (4); the gate's
+# clock (the tick's time) at the reference and at the candidate.
 _REF, _REF_T, _HAS_REF = 0, 69, 70
 _CAND, _CAND_T, _RUN = 71, 140, 141
 _COUNTS = 142
-_STATE_SIZE = 146
+_REF_TICK, _CAND_TICK = 146, 147
+_STATE_SIZE = 148
 
 
 @njit(cache=True)
-def _speed_ok(a, positions, t, t_ref, max_speed) -> bool:
+def _elapsed(t, t_ref, tick, tick_ref) -> float:
+    """The time between a frame and a reference: their time stamps' difference; where the stamps
+    do not advance (the same frame again, or a sender whose clock restarted or went backwards),
+    the gate's own clock between the two ticks."""
     dt = t - t_ref
+    if dt > 0.0:
+        return dt
+    return tick - tick_ref
+
+
+@njit(cache=True)
+def _speed_ok(a, positions, dt, max_speed) -> bool:
     if dt <= 0.0:
         dt = 1e-9
     limit2 = (max_speed * dt) ** 2
@@ -64,8 +79,9 @@ def _speed_ok(a, positions, t, t_ref, max_speed) -> bool:
 
 
 @njit(cache=True)
-def _verdict(x, t, s, parent, lengths, check, rel, absolute, max_speed, half_size, z_lo, z_hi) -> int:
-    """The frame's verdict (_OK or the first check it fails) against the state s."""
+def _verdict(x, t, tick, s, parent, lengths, check, rel, absolute, max_speed, half_size, z_lo, z_hi) -> int:
+    """The frame's verdict (_OK or the first check it fails) against the state s; ``t`` is the
+    frame's time stamp, ``tick`` the gate's clock."""
     if not frame_valid(x):
         return _BAD_VALUES
     a = x.reshape(NUM_SEGMENTS, 7)
@@ -79,20 +95,22 @@ def _verdict(x, t, s, parent, lengths, check, rel, absolute, max_speed, half_siz
         d = math.sqrt((a[i, 0] - a[j, 0]) ** 2 + (a[i, 1] - a[j, 1]) ** 2 + (a[i, 2] - a[j, 2]) ** 2)
         if abs(d - lengths[i]) > max(rel * lengths[i], absolute):
             return _BAD_LENGTHS
-    if s[_HAS_REF] > 0.5 and not _speed_ok(a, s[_REF:_REF + 69], t, s[_REF_T], max_speed):
+    if s[_HAS_REF] > 0.5 and not _speed_ok(a, s[_REF:_REF + 69], _elapsed(t, s[_REF_T], tick, s[_REF_TICK]),
+                                           max_speed):
         return _BAD_SPEED
     return _OK
 
 
 @njit(cache=True)
-def _step(x, t, s, verdict, max_speed, reanchor_frames):
+def _step(x, t, tick, s, verdict, max_speed, reanchor_frames):
     """The state after a frame with ``verdict``: the reference follows accepted frames; frames that
     fail only the speed check build a candidate run that is accepted after reanchor_frames."""
     a = x.reshape(NUM_SEGMENTS, 7)
     accept = verdict == _OK
     if verdict == _BAD_SPEED:
         s[_COUNTS + 2] += 1.0
-        if s[_RUN] > 0.0 and _speed_ok(a, s[_CAND:_CAND + 69], t, s[_CAND_T], max_speed):
+        if s[_RUN] > 0.0 and _speed_ok(a, s[_CAND:_CAND + 69], _elapsed(t, s[_CAND_T], tick, s[_CAND_TICK]),
+                                       max_speed):
             s[_RUN] += 1.0
         else:
             s[_RUN] = 1.0
@@ -100,6 +118,7 @@ def _step(x, t, s, verdict, max_speed, reanchor_frames):
             for k in range(3):
                 s[_CAND + 3 * i + k] = a[i, k]
         s[_CAND_T] = t
+        s[_CAND_TICK] = tick
         if s[_RUN] >= reanchor_frames:
             accept = True
     elif verdict != _OK:
@@ -110,6 +129,7 @@ def _step(x, t, s, verdict, max_speed, reanchor_frames):
             for k in range(3):
                 s[_REF + 3 * i + k] = a[i, k]
         s[_REF_T] = t
+        s[_REF_TICK] = tick
         s[_HAS_REF] = 1.0
         if verdict == _OK:
             s[_RUN] = 0.0
@@ -122,7 +142,9 @@ class PoseGate(LeafSystem):
     OperatorWatchdog stops the base), when an entry is not finite or a quaternion is degenerate, a
     position leaves the workspace, a segment's distance to its parent disagrees with the calibrated
     body (``body``'s joint offsets) beyond the tolerance, or a segment moved faster than
-    ``max_segment_speed`` since the last accepted frame (see PoseGateConfig). Frames that fail only
+    ``max_segment_speed`` since the last accepted frame (see PoseGateConfig), the time between them
+    taken from the frames' own time stamps (``frame_time``, s, optional: without it, or where the
+    stamps do not advance, the gate's clock). Frames that fail only
     the speed check but agree with one another are accepted after ``reanchor_frames`` (a reset
     origin is a new place, not garbage for ever). ``check_legs=False`` leaves the leg segments out
     of the checks (an upper-body suit configuration, whose legs MVN fills with the pelvis).
@@ -135,6 +157,7 @@ class PoseGate(LeafSystem):
         name: PoseGate
         input_ports:
         - segment_poses_in
+        - frame_time (optional)
         output_ports:
         - segment_poses
         - gate_status
@@ -158,26 +181,37 @@ class PoseGate(LeafSystem):
                       float(c.workspace_z[0]), float(c.workspace_z[1]))
         self._nan = np.full(POSE_SIZE, np.nan)
         self._input = self.DeclareVectorInputPort("segment_poses_in", POSE_SIZE)
+        self._time = self.DeclareVectorInputPort("frame_time", 1)
         self._state = self.DeclareDiscreteState(_STATE_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc,
-                                     {self._input.ticket(), self.discrete_state_ticket(self._state), self.time_ticket()})
+                                     {self._input.ticket(), self._time.ticket(), self.discrete_state_ticket(self._state),
+                                      self.time_ticket()})
         self.DeclareVectorOutputPort("gate_status", 4,
-                                     lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[_COUNTS:]),
+                                     lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[_COUNTS:_COUNTS + 4]),
                                      {self.discrete_state_ticket(self._state)})
 
     def get_segment_poses_input_port(self):
         return self._input
 
+    def get_frame_time_input_port(self):
+        return self._time
+
     def _frame(self, context):
         x = np.ascontiguousarray(self._input.Eval(context), dtype=float)
-        return x, _verdict(x, context.get_time(), context.get_discrete_state(self._state).value(), *self._args)
+        tick = context.get_time()
+        t = tick
+        if self._time.HasValue(context):
+            stamp = float(self._time.Eval(context)[0])
+            if math.isfinite(stamp):
+                t = stamp
+        return x, t, tick, _verdict(x, t, tick, context.get_discrete_state(self._state).value(), *self._args)
 
     def _calc(self, context, output):
-        x, verdict = self._frame(context)
+        x, _, _, verdict = self._frame(context)
         output.SetFromVector(x if verdict == _OK else self._nan)
 
     def _update(self, context, discrete_state):
-        x, verdict = self._frame(context)
-        _step(x, context.get_time(), discrete_state.get_mutable_value(self._state), verdict,
+        x, t, tick, verdict = self._frame(context)
+        _step(x, t, tick, discrete_state.get_mutable_value(self._state), verdict,
               float(self._config.max_segment_speed), float(self._config.reanchor_frames))

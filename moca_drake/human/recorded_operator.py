@@ -1,5 +1,7 @@
 """Playback of a recorded operator (MVNX motion capture, optionally CSV EMG) in simulated time."""
 
+import math
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
@@ -26,6 +28,10 @@ class RecordedOperator(LeafSystem):
         - segment_poses
         - foot_contacts
         - emg
+        - frame_time
+
+    ``frame_time`` is the shown frame's own time in the recording (s from its first frame; NaN
+    once the recording has ended), what the pose gate judges speeds by.
     """
 
     def __init__(self, motion: MvnxRecording, emg: EmgRecording | None = None, period: float | None = None,
@@ -56,10 +62,16 @@ class RecordedOperator(LeafSystem):
             "foot_contacts", 4,
             lambda c, o: o.SetFromVector(self._gone_contacts if self._ended(c) else self._contacts[self._k(c)]))
         self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))), self._calc_emg)
+        self.DeclareVectorOutputPort("frame_time", 1, self._calc_frame_time, {self.time_ticket()})
 
     @property
     def duration(self) -> float:
         return self._duration
+
+    @property
+    def frame_period(self) -> float:
+        """The recording's first frame interval (s): the operator is gone this long after the last frame."""
+        return self._frame_period
 
     @property
     def tracks_legs(self) -> bool:
@@ -86,6 +98,15 @@ class RecordedOperator(LeafSystem):
 
     def _k(self, context) -> int:
         return max(int(np.searchsorted(self._t, self._time(context) + 1e-9, side="right")) - 1, 0)
+
+    def _calc_frame_time(self, context, output):
+        if self._ended(context):
+            output.SetAtIndex(0, np.nan)
+            return
+        t = self._t[self._k(context)]
+        if self._loop and self._duration > 0:  # the stamps keep advancing over the repetitions
+            t += (self._duration + self._period) * math.floor(context.get_time() / (self._duration + self._period))
+        output.SetAtIndex(0, t)
 
     def _calc_emg(self, context, value):
         if self._emg is None or self._ended(context):

@@ -19,6 +19,7 @@ from moca_drake.robot.impedance import (
     clamp_stiffness,
     dynamics_terms,
     impedance_tick,
+    limit_speeds,
     quaternion_conjugate_product,
     stiffness_matrix,
 )
@@ -62,7 +63,8 @@ _TICK = _FAULT + 1  # ticks since the dynamics terms were computed (modulo dynam
 _MINV = slice(_TICK + 1, _TICK + 1 + NUM_ARM * NUM_ARM)  # held M_r⁻¹, row-major
 _LAMBDA = slice(_MINV.stop, _MINV.stop + 36)  # held Λ
 _DAMP = slice(_LAMBDA.stop, _LAMBDA.stop + 36)  # held D_d
-_STATE_SIZE = _DAMP.stop
+_SPEED = _DAMP.stop  # ticks on which a speed limit acted (ImpedanceLimits.joint_velocity_limits, tcp_speed_limit)
+_STATE_SIZE = _SPEED + 1
 _K_START, _MINV_START, _LAMBDA_START, _DAMP_START = _K.start, _MINV.start, _LAMBDA.start, _DAMP.start
 
 
@@ -197,9 +199,24 @@ def _law(law, terms, chain, p_D, q_D, V_d, A_d, K, posture, refresh, s, out, zet
 
 
 @njit(cache=True)
+def _speed_limits(terms, tau_r, g_r, speed_limits) -> bool:
+    """limit_speeds on τ_r at the terms' state: the arm's joint speeds, its inertias M_ii and the
+    TCP's translational Jacobian relative to the arm's base (the world-frame J_w's arm columns: the
+    base's own motion is not the arm's to limit)."""
+    n, a = NUM_DOF, NUM_BASE
+    v_arm = np.ascontiguousarray(terms[_T_V + a:_T_V + n])
+    M = terms[_T_M:_T_M + n * n].reshape(n, n)
+    M_diag = np.empty(NUM_ARM)
+    for i in range(NUM_ARM):
+        M_diag[i] = M[a + i, a + i]
+    J_tcp = np.ascontiguousarray(terms[_T_J:_T_J + 6 * n].reshape(6, n)[:3, a:])
+    return limit_speeds(tau_r, g_r, v_arm, M_diag, J_tcp, speed_limits)
+
+
+@njit(cache=True)
 def _compiled_tick(law, terms, s, out, idle, stop, references, pose, K_target, V_d, A_d, posture, chain, dK_max,
                    dtau_max, tau_max, safe_damping, dynamics_ticks, zeta, angle_axis, max_position_error,
-                   max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue):
+                   max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue, speed_limits):
     """CartesianImpedanceBase's tick on the compiled path (see _calc_tick): out (a copy of the
     state s on entry) receives the command and the next memory."""
     q = terms[_T_Q:_T_Q + NUM_DOF]
@@ -229,6 +246,8 @@ def _compiled_tick(law, terms, s, out, idle, stop, references, pose, K_target, V
     if safe:
         tau_r = g_r - safe_damping * v[NUM_BASE:]
         tau_base[:] = 0.0
+    elif not idle and _speed_limits(terms, tau_r, g_r, speed_limits):
+        out[_SPEED] = s[_SPEED] + 1.0
     _limit_torque(tau_r, g_r, s[_TAU_D], dtau_max, tau_max, out[_TAU_D], out[_TAU_ARM])
     out[_TAU_BASE] = tau_base
     out[_FAULT] = fault
@@ -237,13 +256,14 @@ def _compiled_tick(law, terms, s, out, idle, stop, references, pose, K_target, V
 @njit(cache=True)
 def _compiled_tick_refs(law, terms, s, out, refs, stop, chain, dK_max, dtau_max, tau_max, safe_damping,
                         dynamics_ticks, zeta, angle_axis, max_position_error, max_orientation_error, K_n, D_n,
-                        m_adm, d_adm, min_eigenvalue):
+                        m_adm, d_adm, min_eigenvalue, speed_limits):
     """_compiled_tick with out set to s first and the references read off the ``references``
     cache entry's vector (CartesianImpedanceBase._calc_references)."""
     out[:] = s
     _compiled_tick(law, terms, s, out, refs[0] > 0.5, stop, refs[1] > 0.5, refs[2:9], refs[9:45], refs[45:51],
                    refs[51:57], refs[57:], chain, dK_max, dtau_max, tau_max, safe_damping, dynamics_ticks, zeta,
-                   angle_axis, max_position_error, max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue)
+                   angle_axis, max_position_error, max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue,
+                   speed_limits)
 
 
 class CartesianImpedanceBase(LeafSystem):
@@ -261,7 +281,11 @@ class CartesianImpedanceBase(LeafSystem):
     arm torque τ_r and the base virtual torque. Then the limits: the stiffness moves towards the
     (clamped) desired stiffness at most ``stiffness_rate_limit``; the torque without gravity,
     τ_d = τ_r - g_r, changes by at most ``torque_rate_limit`` h per tick (so a stiffness step
-    can never violate Franka's 1000 N m/s); τ_r is saturated at the effort limits.
+    can never violate Franka's 1000 N m/s); τ_r is saturated at the effort limits. Before those,
+    the speed limits (ImpedanceLimits.joint_velocity_limits, tcp_speed_limit; impedance.limit_speeds):
+    a joint beyond 80% of Franka's dq_max gets no torque that speeds it up and a damping on the
+    excess, a TCP beyond 0.8 m/s relative to the arm's base a Cartesian damping; ``speed_limited``
+    counts the ticks on which they acted.
 
     Subclasses implement ``_control(q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None)``
     (``model`` a ModelTerms or a RobotModel set to the state; ``cache`` is passed to
@@ -294,6 +318,7 @@ class CartesianImpedanceBase(LeafSystem):
         self._angle_axis = config.orientation_error is OrientationError.kAngleAxis
         self._max_position_error = float(limits.max_position_error)
         self._max_orientation_error = float(limits.max_orientation_error)
+        self._speed_limits = limits.SpeedLimitArray(self._h)
         # Set by the subclass: its law (LAW_*) and null-space gains; the admittance's mass and
         # damping (whole-body law only).
         self._law_id = -1
@@ -351,6 +376,8 @@ class CartesianImpedanceBase(LeafSystem):
             "stiffness", 36, lambda c, o: o.SetFromVector(self._t(c)[_K]), ticket)
         self._base_out = self.DeclareVectorOutputPort(
             "base_virtual_torque", NUM_BASE, lambda c, o: o.SetFromVector(self._t(c)[_TAU_BASE]), ticket)
+        self.DeclareVectorOutputPort("speed_limited", 1, lambda c, o: o.SetAtIndex(0, self._s(c)[_SPEED]),
+                                     {self.discrete_state_ticket(self._state_index)})
 
     # --- ports ----------------------------------------------------------------------------------
     def get_robot_state_input_port(self):
@@ -489,7 +516,7 @@ class CartesianImpedanceBase(LeafSystem):
                             self._chain_arrays, self._dK_max, self._dtau_max, self._tau_max,
                             self._safe_damping, self._dynamics_ticks, self._zeta, self._angle_axis,
                             self._max_position_error, self._max_orientation_error, self._Kn, self._Dn, self._m_adm,
-                            self._d_adm, MIN_EIGENVALUE)
+                            self._d_adm, MIN_EIGENVALUE, self._speed_limits)
 
     def _calc_tick_reference(self, context, s, out):
         """The tick from the controller's own model (no ControllerModel connected), step by step in
@@ -523,6 +550,12 @@ class CartesianImpedanceBase(LeafSystem):
         if safe:
             tau_r = g_r - self._safe_damping * v[NUM_BASE:]
             tau_base = self._zero_base
+        elif not idle:
+            M = model.MassMatrix()
+            tau_r = np.array(tau_r, float)
+            if limit_speeds(tau_r, g_r, np.ascontiguousarray(v[NUM_BASE:]), np.ascontiguousarray(np.diag(M)[NUM_BASE:]),
+                            np.ascontiguousarray(model.WholeBodyJacobian()[:3, NUM_BASE:]), self._speed_limits):
+                out[_SPEED] = s[_SPEED] + 1.0
         _limit_torque(tau_r, g_r, s[_TAU_D], self._dtau_max, self._tau_max, out[_TAU_D], out[_TAU_ARM])
         out[_TAU_BASE] = tau_base
         out[_FAULT] = fault

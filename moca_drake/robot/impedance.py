@@ -238,6 +238,63 @@ class ImpedanceLimits:
     # more than K times this: a safety limit, not part of Eq. (10); normal tracking errors are cm.
     max_position_error: float = 0.10
     max_orientation_error: float = 0.5
+    # Joint speed limits of panda_joint1..7 (rad/s, Franka's dq_max, REFERENCE_FACTS §1.3). Above
+    # joint_velocity_soft_fraction of its limit a joint gets no torque that speeds it up and a
+    # damping joint_velocity_damping x the excess (N m s/rad; at most M_ii / h, the most an
+    # explicit 1 kHz damping can take on that joint's inertia without ringing).
+    joint_velocity_limits: list[float] = field(default_factory=lambda: [2.175] * 4 + [2.61] * 3)
+    joint_velocity_soft_fraction: float = 0.6
+    joint_velocity_damping: list[float] = field(default_factory=lambda: [200.0] * 4 + [25.0] * 3)
+    # The TCP's speed relative to the arm's base (m/s): above tcp_speed_soft_fraction of it, a
+    # Cartesian damping tcp_speed_damping x the excess (N s/m) along the motion. ISO/TS 15066-style
+    # speed limits for collaborative work are of this order; Franka's own limit is 1.7 m/s.
+    tcp_speed_limit: float = 1.0
+    tcp_speed_soft_fraction: float = 0.8
+    tcp_speed_damping: float = 200.0
+
+    def SpeedLimitArray(self, period: float) -> np.ndarray:
+        """The speed limits as the compiled tick reads them: soft joint limits (7), joint damping
+        gains (7), the TCP's soft limit, its damping, the period."""
+        v = np.asarray(self.joint_velocity_limits, float)
+        k = np.asarray(self.joint_velocity_damping, float)
+        f, g = float(self.joint_velocity_soft_fraction), float(self.tcp_speed_soft_fraction)
+        if not (v.shape == (7,) and k.shape == (7,) and np.all(v > 0) and np.all(k >= 0) and 0 < f <= 1
+                and 0 < g <= 1 and self.tcp_speed_limit > 0 and self.tcp_speed_damping >= 0 and period > 0):
+            raise ValueError(f"ImpedanceLimits: speed limits must be positive (7 joints), fractions in (0, 1], "
+                             f"got {self}.")
+        return np.concatenate([f * v, k, [g * float(self.tcp_speed_limit), float(self.tcp_speed_damping),
+                                          float(period)]])
+
+
+@njit(cache=True)
+def limit_speeds(tau_r, g_r, v_arm, M_arm_diag, J_tcp, limits) -> bool:
+    """The speed limits on the arm torque τ_r (in place; ImpedanceLimits): for each joint beyond
+    its soft limit, the part of τ_r - g_r that would speed it up is removed and a damping
+    -k (|q̇| - q̇_soft) sgn(q̇) added, k at most M_ii / h; for a TCP faster than its soft limit (J_tcp
+    q̇_r, J_tcp the 3 x 7 translational Jacobian of the arm), -J_tcpᵀ c (|v| - v_soft) v/|v|.
+    Returns whether a limit acted."""
+    acted = False
+    h = limits[16]
+    for i in range(7):
+        w = v_arm[i]
+        excess = abs(w) - limits[i]
+        if excess > 0.0:
+            acted = True
+            sign = 1.0 if w > 0.0 else -1.0
+            tau_d = tau_r[i] - g_r[i]
+            if tau_d * sign > 0.0:
+                tau_d = 0.0
+            k = min(limits[7 + i], M_arm_diag[i] / h)
+            tau_r[i] = g_r[i] + tau_d - k * excess * sign
+    v = J_tcp @ v_arm
+    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    excess = speed - limits[14]
+    if excess > 0.0:
+        acted = True
+        scale = limits[15] * excess / speed
+        for i in range(7):
+            tau_r[i] -= scale * (J_tcp[0, i] * v[0] + J_tcp[1, i] * v[1] + J_tcp[2, i] * v[2])
+    return acted
 
 
 def saturate_error(x_err: np.ndarray, limits: "ImpedanceLimits") -> np.ndarray:
