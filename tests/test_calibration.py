@@ -42,7 +42,10 @@ def standing_frames(body, n: int, sway: float = 0.004, seed: int = 0, lean: floa
     """n frames of the body standing (arms at the sides), swaying by about ``sway`` m, leaning
     ``lean`` rad forward about the ankles: (positions (n, 23, 3), orientations (n, 23, 3, 3))."""
     rng = np.random.default_rng(seed)
-    rel = np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))
+    # A person's N-pose is not exact: every joint a little off straight (a few degrees, the knees
+    # slightly flexed), the same throughout the frames.
+    rel = Rotation.from_rotvec(rng.normal(0.0, 0.03, (NUM_SEGMENTS, 3))).as_matrix()
+    rel[INDEX["Pelvis"]] = np.eye(3)
     p0, R = StandingPose(body, rel)
     P, Rs = [], []
     for k in range(n):
@@ -81,6 +84,22 @@ def test_the_body_is_measured_from_still_frames(height):
 
     assert rejected(body).sum() == 0
     assert rejected(MakeBodyModel())[1] > 0.9 * len(P)  # bad lengths against the default body
+
+
+def test_upper_body_legs_hung_from_the_pelvis_are_detected():
+    """A public MVN 2019 upper-body export hangs the model's legs rigidly from the pelvis: every
+    leg segment's orientation is exactly the pelvis's, the positions follow the chain. A standing
+    person's legs (in an N-pose, with sway) are not that."""
+    body = real_body(1.63)
+    P, R = standing_frames(body, 40)
+    assert tracks_legs_in(P, R)
+    legs = [INDEX[n] for n in ("RightUpperLeg", "RightLowerLeg", "RightFoot", "RightToe", "LeftUpperLeg",
+                               "LeftLowerLeg", "LeftFoot", "LeftToe")]
+    R[:, legs] = R[:, [INDEX["Pelvis"]]]
+    P = np.array([ForwardKinematics(body, P[k, 0], R[k]) for k in range(len(P))])
+    assert not tracks_legs_in(P, R)
+    _, tracked = BodyModelFromFrames(P, R, 70.0)
+    assert not tracked
 
 
 def test_an_upper_body_suit_is_detected():

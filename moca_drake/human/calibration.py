@@ -57,12 +57,22 @@ class CalibrationConfig:
     timeout: float = 30.0
 
 
-def tracks_legs_in(positions: np.ndarray) -> bool:
-    """Whether frames (n, 23, 3) measure the legs: False where every leg segment's origin is the
-    pelvis's (within 1 cm) in every frame, as MVN fills them in an upper-body configuration."""
+def tracks_legs_in(positions: np.ndarray, R: np.ndarray | None = None) -> bool:
+    """Whether frames (n, 23, 3) measure the legs. An upper-body configuration does not: MVN then
+    either fills the leg segments with the pelvis's values, or (as in a public MVN 2019 export)
+    hangs its model's legs rigidly from the pelvis, every leg segment's orientation exactly the
+    pelvis's. False where every leg segment's origin is the pelvis's (within 1 cm), or, given the
+    orientations R (n, 23, 3, 3), where every leg segment's orientation equals the pelvis's to
+    1e-6 in every frame (a person's thighs, even in the N-pose, differ by far more)."""
     p = np.asarray(positions, float).reshape(-1, NUM_SEGMENTS, 3)
     legs = [INDEX[name] for name in LEG_SEGMENTS]
-    return bool(np.any(np.linalg.norm(p[:, legs] - p[:, [INDEX["Pelvis"]]], axis=2) > 0.01))
+    if not np.any(np.linalg.norm(p[:, legs] - p[:, [INDEX["Pelvis"]]], axis=2) > 0.01):
+        return False
+    if R is not None:
+        R = np.asarray(R, float).reshape(-1, NUM_SEGMENTS, 3, 3)
+        if np.max(np.abs(R[:, legs] - R[:, [INDEX["Pelvis"]]])) < 1e-6:
+            return False
+    return True
 
 
 def BodyModelFromOffsets(offsets: np.ndarray, height: float, mass: float, sex: Sex = Sex.kMale,
@@ -92,7 +102,7 @@ def BodyModelFromFrames(positions: np.ndarray, R: np.ndarray, mass: float, sex: 
     segment (other than the unmeasured legs) of zero length."""
     p = np.asarray(positions, float).reshape(-1, NUM_SEGMENTS, 3)
     R = np.asarray(R, float).reshape(-1, NUM_SEGMENTS, 3, 3)
-    legs = tracks_legs_in(p)
+    legs = tracks_legs_in(p, R)
     offsets = np.zeros((NUM_SEGMENTS, 3))
     for name in SEGMENTS[1:]:
         i, j = INDEX[name], INDEX[PARENT[name]]

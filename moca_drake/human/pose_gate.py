@@ -40,8 +40,9 @@ class PoseGateConfig:
     reanchor_frames: int = 10
 
 
-# Verdicts.
-_OK, _BAD_VALUES, _BAD_LENGTHS, _BAD_SPEED, _BAD_WORKSPACE = range(5)
+# Verdicts; _NO_FRAME: every entry NaN, what a source gives when it has no frame (a stalled
+# stream, an ended recording): invalid, as any bad frame, but not counted as a rejected one.
+_OK, _BAD_VALUES, _BAD_LENGTHS, _BAD_SPEED, _BAD_WORKSPACE, _NO_FRAME = range(6)
 # State layout: the reference frame's positions (69), its time, whether there is one; the candidate
 # frame's positions (69), its time, the candidates' run; the counts per verdict (4); the gate's
 # clock (the tick's time) at the reference and at the candidate.
@@ -83,7 +84,10 @@ def _verdict(x, t, tick, s, parent, lengths, check, rel, absolute, max_speed, ha
     """The frame's verdict (_OK or the first check it fails) against the state s; ``t`` is the
     frame's time stamp, ``tick`` the gate's clock."""
     if not frame_valid(x):
-        return _BAD_VALUES
+        for v in x:
+            if not math.isnan(v):
+                return _BAD_VALUES
+        return _NO_FRAME
     a = x.reshape(NUM_SEGMENTS, 7)
     for i in range(NUM_SEGMENTS):
         if check[i] and (abs(a[i, 0]) > half_size or abs(a[i, 1]) > half_size or not z_lo <= a[i, 2] <= z_hi):
@@ -122,7 +126,8 @@ def _step(x, t, tick, s, verdict, max_speed, reanchor_frames):
         if s[_RUN] >= reanchor_frames:
             accept = True
     elif verdict != _OK:
-        s[_COUNTS + verdict - 1] += 1.0
+        if verdict != _NO_FRAME:
+            s[_COUNTS + verdict - 1] += 1.0
         s[_RUN] = 0.0
     if accept:
         for i in range(NUM_SEGMENTS):
@@ -162,7 +167,9 @@ class PoseGate(LeafSystem):
         - segment_poses
         - gate_status
 
-    ``gate_status``: frames rejected for bad values, lengths, speed and workspace so far.
+    ``gate_status``: frames rejected for bad values, lengths, speed and workspace so far (a frame
+    that is NaN throughout, a source's "no frame", is invalid but not counted: the watchdog counts
+    it, and a stalled stream or an ended recording is reported as such).
     """
 
     def __init__(self, body: BodyModel, config: PoseGateConfig | None = None, period: float = 1.0 / 80.0,
