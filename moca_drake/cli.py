@@ -50,7 +50,7 @@ def _summary(metrics: dict, outputs: dict) -> str:
         lines.append(f"  the recording: {metrics['recording_duration_s']:.2f} s"
                      + (f", ended at {metrics['recording_ended_s']:.2f} s (the operator gone from then: the base "
                         "stopped)" if "recording_ended_s" in metrics else ", played to its end"))
-    if metrics.get("emg") == "none":
+    if metrics.get("no_emg"):
         lines.append("  no EMG: the stiffness stayed at the tele-impedance's floor (the arm at its most compliant)")
     if metrics.get("operator_acquired") is False:
         lines.append("  the operator was never acquired: no valid frame in the whole run (the robot did not move)")

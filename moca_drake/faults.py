@@ -561,10 +561,12 @@ def StreamFaultCases() -> list[StreamFaultCase]:
 _STREAM_RUN_S = 3.0
 
 
-def _Stream(case: StreamFaultCase, port: int, stop, started) -> None:
+def _Stream(case: StreamFaultCase, port: int, stop, started, gaps: list | None = None) -> None:
     """Sends the operator as MXTP02 at 60 Hz to 127.0.0.1:port until ``stop`` is set: standing
     still (the calibration) until ``started`` is set (the loop runs), then leaning forward as in
-    the recording (_WriteRecording's posture) with the case's fault, its times from the start."""
+    the recording (_WriteRecording's posture) with the case's fault, its times from the start.
+    ``gaps`` receives the largest interval between two sends once started (s): on a busy machine
+    the sender itself can fall silent past the stall timeout, and a loss is then the right answer."""
     import socket
     import time
 
@@ -581,9 +583,15 @@ def _Stream(case: StreamFaultCase, port: int, stop, started) -> None:
     counter, restarted, jumped = 1, False, False
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+        last_send = None
         while not stop.is_set():
             if start is None and started.is_set():
                 start = time.perf_counter()
+            if start is not None and gaps is not None:
+                now = time.perf_counter()
+                if last_send is not None:
+                    gaps[0] = max(gaps[0], now - last_send)
+                last_send = now
             t = -1.0 if start is None else time.perf_counter() - start
             stamp = int(1000 * (time.perf_counter() - clock))
             p, R = operator._pose(np.array([0.19 * min(max((t - 0.5) / 0.5, 0.0), 1.0), 0.0]), Q_ARM_DOWN, 0.0)
@@ -625,8 +633,8 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1]
-        stop, started = threading.Event(), threading.Event()
-        sender = threading.Thread(target=_Stream, args=(case, port, stop, started), daemon=True)
+        stop, started, gaps = threading.Event(), threading.Event(), [0.0]
+        sender = threading.Thread(target=_Stream, args=(case, port, stop, started, gaps), daemon=True)
         with tempfile.TemporaryDirectory(prefix="moca_stream_") as directory:
             source = OperatorSource(kind="stream", port=port)
             if case.fault == "silent":  # nobody to calibrate on: the subject's own file
@@ -652,6 +660,7 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
                        "restarts": receiver.restarts, "out_of_order": receiver.dropped_out_of_order,
                        "foreign": receiver.foreign_datagrams, "senders": 1 + len(receiver.foreign_senders),
                        "realtime_factor": round(_STREAM_RUN_S / wall, 3),
+                       "sender_gap_max_s": round(gaps[0], 4), "stall_timeout_s": receiver.stall_timeout,
                        "calibration_waited_s": teleop.calibration.waited_s})
         receiver.close()
         results.append(result)

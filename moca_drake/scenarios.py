@@ -547,7 +547,7 @@ def _RunLoop(config, teleop_config, tasks, operator_source, robot, html, duratio
             metrics["recording_ended_s"] = round(end, 3)
             metrics.update(OperatorMetrics(log, until=end))
     if operator_source.kind in ("mvnx", "stream") and not operator_source.emg and operator_source.trigno is None:
-        metrics["emg"] = "none"  # the stiffness stays at the tele-impedance's floor
+        metrics["no_emg"] = True  # the stiffness stays at the tele-impedance's floor
     metrics["sleep_events"] = [(round(t0, 2), e) for t0, e in sleep_events]
     metrics["wall_time_s"] = round(wall, 2)
     metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)

@@ -87,9 +87,9 @@ def test_the_body_is_measured_from_still_frames(height):
 
 
 def test_upper_body_legs_hung_from_the_pelvis_are_detected():
-    """A public MVN 2019 upper-body export hangs the model's legs rigidly from the pelvis: every
-    leg segment's orientation is exactly the pelvis's, the positions follow the chain. A standing
-    person's legs (in an N-pose, with sway) are not that."""
+    """A public MVN 2019 upper-body export hangs the model's legs rigidly from the pelvis, which
+    it puts at z = 0: every leg segment's orientation exactly the pelvis's, the feet below the
+    floor. A standing person's legs (in an N-pose, with sway; or exactly, on the floor) are not that."""
     body = real_body(1.63)
     P, R = standing_frames(body, 40)
     assert tracks_legs_in(P, R)
@@ -97,6 +97,8 @@ def test_upper_body_legs_hung_from_the_pelvis_are_detected():
                                "LeftLowerLeg", "LeftFoot", "LeftToe")]
     R[:, legs] = R[:, [INDEX["Pelvis"]]]
     P = np.array([ForwardKinematics(body, P[k, 0], R[k]) for k in range(len(P))])
+    assert tracks_legs_in(P, R)  # an exact N-pose on the floor (a synthetic operator's) is a person's
+    P[..., 2] -= P[:, :1, 2]  # MVN's upper-body export: the pelvis at z = 0, the feet below the floor
     assert not tracks_legs_in(P, R)
     _, tracked = BodyModelFromFrames(P, R, 70.0)
     assert not tracked

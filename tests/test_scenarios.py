@@ -165,7 +165,7 @@ def test_recorded_operator_drives_the_loop(tmp_path):
     assert metrics["operator"] == "mvnx"
     assert metrics["sim_time_s"] == pytest.approx(179 / 80.0, abs=0.03)
     assert metrics["mode_switches"] == 1
-    assert metrics.get("emg") != "none" and "recording_ended_s" not in metrics  # played to its end, not beyond
+    assert not metrics.get("no_emg") and "recording_ended_s" not in metrics  # played to its end, not beyond
     log = np.load(tmp_path / "log.npz")
     manipulation = log["mode"][:, 0] > 0.5
     hand_rise = log["hand_in_shoulder"][-1, 2] - log["hand_in_shoulder"][manipulation][0, 2]

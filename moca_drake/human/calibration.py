@@ -60,17 +60,20 @@ class CalibrationConfig:
 def tracks_legs_in(positions: np.ndarray, R: np.ndarray | None = None) -> bool:
     """Whether frames (n, 23, 3) measure the legs. An upper-body configuration does not: MVN then
     either fills the leg segments with the pelvis's values, or (as in a public MVN 2019 export)
-    hangs its model's legs rigidly from the pelvis, every leg segment's orientation exactly the
-    pelvis's. False where every leg segment's origin is the pelvis's (within 1 cm), or, given the
-    orientations R (n, 23, 3, 3), where every leg segment's orientation equals the pelvis's to
-    1e-6 in every frame (a person's thighs, even in the N-pose, differ by far more)."""
+    hangs its model's legs rigidly from a pelvis it cannot place in height (at z = 0): every leg
+    segment's orientation exactly the pelvis's, the feet below the floor. False where every leg
+    segment's origin is the pelvis's (within 1 cm), or, given the orientations R (n, 23, 3, 3),
+    where every leg segment's orientation equals the pelvis's to 1e-6 in every frame and the feet
+    are more than 0.1 m below the floor (a person standing on the floor, in however exact an
+    N-pose, has the feet on it)."""
     p = np.asarray(positions, float).reshape(-1, NUM_SEGMENTS, 3)
     legs = [INDEX[name] for name in LEG_SEGMENTS]
     if not np.any(np.linalg.norm(p[:, legs] - p[:, [INDEX["Pelvis"]]], axis=2) > 0.01):
         return False
     if R is not None:
         R = np.asarray(R, float).reshape(-1, NUM_SEGMENTS, 3, 3)
-        if np.max(np.abs(R[:, legs] - R[:, [INDEX["Pelvis"]]])) < 1e-6:
+        feet = p[:, [INDEX["RightFoot"], INDEX["LeftFoot"]], 2]
+        if np.max(np.abs(R[:, legs] - R[:, [INDEX["Pelvis"]]])) < 1e-6 and np.all(feet < -0.1):
             return False
     return True
 
