@@ -540,7 +540,8 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
 
 
 def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operator, body, sesc, robot: dict,
-                 moca: MocaPlant, meshcat=None, add=None, notes: list | None = None, poses=None) -> dict:
+                 moca: MocaPlant, meshcat=None, add=None, notes: list | None = None, poses=None,
+                 gate=None) -> dict:
     """Adds the human side of Fig. 2 (CoP estimator, virtual torques, mode switch, motion planner,
     tele-impedance; a gamepad's virtual torque instead of the lean's with the gamepad source) on
     ``operator``'s signals and connects it to the robot side's systems ``robot`` (AddRobotSide) and
@@ -548,7 +549,8 @@ def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operato
     no feet, so no support polygon and no CoP) leaves the Locomotion input neutral (ΔCP = 0: the
     base does not drive) and says so in ``notes``; Manipulation works as with any recording.
     ``poses``: the output port of the segment poses to use (default the operator's own; the loop
-    passes the PoseGate's)."""
+    passes the PoseGate's); ``gate``: that PoseGate, whose ``frame_time`` the virtual torques'
+    derivative takes for an operator with time-stamped frames."""
     add = add or builder.AddNamedSystem
     systems = {}
 
@@ -572,6 +574,8 @@ def AddHumanSide(builder: DiagramBuilder, config: "TeleoperationConfig", operato
     if emg_source is not None:
         systems["trigno_emg"] = emg_source
     builder.Connect((emg_source or operator).GetOutputPort("emg"), tele.get_emg_input_port())
+    if operator.HasOutputPort("frame_time") and gate is not None:  # a recording's or a stream's own times
+        builder.Connect(gate.GetOutputPort("frame_time"), virtual.get_frame_time_input_port())
     if getattr(operator, "tracks_legs", True):
         builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
     else:
@@ -696,7 +700,8 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks, meshcat=None, p
                     moca.get_base_velocity_commanded_input_port())
     systems["operator"], systems["pose_gate"], systems["operator_watchdog"] = operator, gate, watchdog
     notes = [calibrations[0].Describe()] if calibrations else []
-    systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes, poses=poses))
+    systems.update(AddHumanSide(builder, config, operator, body, sesc, systems, moca, meshcat, notes=notes, poses=poses,
+                                gate=gate))
     if plant is not None:
         systems.update(AddMonitors(builder, moca))
     else:

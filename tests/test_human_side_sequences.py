@@ -79,8 +79,8 @@ def _build():
     builder.Connect(base.get_output_port(), planner.get_base_pose_measured_input_port())
     builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
     builder.ExportInput(gate.get_segment_poses_input_port(), "poses")
-    if gate.HasInputPort("frame_time"):
-        builder.ExportInput(gate.GetInputPort("frame_time"), "frame_time")
+    builder.ExportInput(gate.get_frame_time_input_port(), "frame_time")
+    builder.Connect(gate.GetOutputPort("frame_time"), virtual.get_frame_time_input_port())
     builder.ExportInput(tele.get_emg_input_port(), "emg")
     return builder.Build()
 

@@ -1,5 +1,7 @@
 """Eq. (16) and the CoP estimator feeding it, stepped in a Simulator."""
 
+import math
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -188,3 +190,31 @@ def test_the_derivative_filter_is_the_butterworth_design():
     np.testing.assert_allclose(got, lfilter(b, a, rate), rtol=1e-9, atol=1e-12)
     _, h = freqz(b, a, worN=[1.0, 20.0], fs=80.0)
     assert abs(h[0]) > 0.95 and abs(h[1]) < 0.015
+
+
+def test_frame_times_give_the_rate_of_a_capture_slower_than_the_loop():
+    """ΔCP ramping at 0.01 m/s in a 60 Hz capture read every 12.5 ms (one tick in four brings no
+    new frame): with the frames' time stamps the rate is the ramp's on every tick, so τ_vir settles
+    to K_S ΔCP + K_D v without ripple; without them the backward difference over the tick reads 0
+    on the repeated ticks and 4/3 v on the others, and the filtered rate ripples."""
+    speed, fs, h = 0.01, 60.0, 1.0 / 80.0
+
+    def run(stamped: bool):
+        vt = VirtualTorques()
+        sim = Simulator(vt)
+        ctx = sim.get_mutable_context()
+        out = []
+        for k in range(400):
+            t = k * h
+            frame = math.floor(t * fs + 1e-9) / fs  # the newest 60 Hz frame at this tick
+            vt.get_cop_displacement_input_port().FixValue(ctx, [speed * frame, 0.0])
+            if stamped:
+                vt.get_frame_time_input_port().FixValue(ctx, [frame])
+            sim.AdvanceTo(t + h)
+            s = ctx.get_discrete_state(0).value()  # ΔCP as the update took it (0:2), τ (4:7)
+            out.append((vt.get_virtual_torque_output_port().Eval(ctx)[0] - vt.stiffness * s[0]) / vt.damping)
+        return np.array(out[200:])  # the filtered rate: τ's damping share over K_D
+
+    stamped, plain = run(True), run(False)
+    np.testing.assert_allclose(stamped, speed, rtol=1e-6)
+    assert np.ptp(plain) > 0.01 * speed

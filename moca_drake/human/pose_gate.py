@@ -165,8 +165,11 @@ class PoseGate(LeafSystem):
         - frame_time (optional)
         output_ports:
         - segment_poses
+        - frame_time
         - gate_status
 
+    ``frame_time``: the passed frame's time stamp (the gate's clock without a ``frame_time``
+    input; NaN for a rejected frame), for the filters that differentiate the frames.
     ``gate_status``: frames rejected for bad values, lengths, speed and workspace so far (a frame
     that is NaN throughout, a source's "no frame", is invalid but not counted: the watchdog counts
     it, and a stalled stream or an ended recording is reported as such).
@@ -194,6 +197,9 @@ class PoseGate(LeafSystem):
         self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc,
                                      {self._input.ticket(), self._time.ticket(), self.discrete_state_ticket(self._state),
                                       self.time_ticket()})
+        self.DeclareVectorOutputPort("frame_time", 1, self._calc_frame_time,
+                                     {self._input.ticket(), self._time.ticket(), self.discrete_state_ticket(self._state),
+                                      self.time_ticket()})
         self.DeclareVectorOutputPort("gate_status", 4,
                                      lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[_COUNTS:_COUNTS + 4]),
                                      {self.discrete_state_ticket(self._state)})
@@ -217,6 +223,10 @@ class PoseGate(LeafSystem):
     def _calc(self, context, output):
         x, _, _, verdict = self._frame(context)
         output.SetFromVector(x if verdict == _OK else self._nan)
+
+    def _calc_frame_time(self, context, output):
+        _, t, _, verdict = self._frame(context)
+        output.SetAtIndex(0, t if verdict == _OK else math.nan)
 
     def _update(self, context, discrete_state):
         x, t, tick, verdict = self._frame(context)

@@ -32,11 +32,18 @@ class VirtualTorques(LeafSystem):
     0.6 m/s speed limit through the admittance's 40 N s/m; a person's lean gives about 10 N), so a
     tracking glitch (a jump of the CoP, absurd positions) cannot command more.
 
+    With ``frame_time`` connected (the frames' own time stamps, PoseGate's ``frame_time``: a
+    recording or a stream whose rate is not the loop's 80 Hz), the difference is taken over the
+    time between the frames, and a tick that brings no new frame (the same stamp: a 60 Hz capture
+    sampled at 80 Hz) holds the last rate instead of reading a standstill; the filter runs every
+    tick as before.
+
     .. pydrake_system::
 
         name: VirtualTorques
         input_ports:
         - cop_displacement
+        - frame_time (optional)
         output_ports:
         - virtual_torque
     """
@@ -57,9 +64,11 @@ class VirtualTorques(LeafSystem):
             raise ValueError(f"VirtualTorques: max_force must be positive, got {max_force}.")
         self._max_force = float(max_force)
         self._input = self.DeclareVectorInputPort("cop_displacement", 2)
+        self._time = self.DeclareVectorInputPort("frame_time", 1)
         # State: previous ΔCP (2), filtered derivative (2), τ (3), initialized flag (1), the filter's
-        # two delay elements per axis (4; transposed direct form II).
-        self._state = self.DeclareDiscreteState(12)
+        # two delay elements per axis (4; transposed direct form II); with frame times: the last
+        # frame's time and the last raw rate (2).
+        self._state = self.DeclareDiscreteState(15)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         self._output = self.DeclareVectorOutputPort(
             "virtual_torque", 3, lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[4:7]),
@@ -79,16 +88,32 @@ class VirtualTorques(LeafSystem):
     def get_virtual_torque_output_port(self):
         return self._output
 
+    def get_frame_time_input_port(self):
+        return self._time
+
     def _update(self, context, discrete_state):
         s = discrete_state.get_mutable_value(self._state)
         d = self._input.Eval(context)
         if not math.isfinite(d.sum()):
             s[:] = 0.0
             return
+        stamped = self._time.HasValue(context)
+        t = float(self._time.Eval(context)[0]) if stamped else 0.0
         if s[7] == 0.0:
             s[0:2] = d  # first frame: no derivative yet
             s[7] = 1.0
-        rate = (d - s[0:2]) / self._h
+            s[12] = t
+        if stamped and math.isfinite(t):
+            dt = t - s[12]
+            if dt > 0.0:  # a new frame: the difference over the time between the frames
+                s[13:15] = (d - s[0:2]) / dt
+                s[12] = t
+            elif dt < 0.0:  # the stamps restarted: no rate across the restart
+                s[13:15] = 0.0
+                s[12] = t
+            rate = s[13:15].copy()  # no new frame this tick: the last rate holds
+        else:
+            rate = (d - s[0:2]) / self._h
         b, a = self._b, self._a
         for i in range(2):  # transposed direct form II, per axis
             z = s[8 + 2 * i:10 + 2 * i]
