@@ -91,3 +91,51 @@ def test_legs_are_not_checked_for_an_upper_body_suit():
     out, status = run(PoseGate(BODY, check_legs=False), frames)
     np.testing.assert_array_equal(status, 0.0)
     np.testing.assert_array_equal(out[-1], frames[-1])
+
+
+def kick(t: float) -> np.ndarray:
+    """A standing body whose right leg swings forward about the hip in a kick: ±0.9 rad at 1.5 Hz,
+    the toe at up to 0.9 x 9.4 x 0.95 ≈ 8.0 m/s (a real kick's toe: 7.4-8.0 m/s)."""
+    from moca_drake.human.postures import OrientationsFromJointRotations
+
+    rel = np.tile(np.eye(3), (NUM_SEGMENTS, 1, 1))
+    rel[INDEX["RightUpperLeg"]] = Rotation.from_euler("y", -0.9 * math.sin(2 * math.pi * 1.5 * t)).as_matrix()
+    R = OrientationsFromJointRotations(rel, np.eye(3))
+    p = ForwardKinematics(BODY, np.array([0.0, 0.0, BODY.hip_height]), R)
+    return pack_poses(p, Rotation.from_matrix(R).as_quat(scalar_first=True))
+
+
+@pytest.mark.parametrize("rate, whole_ms", [(60.0, True), (80.0, True), (120.0, False), (240.0, False)])
+def test_brisk_real_rates_pass_when_judged_by_their_time_stamps(rate, whole_ms):
+    """A capture at ``rate`` (MVN's time code: whole milliseconds) read at the gate's 80 Hz ticks,
+    zero, one or several frames per tick, the toe at up to 8 m/s: with the frames' own stamps no
+    frame is rejected; judged over the tick instead (no stamps), the 60 Hz capture's 16.7 ms
+    steps and the 80 Hz whole-ms stamps' doubled frames read faster than 10 m/s."""
+    ticks = np.arange(int(2.0 / H)) * H
+    frames = np.arange(int(2.2 * rate)) / rate
+    if whole_ms:
+        frames = np.round(frames * 1000.0) / 1000.0  # MVN's time code: 12 and 13 ms steps at 80 Hz
+    arrivals = frames + 0.0004  # each frame arrives as it is stamped (the sender's clock), just after
+    toe, stamps = [], []
+    for t in ticks:
+        j = int(np.searchsorted(arrivals, t + 1e-12, side="right")) - 1  # the newest frame at the tick
+        stamps.append(frames[max(j, 0)])
+        toe.append(kick(frames[max(j, 0)]))
+    speeds = np.linalg.norm(np.diff([x.reshape(NUM_SEGMENTS, 7)[INDEX["RightToe"], :3] for x in toe], axis=0),
+                            axis=1) / np.maximum(np.diff(stamps), 1e-9)
+    assert 7.0 < speeds.max() <= 8.5  # the toe as fast as a real kick's
+
+    def rejected(with_stamps: bool) -> float:
+        gate = PoseGate(BODY)
+        context = gate.CreateDefaultContext()
+        for k, (x, s) in enumerate(zip(toe, stamps)):
+            context.SetTime(k * H)
+            gate.get_segment_poses_input_port().FixValue(context, x)
+            if with_stamps:
+                gate.get_frame_time_input_port().FixValue(context, [s])
+            context.SetDiscreteState(gate.EvalUniquePeriodicDiscreteUpdate(context))
+        return gate.GetOutputPort("gate_status").Eval(context)[2]
+
+    assert rejected(True) == 0
+    if rate in (60.0, 80.0):
+        assert rejected(False) > 0  # the bug the stamps fix
