@@ -82,6 +82,10 @@ def FaultCases() -> list[FaultCase]:
         # while the door is pulled (2 Hz, ±0.8 rad: the hand at up to 6 m/s) must not whip the arm.
         FaultCase("locomotion: the right arm swinging as in walking, 3 s", "locomotion", "swing_walk", 3.0, 3.0,
                   switch_allowed=False),
+        # The sequence that crashed the loop: an implausible frame (+50 m) on the motion planner's
+        # first tick in Manipulation (the case finds the switch's tick and puts the frame there).
+        FaultCase("manipulation: one frame +50 m on the planner's first tick of Manipulation", "manipulation",
+                  "jump_at_switch", 2.0, 1.0 / 80.0, stop_due=True, group="switch"),
         FaultCase("manipulation: the right arm flung back and forth before the grasp, 1.5 s", "manipulation",
                   "swing_fling", 4.0, 1.5, group="free"),
         FaultCase("manipulation: the right arm flung back and forth while pulling the door, 1.5 s", "manipulation",
@@ -218,15 +222,38 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
             if case.fault == "nan_reference":
                 stiffness_injector.SetFault(stiffness_injector.GetMyMutableContextFromRoot(branch), case.start,
                                             case.duration)
-            else:
+            elif case.fault != "jump_at_switch":
                 injector.SetFault(injector.GetMyMutableContextFromRoot(branch), case.fault, case.start, case.duration)
             sim = Simulator(teleop.diagram, branch)
             params = InitializeParams()
             params.suppress_initialization_events = True  # the run goes on: no re-initialization
             sim.Initialize(params)
-            _Advance(sim, teleop, case.start + case.duration + 1.0)
+            end = case.start + case.duration + 1.0
+            if case.fault == "jump_at_switch":
+                end = _GlitchAtSwitch(sim, teleop, injector, case) + 2.0
+            _Advance(sim, teleop, end)
             results[case.name] = _Evaluate(case, teleop, teleop_config, sim.get_context())
     return [results[c.name] for c in cases]
+
+
+def _GlitchAtSwitch(simulator, teleop, injector, case: FaultCase) -> float:
+    """Steps the run frame by frame from ``case.start`` until the mode switch has entered
+    Manipulation, then sets ``injector``'s jump on the frame of the next tick, the motion planner's
+    first in Manipulation (checked by hand: the planner's phase is Manipulation after it, its entry
+    not yet latched); returns the time of the switch."""
+    from moca_drake.human.mode_switch import Phase
+
+    switch = teleop["mode_switch"]
+    context = simulator.get_mutable_context()
+    h = 1.0 / 80.0
+    t = context.get_time()
+    while t < case.start + 10.0:
+        t += h
+        _Advance(simulator, teleop, t)
+        if switch.GetOutputPort("phase").Eval(switch.GetMyContextFromRoot(context))[0] == Phase.kManipulation:
+            injector.SetFault(injector.GetMyMutableContextFromRoot(context), "jump", t + 0.5 * h, case.duration)
+            return t
+    raise RuntimeError(f"{case.name}: the operator never entered Manipulation.")
 
 
 def RunFaultCase(case: FaultCase) -> dict:

@@ -32,6 +32,10 @@ def test_fault_matrix_keeps_every_bound(mode):
             assert result["losses"] == 0, case.name
             expected = case.duration if mode == "manipulation" else 0.0
             assert abs(result["controller_fault_s"] - expected) <= 2e-3, case.name
+        elif case.fault == "jump_at_switch":
+            # The crash sequence through the real loop: the run goes on, the operator lost for the
+            # frame, Manipulation entered (the planner latches on the next frame).
+            assert result["losses"] == 1 and result["rejected_frames"] == 1 and result["mode_changes"] == 1, case.name
         elif case.fault.startswith("swing"):
             # Real motion: the gate passes it (no loss, nothing rejected); the bounds above include
             # the joint speeds (≤ Franka's dq_max), the TCP's speed (≤ 1 m/s), no collision
