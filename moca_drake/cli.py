@@ -435,9 +435,9 @@ def _cmd_trigno_record(args) -> int:
     if not (math.isfinite(args.duration) and 1.0 <= args.duration <= 600.0):
         raise InputError(f"--duration {args.duration}: give 1 to 600 s (an MVC trial needs at least 1 s).")
     config = TrignoConfig.Parse(args.server)
-    n = RecordTrigno(config, args.duration, args.out)
+    n, rate = RecordTrigno(config, args.duration, args.out)
     print(f"{n} samples of channels {config.channels[0]} (biceps) and {config.channels[1]} (triceps) at "
-          f"{config.sample_rate:g} Hz to {args.out}")
+          f"{rate:.3f} Hz (the server's rate) to {args.out}")
     return 0
 
 

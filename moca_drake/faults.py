@@ -598,6 +598,7 @@ def _Stream(case: StreamFaultCase, port: int, stop, started, gaps: list | None =
     import time
 
     from moca_drake.human.mvn_stream import pack_mxtp02
+    from moca_drake.human.mvnx import MVN_TO_MODEL
     from moca_drake.human.synthetic_operator import Q_ARM_DOWN, SyntheticOperator
     from moca_drake.rotations import rotations_to_quaternions
 
@@ -622,6 +623,7 @@ def _Stream(case: StreamFaultCase, port: int, stop, started, gaps: list | None =
             t = -1.0 if start is None else time.perf_counter() - start
             stamp = int(1000 * (time.perf_counter() - clock))
             p, R = operator._pose(np.array([0.19 * min(max((t - 0.5) / 0.5, 0.0), 1.0), 0.0]), Q_ARM_DOWN, 0.0)
+            R = R @ np.transpose(MVN_TO_MODEL, (0, 2, 1))  # MXTP02 carries MVN's segment frames
             in_window = case.start <= t < case.start + case.duration
             if case.fault == "restart" and t >= case.start and not restarted:
                 counter, restarted = 1, True

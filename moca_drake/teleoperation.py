@@ -510,12 +510,16 @@ def AddOperatorSource(builder: DiagramBuilder, config: "TeleoperationConfig", ta
             from moca_drake.human.trigno import TrignoClient, TrignoEmg
 
             trial = read_emg_csv(source.mvc)
-            if abs(trial.sample_rate - source.trigno.sample_rate) > 0.01 * source.trigno.sample_rate:
-                raise InputError(f"{source.mvc}: the MVC trial is sampled at {trial.sample_rate:.0f} Hz, the Trigno "
-                                 f"server's EMG at {source.trigno.sample_rate:.0f} Hz: record the trial with the same "
-                                 "sensors (moca-drake trigno-record).")
+            client = TrignoClient(source.trigno)  # asks the server its rate (FRAME INTERVAL?, MAX SAMPLES EMG?)
+            rate = client.sample_rate
+            if abs(trial.sample_rate - rate) > 0.01 * rate:
+                client.close()
+                raise InputError(f"{source.mvc}: the MVC trial is sampled at {trial.sample_rate:.1f} Hz, the Trigno "
+                                 f"server's EMG at {rate:.1f} Hz: record the trial with the same sensors "
+                                 "(moca-drake trigno-record).")
             config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, trial))
-            emg = add("trigno_emg", TrignoEmg(TrignoClient(source.trigno), period=config.operator.period))
+            config.tele_impedance.emg.sample_rate = rate  # the live EMG's filters at the server's rate
+            emg = add("trigno_emg", TrignoEmg(client, period=config.operator.period))
         from moca_drake.human.calibration import CalibrateFromFile, CalibrateFromStream
 
         receiver = MvnStreamReceiver(source.port, host=source.host)

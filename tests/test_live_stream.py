@@ -119,8 +119,14 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock(processes):
     from moca_drake.scenarios import LIVE_LAG_WARNING_S, LoadScenario, RunScenario, ScenarioPath
     from moca_drake.teleoperation import OperatorSource
 
+    from moca_drake.human.mvnx import MVN_TO_MODEL
+    from moca_drake.rotations import quaternion_to_rotation, rotations_to_quaternions
+
     standing = SyntheticOperator([])
-    x = standing.GetOutputPort("segment_poses").Eval(standing.CreateDefaultContext()).reshape(NUM_SEGMENTS, 7)
+    x = standing.GetOutputPort("segment_poses").Eval(standing.CreateDefaultContext()).reshape(NUM_SEGMENTS, 7).copy()
+    # MXTP02 carries MVN's segment frames (the arms defined in the T-pose): convert the model's.
+    R = np.array([quaternion_to_rotation(q) for q in x[:, 3:]]) @ np.transpose(MVN_TO_MODEL, (0, 2, 1))
+    x[:, 3:] = rotations_to_quaternions(R)
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     probe.bind(("127.0.0.1", 0))
     port = probe.getsockname()[1]

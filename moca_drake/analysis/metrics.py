@@ -118,7 +118,8 @@ def OperatorMetrics(log: dict, until: float | None = None) -> dict:
         out["emg"] = {"lost_s": _round(float(np.sum(dt[status[:, 0] > 0.5]))),
                       "flat_s": _round(float(np.sum(dt[status[:, 5] > 0.5]))),
                       "frames": int(status[-1, 2]), "bad_frames": int(status[-1, 3]),
-                      "connections": int(status[-1, 4])}
+                      "connections": int(status[-1, 4]),
+                      "sample_rate_Hz": _round(float(status[-1, 6]), 3) if status.shape[1] > 6 else None}
     return out
 
 

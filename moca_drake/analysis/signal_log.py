@@ -77,7 +77,8 @@ SIGNALS = {
                             "MVN stream: stalled (0/1), age of the newest pose (s), datagrams dropped as "
                             "malformed, as out of order and by the kernel (a full receive buffer; NaN where "
                             "the OS does not say) so far"),
-    "emg_status": Signal("trigno_emg", "emg_status", ("lost", "age", "frames", "bad_frames", "connections", "flat"),
+    "emg_status": Signal("trigno_emg", "emg_status", ("lost", "age", "frames", "bad_frames", "connections", "flat",
+                                                      "sample_rate"),
                          "live EMG (Trigno SDK server): stalled or disconnected (0/1), age of the newest frame (s), "
                          "frames and dropped frames so far, connections made, a flat channel (0/1)"),
     "lcm_link": Signal("lcm_status_watchdog", "link_status", ("lost", "losses"),

@@ -99,7 +99,8 @@ class TeleImpedance(LeafSystem):
     z up), which maps onto the robot's base frame as the motion does; the robot's translational
     stiffness clamp(K_min I + scale K̂_h) (eigenvalues in [K_min, K_max]) and a constant rotational
     stiffness (the last two steps in one compiled call, _to_robot, equal to operator_heading and
-    robot_stiffness). Bad EMG: the robot stiffness falls to its minimum and ``fault`` is set; a frame
+    robot_stiffness). Bad EMG: the robot stiffness falls to its minimum, ``fault`` is set and the co-contraction is
+    forgotten (a frame with no EMG samples that follows holds the floor); a frame
     without a valid pose (the operator lost: a stalled stream, an ended recording) holds the
     stiffness as it was, so that the arm holds what it holds, and sets ``fault``.
 
@@ -171,6 +172,9 @@ class TeleImpedance(LeafSystem):
         if fault:  # the EMG cannot be trusted: the floor, the most compliant
             s[sl["K"]] = self._K_floor
             s[sl["fault"]] = 1.0
+            # No co-contraction is known any more: a frame without samples that follows (a live
+            # EMG's frames beat against the loop's) holds the floor, not the level before the fault.
+            s[sl["a_cc"]] = 0.0
             return
         unpacked = unpack_poses(self._poses.Eval(context))
         if unpacked is None:  # no operator in this frame (a stall, the end of a recording): hold

@@ -1,30 +1,48 @@
 """Live EMG from a Delsys Trigno system through its SDK server (Trigno Control Utility).
 
-The Trigno Control Utility serves the sensors over TCP: ASCII commands on the command port (50040
-by default), each line ended by CR LF and each reply by CR LF CR LF (``START`` starts the
-acquisition, ``STOP`` stops it; the server greets a new connection with a line naming its
-protocol), and the EMG on the data port (50041): 16 channels of IEEE float32, little-endian,
-interleaved, at 2000 Hz, in volts (the sensors' range about ±11 mV). TCP delivers bytes, not
-frames, so the client keeps what a read leaves over and takes the stream in whole 64-byte frames
-(16 x 4 bytes): a read that ends mid-frame resumes at the frame's next byte.
+The protocol as implemented (the Trigno SDK User's Guide, MAN-025, as quoted by open clients:
+pytrigno, libemg's Delsys streamer, and others that name its sections):
+
+- **Command port** (50040 by default), ASCII. The server greets a new connection with a banner
+  ("Delsys Trigno System Digital Protocol Version ..."). A command packet is the command followed
+  by two consecutive CR LF pairs ("START\r\n\r\n"): the server runs it only then. Each reply ends
+  with CR LF CR LF too, and TCP may split it anywhere, so replies are read up to that terminator,
+  the bytes after it kept for the next one. "OK" acknowledges a command; "INVALID COMMAND" and
+  "CANNOT COMPLETE" refuse it (a one-line error naming the command, exit code 2).
+- **The rate** comes from the server, not from a constant: at connect the client asks
+  ``FRAME INTERVAL?`` (§6.3.7; 0.0135 s for a Trigno base) and ``MAX SAMPLES EMG?`` (§6.3.5; the
+  EMG samples per frame per channel: 26 on a legacy Trigno, 1925.926 Hz; 29 with Avanti sensors,
+  2148.148 Hz; 27, exactly 2000 Hz, only with UPSAMPLE ON, §6.3.4) and ``UPSAMPLING?``, and takes
+  rate = samples / interval. The samples are time-stamped, the EMG filters designed and an MVC
+  trial checked (within 1%) at that rate; ``trigno-record`` writes it and true time stamps.
+- **Data port** (50041): 16 channels of IEEE float32, little-endian, interleaved, in volts (the
+  sensors' range about ±11 mV), sent once per frame interval with that many samples. TCP delivers
+  bytes, not frames, so the client keeps what a read leaves over and takes the stream in whole
+  64-byte rows (16 x 4 bytes): a read that ends mid-row resumes at the row's next byte.
 
 ``TrignoClient`` connects, starts the acquisition and reads the data port in a thread, keeping
 the samples of the two channels it is given (biceps, triceps; 1-based as on the base station)
 until they are taken. ``TrignoEmg`` is the LeafSystem that hands them to the tele-impedance every
 capture frame (its ``emg`` output, the block of raw samples since the last frame) and reports the
-link (``emg_status``). What counts as bad, as for a recorded EMG (moca_drake.human.emg_csv):
+link (``emg_status``). The loop's 12.5 ms frames and the server's 13.5 ms ones beat, so some loop
+frames get no new sample: that is "no data", not a frame of good data: the tele-impedance holds
+its last valid co-contraction, for at most the stall limit, and after a bad block the empty
+frames that follow stay bad until a good sample arrives. What counts as bad, as for a recorded
+EMG (moca_drake.human.emg_csv):
 
-- a stall (no frame for ``stall_timeout``, 0.1 s by default: 200 frames) or a broken connection:
-  the block is NaN, so the tele-impedance drops the stiffness to its floor and raises its fault;
-  the client reconnects every ``reconnect_period``;
+- a stall (no sample for ``stall_timeout``, 0.1 s by default) or a broken connection: the block
+  is NaN, so the tele-impedance drops the stiffness to its floor and raises its fault; the client
+  reconnects every ``reconnect_period``;
 - a non-finite sample, or one beyond ``max_abs_volts`` (0.1 V, nine times the sensors' range): the
-  frame is dropped and counted; a block with any dropped frame is NaN (the floor);
+  row is dropped and counted; a block with any dropped row is NaN (the floor), and so is every
+  empty block after it until good samples come (a NaN stretch holds the floor throughout);
 - a flat channel (the same value over the last 0.5 s: a sensor off or unpaired reads zeros): NaN
   (the floor) and reported.
 
 The MVC comes, as for a recording, from an MVC trial (a CSV in emg_csv's format, recorded with
 the same sensors at the same rate: ``moca-drake trigno-record`` writes one): the 99th percentile
-of its envelope, artefacts rejected.
+of its envelope, artefacts rejected. Not checked against a real TCU here: only against a server
+written to the guide's framing and rates (tests/test_trigno.py).
 """
 
 from collections import deque
@@ -53,7 +71,6 @@ class TrignoConfig:
     data_port: int = 50041
     #: The base station's channels (1-16) of the biceps and the triceps brachii.
     channels: tuple = (1, 2)
-    sample_rate: float = 2000.0  # Hz, the SDK server's EMG rate
     stall_timeout: float = 0.1  # s without a frame: stalled
     connect_timeout: float = 2.0  # s
     reconnect_period: float = 1.0  # s between attempts once the link is lost
@@ -108,21 +125,61 @@ class FrameAssembler:
         return len(self._rest)
 
 
-def _command(sock: socket.socket, line: str, timeout: float) -> str:
-    """Sends a command line and reads its reply (up to CR LF CR LF)."""
-    sock.sendall(line.encode("ascii") + b"\r\n")
-    return _read_reply(sock, timeout)
+#: The terminator of a command packet and of a reply: two CR LF pairs (the SDK guide).
+TERMINATOR = b"\r\n\r\n"
+#: The replies that refuse a command.
+REFUSALS = ("INVALID COMMAND", "CANNOT COMPLETE")
 
 
-def _read_reply(sock: socket.socket, timeout: float) -> str:
-    sock.settimeout(timeout)
-    reply = b""
-    while not reply.endswith(b"\r\n\r\n"):
-        chunk = sock.recv(1024)
-        if not chunk:
-            raise ConnectionError("the command connection closed")
-        reply += chunk
-    return reply.decode("ascii", errors="replace").strip()
+class CommandLink:
+    """The command port: packets ended by CR LF CR LF, replies read up to theirs (the bytes after a
+    reply's terminator kept for the next one, however TCP splits them)."""
+
+    def __init__(self, sock: socket.socket, where: str):
+        self._sock, self._where, self._buffer = sock, where, b""
+
+    def read_reply(self, timeout: float) -> str:
+        self._sock.settimeout(timeout)
+        while TERMINATOR not in self._buffer:
+            chunk = self._sock.recv(1024)
+            if not chunk:
+                raise ConnectionError("the command connection closed")
+            self._buffer += chunk
+        reply, self._buffer = self._buffer.split(TERMINATOR, 1)
+        return reply.decode("ascii", errors="replace").strip()
+
+    def ask(self, command: str, timeout: float) -> str:
+        """Sends ``command`` as a packet; its reply, or InputError naming the command if the server
+        refuses it."""
+        self._sock.sendall(command.encode("ascii") + TERMINATOR)
+        reply = self.read_reply(timeout)
+        if reply.upper() in REFUSALS:
+            raise InputError(f"{self._where}: the Trigno SDK server answered {reply!r} to {command}.")
+        return reply
+
+    def close(self) -> None:
+        try:
+            self._sock.close()
+        except OSError:
+            pass
+
+
+def sample_rate_of(frame_interval: str, samples: str, where: str) -> float:
+    """The EMG rate from the replies to FRAME INTERVAL? (s) and MAX SAMPLES EMG? (samples per frame);
+    InputError naming the query for a reply that is not a plausible value."""
+    try:
+        interval = float(frame_interval)
+    except ValueError:
+        interval = math.nan
+    if not 1e-4 <= interval <= 1.0:
+        raise InputError(f"{where}: FRAME INTERVAL? answered {frame_interval!r}: not a frame interval in s.")
+    try:
+        n = int(samples)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 1000:
+        raise InputError(f"{where}: MAX SAMPLES EMG? answered {samples!r}: not a number of samples per frame.")
+    return n / interval
 
 
 class TrignoClient:
@@ -130,37 +187,53 @@ class TrignoClient:
 
     def __init__(self, config: TrignoConfig):
         self._config = config
+        self._where = f"emg:trigno:{config.host}:{config.command_port}:{config.data_port}"
+        #: The server's EMG rate (Hz), from FRAME INTERVAL? and MAX SAMPLES EMG? at connect.
+        self.sample_rate = math.nan
+        self.upsampling = ""
         self._lock = threading.Lock()
         self._blocks = deque()  # (n, 2) arrays of the two channels, not yet taken
         self._bad_frames = 0
         self._frames = 0
         self._connections = 0
         self._last_frame = None  # time.monotonic() of the newest frame
-        self._recent = deque(maxlen=max(1, int(FLAT_WINDOW_S * config.sample_rate)))
         self._stop = threading.Event()
         self._cmd = None
         self._connect()  # the first connection must work: an unreachable server is bad input
+        self._recent = deque(maxlen=max(1, int(FLAT_WINDOW_S * self.sample_rate)))
         self._thread = threading.Thread(target=self._run, name="trigno", daemon=True)
         self._thread.start()
 
     def _connect(self):
         c = self._config
+        cmd = None
         try:
-            cmd = socket.create_connection((c.host, c.command_port), timeout=c.connect_timeout)
-            cmd.settimeout(c.connect_timeout)
+            sock = socket.create_connection((c.host, c.command_port), timeout=c.connect_timeout)
+            cmd = CommandLink(sock, self._where)
             try:
-                _read_reply(cmd, c.connect_timeout)  # the server's greeting
+                cmd.read_reply(c.connect_timeout)  # the server's banner
             except socket.timeout:
                 pass
-            reply = _command(cmd, "START", c.connect_timeout)
-            if "OK" not in reply.upper():
-                cmd.close()
-                raise ConnectionError(f"START answered {reply!r}")
+            rate = sample_rate_of(cmd.ask("FRAME INTERVAL?", c.connect_timeout),
+                                  cmd.ask("MAX SAMPLES EMG?", c.connect_timeout), self._where)
+            upsampling = cmd.ask("UPSAMPLING?", c.connect_timeout)
+            if math.isfinite(self.sample_rate) and abs(rate - self.sample_rate) > 1e-6 * self.sample_rate:
+                raise InputError(f"{self._where}: the server's EMG rate changed from {self.sample_rate:.3f} to "
+                                 f"{rate:.3f} Hz on reconnecting.")
+            reply = cmd.ask("START", c.connect_timeout)
+            if reply.upper() != "OK":
+                raise InputError(f"{self._where}: the Trigno SDK server answered {reply!r} to START.")
             data = socket.create_connection((c.host, c.data_port), timeout=c.connect_timeout)
             data.settimeout(0.05)
+        except InputError:
+            if cmd is not None:
+                cmd.close()
+            raise
         except (OSError, ConnectionError) as e:
-            raise InputError(f"emg:trigno:{c.host}:{c.command_port}:{c.data_port}: no Trigno SDK server answers "
-                             f"({e}).") from None
+            if cmd is not None:
+                cmd.close()
+            raise InputError(f"{self._where}: no Trigno SDK server answers ({e}).") from None
+        self.sample_rate, self.upsampling = rate, upsampling
         self._cmd, self._data = cmd, data
         self._assembler = FrameAssembler()
         self._connections += 1
@@ -206,6 +279,10 @@ class TrignoClient:
                     pass
         self._data, self._cmd = None, None
 
+    @property
+    def where(self) -> str:
+        return self._where
+
     def take(self) -> np.ndarray:
         """The samples (n, 2: biceps, triceps; NaN for a dropped frame) since the last call."""
         with self._lock:
@@ -218,6 +295,7 @@ class TrignoClient:
             age = math.inf if self._last_frame is None else time.monotonic() - self._last_frame
             recent = np.array(self._recent) if len(self._recent) == self._recent.maxlen else None
             return {"age": age, "stalled": age > self._config.stall_timeout, "frames": self._frames,
+                    "sample_rate": self.sample_rate,
                     "bad_frames": self._bad_frames, "connections": self._connections,
                     "connected": self._data is not None,
                     "flat": bool(recent is not None and np.any(np.ptp(recent, axis=0) == 0.0))}
@@ -227,8 +305,8 @@ class TrignoClient:
         self._thread.join(timeout=1.0)
         if self._cmd is not None:
             try:
-                _command(self._cmd, "STOP", 0.5)
-            except OSError:
+                self._cmd.ask("STOP", 0.5)
+            except (OSError, InputError):
                 pass
         self._close_sockets()
 
@@ -239,8 +317,10 @@ class TrignoEmg(LeafSystem):
     ``emg``: the raw samples (n, 2: biceps, triceps) that arrived during the last frame, taken at
     each periodic update; a (1, 2) NaN block while the link is stalled or broken, a frame was
     dropped, or a channel is flat (the tele-impedance then sets its floor stiffness and its fault).
-    ``emg_status``: (stalled or lost, age of the newest frame in s, frames, bad frames, connections,
-    flat channel).
+    A tick with no new sample (the server's 13.5 ms frames beat against the loop's 12.5 ms) is
+    an empty block, "no data": the tele-impedance holds its last co-contraction; after a bad block
+    the empty ones stay NaN until good samples arrive. ``emg_status``: (stalled or lost, age of
+    the newest frame in s, frames, bad frames, connections, flat channel, the server's rate in Hz).
 
     .. pydrake_system::
 
@@ -254,7 +334,9 @@ class TrignoEmg(LeafSystem):
         super().__init__()
         self._client = client
         self._block = self.DeclareAbstractState(AbstractValue.Make(np.zeros((0, 2))))
-        self._status = self.DeclareDiscreteState(6)
+        # The status (7) and whether the last block with samples was bad (1).
+        self._status = self.DeclareDiscreteState(7)
+        self._bad = self.DeclareDiscreteState(1)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareStateOutputPort("emg", self._block)
         self.DeclareStateOutputPort("emg_status", self._status)
@@ -266,16 +348,19 @@ class TrignoEmg(LeafSystem):
     def _update(self, context, state):
         block = self._client.take()
         s = self._client.status()
-        bad = s["stalled"] or not s["connected"] or s["flat"] or (block.size and not np.all(np.isfinite(block)))
+        was_bad = context.get_discrete_state(self._bad).value()[0] > 0.5
+        broken = bool(block.size and not np.all(np.isfinite(block)))
+        bad = s["stalled"] or not s["connected"] or s["flat"] or broken or (was_bad and not block.size)
         state.get_mutable_abstract_state(int(self._block)).set_value(np.full((1, 2), np.nan) if bad else block)
+        state.get_mutable_discrete_state(int(self._bad)).set_value([1.0 if bad else 0.0])
         state.get_mutable_discrete_state(int(self._status)).set_value(
             [1.0 if (s["stalled"] or not s["connected"]) else 0.0, min(s["age"], 1e9), s["frames"], s["bad_frames"],
-             s["connections"], 1.0 if s["flat"] else 0.0])
+             s["connections"], 1.0 if s["flat"] else 0.0, s["sample_rate"]])
 
 
-def RecordTrigno(config: TrignoConfig, duration: float, path) -> int:
-    """Records ``duration`` s of the two channels to ``path`` in emg_csv's format (an MVC trial);
-    returns the number of samples."""
+def RecordTrigno(config: TrignoConfig, duration: float, path) -> tuple[int, float]:
+    """Records ``duration`` s of the two channels to ``path`` in emg_csv's format (an MVC trial),
+    time-stamped at the server's own rate; returns (the number of samples, that rate in Hz)."""
     client = TrignoClient(config)
     try:
         time.sleep(duration)
@@ -283,13 +368,14 @@ def RecordTrigno(config: TrignoConfig, duration: float, path) -> int:
     finally:
         client.close()
     if not len(samples) or not np.all(np.isfinite(samples)):
-        raise InputError(f"emg:trigno:{config.host}: {len(samples)} samples in {duration} s, or dropped frames: "
+        raise InputError(f"{client.where}: {len(samples)} samples in {duration} s, or dropped frames: "
                          "nothing usable to record.")
-    t = np.arange(len(samples)) / config.sample_rate
+    rate = client.sample_rate
+    t = np.arange(len(samples)) / rate  # the server's own rate (FRAME INTERVAL?, MAX SAMPLES EMG?)
     with open(path, "w") as f:
         f.write(f"# Trigno SDK server {config.host}:{config.data_port}, channels {config.channels}, "
-                f"{config.sample_rate:g} Hz, volts\ntime_s,biceps,triceps\n")
+                f"{rate:.6g} Hz (upsampling {client.upsampling or 'unknown'}), volts\ntime_s,biceps,triceps\n")
         for ti, (bi, tr) in zip(t, samples):
             f.write(f"{ti:.6f},{bi:.9g},{tr:.9g}\n")
-    return len(samples)
+    return len(samples), rate
 
