@@ -186,8 +186,11 @@ def test_run_with_the_robot_in_its_own_process(tmp_path, capsys):
     out = {}
     for processes in ("1", "2"):
         path = tmp_path / f"nav_{processes}.json"
-        main(["run", "navigation", "--duration", "1.0", "--quiet", "--processes", processes, "--metrics", str(path)])
+        # Cut short at 1 s the run has not met its criteria: exit code 1, with either process count.
+        assert main(["run", "navigation", "--duration", "1.0", "--quiet", "--processes", processes,
+                     "--metrics", str(path)]) == 1
         out[processes] = json.loads(path.read_text())
+        assert out[processes]["success"] is False and out[processes]["sim_time_s"] == pytest.approx(1.0)
     assert "navigation" in capsys.readouterr().out
     from moca_drake.scenarios import TIMING_METRICS
 

@@ -49,6 +49,31 @@ def test_near_valid_datagrams_are_a_frame_or_none(receiver, counter, items, payl
         assert np.all(np.isfinite(positions)) and np.allclose(np.linalg.norm(quaternions, axis=1), 1.0, atol=1e-2)
 
 
+finite32 = st.floats(-10.0, 10.0, width=32)
+
+
+@given(counter=st.integers(0, 2**32 - 1), time_ms=st.integers(0, 2**32 - 1),
+       positions=st.lists(st.tuples(finite32, finite32, finite32), min_size=NUM_SEGMENTS, max_size=NUM_SEGMENTS),
+       rotations=st.lists(st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda q: sum(v * v for v in q) > 0.01),
+                          min_size=NUM_SEGMENTS, max_size=NUM_SEGMENTS))
+@SETTINGS
+def test_valid_datagrams_parse_to_what_was_sent(receiver, counter, time_ms, positions, rotations):
+    """The other half of the properties above: every whole MXTP02 pose with finite positions and
+    unit quaternions parses, to the values sent (float32), its counter and time code (a parser that
+    refused every datagram would pass the fuzzing above and fail this)."""
+    from moca_drake.human.mvn_stream import pack_mxtp02
+
+    p = np.array(positions, float)
+    q = np.array(rotations, float)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    parsed = receiver.parse(pack_mxtp02(counter, time_ms, p, q))
+    assert parsed is not None
+    positions_out, quaternions_out, counter_out, time_out = parsed
+    assert counter_out == counter and time_out == time_ms
+    np.testing.assert_array_equal(positions_out, p.astype(np.float32))
+    np.testing.assert_array_equal(quaternions_out, q.astype(np.float32))
+
+
 @given(data=st.binary(max_size=3000))
 @SETTINGS
 def test_any_file_is_an_mvnx_recording_or_an_mvnx_error(tmp_path_factory, data):

@@ -125,7 +125,6 @@ def test_an_ended_recording_stops_the_base_within_0_3_s(leaning_recording):
     desired velocity reaches zero within 0.3 s of the detected loss, plus one admittance period
     (it reads the watchdog at its next tick), and stays there."""
     _, samples = _run_recording(leaning_recording("FullBody"), duration=4.0)
-    speeds = {round(t, 4): v for t, v, _ in samples}
     driving = max(v for t, v, _ in samples if t < 3.0)
     assert driving > 0.2  # the lean drove the base
     lost_at = samples[-1][2][4]
@@ -134,7 +133,11 @@ def test_an_ended_recording_stops_the_base_within_0_3_s(leaning_recording):
     assert all(v == 0.0 for t, v, _ in samples if t >= stop_by)
     assert max(v for t, v, _ in samples if t >= lost_at) < driving + 1e-9
     assert samples[-1][2][0] == 1.0 and samples[-1][2][2] == 1.0  # lost, once
-    assert speeds  # sampled every admittance period
+    # Sampled every admittance period to the end, so the checks above are not vacuous: over half a
+    # second of samples after stop_by.
+    times = np.array([t for t, _, _ in samples])
+    np.testing.assert_allclose(np.diff(times), 1.0 / 300.0, atol=1e-6)
+    assert times[-1] == pytest.approx(4.0) and np.count_nonzero(times >= stop_by) >= 0.5 * 300
 
 
 def test_a_recording_without_leg_tracking_leaves_locomotion_neutral(leaning_recording):

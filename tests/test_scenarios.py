@@ -70,6 +70,10 @@ def test_door_coupled_versus_decoupled():
     # grasp, and pulling the door stay under Franka's joint thresholds.
     assert coupled["reflex_tripped"] is False and coupled["reflex_peak_ratio"] < 1.0
     assert not decoupled["success"] and decoupled["door_angle_deg"] < 30.0
+    # The jammed door (README's claims: the reflex trips as it jams): the reflex stops the decoupled
+    # arm after Manipulation began, on the external torque of a joint past its threshold.
+    assert decoupled["reflex_tripped"] is True and decoupled["reflex_peak_ratio"] >= 1.0
+    assert decoupled["reflex_time_s"] > 3.0
     # It stops because it meets the platform: the door-platform clearance reaches contact (SAP's
     # penetration is sub-millimetre at these forces), which the coupled run's platform never does
     # (its wrist comes to the door at the handle, so the door-robot clearance alone cannot tell).

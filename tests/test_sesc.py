@@ -82,3 +82,28 @@ def test_bad_shapes_and_nan_are_errors(subject):
     cop[3, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         IdentifySesc(R, r0, cop)
+
+
+def test_identification_beats_the_table_on_held_out_postures():
+    """A subject whose segment masses (±30%) and centres of mass (±3 cm) differ from de Leva's, as
+    a person's do, with the lengths measured (the table's SESC is the one a calibration from motion
+    capture alone gives: the subject's lengths, de Leva's masses and centres): on 200 postures not
+    used for the identification, the identified SESC's CoP error is below half the table's. An
+    IdentifySesc that returned its prior unchanged would fail this."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(7)
+    nominal = MakeBodyModel(Subject(1.70, 68.0))
+    person = IndividualBody(nominal, rng, mass_spread=0.30, com_spread=0.03, length_spread=0.03)
+    table = SescModel(d=sesc_from_body(replace(person, masses=nominal.masses, coms=nominal.coms)),
+                      calibration_rms_m=float("nan"), num_postures=0)
+    R, r0, cop = calibration_set(rng, nominal, person, 60)
+    identified = IdentifySesc(R, r0, cop, prior=replace(person, masses=nominal.masses, coms=nominal.coms))
+    Rt, r0t, cop_true = calibration_set(rng, nominal, person, 200, noise=0.0)
+
+    def rms(model):
+        est = np.array([model.cop(r0t[k], Rt[k]) for k in range(len(Rt))])
+        return float(np.sqrt(np.mean(np.sum((est - cop_true) ** 2, axis=1))))
+
+    assert rms(identified) < 0.5 * rms(table), (rms(identified), rms(table))
+    assert rms(table) > 3 * NOISE  # the table's error is the subject's, not the force plate's noise
