@@ -35,6 +35,10 @@ import time
 from pathlib import Path
 
 LIST_PATH = Path(__file__).with_name("kernels.json")
+#: Beyond the short runs of every workload, one run into Manipulation: door_opening to 7 s enters
+#: Manipulation (about 3.2 s), reaches for the handle and grasps it (about 6.1 s), so the kernels
+#: first called there (the planner's, the whole-body law with a moving target, the grasp's) are listed.
+MANIPULATION_WORKLOAD = ("door_opening", 7.0)
 
 
 @dataclasses.dataclass
@@ -223,8 +227,8 @@ def Asked() -> set[str]:
 
 
 def _record_here(durations: float) -> dict:
-    """Runs the loop's workloads (the five scenarios and the locomotion demo, ``durations`` s each)
-    in this process. Returns the seconds each compile called from Python took (the kernels it calls
+    """Runs the loop's workloads (the five scenarios and the locomotion demo, ``durations`` s each,
+    and MANIPULATION_WORKLOAD) in this process. Returns the seconds each compile called from Python took (the kernels it calls
     compiled with it), and every signature of the package's kernels that numba's cache was asked
     for: with the cache empty that includes the kernels compiled inside others, with it full only
     the ones the loop calls from Python (an outer kernel is loaded whole)."""
@@ -253,6 +257,8 @@ def _record_here(durations: float) -> dict:
         for name in ScenarioNames():
             RunScenario(LoadScenario(ScenarioPath(name)), duration=durations)
         run_locomotion(duration=durations)
+        name, duration = MANIPULATION_WORKLOAD
+        RunScenario(LoadScenario(ScenarioPath(name)), duration=duration)
     finally:
         numba_dispatcher.Dispatcher.compile = original
     return {"seconds": seconds, "asked": sorted(Asked())}

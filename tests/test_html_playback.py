@@ -66,6 +66,17 @@ def _failed_requests(netlog: dict) -> list[str]:
             if source in errors and not any(host in url for host in BROWSER_HOSTS)]
 
 
+def _robot_pixels(png) -> int:
+    """The screenshot's pixels of the SUMMIT-XL's orange (summit_xl_steel.urdf: 0.93, 0.45, 0.10): a
+    saturated orange hue (15-40°, saturation above 0.7), which nothing else in the navigation scene
+    has (its door is a desaturated brown, its obstacles blue), whatever the shading."""
+    from matplotlib.colors import rgb_to_hsv
+
+    hsv = rgb_to_hsv(np.clip(imread(png)[..., :3], 0.0, 1.0))
+    hue = hsv[..., 0] * 360.0  # (the overlay's colours: none in this band; the test draws without it)
+    return int(np.count_nonzero((hue >= 15.0) & (hue <= 40.0) & (hsv[..., 1] > 0.7) & (hsv[..., 2] > 0.25)))
+
+
 def _blank(png) -> bool:
     """True if the image is (nearly) one colour."""
     image = imread(png)[..., :3]
@@ -76,13 +87,13 @@ def _blank(png) -> bool:
 def test_playback_renders_offline(tmp_path):
     html = tmp_path / "navigation.html"
     config = LoadScenario(ScenarioPath("navigation"))
-    RunScenario(config, html=html, duration=2.0)
-    text = html.read_text()
-    assert "<canvas" in text or "three" in text.lower()
+    RunScenario(config, html=html, duration=2.0, overlay=OverlayConfig.Parse("none"))  # the robot and the scene alone
     png = tmp_path / "navigation.png"
     failed = _screenshot(html.as_uri(), png, tmp_path)
     assert not failed, failed
     assert not _blank(png)
+    # The robot itself is drawn (not only the viewer's background or the scene): its base's orange.
+    assert _robot_pixels(png) >= 200, _robot_pixels(png)
 
 
 def test_the_checks_can_fail(tmp_path):
@@ -91,7 +102,7 @@ def test_the_checks_can_fail(tmp_path):
     empty.write_text("<html><body style='background:#fff'></body></html>")
     png = tmp_path / "empty.png"
     _screenshot(empty.as_uri(), png, tmp_path)
-    assert _blank(png)
+    assert _blank(png) and _robot_pixels(png) == 0
     fetching = tmp_path / "fetching.html"
     fetching.write_text("<html><body><script src='https://cdn.example.org/three.min.js'></script></body></html>")
     failed = _screenshot(fetching.as_uri(), tmp_path / "fetching.png", tmp_path)

@@ -27,21 +27,30 @@ def test_the_list_names_cached_kernels_with_signatures_numba_takes():
 
 def test_the_list_holds_every_signature_the_loop_calls():
     # In a fresh process, the listed kernels compiled (or found cached) first; then every kernel
-    # signature the mission's loop calls from Python, loaded or compiled, must be a listed one: a
-    # kernel added, or called with other types, and not recorded would fail here.
+    # signature the loop calls from Python, loaded or compiled, must be a listed one: a kernel
+    # added, or called with other types, and not recorded would fail here. The loop runs in
+    # Locomotion (the mission's start) and into Manipulation through the door's grasp
+    # (kernels.MANIPULATION_WORKLOAD), where kernels are called that Locomotion never calls.
     script = """
 import json
 from moca_drake import kernels
 from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
 kernels.Compile(jobs=1)
 RunScenario(LoadScenario(ScenarioPath("full_mission")), duration=0.3)
+locomotion = kernels.Asked()
+name, duration = kernels.MANIPULATION_WORKLOAD
+metrics = RunScenario(LoadScenario(ScenarioPath(name)), duration=duration)
 called = kernels.Asked()
-print(json.dumps({"called": len(called), "unlisted": sorted(called - {kernels.Key(k) for k in kernels.Load()})}))
+print(json.dumps({"locomotion": len(locomotion), "called": len(called), "switches": metrics["mode_switches"],
+                  "grasps": len(metrics["grasp_events"]),
+                  "unlisted": sorted(called - {kernels.Key(k) for k in kernels.Load()})}))
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert result["called"] >= 20
+    assert result["locomotion"] >= 20
+    assert result["switches"] == 1 and result["grasps"] >= 1  # the run reached Manipulation and the grasp
+    assert result["called"] > result["locomotion"]  # kernels Locomotion never calls were checked too
     assert result["unlisted"] == [], "not in kernels.json (python -m moca_drake.kernels --record)"
 
 

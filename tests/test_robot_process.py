@@ -41,11 +41,13 @@ def _run(name, duration, processes, tmp_path):
     return metrics, np.load(log)
 
 
-@pytest.mark.parametrize("name, duration", [("valve_turning", 6.5)])  # the grasp at 6.1 s
+# The grasp at 6.2 s, then the wheel turned against its 2 N m of friction (53° by 9 s).
+@pytest.mark.parametrize("name, duration", [("valve_turning", 9.0)])
 def test_two_processes_give_the_one_process_results_exactly(name, duration, tmp_path, robot_files):
     """The same scenario, the robot in the loop's process and in its own: every metric and every
-    logged sample (the plant's whole state included, grasp and contact in the window) equal, not
-    merely close: the split changes where the plant steps, not what it computes."""
+    logged sample (the plant's whole state included; the grasp, and the wheel turned through 30°
+    and more against its friction, in the window) equal, not merely close: the split changes
+    where the plant steps, not what it computes."""
     one, log_one = _run(name, duration, 1, tmp_path)
     two, log_two = _run(name, duration, 2, tmp_path)
     assert sorted(log_one.files) == sorted(log_two.files)
@@ -57,6 +59,7 @@ def test_two_processes_give_the_one_process_results_exactly(name, duration, tmp_
     differing = {k: (one[k], two.get(k)) for k in one if k not in TIMING_METRICS and str(one[k]) != str(two.get(k))}
     assert not differing
     assert one["grasp_events"] == two["grasp_events"] and one["grasp_events"], "the window holds a grasp"
+    assert one["valve_angle_deg"] == two["valve_angle_deg"] >= 30.0  # and the turn against the friction
     assert robot_files and not _left(robot_files)  # the shared memory and the job's files removed
 
 
