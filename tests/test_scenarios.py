@@ -24,6 +24,13 @@ def test_navigation_reaches_the_goal_by_leaning(tmp_path):
     assert metrics["lean_motion_angle_deg"]["median"] < 15.0
     # Inside the dead-zone τ_vir = 0: the base coasts to rest (v e^{-tD/M}), it does not drift.
     assert metrics["dead_zone_drift_m"] < 0.02
+    # The lean filter in the loop (2 Hz, second order, on dΔCP/dt; docs/design.md): τ_vir's ripple
+    # while leaning (RMS about a 1 s moving mean, 1.56 N) under half the 6.7 N the first-order 5 Hz
+    # filter gave (an 8 Hz cut-off gives 4.15 N and fails); the CoP leaving the dead-zone moves the
+    # base (0.05 m/s) within the admittance's time constant M/D = 0.25 s (0.16 s measured; a 1 Hz
+    # cut-off, 0.20 s, still passes: this bound catches only a gross lag).
+    assert metrics["virtual_torque_ripple_N"] < 0.5 * 6.7
+    assert metrics["lean_to_motion_delay_s"] < 10.0 / 40.0
     assert json.loads((tmp_path / "m.json").read_text())["scenario"] == "navigation"
     with (tmp_path / "log.csv").open() as f:
         header = f.readline().strip().split(",")
