@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from moca_drake.errors import InputError
 from moca_drake.human.body_model import (
-    HIP_HEIGHT_H, INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, BodyModel, MakeBodyModel, Sex, Subject,
+    HIP_HEIGHT_H, INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, BodyModel, BodyModelFromOffsets, MakeBodyModel, Sex, Subject,
 )
 from moca_drake.human.mvnx import to_model_orientations
 
@@ -76,25 +76,6 @@ def tracks_legs_in(positions: np.ndarray, R: np.ndarray | None = None) -> bool:
         if np.max(np.abs(R[:, legs] - R[:, [INDEX["Pelvis"]]])) < 1e-6 and np.all(feet < -0.1):
             return False
     return True
-
-
-def BodyModelFromOffsets(offsets: np.ndarray, height: float, mass: float, sex: Sex = Sex.kMale,
-                         heel: np.ndarray | None = None, toe_tip: np.ndarray | None = None) -> BodyModel:
-    """A subject's body model from their measured joint offsets (23, 3; each child's origin in its
-    parent's segment frame, this project's frames): de Leva masses for ``mass``, centres of mass at
-    de Leva's fractions along the measured segments, heel and toe points as given or scaled with
-    ``height``."""
-    nominal = MakeBodyModel(Subject(height=height, mass=mass, sex=sex))
-    model = BodyModel(subject=nominal.subject, offsets=np.asarray(offsets, float).copy(), masses=nominal.masses,
-                      coms=nominal.coms.copy(), heel=nominal.heel if heel is None else np.asarray(heel, float),
-                      toe_tip=nominal.toe_tip if toe_tip is None else np.asarray(toe_tip, float),
-                      hip_height=nominal.hip_height)
-    for i in range(NUM_SEGMENTS):  # keep de Leva's fraction along the subject's own segment
-        nominal_end, end = nominal._end(i), model._end(i)
-        n0 = np.linalg.norm(nominal_end)
-        if n0 > 0 and np.linalg.norm(end) > 0:
-            model.coms[i] = end * (np.linalg.norm(nominal.coms[i]) / n0)
-    return model
 
 
 def BodyModelFromFrames(positions: np.ndarray, R: np.ndarray, mass: float, sex: Sex = Sex.kMale,

@@ -17,7 +17,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from moca_drake.errors import InputError
-from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, BodyModel, MakeBodyModel, Subject
+from moca_drake.human.body_model import (
+    INDEX, NUM_SEGMENTS, PARENT, SEGMENTS, BodyModel, BodyModelFromOffsets, MakeBodyModel, Subject,
+)
 from moca_drake.rotations import rotations_to_quaternions
 
 
@@ -198,26 +200,16 @@ def BodyModelFromMvnx(recording: MvnxRecording, mass: float, subject: Subject | 
     if top is not None and heel is not None and "tpose" in recording.calibration:
         p_cal, _ = recording.calibration["tpose"]
         height = float(p_cal[INDEX["Head"], 2] + top[2] - (p_cal[INDEX["RightFoot"], 2] + heel[2]))
-    nominal = MakeBodyModel(Subject(height=height, mass=mass, sex=subject.sex))
-    offsets = nominal.offsets.copy()
+    offsets = MakeBodyModel(Subject(height=height, mass=mass, sex=subject.sex)).offsets.copy()
     for child, joint in _CHILD_JOINT.items():
         parent = PARENT[child]
         p = pts.get(parent, {}).get(joint)
         if p is None:
             raise MvnxError(f"{recording.path}: segment {parent} has no point {joint}.")
         offsets[INDEX[child]] = MVN_TO_MODEL[INDEX[parent]].T @ p
-    model = BodyModel(subject=nominal.subject, offsets=offsets, masses=nominal.masses, coms=nominal.coms.copy(),
-                      heel=nominal.heel, toe_tip=nominal.toe_tip, hip_height=nominal.hip_height)
-    for i, name in enumerate(SEGMENTS):  # keep de Leva's fraction along the file's own segment
-        nominal_end, end = nominal._end(i), model._end(i)
-        n0 = np.linalg.norm(nominal_end)
-        if n0 > 0 and np.linalg.norm(end) > 0:
-            model.coms[i] = end * (np.linalg.norm(nominal.coms[i]) / n0)
-    for attr, seg, label in (("heel", "RightFoot", "pRightHeelFoot"), ("toe_tip", "RightToe", "pRightToe")):
-        p = pts.get(seg, {}).get(label)
-        if p is not None:
-            setattr(model, attr, np.asarray(p, float))
-    return model
+    heel = pts.get("RightFoot", {}).get("pRightHeelFoot")
+    toe = pts.get("RightToe", {}).get("pRightToe")
+    return BodyModelFromOffsets(offsets, height, mass, subject.sex, heel=heel, toe_tip=toe)
 
 
 def mvnx_foot_contacts_to_signal(contacts: np.ndarray) -> np.ndarray:
