@@ -135,6 +135,10 @@ def _check_run_options(args) -> None:
         OverlayConfig.Parse(args.overlay)  # InputError names the unknown part
     if args.lcm_url is not None and args.robot != "lcm":
         raise InputError(f"--lcm-url {args.lcm_url}: only with --robot lcm.")
+    if args.lcm_url is not None:
+        from moca_drake.lcm_url import CheckLcmUrl
+
+        CheckLcmUrl(args.lcm_url)
     if args.processes == "2":
         import platform
 
@@ -360,9 +364,11 @@ def _run_over_lcm(args, config, source) -> int:
 
 def _cmd_lcm_sim(args) -> int:
     """`lcm-sim SCENE`: the simulated MOCA behind the LCM channels."""
-    from moca_drake.lcm_robot import DEFAULT_LCM_URL, RunLcmSim
+    from moca_drake.lcm_url import DEFAULT_LCM_URL, CheckLcmUrl
 
-    args.lcm_url = args.lcm_url or DEFAULT_LCM_URL
+    args.lcm_url = CheckLcmUrl(args.lcm_url or DEFAULT_LCM_URL)  # before anything is imported or printed
+    from moca_drake.lcm_robot import RunLcmSim
+
     if args.scene not in SCENES:
         raise InputError(f"lcm-sim {args.scene}: the scenes are {', '.join(SCENES)}.")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):

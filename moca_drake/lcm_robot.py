@@ -47,10 +47,41 @@ from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multipl
 
 import drake as lcmtypes
 
-#: Drake's default LCM URL with ttl=0: the multicast does not leave this machine.
-DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+from moca_drake.lcm_url import DEFAULT_LCM_URL, CheckLcmUrl  # noqa: F401 (DEFAULT_LCM_URL re-exported)
+
+from moca_drake.errors import InputError
+
 CHANNELS = {"status": "PANDA_STATUS", "command": "PANDA_COMMAND", "base_status": "MOCA_BASE_STATUS",
             "base_command": "MOCA_BASE_COMMAND", "hand_command": "MOCA_HAND_COMMAND"}
+#: How long the LCM self-test waits for its own message to come back (s).
+SELF_TEST_S = 1.0
+
+
+def OpenLcm(url: str, option: str = "--lcm-url") -> DrakeLcm:
+    """The LCM of ``url``, checked before anything runs: its syntax (moca_drake.lcm_url.CheckLcmUrl),
+    then a message published on a private channel must come back within SELF_TEST_S (with no
+    multicast route on this machine, for instance, it does not). InputError naming ``option``
+    otherwise (the CLI: one line, exit 2). LCM itself only prints "invalid URL" and goes on with a
+    dead link."""
+    import os
+
+    CheckLcmUrl(url, option)
+    lcm = DrakeLcm(url)
+    channel = f"MOCA_LCM_SELF_TEST_{os.getpid()}"
+    came_back = []
+    subscription = lcm.Subscribe(channel, came_back.append)
+    lcm.Publish(channel, b"moca")
+    deadline = time.monotonic() + SELF_TEST_S
+    while not came_back and time.monotonic() < deadline:
+        lcm.HandleSubscriptions(20)
+    if subscription is not None and hasattr(subscription, "unsubscribe"):
+        subscription.unsubscribe()
+    if not came_back:
+        raise InputError(f"{option} {url}: a message published there did not come back within {SELF_TEST_S:g} s (no "
+                         "multicast route on this machine? `ip route add 224.0.0.0/4 dev lo` for loopback).")
+    return lcm
+
+
 BASE_STATUS_NAMES = ("x", "y", "yaw", "vx", "vy", "wz")
 BASE_COMMAND_NAMES = ("vx", "vy", "wz")
 HAND_COMMAND_NAMES = ("closure",)
@@ -379,7 +410,7 @@ def RunLcmController(scenario, lcm_url: str, duration: float | None = None, prog
     from moca_drake.scenarios import ResolveTasks, ScenarioTeleoperationConfig
     from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
 
-    lcm = DrakeLcm(lcm_url)
+    lcm = OpenLcm(lcm_url)
     tasks = ResolveTasks(scenario.tasks, scenario.scene, f"{scenario.name}.tasks")
     source = operator or OperatorSource()
     teleop_config = ScenarioTeleoperationConfig(scenario, source)
@@ -447,7 +478,7 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
 
     from moca_drake.plant import MocaPlantConfig
 
-    lcm = DrakeLcm(lcm_url)
+    lcm = OpenLcm(lcm_url)
     builder = DiagramBuilder()
     plant_config = MocaPlantConfig()
     if door_force is not None:

@@ -108,3 +108,42 @@ def test_a_stalled_status_gives_the_safe_command():
     assert lost == 1.0 and losses >= 1.0
     decoder = teleop["base_status_decoder"]
     assert decoder.GetOutputPort("rejected").Eval(decoder.GetMyContextFromRoot(simulator.get_context()))[0] == 1.0
+
+
+@pytest.mark.parametrize("url", ["garbage", "udpm://10.1.2.3:7667", "udpm://239.255.76.67", "tcp://localhost:1"])
+@pytest.mark.parametrize("command", [["lcm-sim", "door_opening"], ["run", "door_opening", "--robot", "lcm", "--quiet"]])
+def test_a_bad_lcm_url_is_one_line_and_exit_2(command, url, capsys):
+    """Before anything runs or is printed (LCM itself only prints "invalid URL" and goes on with a
+    dead link): one line naming --lcm-url, exit code 2, on both sides of the link."""
+    from moca_drake.cli import main
+
+    capsys.readouterr()
+    assert main(command + ["--lcm-url", url]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"moca-drake: --lcm-url {url}: ") and "Traceback" not in err[0]
+
+
+def test_an_lcm_that_does_not_loop_back_is_refused(monkeypatch):
+    """A URL LCM accepts whose messages never come back (no multicast route on this machine): the
+    self-test's message is not received within SELF_TEST_S, and OpenLcm refuses it by name."""
+    from moca_drake import lcm_robot
+    from moca_drake.errors import InputError
+
+    class Deaf:
+        def __init__(self, url):
+            self.url = url
+
+        def Subscribe(self, channel, handler):
+            return None
+
+        def Publish(self, channel, data):
+            pass  # lost: no route
+
+        def HandleSubscriptions(self, timeout_ms):
+            return 0
+
+    monkeypatch.setattr(lcm_robot, "DrakeLcm", Deaf)
+    monkeypatch.setattr(lcm_robot, "SELF_TEST_S", 0.05)
+    with pytest.raises(InputError, match=r"--lcm-url udpm://239\.255\.76\.67:7667\?ttl=0: a message published there "
+                                         r"did not come back"):
+        lcm_robot.OpenLcm("udpm://239.255.76.67:7667?ttl=0")
