@@ -356,10 +356,18 @@ def _run_over_lcm(args, config, source) -> int:
     result = RunLcmController(config, args.lcm_url, duration=args.duration, operator=source,
                               reflex=args.reflex is not False,
                               warn=lambda message: print(message, file=sys.stderr, flush=True))
+    result["success"] = bool(result["tasks_completed"]) and not result["ended"].startswith("the robot's status")
     if args.metrics is not None:
         Path(args.metrics).write_text(json.dumps(result, indent=2))
-    print(json.dumps(result, indent=2))
-    return 0 if result["tasks_completed"] else 1
+    print(f"{config.name} over LCM ({args.lcm_url}): {'SUCCESS' if result['success'] else 'FAILED'}\n"
+          f"  ended: {result['ended']}\n"
+          f"  simulated {result['sim_time_s']:.1f} s (real-time factor {result['realtime_factor']:.2f}); mode switches "
+          f"{result['mode_switches']}; max |tau|/tau_limit {result['max_torque_ratio']:.2f}\n"
+          f"  link to the robot lost {result['link_lost_s']:.2f} s ({result['link_losses']} time(s)); operator tasks "
+          f"{'completed' if result['tasks_completed'] else 'not completed'}\n"
+          "  the scene's outcome (door, holes, valve) is measured on the robot's side (lcm-sim prints it)"
+          + (f"\n  metrics: {args.metrics}" if args.metrics else ""))
+    return 0 if result["success"] else 1
 
 
 def _cmd_lcm_sim(args) -> int:
@@ -378,8 +386,12 @@ def _cmd_lcm_sim(args) -> int:
     _compile_kernels(quiet=False)
     print(f"moca-drake: the simulated MOCA in {args.scene} behind LCM at {args.lcm_url}, until the controller's "
           f"commands stop" + (f" or {args.duration:g} s" if args.duration else ""), file=sys.stderr, flush=True)
-    print(json.dumps(RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force),
-                     indent=2))
+    result = RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force)
+    print(json.dumps(result, indent=2))
+    if result["ended"] not in ("duration",):
+        # The controller's side stopped (its commands ended: it finished, was stopped, or the link broke).
+        print(f"moca-drake: lcm-sim {args.scene}: ended: {result['ended']}", file=sys.stderr)
+        return 1
     return 0
 
 

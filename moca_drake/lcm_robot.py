@@ -55,6 +55,10 @@ CHANNELS = {"status": "PANDA_STATUS", "command": "PANDA_COMMAND", "base_status":
             "base_command": "MOCA_BASE_COMMAND", "hand_command": "MOCA_HAND_COMMAND"}
 #: How long the LCM self-test waits for its own message to come back (s).
 SELF_TEST_S = 1.0
+#: The controller's side ends when the robot's status, once seen, has been stale this long (s of
+#: wall clock): the robot's side ended (lcm-sim stopped, the real robot's brakes engaged) or the
+#: link broke.
+ROBOT_GONE_S = 1.0
 
 
 def OpenLcm(url: str, option: str = "--lcm-url") -> DrakeLcm:
@@ -430,10 +434,18 @@ def RunLcmController(scenario, lcm_url: str, duration: float | None = None, prog
     synthetic = source.kind == "synthetic"
     T = float(duration if duration is not None else operator.duration if source.kind == "mvnx" else scenario.duration)
     t, start, warned = 0.0, time.perf_counter(), False
+    seen, lost_since, ended = False, None, None
     while t < T - 1e-9:
         t = min(t + 0.05, T)
         simulator.AdvanceTo(t)
         lost = watchdog.GetOutputPort("link_lost").Eval(watchdog.GetMyContextFromRoot(context))[0] > 0.5
+        now = time.monotonic()
+        seen = seen or not lost
+        lost_since = (lost_since or now) if lost else None
+        if seen and lost_since is not None and now - lost_since > ROBOT_GONE_S:
+            ended = (f"the robot's status stopped at t = {t:.2f} s (for {ROBOT_GONE_S:g} s: the robot's side ended, "
+                     "or the link broke)")
+            break
         if lost and not warned and t >= 1.0:
             warned = True
             warn(f"moca-drake: warning: no status from the robot on {CHANNELS['status']} / {CHANNELS['base_status']} "
@@ -461,7 +473,8 @@ def RunLcmController(scenario, lcm_url: str, duration: float | None = None, prog
             "max_torque_ratio": round(float(np.max(np.abs(tau) / limits)) if len(tau) else 0.0, 4),
             "mode_switches": int(np.sum(np.abs(np.diff(log["mode"][:, 0])) > 0.5)) if "mode" in log and len(log["mode"]) else 0,
             "tasks_completed": (bool(operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(context))[0]
-                                     >= len(tasks)) if synthetic else t >= T - 1e-6)}
+                                     >= len(tasks)) if synthetic else t >= T - 1e-6),
+            "ended": ended or ("the operator's tasks done" if synthetic and t < T - 1e-9 else "duration")}
 
 
 def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=None, wait_for_controller=None,

@@ -147,3 +147,53 @@ def test_an_lcm_that_does_not_loop_back_is_refused(monkeypatch):
     with pytest.raises(InputError, match=r"--lcm-url udpm://239\.255\.76\.67:7667\?ttl=0: a message published there "
                                          r"did not come back"):
         lcm_robot.OpenLcm("udpm://239.255.76.67:7667?ttl=0")
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.mark.parametrize("killed", ["lcm-sim", "controller"])
+def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed):
+    """The README's two terminals as two processes over udpm on this machine: once both run, one is
+    killed (SIGKILL); the other ends on its own with exit code 1 and says why. The controller's side
+    ends ROBOT_GONE_S after the robot's status stops and prints its summary (FAILED, the reason);
+    lcm-sim ends 0.1 s after the commands stop. Bounds in wall-clock seconds are generous (a busy
+    machine); the reasons are exact."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from moca_drake.lcm_robot import ROBOT_GONE_S
+
+    url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
+    cli = [sys.executable, "-m", "moca_drake.cli"]
+    sim = subprocess.Popen(cli + ["lcm-sim", "navigation", "--lcm-url", url], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    ctl = subprocess.Popen(cli + ["run", "navigation", "--robot", "lcm", "--lcm-url", url, "--duration", "60",
+                                  "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(12.0)  # both started, the controller commanding, the robot answering
+        assert sim.poll() is None and ctl.poll() is None
+        victim, survivor = (sim, ctl) if killed == "lcm-sim" else (ctl, sim)
+        victim.send_signal(signal.SIGKILL)
+        start = time.perf_counter()
+        out, err = survivor.communicate(timeout=30.0)
+        elapsed = time.perf_counter() - start
+    finally:
+        for p in (sim, ctl):
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+    assert survivor.returncode == 1, (out, err)
+    assert elapsed < ROBOT_GONE_S + 5.0
+    if killed == "lcm-sim":
+        assert "navigation over LCM" in out and "FAILED" in out and "ended: the robot's status stopped" in out
+    else:
+        reason = [line for line in err.splitlines() if "ended:" in line]
+        assert len(reason) == 1 and "the arm's commands stopped" in reason[0], err
