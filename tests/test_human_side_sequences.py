@@ -202,7 +202,10 @@ CRASH = [("raised", SWITCHED_AFTER + 1, 0.0, 0.0), ("jump", 1, 0.0, 0.0), ("rais
 @example(plan=[("raised", 45, 0.1, 0.0), ("both_raised", 30, 0.0, 0.0), ("zero_quaternion", 2, 0.0, 0.0),
                ("valid", 30, 0.0, 0.0), ("raised", 45, 0.0, 0.0)], seed=2, stamps="backwards")
 def test_no_sequence_crashes_the_human_side(plan, seed, stamps):
-    _drive(_frames(plan, seed), stamps, seed)
+    """Every tick's outputs are checked inside _drive (finite, within their bounds); here, that every
+    frame of the sequence was stepped through."""
+    frames = _frames(plan, seed)
+    assert len(_drive(frames, stamps, seed)) == len(frames) == sum(count for _, count, _, _ in plan)
 
 
 def test_an_implausible_frame_at_the_switch_delays_the_latch():
