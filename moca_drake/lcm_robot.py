@@ -73,13 +73,11 @@ def OpenLcm(url: str, option: str = "--lcm-url") -> DrakeLcm:
     lcm = DrakeLcm(url)
     channel = f"MOCA_LCM_SELF_TEST_{os.getpid()}"
     came_back = []
-    subscription = lcm.Subscribe(channel, came_back.append)
+    lcm.Subscribe(channel, came_back.append)  # a private channel: nothing else publishes on it
     lcm.Publish(channel, b"moca")
     deadline = time.monotonic() + SELF_TEST_S
     while not came_back and time.monotonic() < deadline:
         lcm.HandleSubscriptions(20)
-    if subscription is not None and hasattr(subscription, "unsubscribe"):
-        subscription.unsubscribe()
     if not came_back:
         raise InputError(f"{option} {url}: a message published there did not come back within {SELF_TEST_S:g} s (no "
                          "multicast route on this machine? `ip route add 224.0.0.0/4 dev lo` for loopback).")

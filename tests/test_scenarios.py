@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from moca_drake.robot.admittance import AdmittanceConfig
+
 from moca_drake.cli import main
 from moca_drake.plant import MocaPlantConfig
 from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, ScenarioPath
@@ -30,7 +32,8 @@ def test_navigation_reaches_the_goal_by_leaning(tmp_path):
     # base (0.05 m/s) within the admittance's time constant M/D = 0.25 s (0.16 s measured; a 1 Hz
     # cut-off, 0.20 s, still passes: this bound catches only a gross lag).
     assert metrics["virtual_torque_ripple_N"] < 0.5 * 6.7
-    assert metrics["lean_to_motion_delay_s"] < 10.0 / 40.0
+    admittance = AdmittanceConfig()
+    assert metrics["lean_to_motion_delay_s"] < admittance.mass[0] / admittance.damping[0]
     assert json.loads((tmp_path / "m.json").read_text())["scenario"] == "navigation"
     with (tmp_path / "log.csv").open() as f:
         header = f.readline().strip().split(",")

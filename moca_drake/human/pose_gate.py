@@ -5,7 +5,8 @@ import math
 
 from numba import njit
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from moca_drake.human.body_model import NUM_SEGMENTS, PARENT_INDEX, SEGMENTS, BodyModel
 from moca_drake.human.human_signal import POSE_SIZE, frame_valid
@@ -194,12 +195,14 @@ class PoseGate(LeafSystem):
         self._time = self.DeclareVectorInputPort("frame_time", 1)
         self._state = self.DeclareDiscreteState(_STATE_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc,
-                                     {self._input.ticket(), self._time.ticket(), self.discrete_state_ticket(self._state),
-                                      self.time_ticket()})
-        self.DeclareVectorOutputPort("frame_time", 1, self._calc_frame_time,
-                                     {self._input.ticket(), self._time.ticket(), self.discrete_state_ticket(self._state),
-                                      self.time_ticket()})
+        # The frame's time stamp, the gate's clock and the verdict, once per tick for the outputs and
+        # the update alike.
+        self._judged = self.DeclareCacheEntry(
+            "judged", ValueProducer(allocate=lambda: AbstractValue.Make((0.0, 0.0, _OK)), calc=self._judge),
+            {self._input.ticket(), self._time.ticket(), self.discrete_state_ticket(self._state), self.time_ticket()})
+        ticket = {self.cache_entry_ticket(self._judged.cache_index())}
+        self.DeclareVectorOutputPort("segment_poses", POSE_SIZE, self._calc, ticket)
+        self.DeclareVectorOutputPort("frame_time", 1, self._calc_frame_time, ticket)
         self.DeclareVectorOutputPort("gate_status", 4,
                                      lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[_COUNTS:_COUNTS + 4]),
                                      {self.discrete_state_ticket(self._state)})
@@ -210,7 +213,7 @@ class PoseGate(LeafSystem):
     def get_frame_time_input_port(self):
         return self._time
 
-    def _frame(self, context):
+    def _judge(self, context, value):
         x = np.ascontiguousarray(self._input.Eval(context), dtype=float)
         tick = context.get_time()
         t = tick
@@ -218,17 +221,18 @@ class PoseGate(LeafSystem):
             stamp = float(self._time.Eval(context)[0])
             if math.isfinite(stamp):
                 t = stamp
-        return x, t, tick, _verdict(x, t, tick, context.get_discrete_state(self._state).value(), *self._args)
+        value.set_value((t, tick, _verdict(x, t, tick, context.get_discrete_state(self._state).value(), *self._args)))
 
     def _calc(self, context, output):
-        x, _, _, verdict = self._frame(context)
-        output.SetFromVector(x if verdict == _OK else self._nan)
+        verdict = self._judged.Eval(context)[2]
+        output.SetFromVector(self._input.Eval(context) if verdict == _OK else self._nan)
 
     def _calc_frame_time(self, context, output):
-        _, t, _, verdict = self._frame(context)
+        t, _, verdict = self._judged.Eval(context)
         output.SetAtIndex(0, t if verdict == _OK else math.nan)
 
     def _update(self, context, discrete_state):
-        x, t, tick, verdict = self._frame(context)
-        _step(x, t, tick, discrete_state.get_mutable_value(self._state), verdict,
-              float(self._config.max_segment_speed), float(self._config.reanchor_frames))
+        t, tick, verdict = self._judged.Eval(context)
+        _step(np.ascontiguousarray(self._input.Eval(context), dtype=float), t, tick,
+              discrete_state.get_mutable_value(self._state), verdict, float(self._config.max_segment_speed),
+              float(self._config.reanchor_frames))
