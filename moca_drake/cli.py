@@ -375,7 +375,7 @@ def _cmd_lcm_sim(args) -> int:
     from moca_drake.lcm_url import DEFAULT_LCM_URL, CheckLcmUrl
 
     args.lcm_url = CheckLcmUrl(args.lcm_url or DEFAULT_LCM_URL)  # before anything is imported or printed
-    from moca_drake.lcm_robot import RunLcmSim
+    from moca_drake.lcm_sim import RunLcmSim
 
     if args.scene not in SCENES:
         raise InputError(f"lcm-sim {args.scene}: the scenes are {', '.join(SCENES)}.")
@@ -384,12 +384,16 @@ def _cmd_lcm_sim(args) -> int:
     if args.door_force is not None and not (math.isfinite(args.door_force) and args.door_force >= 0.0):
         raise InputError(f"--door-force {args.door_force}: must be a force in N, 0 or more.")
     _compile_kernels(quiet=False)
-    print(f"moca-drake: the simulated MOCA in {args.scene} behind LCM at {args.lcm_url}, until the controller's "
-          f"commands stop" + (f" or {args.duration:g} s" if args.duration else ""), file=sys.stderr, flush=True)
-    result = RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force)
+    print(f"moca-drake: the simulated MOCA in {args.scene} behind LCM at {args.lcm_url}, "
+          + ("strict (the real arm's timing)" if args.strict else "in lockstep with its controller")
+          + ", until the controller's commands stop" + (f" or {args.duration:g} s" if args.duration else ""),
+          file=sys.stderr, flush=True)
+    result = RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force,
+                       strict=args.strict)
     print(json.dumps(result, indent=2))
     if result["ended"] not in ("duration",):
-        # The controller's side stopped (its commands ended: it finished, was stopped, or the link broke).
+        # The controller's side stopped (it finished, was stopped, or the link broke), the arm was
+        # stopped (a refused command, the strict timing), or Ctrl-C.
         print(f"moca-drake: lcm-sim {args.scene}: ended: {result['ended']}", file=sys.stderr)
         return 1
     return 0
@@ -570,6 +574,10 @@ def make_parser() -> argparse.ArgumentParser:
                        help="simulated seconds at most (default: until the controller's commands stop)")
     p_lcm.add_argument("--door-force", type=float, default=None, metavar="N",
                        help="the door's opening force at the handle in N (default 22.2; 0: frictionless)")
+    p_lcm.add_argument("--strict", action="store_true",
+                       help="the real arm's timing: a command late by a cycle is lost, more than 20 lost in a row stop "
+                            "the arm, an expired one falls back to damping (default: lockstep, the robot waits for "
+                            "each command)")
     p_lcm.set_defaults(func=_cmd_lcm_sim)
     p_faults = sub.add_parser("faults", help="bad operator input through the loop: the fault matrix (Markdown)")
     p_faults.add_argument("--mode", choices=("locomotion", "manipulation"), default=None, help="only this mode's cases")

@@ -40,10 +40,10 @@ import time
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm
-from pydrake.manipulation import PandaCommandReceiver, PandaControlMode, PandaStatusReceiver, PandaStatusSender
+from pydrake.manipulation import PandaStatusReceiver
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer
+from pydrake.systems.primitives import MatrixGain, Multiplexer
 
 import drake as lcmtypes
 
@@ -58,7 +58,7 @@ SELF_TEST_S = 1.0
 #: The controller's side ends when the robot's status, once seen, has been stale this long (s of
 #: wall clock): the robot's side ended (lcm-sim stopped, the real robot's brakes engaged) or the
 #: link broke.
-ROBOT_GONE_S = 1.0
+ROBOT_GONE_S = 0.5
 
 
 def OpenLcm(url: str, option: str = "--lcm-url") -> DrakeLcm:
@@ -94,11 +94,6 @@ NUM_ARM = 7
 class LcmRobotConfig:
     # A status unchanged for this long (s) is a lost link: the safe torque, the base stopped.
     status_timeout: float = 0.02
-    # The robot's side: no base command for this long (s) stops the base.
-    command_timeout: float = 0.2
-    # Stamp the arm commands with the wall clock (drake-franka-driver's expiry check), not the
-    # simulation's time.
-    stamp_wall_clock: bool = False
     arm_period: float = 1e-3
     base_command_period: float = 1.0 / 300.0
     hand_command_period: float = 1.0 / 80.0
@@ -176,6 +171,8 @@ class StatusWatchdog(LeafSystem):
                                      {self.discrete_state_ticket(self._state)})
         self.DeclareVectorOutputPort("link_status", 2, lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[4:6]),
                                      {self.discrete_state_ticket(self._state)})
+        self.DeclareVectorOutputPort("status_utime", 1, lambda c, o: o.SetAtIndex(0, c.get_discrete_state(self._state).value()[0]),
+                                     {self.discrete_state_ticket(self._state)})
         self.DeclareVectorOutputPort("status_seen", 1, lambda c, o: o.SetAtIndex(
             0, 1.0 if np.isfinite(c.get_discrete_state(self._state).value()[[1, 3]]).all() else 0.0),
                                      {self.discrete_state_ticket(self._state)})
@@ -198,22 +195,27 @@ class TorqueCommandPublisher(LeafSystem):
     """Publishes the arm's torque as an ``lcmt_panda_command`` in torque mode (the message Drake's
     PandaCommandSender makes) every ``period``, once the robot's status has been seen: before it
     the controllers' command rests on no measurement, so nothing is sent (the arm stays on its
-    brakes). The stamp is the simulation's time or, with ``wall_clock``, the wall clock's (µs since
-    the epoch: drake-franka-driver drops a command whose stamp is 0.1 s from its clock)."""
+    brakes). The command carries the ``utime`` of the status it answers: the robot's own clock, so
+    that drake-franka-driver's expiry check (a command more than ``--expire_sec`` from its wall
+    clock is dropped) measures the whole round trip, with no clock to synchronise between the two
+    computers, and the simulated robot knows which status a command answers. A forced publish
+    sends the command again (the robot asked again: its status came twice)."""
 
-    def __init__(self, lcm: DrakeLcm, channel: str, period: float, wall_clock: bool = False):
+    def __init__(self, lcm: DrakeLcm, channel: str, period: float):
         super().__init__()
-        self._lcm, self._channel, self._wall_clock = lcm, channel, wall_clock
+        self._lcm, self._channel = lcm, channel
         self._torque = self.DeclareVectorInputPort("torque", NUM_ARM)
         self._seen = self.DeclareVectorInputPort("status_seen", 1)
+        self._utime = self.DeclareVectorInputPort("status_utime", 1)
         self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
+        self.DeclareForcedPublishEvent(self._publish)
         self.published = 0
 
     def _publish(self, context):
         if self._seen.Eval(context)[0] < 0.5:
             return
         msg = lcmtypes.lcmt_panda_command()
-        msg.utime = int(time.time() * 1e6) if self._wall_clock else int(round(context.get_time() * 1e6))
+        msg.utime = int(self._utime.Eval(context)[0])
         msg.num_joint_position = msg.num_joint_velocity = 0
         msg.joint_position, msg.joint_velocity = [], []
         msg.num_joint_torque = NUM_ARM
@@ -302,8 +304,9 @@ def AddLcmRobotInterface(builder: DiagramBuilder, lcm: DrakeLcm, config: LcmRobo
     # Commands. (Drake's PandaCommandSender and LcmPublisherSystem would publish from the first
     # step and stamp the simulation's time, which the real driver takes for stale.)
     encoder = s["panda_command_publisher"] = add("panda_command_publisher", TorqueCommandPublisher(
-        lcm, CHANNELS["command"], config.arm_period, config.stamp_wall_clock))
+        lcm, CHANNELS["command"], config.arm_period))
     builder.Connect(watchdog.GetOutputPort("status_seen"), encoder.GetInputPort("status_seen"))
+    builder.Connect(watchdog.GetOutputPort("status_utime"), encoder.GetInputPort("status_utime"))
     base_encoder = s["base_command_encoder"] = add("base_command_encoder", SignalEncoder(BASE_COMMAND_NAMES))
     s["lcm_base_command"] = add("lcm_base_command", LcmPublisherSystem.Make(
         CHANNELS["base_command"], lcmtypes.lcmt_drake_signal, lcm, config.base_command_period))
@@ -317,57 +320,6 @@ def AddLcmRobotInterface(builder: DiagramBuilder, lcm: DrakeLcm, config: LcmRobo
                              watchdog.GetOutputPort("link_lost"), ArmEffortLimits(), s)
 
 
-def AddLcmSimulatedRobot(builder: DiagramBuilder, moca, lcm: DrakeLcm, config: LcmRobotConfig | None = None,
-                         add=None) -> dict:
-    """The simulated MOCA's end (module docstring): commands in, status out."""
-    config = config or LcmRobotConfig()
-    add = add or builder.AddNamedSystem
-    plant = moca.plant
-    s = {}
-    s["lcm_panda_command"] = add("lcm_panda_command", LcmSubscriberSystem.Make(
-        CHANNELS["command"], lcmtypes.lcmt_panda_command, lcm, use_cpp_serializer=True))
-    rx = s["panda_command_receiver"] = add("panda_command_receiver", PandaCommandReceiver(NUM_ARM, PandaControlMode.kTorque))
-    builder.Connect(s["lcm_panda_command"].get_output_port(), rx.get_message_input_port())
-    arm_state = plant.get_state_output_port(moca.panda)
-    q_sel = s["arm_position"] = add("arm_position", MatrixGain(np.hstack([np.eye(NUM_ARM), np.zeros((NUM_ARM, NUM_ARM))])))
-    v_sel = s["arm_velocity"] = add("arm_velocity", MatrixGain(np.hstack([np.zeros((NUM_ARM, NUM_ARM)), np.eye(NUM_ARM)])))
-    builder.Connect(arm_state, q_sel.get_input_port())
-    builder.Connect(arm_state, v_sel.get_input_port())
-    builder.Connect(q_sel.get_output_port(), rx.get_position_measured_input_port())
-    builder.Connect(rx.get_commanded_torque_output_port(), moca.get_arm_actuation_input_port())
-    status = s["panda_status_sender"] = add("panda_status_sender", PandaStatusSender(NUM_ARM))
-    zero = s["status_zero"] = add("status_zero", ConstantVectorSource(np.zeros(NUM_ARM)))
-    builder.Connect(q_sel.get_output_port(), status.get_position_measured_input_port())
-    builder.Connect(q_sel.get_output_port(), status.get_position_commanded_input_port())
-    builder.Connect(v_sel.get_output_port(), status.get_velocity_measured_input_port())
-    builder.Connect(zero.get_output_port(), status.get_velocity_commanded_input_port())
-    builder.Connect(zero.get_output_port(), status.get_acceleration_commanded_input_port())
-    builder.Connect(rx.get_commanded_torque_output_port(), status.get_torque_commanded_input_port())
-    builder.Connect(rx.get_commanded_torque_output_port(), status.get_torque_measured_input_port())
-    builder.Connect(zero.get_output_port(), status.get_torque_external_input_port())
-    s["lcm_panda_status"] = add("lcm_panda_status", LcmPublisherSystem.Make(
-        CHANNELS["status"], lcmtypes.lcmt_panda_status, lcm, config.arm_period, use_cpp_serializer=True))
-    builder.Connect(status.get_output_port(), s["lcm_panda_status"].get_input_port())
-    base_encoder = s["base_status_encoder"] = add("base_status_encoder", SignalEncoder(BASE_STATUS_NAMES))
-    builder.Connect(plant.get_state_output_port(moca.summit_xl), base_encoder.get_input_port())
-    s["lcm_base_status"] = add("lcm_base_status", LcmPublisherSystem.Make(
-        CHANNELS["base_status"], lcmtypes.lcmt_drake_signal, lcm, config.arm_period))
-    builder.Connect(base_encoder.get_output_port(), s["lcm_base_status"].get_input_port())
-    s["lcm_base_command"] = add("lcm_base_command", LcmSubscriberSystem.Make(
-        CHANNELS["base_command"], lcmtypes.lcmt_drake_signal, lcm))
-    base_decoder = s["base_command_decoder"] = add("base_command_decoder", SignalDecoder(
-        BASE_COMMAND_NAMES, timeout=config.command_timeout, period=config.arm_period))
-    builder.Connect(s["lcm_base_command"].get_output_port(), base_decoder.GetInputPort("message"))
-    builder.Connect(base_decoder.GetOutputPort("value"), moca.get_base_velocity_commanded_input_port())
-    s["lcm_hand_command"] = add("lcm_hand_command", LcmSubscriberSystem.Make(
-        CHANNELS["hand_command"], lcmtypes.lcmt_drake_signal, lcm))
-    hand_decoder = s["hand_command_decoder"] = add("hand_command_decoder", SignalDecoder(
-        HAND_COMMAND_NAMES, period=config.hand_command_period))
-    builder.Connect(s["lcm_hand_command"].get_output_port(), hand_decoder.GetInputPort("message"))
-    builder.Connect(hand_decoder.GetOutputPort("value"), moca.get_hand_closure_commanded_input_port())
-    return s
-
-
 def _rejected(decoder, root_context) -> float:
     """How many messages a SignalDecoder has refused (wrong names or size, not finite)."""
     return decoder.GetOutputPort("rejected").Eval(decoder.GetMyContextFromRoot(root_context))[0]
@@ -378,160 +330,163 @@ def AddLcmInterface(builder: DiagramBuilder, lcm: DrakeLcm):
     return builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
 
 
-def MakeLcmSplitDiagram(teleop_config, tasks, lcm: DrakeLcm, config: LcmRobotConfig | None = None):
-    """The whole scenario in one Diagram whose two halves are joined only by LCM messages on
-    ``lcm`` (``memq://`` keeps them in this process): the controllers and the human side
-    (MakeTeleoperationDiagram with ``lcm``, as ``moca-drake run --robot lcm`` runs them) and the
-    simulated MOCA (AddLcmSimulatedRobot, as ``moca-drake lcm-sim``). Returns (diagram, the
-    controller's Teleoperation, the robot's MocaPlant)."""
-    from moca_drake.plant import AddMocaPlant
-    from moca_drake.teleoperation import MakeTeleoperationDiagram
+class StatusDrivenStepper:
+    """Advances the controller's Simulator as FCI's control callback runs: one 1 ms tick per new
+    arm status, so that the robot's clock sets the controller's (several ticks when several
+    statuses came at once, at most ``max_catch_up``). Before each tick the status subscribers take
+    in the newest messages (a forced update), so that the controllers' updates at that tick read
+    this status and the command published at its end answers it. A status that comes again with
+    the same ``utime`` (the robot waited for an answer that was lost) is answered again with the
+    last command, without a tick."""
 
-    teleop = MakeTeleoperationDiagram(teleop_config, tasks, lcm=lcm, lcm_config=config)
-    builder = DiagramBuilder()
-    builder.AddNamedSystem("controller", teleop.diagram)
-    moca = AddMocaPlant(builder, teleop_config.scene, teleop_config.plant)
-    AddLcmSimulatedRobot(builder, moca, lcm, config)
-    AddLcmInterface(builder, lcm)
-    diagram = builder.Build()
-    diagram.set_name("moca_over_lcm")
-    return diagram, teleop, moca
+    def __init__(self, simulator, teleop, lcm: DrakeLcm, period: float = 1e-3, max_catch_up: int = 50):
+        self._simulator, self._lcm, self._period, self._max = simulator, lcm, period, max_catch_up
+        root = simulator.get_mutable_context()
+        self._subscribers = [(teleop[name], teleop[name].GetMyMutableContextFromRoot(root))
+                             for name in ("lcm_base_status", "lcm_panda_status", "lcm_panda_status_py")]
+        publisher = teleop["panda_command_publisher"]
+        self._publisher = (publisher, publisher.GetMyContextFromRoot(root))
+        self._latest, self._answered = None, None
+        self.fresh = self.repeats = 0
+        self.last_status_wall = None
+        self.ticks = 0
+        lcm.Subscribe(CHANNELS["status"], self._on_status)
+
+    def _on_status(self, data: bytes) -> None:
+        utime = int.from_bytes(data[8:16], "big", signed=True)  # the first field, after the fingerprint
+        if utime == self._latest:
+            self.repeats += 1
+        else:
+            self._latest = utime
+            self.fresh += 1
+        self.last_status_wall = time.monotonic()
+
+    def step(self, timeout: float) -> bool:
+        """Waits up to ``timeout`` (s) for a status and answers it; False if none came."""
+        deadline = time.monotonic() + timeout
+        while not (self.fresh or self.repeats):
+            remaining = deadline - time.monotonic()
+            self._lcm.HandleSubscriptions(max(0, min(5, int(math.ceil(remaining * 1e3)))))
+            if not (self.fresh or self.repeats) and time.monotonic() >= deadline:
+                return False
+        if self.fresh:
+            n = min(self.fresh, self._max)
+            self.fresh = self.repeats = 0
+            for subscriber, context in self._subscribers:
+                subscriber.ExecuteForcedEvents(context, publish=False)
+            # On the periodic events' own grid (k * period, as Drake computes them): a boundary a
+            # rounding error past an event would publish its command before the update it answers.
+            k = round(self._simulator.get_context().get_time() / self._period)
+            self._simulator.AdvanceTo((k + n) * self._period)
+            self.ticks += n
+        else:
+            self.repeats = 0
+            publisher, context = self._publisher
+            publisher.ForcedPublish(context)
+        return True
 
 
-def RunLcmController(scenario, lcm_url: str, duration: float | None = None, progress=None, warn=print,
-                     operator=None, reflex: bool = True) -> dict:
-    """``moca-drake run SCENARIO --robot lcm``: the scenario's operator, human side and controllers
-    against a robot over LCM (``lcm_url``), paced to the wall clock, commands stamped with it;
-    returns what the controller's side measured (the robot's side measures the rest). ``operator``:
-    the operator source (default the synthetic one doing the scenario's tasks; a recording or a
-    live stream, with or without live EMG, as in a simulated run); ``reflex=False`` leaves the
-    collision reflex out."""
+def MakeLcmController(scenario, lcm: DrakeLcm, operator=None, reflex: bool = True):
+    """The controller's side of ``run SCENARIO --robot lcm``: the scenario's operator, human side and
+    controllers (MakeTeleoperationDiagram with ``lcm``) in a Simulator stepped by the robot's
+    statuses (StatusDrivenStepper). Returns (simulator, teleop, stepper, tasks, source)."""
     from pydrake.systems.analysis import Simulator
 
-    from moca_drake.analysis.signal_log import ExtractLog
     from moca_drake.scenarios import ResolveTasks, ScenarioTeleoperationConfig
     from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
 
-    lcm = OpenLcm(lcm_url)
     tasks = ResolveTasks(scenario.tasks, scenario.scene, f"{scenario.name}.tasks")
     source = operator or OperatorSource()
     teleop_config = ScenarioTeleoperationConfig(scenario, source)
     if not reflex:
         teleop_config.reflex = None
-    teleop = MakeTeleoperationDiagram(teleop_config, tasks, lcm=lcm, lcm_config=LcmRobotConfig(stamp_wall_clock=True))
+    teleop = MakeTeleoperationDiagram(teleop_config, tasks, lcm=lcm, lcm_config=LcmRobotConfig())
     builder = DiagramBuilder()
     builder.AddNamedSystem("controller", teleop.diagram)
     AddLcmInterface(builder, lcm)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    simulator.set_target_realtime_rate(1.0)
+    simulator = Simulator(builder.Build())
     simulator.Initialize()
+    return simulator, teleop, StatusDrivenStepper(simulator, teleop, lcm), tasks, source
+
+
+def ControllerSummary(scenario, teleop, simulator, tasks, source, wall: float, ended: str) -> dict:
+    """What the controller's side measured (the robot's side measures the rest)."""
+    from moca_drake.analysis.signal_log import ExtractLog
+
     context = simulator.get_context()
-    watchdog = teleop["lcm_status_watchdog"]
+    t = context.get_time()
     operator = teleop["operator"]
-    synthetic = source.kind == "synthetic"
-    T = float(duration if duration is not None else operator.duration if source.kind == "mvnx" else scenario.duration)
-    t, start, warned = 0.0, time.perf_counter(), False
-    seen, lost_since, ended = False, None, None
-    while t < T - 1e-9:
-        t = min(t + 0.05, T)
-        simulator.AdvanceTo(t)
-        lost = watchdog.GetOutputPort("link_lost").Eval(watchdog.GetMyContextFromRoot(context))[0] > 0.5
-        now = time.monotonic()
-        seen = seen or not lost
-        lost_since = (lost_since or now) if lost else None
-        if seen and lost_since is not None and now - lost_since > ROBOT_GONE_S:
-            ended = (f"the robot's status stopped at t = {t:.2f} s (for {ROBOT_GONE_S:g} s: the robot's side ended, "
-                     "or the link broke)")
-            break
-        if lost and not warned and t >= 1.0:
-            warned = True
-            warn(f"moca-drake: warning: no status from the robot on {CHANNELS['status']} / {CHANNELS['base_status']} "
-                 f"({lcm_url}) at t = {t:.1f} s: the safe torque is commanded and the base stopped until it comes.")
-        elif not lost:
-            warned = False
-        if progress is not None:
-            progress(t, T)
-        if synthetic and t > 1.0 and (operator.GetOutputPort("task_index").Eval(
-                operator.GetMyContextFromRoot(context))[0] >= len(tasks)):
-            break
-    wall = time.perf_counter() - start
-    trigno = getattr(getattr(operator, "emg_source", None), "client", None)
-    if trigno is not None:
-        trigno.close()
     log, _ = ExtractLog(teleop.loggers, context, None)
     tau = log.get("arm_torque_commanded", np.zeros((0, NUM_ARM)))
     limits = ArmEffortLimits()
     status = log.get("lcm_link", np.zeros((0, 2)))
     dt = np.diff(log["t"], prepend=log["t"][0]) if len(log["t"]) else np.zeros(0)
-    return {"scenario": scenario.name, "sim_time_s": round(t, 2), "realtime_factor": round(t / wall, 3),
+    done = operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(context))[0] >= len(tasks)
+    return {"scenario": scenario.name, "sim_time_s": round(t, 3), "realtime_factor": round(t / wall, 3) if wall > 0 else None,
             "link_lost_s": round(float(np.sum(dt[status[:, 0] > 0.5])) if len(status) else 0.0, 3),
             "base_status_rejected": int(_rejected(teleop["base_status_decoder"], context)),
             "link_losses": int(status[-1, 1]) if len(status) else 0,
             "max_torque_ratio": round(float(np.max(np.abs(tau) / limits)) if len(tau) else 0.0, 4),
             "mode_switches": int(np.sum(np.abs(np.diff(log["mode"][:, 0])) > 0.5)) if "mode" in log and len(log["mode"]) else 0,
-            "tasks_completed": (bool(operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(context))[0]
-                                     >= len(tasks)) if synthetic else t >= T - 1e-6),
-            "ended": ended or ("the operator's tasks done" if synthetic and t < T - 1e-9 else "duration")}
+            "tasks_completed": bool(done) if source.kind == "synthetic" else ended == "duration",
+            "ended": ended}
 
 
-def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=None, wait_for_controller=None,
-              door_force: float | None = None) -> dict:
-    """``moca-drake lcm-sim SCENE``: the simulated MOCA behind the LCM channels (module docstring),
-    paced to the wall clock, its grasp and sleeping bodies managed as in a scenario run. It waits
-    for the controller's first arm command (``wait_for_controller()`` returning False gives up),
-    and ends when the commands stop for 0.1 s (as the Panda's brakes engage on a broken command
-    stream) or after ``duration``; returns the scene's joint angles at the end and why it ended."""
-    from pydrake.systems.analysis import Simulator
-
-    from moca_drake.grasp import AdvanceWithGrasp
-    from moca_drake.plant import AddMocaPlant
-
-    from moca_drake.plant import MocaPlantConfig
-
+def RunLcmController(scenario, lcm_url: str, duration: float | None = None, progress=None, warn=print,
+                     operator=None, reflex: bool = True) -> dict:
+    """``moca-drake run SCENARIO --robot lcm``: the scenario's operator, human side and controllers
+    against a robot over LCM (``lcm_url``), one tick per status of the robot (StatusDrivenStepper:
+    the robot's clock paces the loop). It waits for the robot's first status (a warning after 1 s),
+    and ends when the operator's tasks are done (the synthetic operator) or after ``duration`` (a
+    recording's length by default), when the robot's status has stopped for ROBOT_GONE_S, or on
+    Ctrl-C; returns what the controller's side measured (ControllerSummary). ``operator``: the
+    operator source (default the synthetic one doing the scenario's tasks; a recording or a live
+    stream, with or without live EMG, as in a simulated run); ``reflex=False`` leaves the
+    collision reflex out."""
     lcm = OpenLcm(lcm_url)
-    builder = DiagramBuilder()
-    plant_config = MocaPlantConfig()
-    if door_force is not None:
-        plant_config.door_opening_force = float(door_force)
-    moca = AddMocaPlant(builder, scene, plant_config)
-    systems = AddLcmSimulatedRobot(builder, moca, lcm)
-    AddLcmInterface(builder, lcm)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    plant_context = moca.plant.GetMyMutableContextFromRoot(context)
-    moca.grasp.Initialize(plant_context)
-    last_command = [None]  # wall-clock time of the newest arm command
-    lcm.Subscribe(CHANNELS["command"], lambda data: last_command.__setitem__(0, time.monotonic()))
-    simulator.set_target_realtime_rate(1.0)
-    simulator.Initialize()  # publishes the first status: the controller starts commanding
-    while last_command[0] is None:  # the arm on its brakes until the controller commands it
-        diagram.ForcedPublish(context)  # the status, for a controller that starts later
-        lcm.HandleSubscriptions(10)
-        if wait_for_controller is not None and not wait_for_controller():
-            break
-    events, t, start, ended = [], 0.0, time.perf_counter(), None
-    simulator.ResetStatistics()
-    while t < duration - 1e-9 and last_command[0] is not None:
-        t = min(t + 0.05, duration)
-        events += AdvanceWithGrasp(simulator, t, moca.plant, moca.grasp, moca.sleep, [])
-        if time.monotonic() - last_command[0] > 0.1:
-            # As the Panda on a broken command stream (communication_constraints_violation): the
-            # brakes engage and the run ends.
-            ended = f"the arm's commands stopped at t = {t:.2f} s: the brakes engage"
-            break
-        if progress is not None:
-            progress(t, duration)
-    wall = time.perf_counter() - start
-    angles = {}
-    if t >= duration - 1e-9:
-        ended = ended or "duration"
-    for name in ("closet_door_hinge", "valve_joint"):
-        if moca.plant.HasJointNamed(name):
-            angles[name + "_deg"] = round(float(np.degrees(moca.plant.GetJointByName(name).get_angle(plant_context))), 1)
-    rejected = {name: int(_rejected(systems[name], context)) for name in ("base_command_decoder", "hand_command_decoder")}
-    return {"scene": scene, "sim_time_s": round(t, 2), "realtime_factor": round(t / wall, 3) if wall > 0 else None,
-            "messages_rejected": rejected,
-            "ended": ended or ("no controller" if last_command[0] is None else "duration"),
-            "grasp_events": [(round(a, 2), e) for a, e in events], **angles}
+    simulator, teleop, stepper, tasks, source = MakeLcmController(scenario, lcm, operator, reflex)
+    context = simulator.get_context()
+    watchdog = teleop["lcm_status_watchdog"]
+    operator = teleop["operator"]
+    synthetic = source.kind == "synthetic"
+    T = float(duration if duration is not None else operator.duration if source.kind == "mvnx" else scenario.duration)
+    t, start, first, warned, ended, next_check = 0.0, time.monotonic(), None, False, None, 0.05
+    try:
+        while t < T - 1e-9:
+            if not stepper.step(0.05):
+                now = time.monotonic()
+                if stepper.last_status_wall is None:
+                    if not warned and now - start > 1.0:
+                        warned = True
+                        warn(f"moca-drake: waiting for the robot's status on {CHANNELS['status']} ({lcm_url}): start "
+                             f"`moca-drake lcm-sim {scenario.scene}` or the robot's driver.")
+                elif now - stepper.last_status_wall > ROBOT_GONE_S:
+                    ended = (f"the robot's status stopped at t = {t:.2f} s (none for {ROBOT_GONE_S:g} s: the robot's "
+                             "side ended, or the link broke)")
+                    break
+                continue
+            first = first or time.monotonic()
+            t = context.get_time()
+            if t < next_check - 1e-9:
+                continue
+            next_check = t + 0.05
+            lost = watchdog.GetOutputPort("link_lost").Eval(watchdog.GetMyContextFromRoot(context))[0] > 0.5
+            if lost and t >= 1.0 and not warned:
+                warned = True
+                warn(f"moca-drake: warning: the robot's status on {CHANNELS['base_status']} ({lcm_url}) is stale at "
+                     f"t = {t:.1f} s: the safe torque is commanded and the base stopped until it is fresh.")
+            elif not lost and t >= 1.0:
+                warned = False
+            if progress is not None:
+                progress(t, T)
+            if synthetic and t > 1.0 and (operator.GetOutputPort("task_index").Eval(
+                    operator.GetMyContextFromRoot(context))[0] >= len(tasks)):
+                ended = "the operator's tasks done"
+                break
+    except KeyboardInterrupt:
+        ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
+    wall = time.monotonic() - first if first is not None else 0.0
+    trigno = getattr(getattr(operator, "emg_source", None), "client", None)
+    if trigno is not None:
+        trigno.close()
+    return ControllerSummary(scenario, teleop, simulator, tasks, source, wall, ended or "duration")

@@ -1,5 +1,6 @@
-"""The loop split over Drake's LCM messages (moca_drake.lcm_robot), on an in-process LCM
-(``memq://``): nothing leaves the machine."""
+"""The loop split over Drake's LCM messages (moca_drake.lcm_robot, moca_drake.lcm_sim): in one
+process over ``memq://``, and as the README's two terminals, two processes over udpm on this
+machine (nothing leaves it: ttl=0)."""
 
 import numpy as np
 import pytest
@@ -8,38 +9,46 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 import drake as lcmtypes
-from moca_drake.grasp import AdvanceWithGrasp
-from moca_drake.lcm_robot import CHANNELS, AddLcmInterface, MakeLcmSplitDiagram
+from moca_drake.lcm_robot import CHANNELS, AddLcmInterface
 from moca_drake.plant import Q_READY, MakeMocaControllerPlant
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceConfig
 from moca_drake.scenarios import LoadScenario, ResolveTasks, ScenarioPath, ScenarioTeleoperationConfig
 from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
 
 
-def test_the_door_opens_with_the_loop_split_over_lcm():
-    """The door scenario with the controllers and the simulated robot joined only by the LCM
-    channels: the door turns past 70° as in the one-process loop, and the link is never lost once
-    the first status has come."""
-    scenario = LoadScenario(ScenarioPath("door_opening"))
-    tasks = ResolveTasks(scenario.tasks, scenario.scene, "tasks")
+def test_in_lockstep_each_status_is_answered_by_the_command_computed_from_it():
+    """The controller's and the simulated robot's ends of the seam in one process over ``memq://``
+    (the same systems as `run --robot lcm` and `lcm-sim`, the robot's link stepping the
+    controller when it waits): each status is answered by exactly one command, which carries its
+    utime, none is sent twice, the controller ticks once per status, and the torque the robot
+    reports applying over a cycle is the command that answered the status before it."""
+    from moca_drake.lcm_robot import MakeLcmController
+    from moca_drake.lcm_sim import RunLcmSim
+
+    scenario = LoadScenario(ScenarioPath("navigation"))
     lcm = DrakeLcm("memq://")
-    diagram, teleop, moca = MakeLcmSplitDiagram(ScenarioTeleoperationConfig(scenario, OperatorSource()), tasks, lcm)
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    plant_context = moca.plant.GetMyMutableContextFromRoot(context)
-    moca.grasp.Initialize(plant_context)
-    simulator.Initialize()
-    hinge = moca.plant.GetJointByName("closet_door_hinge")
-    watchdog = teleop["lcm_status_watchdog"]
-    largest, t = 0.0, 0.0
-    while t < 21.0 and largest < 70.0:  # the one-process loop passes 70° at about 19 s
-        t += 0.5
-        AdvanceWithGrasp(simulator, t, moca.plant, moca.grasp, moca.sleep, [])
-        largest = max(largest, float(np.degrees(hinge.get_angle(plant_context))))
-    assert largest >= 70.0
-    lost, losses = watchdog.GetOutputPort("link_status").Eval(watchdog.GetMyContextFromRoot(context))
-    assert lost == 0.0 and losses == 0.0  # the first status comes at the first step: no loss after it
-    assert teleop["panda_command_publisher"].published >= int(1000 * t) - 1  # every millisecond
+    simulator, teleop, stepper, tasks, source = MakeLcmController(scenario, lcm)
+    seen = []
+    lcm.Subscribe(CHANNELS["status"], lambda data: seen.append(lcmtypes.lcmt_panda_status.decode(data)))
+    lcm.Subscribe(CHANNELS["command"], lambda data: seen.append(lcmtypes.lcmt_panda_command.decode(data)))
+
+    def poll(timeout):
+        stepper.step(0.0)
+        lcm.HandleSubscriptions(0)
+
+    result = RunLcmSim(scenario.scene, "memq://", 1.5, lcm=lcm, poll=poll)
+    assert result["ended"] == "duration" and result["sim_time_s"] == pytest.approx(1.5)
+    link = result["link"]
+    assert link["statuses"] == link["commands"] == stepper.ticks == 1500 and link["resent"] == 0
+    kinds = [type(m).__name__ for m in seen]
+    assert kinds == ["lcmt_panda_status", "lcmt_panda_command"] * 1500  # strictly one after the other
+    statuses, commands = seen[0::2], seen[1::2]
+    assert all(c.utime == s.utime for s, c in zip(statuses, commands))
+    assert [s.robot_utime for s in statuses] == [1000 * k for k in range(1500)]  # the robot's clock: 1 ms a status
+    for before, status in zip(commands[:-1], statuses[1:]):
+        assert status.joint_torque == before.joint_torque  # applied over the cycle it answered, unchanged
+    assert statuses[-1].robot_mode == lcmtypes.lcmt_panda_status.kMove
+    assert statuses[-1].control_command_success_rate == 1.0
 
 
 def _status(utime, q, v):
@@ -157,43 +166,117 @@ def _free_udp_port() -> int:
         return probe.getsockname()[1]
 
 
-@pytest.mark.parametrize("killed", ["lcm-sim", "controller"])
-def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed):
-    """The README's two terminals as two processes over udpm on this machine: once both run, one is
-    killed (SIGKILL); the other ends on its own with exit code 1 and says why. The controller's side
-    ends ROBOT_GONE_S after the robot's status stops and prints its summary (FAILED, the reason);
-    lcm-sim ends 0.1 s after the commands stop. Bounds in wall-clock seconds are generous (a busy
-    machine); the reasons are exact."""
-    import signal
+class _RobotClock:
+    """The simulated robot's clock as another process on the link sees it: robot_utime of the
+    newest arm status on ``url``."""
+
+    def __init__(self, url):
+        self.lcm = DrakeLcm(url)
+        self.t = -1.0
+        self.lcm.Subscribe(CHANNELS["status"], self._on)
+
+    def _on(self, data):
+        self.t = lcmtypes.lcmt_panda_status.decode(data).robot_utime * 1e-6
+
+    def wait_until(self, t, processes, timeout):
+        """Until the robot's simulated time reaches ``t``; fails if a process ends or ``timeout``
+        (s of wall clock) passes first."""
+        import time
+
+        deadline = time.monotonic() + timeout
+        while self.t < t:
+            assert time.monotonic() < deadline, f"the robot's time reached {self.t:.3f} s of {t} s"
+            for p in processes:
+                assert p.poll() is None, p.communicate()
+            self.lcm.HandleSubscriptions(20)
+
+
+def _start(scene_or_scenario, url, *extra):
     import subprocess
     import sys
+
+    cli = [sys.executable, "-m", "moca_drake.cli"]
+    sim = subprocess.Popen(cli + ["lcm-sim", scene_or_scenario, "--lcm-url", url], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    ctl = subprocess.Popen(cli + ["run", scene_or_scenario, "--robot", "lcm", "--lcm-url", url, "--quiet", *extra],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return sim, ctl
+
+
+def _reap(*processes):
+    for p in processes:
+        if p.poll() is None:
+            p.kill()
+        p.wait()
+
+
+@pytest.mark.parametrize("killed", ["lcm-sim", "controller"])
+def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed):
+    """The README's two terminals as two processes over udpm on this machine: once the robot's
+    simulated time has passed 1 s, one is killed (SIGKILL); the other ends on its own with exit
+    code 1 and says why. The controller's side ends ROBOT_GONE_S after the robot's status stops
+    and prints its summary (FAILED, the reason); lcm-sim commands_gone_s after the commands stop.
+    The bound in wall-clock seconds is generous (a busy machine); the reasons are exact."""
+    import signal
     import time
 
     from moca_drake.lcm_robot import ROBOT_GONE_S
+    from moca_drake.lcm_sim import LcmSimConfig
 
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
-    cli = [sys.executable, "-m", "moca_drake.cli"]
-    sim = subprocess.Popen(cli + ["lcm-sim", "navigation", "--lcm-url", url], stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True)
-    ctl = subprocess.Popen(cli + ["run", "navigation", "--robot", "lcm", "--lcm-url", url, "--duration", "60",
-                                  "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    clock = _RobotClock(url)
+    sim, ctl = _start("navigation", url, "--duration", "60")
     try:
-        time.sleep(12.0)  # both started, the controller commanding, the robot answering
-        assert sim.poll() is None and ctl.poll() is None
+        clock.wait_until(1.0, (sim, ctl), timeout=240.0)  # both started, commanding and answering
         victim, survivor = (sim, ctl) if killed == "lcm-sim" else (ctl, sim)
         victim.send_signal(signal.SIGKILL)
         start = time.perf_counter()
         out, err = survivor.communicate(timeout=30.0)
         elapsed = time.perf_counter() - start
     finally:
-        for p in (sim, ctl):
-            if p.poll() is None:
-                p.kill()
-            p.wait()
+        _reap(sim, ctl)
     assert survivor.returncode == 1, (out, err)
-    assert elapsed < ROBOT_GONE_S + 5.0
+    assert elapsed < max(ROBOT_GONE_S, LcmSimConfig().commands_gone_s) + 5.0
     if killed == "lcm-sim":
         assert "navigation over LCM" in out and "FAILED" in out and "ended: the robot's status stopped" in out
     else:
         reason = [line for line in err.splitlines() if "ended:" in line]
         assert len(reason) == 1 and "the arm's commands stopped" in reason[0], err
+
+
+def test_the_two_terminal_door_opens_on_a_busy_machine_through_stalls_of_either_side():
+    """The README's lab flow, `lcm-sim door_opening` and `run door_opening --robot lcm` as two
+    processes over udpm, while a third process burns a core: mid-pull (the handle is grasped at
+    about 6.5 s of the robot's time and released at about 20.5 s) the controller is stopped
+    (SIGSTOP) for 150 ms at 9 s and lcm-sim at 13 s. In lockstep both are ridden out: the door
+    turns past 70° as in one process, the controller reports SUCCESS (its tasks done) and exit 0,
+    and lcm-sim then ends on its own, the commands stopped, with the door's angle."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
+    clock = _RobotClock(url)
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    sim, ctl = _start("door_opening", url)
+    try:
+        for t, victim in ((9.0, ctl), (13.0, sim)):
+            clock.wait_until(t, (sim, ctl), timeout=600.0)
+            victim.send_signal(signal.SIGSTOP)
+            time.sleep(0.15)
+            victim.send_signal(signal.SIGCONT)
+        out, err = ctl.communicate(timeout=600.0)
+        sim_out, sim_err = sim.communicate(timeout=30.0)
+    finally:
+        _reap(sim, ctl, burner)
+    assert ctl.returncode == 0 and "door_opening over LCM" in out and "SUCCESS" in out, (out, err)
+    result = json.loads(sim_out)
+    assert sim.returncode == 1 and result["ended"].startswith("the arm's commands stopped"), (sim_out, sim_err)
+    assert result["closet_door_hinge_deg"] >= 70.0, result
+    assert [e for _, e in result["grasp_events"]] == ["grasp:closet::closet_handle_grasp",
+                                                       "release:closet::closet_handle_grasp"], result
+    link = result["link"]
+    assert link["longest_wait_s"] >= 0.1  # the controller's stall was waited out, not skipped
+    assert link["lost_cycles"] == 0

@@ -1,0 +1,165 @@
+"""The simulated Panda's end of the LCM seam (moca_drake.lcm_sim) against a client written from the
+message definitions alone (Drake's lcmt_panda_status and lcmt_panda_command), in this process
+over ``memq://``: what it applies, what it refuses, and the strict mode's timing."""
+
+import math
+import re
+
+import numpy as np
+import pytest
+from pydrake.lcm import DrakeLcm
+
+import drake as lcmtypes
+from moca_drake.lcm_robot import CHANNELS
+from moca_drake.lcm_sim import DRIVER_DAMPING, RunLcmSim, _ControllerModel
+
+LIMITS, GRAVITY = _ControllerModel()
+
+
+class Client:
+    """Answers the newest status with ``torque(status)`` (None: no answer), stamped ``stamp(status)``."""
+
+    def __init__(self, lcm, torque, stamp=lambda status: status.utime, mode=None, num=7):
+        self.lcm, self.torque, self.stamp = lcm, torque, stamp
+        self.mode = lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE if mode is None else mode
+        self.num = num
+        self.statuses, self.answered = [], None
+        lcm.Subscribe(CHANNELS["status"], lambda data: self.statuses.append(lcmtypes.lcmt_panda_status.decode(data)))
+
+    def poll(self, timeout):
+        self.lcm.HandleSubscriptions(0)
+        if not self.statuses or self.statuses[-1].utime == self.answered:
+            return
+        status = self.statuses[-1]
+        tau = self.torque(status)
+        if tau is None:
+            return
+        msg = lcmtypes.lcmt_panda_command()
+        msg.utime = int(self.stamp(status))
+        msg.num_joint_position = msg.num_joint_velocity = 0
+        msg.joint_position = msg.joint_velocity = []
+        msg.num_joint_torque = self.num
+        msg.joint_torque = [float(v) for v in tau][: self.num]
+        msg.control_mode_expected = self.mode
+        self.lcm.Publish(CHANNELS["command"], msg.encode())
+        self.answered = status.utime
+        self.lcm.HandleSubscriptions(0)
+
+
+def _hold(status):
+    q, v = np.array(status.joint_position), np.array(status.joint_velocity)
+    return GRAVITY(q) - 5.0 * v
+
+
+def _run(client, duration, strict=False):
+    return RunLcmSim("empty", "memq://", duration, lcm=client.lcm, poll=client.poll, strict=strict)
+
+
+@pytest.mark.parametrize("case, why", [
+    ("position mode", rf"control_mode_expected {lcmtypes.lcmt_panda_status.CONTROL_MODE_POSITION}, not torque "
+                      rf"\({lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE}\)"),
+    ("six torques", r"num_joint_torque 6: the Panda has 7 joints"),
+    ("NaN", r"joint_torque\[2\] = nan is not finite"),
+    ("joint 1 at 150 N m", r"joint_torque\[0\] = 150 N m beyond the Panda's limit of 87 N m \(tau_J_range_violation\)"),
+    ("joint 6 at 30 N m", r"joint_torque\[5\] = 30 N m beyond the Panda's limit of 12 N m"),
+])
+def test_a_command_the_arm_cannot_take_stops_it_with_the_reason(case, why):
+    """Held for 50 ms by gravity compensation, then one bad command: the run ends (no exception)
+    with the reason named and the arm is not given the torque: the next status reports the hold
+    torque, and the robot's mode is Reflex."""
+    lcm = DrakeLcm("memq://")
+    bad_at = 50
+
+    def torque(status):
+        tau = _hold(status)
+        if len(client.statuses) > bad_at:
+            if case == "NaN":
+                tau[2] = math.nan
+            elif case == "joint 1 at 150 N m":
+                tau[0] = 150.0
+            elif case == "joint 6 at 30 N m":
+                tau[5] = 30.0
+            elif case == "position mode":
+                client.mode = lcmtypes.lcmt_panda_status.CONTROL_MODE_POSITION
+            elif case == "six torques":
+                client.num = 6
+        return tau
+
+    client = Client(lcm, torque)
+    result = _run(client, 0.5)
+    assert result["ended"].startswith(f"a command refused at t = {bad_at * 1e-3:.3f} s: ")
+    assert re.search(why, result["ended"]), result["ended"]
+    at, after = client.statuses[bad_at], client.statuses[bad_at + 1]  # the torque over the cycle of `at`
+    assert after.robot_mode == lcmtypes.lcmt_panda_status.kReflex
+    q, v = np.array(at.joint_position), np.array(at.joint_velocity)
+    np.testing.assert_allclose(after.joint_torque, GRAVITY(q) - DRIVER_DAMPING * v, atol=1e-9)
+    assert result["sim_time_s"] <= bad_at * 1e-3 + 0.05 + 1e-9  # ended at the next check (50 ms), not after 0.5 s
+
+
+def test_held_by_gravity_compensation_the_arm_stays_still_in_lockstep():
+    """The client's gravity compensation over the status it answers holds the arm still (the
+    simulated arm's gravity torque is the controllers' model's): 1 s in lockstep, every status
+    answered, the joints within 1 mrad of where they started."""
+    lcm = DrakeLcm("memq://")
+    client = Client(lcm, _hold)
+    result = _run(client, 1.0)
+    assert result["ended"] == "duration" and result["link"]["statuses"] == 1000 == result["link"]["commands"]
+    q0, q1 = np.array(client.statuses[0].joint_position), np.array(client.statuses[-1].joint_position)
+    assert np.max(np.abs(q1 - q0)) < 1e-3
+
+
+def test_in_lockstep_a_lost_answer_is_asked_for_again_and_a_late_one_holds_the_time():
+    """The client drops its answer to the 100th status (a lost datagram) and answers the 200th
+    80 ms late: the robot sends the 100th status again after resend_s and goes on; the simulated
+    time does not move while it waits, and no cycle is lost."""
+    import time
+
+    lcm = DrakeLcm("memq://")
+    dropped = []
+
+    def torque(status):
+        n = len(client.statuses)
+        if n == 100 and not dropped:
+            dropped.append(status.utime)
+        if dropped and status.utime == dropped[0] and sum(s.utime == dropped[0] for s in client.statuses) == 1:
+            return None  # lost: answered only when the status comes again
+        if n == 200:
+            time.sleep(0.08)
+        return _hold(status)
+
+    client = Client(lcm, torque)
+    result = _run(client, 0.3)
+    link = result["link"]
+    assert result["ended"] == "duration" and link["statuses"] == 300 and link["resent"] == 1
+    assert link["lost_cycles"] == 0 and link["longest_wait_s"] >= 0.08
+    robot_times = [s.robot_utime for s in client.statuses]
+    assert robot_times[99] == robot_times[100] == 99_000  # the same status, sent again
+    assert sorted(set(robot_times)) == [1000 * k for k in range(300)]
+
+
+def test_strict_reuses_the_torque_of_a_lost_cycle_and_stops_after_20():
+    """--strict: the client answers the first 100 statuses and then none. For 20 cycles the arm is
+    given the last torque again (FCI's behaviour for torque commands); the 21st lost cycle stops
+    it with communication_constraints_violation."""
+    lcm = DrakeLcm("memq://")
+    client = Client(lcm, lambda status: _hold(status) if len(client.statuses) <= 100 else None)
+    result = _run(client, 0.5, strict=True)
+    assert result["ended"].startswith("communication_constraints_violation at t = 0.120 s: 21 cycles in a row")
+    last = client.statuses[100].joint_torque  # applied over the cycle of the 100th status
+    for status in client.statuses[101:121]:
+        assert status.joint_torque == last
+    assert result["link"]["lost_cycles"] == 21
+
+
+def test_strict_drops_an_expired_command_for_the_drivers_damping():
+    """--strict: commands stamped 0.2 s before the status they answer (beyond the driver's
+    expire_sec of 0.1 s) are dropped; the arm falls back to gravity compensation plus the driver's
+    joint damping, not the torque commanded."""
+    lcm = DrakeLcm("memq://")
+    client = Client(lcm, lambda status: _hold(status) + (1.0 if len(client.statuses) > 50 else 0.0),
+                    stamp=lambda status: status.utime - (200_000 if len(client.statuses) > 50 else 0))
+    result = _run(client, 0.2, strict=True)
+    assert result["ended"] == "duration" and result["link"]["expired"] >= 140
+    for at, after in zip(client.statuses[60:150], client.statuses[61:151]):  # the torque over the cycle of `at`
+        q, v = np.array(at.joint_position), np.array(at.joint_velocity)
+        np.testing.assert_allclose(after.joint_torque, GRAVITY(q) - DRIVER_DAMPING * v, atol=1e-9)
