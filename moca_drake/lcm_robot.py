@@ -38,12 +38,9 @@ import math
 import time
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm
-from pydrake.manipulation import PandaStatusReceiver
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.primitives import MatrixGain, Multiplexer
+from pydrake.systems.lcm import LcmInterfaceSystem
 
 import drake as lcmtypes
 
@@ -99,54 +96,90 @@ class LcmRobotConfig:
     hand_command_period: float = 1.0 / 80.0
 
 
-class SignalEncoder(LeafSystem):
-    """A vector input as an ``lcmt_drake_signal`` with named coordinates, stamped with the time."""
+def DecodeSignal(data: bytes, names) -> tuple | None:
+    """(timestamp, values) of an encoded ``lcmt_drake_signal`` with the coordinates ``names`` and
+    finite values; None for anything else."""
+    try:
+        msg = lcmtypes.lcmt_drake_signal.decode(data)
+    except ValueError:  # another type (its fingerprint) or truncated
+        return None
+    values = np.asarray(msg.val, float)
+    if msg.dim != len(names) or list(msg.coord) != list(names) or values.shape != (len(names),) or not (
+            np.isfinite(values).all()):
+        return None
+    return msg.timestamp, values
 
-    def __init__(self, names):
+
+def DecodeArmStatus(data: bytes) -> tuple | None:
+    """(utime, q, v) of an encoded ``lcmt_panda_status`` of the Panda's 7 joints with finite
+    positions and velocities; None for anything else."""
+    try:
+        msg = lcmtypes.lcmt_panda_status.decode(data)
+    except ValueError:
+        return None
+    q, v = np.asarray(msg.joint_position, float), np.asarray(msg.joint_velocity, float)
+    if msg.num_joints != NUM_ARM or q.shape != (NUM_ARM,) or v.shape != (NUM_ARM,) or not (
+            np.isfinite(q).all() and np.isfinite(v).all()):
+        return None
+    return msg.utime, q, v
+
+
+class SignalPublisher(LeafSystem):
+    """Publishes its vector input as an ``lcmt_drake_signal`` with named coordinates, stamped with the
+    simulated time (µs), on ``channel`` every ``period``."""
+
+    def __init__(self, lcm: DrakeLcm, channel: str, names, period: float):
         super().__init__()
-        self._names = list(names)
+        self._lcm, self._channel, self._names = lcm, channel, list(names)
         self._input = self.DeclareVectorInputPort("value", len(names))
-        self.DeclareAbstractOutputPort("message", lambda: AbstractValue.Make(lcmtypes.lcmt_drake_signal()), self._calc)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
 
-    def _calc(self, context, output):
+    def _publish(self, context):
         msg = lcmtypes.lcmt_drake_signal()
-        msg.dim = len(self._names)
+        msg.dim, msg.coord = len(self._names), self._names
         msg.val = [float(v) for v in self._input.Eval(context)]
-        msg.coord = self._names
-        msg.timestamp = int(context.get_time() * 1e6)
-        output.set_value(msg)
+        msg.timestamp = int(round(context.get_time() * 1e6))
+        self._lcm.Publish(self._channel, msg.encode())
 
 
-class SignalDecoder(LeafSystem):
-    """An ``lcmt_drake_signal``'s values as a vector, checked against the expected names, held
-    between messages; with ``timeout``, zero once no new message has come for that long. A
-    message of the wrong size or names, or not finite, is ignored and counted (``rejected``)."""
+class SignalReceiver(LeafSystem):
+    """The newest ``lcmt_drake_signal`` on ``channel`` as a vector, sampled every ``period`` and held
+    between messages; with ``timeout``, zero once no new message has come for that long (s). A
+    message of the wrong size or names, or not finite, is refused and counted (``rejected``).
 
-    def __init__(self, names, timeout: float | None = None, period: float = 1e-3):
+    LCM hands the messages to a callback as they come (the system's inbox, as an
+    LcmSubscriberSystem's buffer); the periodic update takes in the newest. (Drake's
+    LcmSubscriberSystem of a Python message type keeps the message as a Python object in its
+    abstract state, which context copies and its updates deep-copy: the controller's side cost
+    twice as much per tick with them, benchmarks/lcm_split.py.)"""
+
+    def __init__(self, lcm: DrakeLcm, channel: str, names, timeout: float | None = None, period: float = 1e-3):
         super().__init__()
         self._names, self._timeout = list(names), timeout
         n = len(names)
-        self._message = self.DeclareAbstractInputPort("message", AbstractValue.Make(lcmtypes.lcmt_drake_signal()))
-        # State: value (n), the last message's timestamp, when it changed (s), rejected count, seen (0/1).
+        self._inbox, self._refused = None, 0
+        lcm.Subscribe(channel, self._on_message)
+        # State: value (n), the last message's timestamp, when it was taken in (s), refused, seen (0/1).
         self._state = self.DeclareDiscreteState(np.r_[np.zeros(n), -1.0, 0.0, 0.0, 0.0])
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("value", n, self._calc_value, {self.discrete_state_ticket(self._state)})
         self.DeclareVectorOutputPort("rejected", 1, lambda c, o: o.SetAtIndex(0, c.get_discrete_state(self._state).value()[n + 2]),
                                      {self.discrete_state_ticket(self._state)})
 
+    def _on_message(self, data: bytes) -> None:
+        decoded = DecodeSignal(data, self._names)
+        if decoded is None:
+            self._refused += 1
+        else:
+            self._inbox = decoded
+
     def _update(self, context, discrete_state):
         s = discrete_state.get_mutable_value(self._state)
         n = len(self._names)
-        msg = self._message.Eval(context)
-        if msg.timestamp != s[n] and (msg.dim or msg.timestamp):
-            ok = (msg.dim == n and list(msg.coord) == self._names and np.all(np.isfinite(msg.val)))
-            if ok:
-                s[:n] = msg.val
-                s[n + 3] = 1.0
-            else:
-                s[n + 2] += 1.0
-            s[n] = msg.timestamp
-            s[n + 1] = context.get_time()
+        if self._inbox is not None and self._inbox[0] != s[n]:
+            s[n], s[:n] = self._inbox
+            s[n + 1], s[n + 3] = context.get_time(), 1.0
+        s[n + 2] = self._refused
 
     def _calc_value(self, context, output):
         s = context.get_discrete_state(self._state).value()
@@ -155,40 +188,67 @@ class SignalDecoder(LeafSystem):
         output.SetFromVector(np.zeros(n) if stale else s[:n])
 
 
-class StatusWatchdog(LeafSystem):
-    """``link_lost`` = 1 while the arm's or the base's status has not changed for ``timeout`` (or
-    has not come yet): by the messages' own stamps, so the two sides' clocks need not agree."""
+class RobotStatusReceiver(LeafSystem):
+    """The controller's view of the robot: the newest arm status (``lcmt_panda_status``) and base
+    status (``lcmt_drake_signal``), sampled every ``period`` (LCM's callbacks fill an inbox, as
+    SignalReceiver's), and the link's watchdog.
 
-    def __init__(self, timeout: float, period: float = 1e-3):
+    Outputs: ``robot_state`` in MocaPlant's order (q_base, q_arm, v_base, v_arm), ``base_state``
+    (x, y, ψ, ẋ, ẏ, ψ̇), ``status_utime`` (the newest arm status's, which the command echoes),
+    ``status_seen`` (both statuses have come), ``link_lost`` = 1 while the arm's or the base's
+    status has not changed for ``timeout`` (or has not come yet): by the messages' own stamps, so
+    the two sides' clocks need not agree; ``link_status`` (lost, losses); ``rejected`` (base
+    statuses refused: wrong names or size, not finite; arm statuses not of 7 finite joints)."""
+
+    def __init__(self, lcm: DrakeLcm, timeout: float, period: float = 1e-3):
         super().__init__()
         self._timeout = timeout
-        self._arm = self.DeclareAbstractInputPort("panda_status", AbstractValue.Make(lcmtypes.lcmt_panda_status()))
-        self._base = self.DeclareAbstractInputPort("base_status", AbstractValue.Make(lcmtypes.lcmt_drake_signal()))
-        # State: arm utime, when it changed, base timestamp, when it changed, lost (0/1), losses.
-        self._state = self.DeclareDiscreteState(np.array([-1.0, -np.inf, -1.0, -np.inf, 1.0, 0.0]))
+        self._arm, self._base, self._refused = None, None, 0
+        lcm.Subscribe(CHANNELS["status"], self._on_arm)
+        lcm.Subscribe(CHANNELS["base_status"], self._on_base)
+        # State: robot_state (20), arm utime, when it changed, base timestamp, when it changed,
+        # lost (0/1), losses, refused.
+        self._state = self.DeclareDiscreteState(np.r_[np.zeros(20), -1.0, -np.inf, -1.0, -np.inf, 1.0, 0.0, 0.0])
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("link_lost", 1, lambda c, o: o.SetAtIndex(0, c.get_discrete_state(self._state).value()[4]),
-                                     {self.discrete_state_ticket(self._state)})
-        self.DeclareVectorOutputPort("link_status", 2, lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[4:6]),
-                                     {self.discrete_state_ticket(self._state)})
-        self.DeclareVectorOutputPort("status_utime", 1, lambda c, o: o.SetAtIndex(0, c.get_discrete_state(self._state).value()[0]),
-                                     {self.discrete_state_ticket(self._state)})
+        ticket = {self.discrete_state_ticket(self._state)}
+        value = lambda c: c.get_discrete_state(self._state).value()  # noqa: E731
+        self.DeclareVectorOutputPort("robot_state", 20, lambda c, o: o.SetFromVector(value(c)[:20]), ticket)
+        self.DeclareVectorOutputPort("base_state", 6, lambda c, o: o.SetFromVector(value(c)[[0, 1, 2, 10, 11, 12]]), ticket)
+        self.DeclareVectorOutputPort("link_lost", 1, lambda c, o: o.SetAtIndex(0, value(c)[24]), ticket)
+        self.DeclareVectorOutputPort("link_status", 2, lambda c, o: o.SetFromVector(value(c)[24:26]), ticket)
+        self.DeclareVectorOutputPort("status_utime", 1, lambda c, o: o.SetAtIndex(0, value(c)[20]), ticket)
         self.DeclareVectorOutputPort("status_seen", 1, lambda c, o: o.SetAtIndex(
-            0, 1.0 if np.isfinite(c.get_discrete_state(self._state).value()[[1, 3]]).all() else 0.0),
-                                     {self.discrete_state_ticket(self._state)})
+            0, 1.0 if np.isfinite(value(c)[[21, 23]]).all() else 0.0), ticket)
+        self.DeclareVectorOutputPort("rejected", 1, lambda c, o: o.SetAtIndex(0, value(c)[26]), ticket)
+
+    def _on_arm(self, data: bytes) -> None:
+        parsed = DecodeArmStatus(data)
+        if parsed is None:
+            self._refused += 1
+        else:
+            self._arm = parsed
+
+    def _on_base(self, data: bytes) -> None:
+        decoded = DecodeSignal(data, BASE_STATUS_NAMES)
+        if decoded is None:
+            self._refused += 1
+        else:
+            self._base = decoded
 
     def _update(self, context, discrete_state):
         s = discrete_state.get_mutable_value(self._state)
         t = context.get_time()
-        arm, base = self._arm.Eval(context), self._base.Eval(context)
-        if arm.num_joints == NUM_ARM and arm.utime != s[0]:
-            s[0], s[1] = arm.utime, t
-        if base.dim == len(BASE_STATUS_NAMES) and base.timestamp != s[2]:
-            s[2], s[3] = base.timestamp, t
-        lost = 1.0 if (t - s[1] > self._timeout or t - s[3] > self._timeout) else 0.0
-        if lost and not s[4]:
-            s[5] += 1.0
-        s[4] = lost
+        if self._arm is not None and self._arm[0] != s[20]:
+            s[20], s[3:10], s[13:20] = self._arm
+            s[21] = t
+        if self._base is not None and self._base[0] != s[22]:
+            stamp, x = self._base
+            s[22], s[0:3], s[10:13] = stamp, x[:3], x[3:]
+            s[23] = t
+        lost = 1.0 if (t - s[21] > self._timeout or t - s[23] > self._timeout) else 0.0
+        if lost and not s[24]:
+            s[25] += 1.0
+        s[24], s[26] = lost, self._refused
 
 
 class TorqueCommandPublisher(LeafSystem):
@@ -271,58 +331,31 @@ def ArmEffortLimits() -> np.ndarray:
 
 def AddLcmRobotInterface(builder: DiagramBuilder, lcm: DrakeLcm, config: LcmRobotConfig | None = None,
                          add=None) -> LcmRobotInterface:
-    """The controller's end (module docstring): status in, commands out, the link's watchdog."""
+    """The controller's end (module docstring): the status in (RobotStatusReceiver, with the link's
+    watchdog), the commands out."""
     config = config or LcmRobotConfig()
     add = add or builder.AddNamedSystem
     s = {}
-    s["lcm_panda_status"] = add("lcm_panda_status", LcmSubscriberSystem.Make(
-        CHANNELS["status"], lcmtypes.lcmt_panda_status, lcm, use_cpp_serializer=True))
-    s["lcm_panda_status_py"] = add("lcm_panda_status_py", LcmSubscriberSystem.Make(
-        CHANNELS["status"], lcmtypes.lcmt_panda_status, lcm))
-    s["panda_status_receiver"] = add("panda_status_receiver", PandaStatusReceiver(NUM_ARM))
-    builder.Connect(s["lcm_panda_status"].get_output_port(), s["panda_status_receiver"].get_input_port())
-    s["lcm_base_status"] = add("lcm_base_status", LcmSubscriberSystem.Make(
-        CHANNELS["base_status"], lcmtypes.lcmt_drake_signal, lcm))
-    s["base_status_decoder"] = add("base_status_decoder", SignalDecoder(BASE_STATUS_NAMES, period=config.arm_period))
-    builder.Connect(s["lcm_base_status"].get_output_port(), s["base_status_decoder"].GetInputPort("message"))
-    # robot_state as MocaPlant's: (q_base, q_arm, v_base, v_arm) from (base status, arm q, arm v).
-    mux = s["robot_state_mux"] = add("robot_state_mux", Multiplexer([6, NUM_ARM, NUM_ARM]))
-    builder.Connect(s["base_status_decoder"].GetOutputPort("value"), mux.get_input_port(0))
-    rx = s["panda_status_receiver"]
-    builder.Connect(rx.get_position_measured_output_port(), mux.get_input_port(1))
-    builder.Connect(rx.get_velocity_measured_output_port(), mux.get_input_port(2))
-    P = np.zeros((20, 20))
-    order = list(range(0, 3)) + list(range(6, 13)) + list(range(3, 6)) + list(range(13, 20))
-    for row, col in enumerate(order):
-        P[row, col] = 1.0
-    robot_state = s["robot_state"] = add("robot_state", MatrixGain(P))
-    builder.Connect(mux.get_output_port(), robot_state.get_input_port())
-    watchdog = s["lcm_status_watchdog"] = add("lcm_status_watchdog", StatusWatchdog(config.status_timeout,
-                                                                                    config.arm_period))
-    builder.Connect(s["lcm_panda_status_py"].get_output_port(), watchdog.GetInputPort("panda_status"))
-    builder.Connect(s["lcm_base_status"].get_output_port(), watchdog.GetInputPort("base_status"))
+    status = s["lcm_robot_status"] = add("lcm_robot_status", RobotStatusReceiver(lcm, config.status_timeout,
+                                                                                 config.arm_period))
     # Commands. (Drake's PandaCommandSender and LcmPublisherSystem would publish from the first
     # step and stamp the simulation's time, which the real driver takes for stale.)
     encoder = s["panda_command_publisher"] = add("panda_command_publisher", TorqueCommandPublisher(
         lcm, CHANNELS["command"], config.arm_period))
-    builder.Connect(watchdog.GetOutputPort("status_seen"), encoder.GetInputPort("status_seen"))
-    builder.Connect(watchdog.GetOutputPort("status_utime"), encoder.GetInputPort("status_utime"))
-    base_encoder = s["base_command_encoder"] = add("base_command_encoder", SignalEncoder(BASE_COMMAND_NAMES))
-    s["lcm_base_command"] = add("lcm_base_command", LcmPublisherSystem.Make(
-        CHANNELS["base_command"], lcmtypes.lcmt_drake_signal, lcm, config.base_command_period))
-    builder.Connect(base_encoder.get_output_port(), s["lcm_base_command"].get_input_port())
-    hand_encoder = s["hand_command_encoder"] = add("hand_command_encoder", SignalEncoder(HAND_COMMAND_NAMES))
-    s["lcm_hand_command"] = add("lcm_hand_command", LcmPublisherSystem.Make(
-        CHANNELS["hand_command"], lcmtypes.lcmt_drake_signal, lcm, config.hand_command_period))
-    builder.Connect(hand_encoder.get_output_port(), s["lcm_hand_command"].get_input_port())
-    return LcmRobotInterface(robot_state.get_output_port(), s["base_status_decoder"].GetOutputPort("value"),
-                             encoder.GetInputPort("torque"), base_encoder.get_input_port(), hand_encoder.get_input_port(),
-                             watchdog.GetOutputPort("link_lost"), ArmEffortLimits(), s)
+    builder.Connect(status.GetOutputPort("status_seen"), encoder.GetInputPort("status_seen"))
+    builder.Connect(status.GetOutputPort("status_utime"), encoder.GetInputPort("status_utime"))
+    base = s["base_command_publisher"] = add("base_command_publisher", SignalPublisher(
+        lcm, CHANNELS["base_command"], BASE_COMMAND_NAMES, config.base_command_period))
+    hand = s["hand_command_publisher"] = add("hand_command_publisher", SignalPublisher(
+        lcm, CHANNELS["hand_command"], HAND_COMMAND_NAMES, config.hand_command_period))
+    return LcmRobotInterface(status.GetOutputPort("robot_state"), status.GetOutputPort("base_state"),
+                             encoder.GetInputPort("torque"), base.get_input_port(), hand.get_input_port(),
+                             status.GetOutputPort("link_lost"), ArmEffortLimits(), s)
 
 
-def _rejected(decoder, root_context) -> float:
-    """How many messages a SignalDecoder has refused (wrong names or size, not finite)."""
-    return decoder.GetOutputPort("rejected").Eval(decoder.GetMyContextFromRoot(root_context))[0]
+def _rejected(receiver, root_context) -> float:
+    """How many messages a SignalReceiver or RobotStatusReceiver has refused."""
+    return receiver.GetOutputPort("rejected").Eval(receiver.GetMyContextFromRoot(root_context))[0]
 
 
 def AddLcmInterface(builder: DiagramBuilder, lcm: DrakeLcm):
@@ -333,17 +366,15 @@ def AddLcmInterface(builder: DiagramBuilder, lcm: DrakeLcm):
 class StatusDrivenStepper:
     """Advances the controller's Simulator as FCI's control callback runs: one 1 ms tick per new
     arm status, so that the robot's clock sets the controller's (several ticks when several
-    statuses came at once, at most ``max_catch_up``). Before each tick the status subscribers take
-    in the newest messages (a forced update), so that the controllers' updates at that tick read
-    this status and the command published at its end answers it. A status that comes again with
+    statuses came at once, at most ``max_catch_up``). The tick's RobotStatusReceiver update takes
+    in this status, so that the controllers' updates at that tick read it and the command
+    published at its end answers it. A status that comes again with
     the same ``utime`` (the robot waited for an answer that was lost) is answered again with the
     last command, without a tick."""
 
     def __init__(self, simulator, teleop, lcm: DrakeLcm, period: float = 1e-3, max_catch_up: int = 50):
         self._simulator, self._lcm, self._period, self._max = simulator, lcm, period, max_catch_up
         root = simulator.get_mutable_context()
-        self._subscribers = [(teleop[name], teleop[name].GetMyMutableContextFromRoot(root))
-                             for name in ("lcm_base_status", "lcm_panda_status", "lcm_panda_status_py")]
         publisher = teleop["panda_command_publisher"]
         self._publisher = (publisher, publisher.GetMyContextFromRoot(root))
         self._latest, self._answered = None, None
@@ -372,8 +403,6 @@ class StatusDrivenStepper:
         if self.fresh:
             n = min(self.fresh, self._max)
             self.fresh = self.repeats = 0
-            for subscriber, context in self._subscribers:
-                subscriber.ExecuteForcedEvents(context, publish=False)
             # On the periodic events' own grid (k * period, as Drake computes them): a boundary a
             # rounding error past an event would publish its command before the update it answers.
             k = round(self._simulator.get_context().get_time() / self._period)
@@ -402,8 +431,7 @@ def MakeLcmController(scenario, lcm: DrakeLcm, operator=None, reflex: bool = Tru
         teleop_config.reflex = None
     teleop = MakeTeleoperationDiagram(teleop_config, tasks, lcm=lcm, lcm_config=LcmRobotConfig())
     builder = DiagramBuilder()
-    builder.AddNamedSystem("controller", teleop.diagram)
-    AddLcmInterface(builder, lcm)
+    builder.AddNamedSystem("controller", teleop.diagram)  # LCM is pumped by the stepper, not an LcmInterfaceSystem
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     return simulator, teleop, StatusDrivenStepper(simulator, teleop, lcm), tasks, source
@@ -424,7 +452,7 @@ def ControllerSummary(scenario, teleop, simulator, tasks, source, wall: float, e
     done = operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(context))[0] >= len(tasks)
     return {"scenario": scenario.name, "sim_time_s": round(t, 3), "realtime_factor": round(t / wall, 3) if wall > 0 else None,
             "link_lost_s": round(float(np.sum(dt[status[:, 0] > 0.5])) if len(status) else 0.0, 3),
-            "base_status_rejected": int(_rejected(teleop["base_status_decoder"], context)),
+            "status_rejected": int(_rejected(teleop["lcm_robot_status"], context)),
             "link_losses": int(status[-1, 1]) if len(status) else 0,
             "max_torque_ratio": round(float(np.max(np.abs(tau) / limits)) if len(tau) else 0.0, 4),
             "mode_switches": int(np.sum(np.abs(np.diff(log["mode"][:, 0])) > 0.5)) if "mode" in log and len(log["mode"]) else 0,
@@ -446,7 +474,7 @@ def RunLcmController(scenario, lcm_url: str, duration: float | None = None, prog
     lcm = OpenLcm(lcm_url)
     simulator, teleop, stepper, tasks, source = MakeLcmController(scenario, lcm, operator, reflex)
     context = simulator.get_context()
-    watchdog = teleop["lcm_status_watchdog"]
+    watchdog = teleop["lcm_robot_status"]
     operator = teleop["operator"]
     synthetic = source.kind == "synthetic"
     T = float(duration if duration is not None else operator.duration if source.kind == "mvnx" else scenario.duration)

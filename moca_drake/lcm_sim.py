@@ -47,8 +47,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 import drake as lcmtypes
 
 from moca_drake.lcm_robot import (BASE_COMMAND_NAMES, BASE_STATUS_NAMES, CHANNELS, HAND_COMMAND_NAMES, NUM_ARM,
-                                  AddLcmInterface, OpenLcm, SignalDecoder, _rejected)
-from pydrake.systems.lcm import LcmSubscriberSystem
+                                  OpenLcm, SignalReceiver, _rejected)
 
 LOCKSTEP, STRICT = "lockstep", "strict"
 #: drake-franka-driver's damping in its fallback controller (SetGainsForJointStiffnessErrorToTorque).
@@ -346,19 +345,12 @@ def MakeLcmSimulatedRobot(scene: str, lcm: DrakeLcm, plant_config=None, config: 
     builder.Connect(plant.get_state_output_port(moca.panda), link.GetInputPort("arm_state"))
     builder.Connect(plant.get_state_output_port(moca.summit_xl), link.GetInputPort("base_state"))
     builder.Connect(link.GetOutputPort("arm_torque"), moca.get_arm_actuation_input_port())
-    s["lcm_base_command"] = builder.AddNamedSystem("lcm_base_command", LcmSubscriberSystem.Make(
-        CHANNELS["base_command"], lcmtypes.lcmt_drake_signal, lcm))
-    base_decoder = s["base_command_decoder"] = builder.AddNamedSystem("base_command_decoder", SignalDecoder(
-        BASE_COMMAND_NAMES, timeout=config.base_command_timeout, period=config.period))
-    builder.Connect(s["lcm_base_command"].get_output_port(), base_decoder.GetInputPort("message"))
-    builder.Connect(base_decoder.GetOutputPort("value"), moca.get_base_velocity_commanded_input_port())
-    s["lcm_hand_command"] = builder.AddNamedSystem("lcm_hand_command", LcmSubscriberSystem.Make(
-        CHANNELS["hand_command"], lcmtypes.lcmt_drake_signal, lcm))
-    hand_decoder = s["hand_command_decoder"] = builder.AddNamedSystem("hand_command_decoder", SignalDecoder(
-        HAND_COMMAND_NAMES, period=1.0 / 80.0))
-    builder.Connect(s["lcm_hand_command"].get_output_port(), hand_decoder.GetInputPort("message"))
-    builder.Connect(hand_decoder.GetOutputPort("value"), moca.get_hand_closure_commanded_input_port())
-    AddLcmInterface(builder, lcm)
+    base = s["base_command_receiver"] = builder.AddNamedSystem("base_command_receiver", SignalReceiver(
+        lcm, CHANNELS["base_command"], BASE_COMMAND_NAMES, timeout=config.base_command_timeout, period=config.period))
+    builder.Connect(base.GetOutputPort("value"), moca.get_base_velocity_commanded_input_port())
+    hand = s["hand_command_receiver"] = builder.AddNamedSystem("hand_command_receiver", SignalReceiver(
+        lcm, CHANNELS["hand_command"], HAND_COMMAND_NAMES, period=1.0 / 80.0))
+    builder.Connect(hand.GetOutputPort("value"), moca.get_hand_closure_commanded_input_port())
     diagram = builder.Build()
     diagram.set_name("moca_behind_lcm")
     return diagram, moca, link, s
@@ -406,7 +398,7 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
     for name in ("closet_door_hinge", "valve_joint"):
         if moca.plant.HasJointNamed(name):
             angles[name + "_deg"] = round(float(np.degrees(moca.plant.GetJointByName(name).get_angle(plant_context))), 1)
-    rejected = {name: int(_rejected(systems[name], context)) for name in ("base_command_decoder", "hand_command_decoder")}
+    rejected = {name: int(_rejected(systems[name], context)) for name in ("base_command_receiver", "hand_command_receiver")}
     stats = dict(link.stats)
     stats["waited_s"] = round(stats["waited_s"], 3)
     stats["longest_wait_s"] = round(stats["longest_wait_s"], 3)

@@ -112,10 +112,10 @@ def test_a_stalled_status_gives_the_safe_command():
     np.testing.assert_allclose(after, safe, atol=1e-6)
     assert base_commands[-1].val == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
     assert moving > 0.01  # the operator leans from 1 s on: the base was being driven
-    watchdog = teleop["lcm_status_watchdog"]
+    watchdog = teleop["lcm_robot_status"]
     lost, losses = watchdog.GetOutputPort("link_status").Eval(watchdog.GetMyContextFromRoot(simulator.get_context()))
     assert lost == 1.0 and losses >= 1.0
-    decoder = teleop["base_status_decoder"]
+    decoder = teleop["lcm_robot_status"]
     assert decoder.GetOutputPort("rejected").Eval(decoder.GetMyContextFromRoot(simulator.get_context()))[0] == 1.0
 
 

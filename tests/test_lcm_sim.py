@@ -87,6 +87,7 @@ def test_a_command_the_arm_cannot_take_stops_it_with_the_reason(case, why):
 
     client = Client(lcm, torque)
     result = _run(client, 0.5)
+    lcm.HandleSubscriptions(0)  # the statuses sent once stopped, which nothing waited for
     assert result["ended"].startswith(f"a command refused at t = {bad_at * 1e-3:.3f} s: ")
     assert re.search(why, result["ended"]), result["ended"]
     at, after = client.statuses[bad_at], client.statuses[bad_at + 1]  # the torque over the cycle of `at`

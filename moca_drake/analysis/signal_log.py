@@ -81,7 +81,7 @@ SIGNALS = {
                                                       "sample_rate"),
                          "live EMG (Trigno SDK server): stalled or disconnected (0/1), age of the newest frame (s), "
                          "frames and dropped frames so far, connections made, a flat channel (0/1)"),
-    "lcm_link": Signal("lcm_status_watchdog", "link_status", ("lost", "losses"),
+    "lcm_link": Signal("lcm_robot_status", "link_status", ("lost", "losses"),
                        "the robot over LCM: its status stale (0/1), the losses so far (moca_drake.lcm_robot)"),
     "door_clearance": Signal("door_clearance_monitor", "clearance", ("d", "d_platform"),
                              "smallest distance between the door and the robot's platform and arm (not the hand, which "

@@ -1,0 +1,119 @@
+"""The controller's side of the LCM seam alone (``moca-drake run SCENARIO --robot lcm``), unpaced.
+
+The controllers, the human side and the operator of a scenario (moca_drake.lcm_robot.
+MakeLcmController, on an in-process ``memq://`` LCM) answer a stand-in robot: every command is
+answered at once with the next status (the arm moving on a smooth trajectory, so that nothing is
+served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one JSON object:
+
+- ``controller_us_per_tick``: wall time per tick of the controller's side (StatusDrivenStepper.
+  step: LCM handling, the tick's AdvanceTo, the command's encoding), the stand-in robot's own
+  time left out; ``realtime_factor_unpaced`` = 1000 / that.
+- ``held_status_us_per_tick_one_call`` and ``..._per_tick_calls``: the same diagram with a status
+  that does not change, advanced 1 s in one AdvanceTo and in 1000 (one per tick): the
+  controllers' own cost, and what calling AdvanceTo once per tick adds (the Simulator
+  redetermines the witness functions of every system at the end of each call: about 2 µs per
+  Python system).
+- ``decode_us``: per message, the receivers' decoding and checks (moca_drake.lcm_robot.
+  DecodeArmStatus, DecodeSignal: the generated decoder, run once in LCM's callback), against the
+  deep copy of a Python message that Drake's LcmSubscriberSystem of a Python type makes at its
+  every update and context copy: what the change to the receivers bought (the side cost 1418 µs
+  per tick before it on the 2-core machine of 2026-12-20, 446-501 µs after, docs/lcm.md).
+
+    python benchmarks/lcm_split.py [--scenario door_opening] [--seconds 3]
+"""
+
+import argparse
+import copy
+import json
+import time
+
+import numpy as np
+from pydrake.lcm import DrakeLcm
+
+import drake as lcmtypes
+from moca_drake.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmStatus, DecodeSignal, MakeLcmController
+from moca_drake.plant import Q_READY
+from moca_drake.scenarios import LoadScenario, ScenarioPath
+
+
+def _status_messages():
+    arm = lcmtypes.lcmt_panda_status()
+    arm.num_joints = 7
+    for name in ("joint_position_desired", "joint_velocity_desired", "joint_acceleration_desired", "joint_torque",
+                 "joint_torque_desired", "joint_torque_external"):
+        setattr(arm, name, [0.0] * 7)
+    arm.control_mode = lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE
+    base = lcmtypes.lcmt_drake_signal()
+    base.dim, base.coord, base.val = 6, list(BASE_STATUS_NAMES), [0.0] * 6
+    return arm, base
+
+
+def _publish(lcm, arm, base, k, moving=True):
+    t = k * 1e-3
+    phase = 2 * np.pi * 0.5 * t + np.arange(7)
+    arm.joint_position = list(Q_READY + (0.05 * np.sin(phase) if moving else 0.0))
+    arm.joint_velocity = list(0.05 * np.pi * np.cos(phase) if moving else np.zeros(7))
+    arm.utime, arm.robot_utime, base.timestamp = 1_000_000 + k, 1000 * k, 1000 * k
+    lcm.Publish(CHANNELS["base_status"], base.encode())
+    lcm.Publish(CHANNELS["status"], arm.encode())
+
+
+def Measure(scenario_name: str, seconds: float) -> dict:
+    scenario = LoadScenario(ScenarioPath(scenario_name))
+    lcm = DrakeLcm("memq://")
+    simulator, teleop, stepper, _, _ = MakeLcmController(scenario, lcm)
+    arm, base = _status_messages()
+    n = int(round(seconds * 1000))
+    warm = 200
+    for k in range(warm):
+        _publish(lcm, arm, base, k)
+        stepper.step(0.0)
+    spent = 0.0
+    for k in range(warm, warm + n):
+        _publish(lcm, arm, base, k)
+        start = time.perf_counter()
+        stepper.step(0.0)
+        spent += time.perf_counter() - start
+    per_tick = 1e6 * spent / n
+    # The same diagram, the status held: its own cost, in one call and in one call per tick.
+    _publish(lcm, arm, base, warm + n, moving=False)
+    lcm.HandleSubscriptions(0)
+    t0 = simulator.get_context().get_time()
+    start = time.perf_counter()
+    simulator.AdvanceTo(t0 + 1.0)
+    one_call = 1e3 * (time.perf_counter() - start)
+    k0 = round((t0 + 1.0) / 1e-3)
+    start = time.perf_counter()
+    for k in range(1, 1001):
+        simulator.AdvanceTo((k0 + k) * 1e-3)
+    per_call = 1e3 * (time.perf_counter() - start)
+    # Decoding, per message.
+    _publish(DrakeLcm("memq://"), arm, base, 1)
+    arm_bytes, base_bytes = arm.encode(), base.encode()
+    reps = 2000
+
+    def each(f, *args):
+        start = time.perf_counter()
+        for _ in range(reps):
+            f(*args)
+        return round(1e6 * (time.perf_counter() - start) / reps, 1)
+
+    return {"scenario": scenario_name, "ticks": n, "controller_us_per_tick": round(per_tick, 1),
+            "realtime_factor_unpaced": round(1000.0 / per_tick, 2),
+            "held_status_us_per_tick_one_call": round(one_call, 1),
+            "held_status_us_per_tick_calls": round(per_call, 1),
+            "decode_us": {"arm_status_checked": each(DecodeArmStatus, arm_bytes),
+                          "base_status_checked": each(DecodeSignal, base_bytes, BASE_STATUS_NAMES),
+                          "deep_copy_of_a_python_arm_status": each(copy.deepcopy, arm)}}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="door_opening")
+    parser.add_argument("--seconds", type=float, default=3.0)
+    args = parser.parse_args()
+    print(json.dumps(Measure(args.scenario, args.seconds), indent=2))
+
+
+if __name__ == "__main__":
+    main()
