@@ -136,6 +136,14 @@ class ArmLcmLink(LeafSystem):
         self._last_utime = 0
         self._anchor = None  # wall clock minus simulated time, for the pacing
         self._answered = deque(maxlen=100)  # per cycle: did a command come in time (success rate)
+        self._in_time = 0
+        self._status_msg = lcmtypes.lcmt_panda_status()
+        self._status_msg.num_joints = NUM_ARM
+        self._status_msg.joint_velocity_desired = self._status_msg.joint_acceleration_desired = [0.0] * NUM_ARM
+        self._status_msg.joint_torque_external = [0.0] * NUM_ARM
+        self._status_msg.control_mode = lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE
+        self._base_msg = lcmtypes.lcmt_drake_signal()
+        self._base_msg.dim, self._base_msg.coord = len(BASE_STATUS_NAMES), list(BASE_STATUS_NAMES)
         self._lost_run = 0
         self._commanded = False
         self._last_command_wall = None
@@ -172,24 +180,19 @@ class ArmLcmLink(LeafSystem):
     def _status(self, t: float, x: np.ndarray, base: np.ndarray, tau: np.ndarray) -> None:
         utime = max(int(time.time() * 1e6), self._last_utime + 1)  # the driver's stamp: the wall clock, in µs
         self._last_utime = utime
-        msg = lcmtypes.lcmt_panda_status()
+        msg = self._status_msg
         msg.utime = utime
-        msg.num_joints = NUM_ARM
-        q, v = list(x[:NUM_ARM]), list(x[NUM_ARM:])
-        msg.joint_position, msg.joint_position_desired = q, q
-        msg.joint_velocity, msg.joint_velocity_desired = v, [0.0] * NUM_ARM
-        msg.joint_acceleration_desired = [0.0] * NUM_ARM
-        msg.joint_torque = msg.joint_torque_desired = [float(f) for f in tau]
-        msg.joint_torque_external = [0.0] * NUM_ARM
-        msg.control_command_success_rate = (float(np.mean(self._answered)) if self._answered else 0.0)
+        q, v = x[:NUM_ARM].tolist(), x[NUM_ARM:].tolist()
+        msg.joint_position = msg.joint_position_desired = q
+        msg.joint_velocity = v
+        msg.joint_torque = msg.joint_torque_desired = tau.tolist()
+        msg.control_command_success_rate = self._in_time / len(self._answered) if self._answered else 0.0
         msg.robot_mode = (lcmtypes.lcmt_panda_status.kReflex if self.ended else
                           lcmtypes.lcmt_panda_status.kMove if self._commanded else lcmtypes.lcmt_panda_status.kIdle)
         msg.robot_utime = int(round(t * 1e6))  # the robot's clock: the simulated time
-        msg.control_mode = lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE
         self._status_bytes = msg.encode()
-        signal = lcmtypes.lcmt_drake_signal()
-        signal.dim, signal.val, signal.coord = len(BASE_STATUS_NAMES), [float(b) for b in base], list(BASE_STATUS_NAMES)
-        signal.timestamp = msg.robot_utime
+        signal = self._base_msg
+        signal.val, signal.timestamp = base.tolist(), msg.robot_utime
         self._base_bytes = signal.encode()
         if len(self._recent) == self._recent.maxlen:
             self._recent_set.discard(self._recent[0])
@@ -197,6 +200,13 @@ class ArmLcmLink(LeafSystem):
         self._recent_set.add(utime)
         self._status_utime = utime
         self.stats["statuses"] += 1
+
+    def _count(self, in_time: bool) -> None:
+        """One more cycle in the success rate's window (the last 100 cycles)."""
+        if len(self._answered) == self._answered.maxlen:
+            self._in_time -= self._answered[0]
+        self._answered.append(1 if in_time else 0)
+        self._in_time += 1 if in_time else 0
 
     def _pace(self, t: float) -> None:
         """Never ahead of the wall clock; behind it by more than catch_up_s, the pace restarts from
@@ -265,7 +275,7 @@ class ArmLcmLink(LeafSystem):
         if self._commanded:
             self.stats["waited_s"] += waited
             self.stats["longest_wait_s"] = max(self.stats["longest_wait_s"], waited)
-        self._answered.append(1.0)
+        self._count(True)
         return self._answer
 
     def _wait_strict(self, t: float):
@@ -287,7 +297,7 @@ class ArmLcmLink(LeafSystem):
         while self._newest is None and time.monotonic() < deadline:
             self._poll(deadline - time.monotonic())
         if self._newest is None:
-            self._answered.append(0.0)
+            self._count(False)
             self._lost_run += 1
             self.stats["lost_cycles"] += 1
             if self._lost_run > config.lost_packets_tolerance:
@@ -299,7 +309,7 @@ class ArmLcmLink(LeafSystem):
         command, arrived = self._newest
         self._newest = None
         self._last_command_wall = arrived
-        self._answered.append(1.0)
+        self._count(True)
         self._lost_run = 0
         if abs(time.time() * 1e6 - command.utime) > config.expire_s * 1e6:
             self.stats["expired"] += 1
