@@ -210,13 +210,14 @@ def _reap(*processes):
         p.wait()
 
 
-@pytest.mark.parametrize("killed", ["lcm-sim", "controller"])
-def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed):
+@pytest.mark.parametrize("killed", ["lcm-sim", "controller", "controller by Ctrl-C"])
+def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed, tmp_path):
     """The README's two terminals as two processes over udpm on this machine: once the robot's
     simulated time has passed 1 s, one is killed (SIGKILL); the other ends on its own with exit
     code 1 and says why. The controller's side ends ROBOT_GONE_S after the robot's status stops
     and prints its summary (FAILED, the reason); lcm-sim commands_gone_s after the commands stop.
-    The bound in wall-clock seconds is generous (a busy machine); the reasons are exact."""
+    Ctrl-C (SIGINT) of the controller ends it with its summary and its --metrics written up to
+    then. The bound in wall-clock seconds is generous (a busy machine); the reasons are exact."""
     import signal
     import time
 
@@ -225,11 +226,20 @@ def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed)
 
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
     clock = _RobotClock(url)
-    sim, ctl = _start("navigation", url, "--duration", "60")
+    metrics = tmp_path / "metrics.json"
+    sim, ctl = _start("navigation", url, "--duration", "60", "--metrics", str(metrics))
     try:
         clock.wait_until(1.0, (sim, ctl), timeout=240.0)  # both started, commanding and answering
         victim, survivor = (sim, ctl) if killed == "lcm-sim" else (ctl, sim)
-        victim.send_signal(signal.SIGKILL)
+        if killed == "controller by Ctrl-C":
+            ctl.send_signal(signal.SIGINT)
+            out, err = ctl.communicate(timeout=30.0)
+            assert ctl.returncode == 1 and "FAILED" in out and "ended: interrupted (Ctrl-C) at t = " in out, (out, err)
+            assert "Traceback" not in err
+            written = __import__("json").loads(metrics.read_text())
+            assert written["ended"].startswith("interrupted (Ctrl-C)") and written["sim_time_s"] >= 1.0
+        else:
+            victim.send_signal(signal.SIGKILL)
         start = time.perf_counter()
         out, err = survivor.communicate(timeout=30.0)
         elapsed = time.perf_counter() - start
