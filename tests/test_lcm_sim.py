@@ -164,3 +164,55 @@ def test_strict_drops_an_expired_command_for_the_drivers_damping():
     for at, after in zip(client.statuses[60:150], client.statuses[61:151]):  # the torque over the cycle of `at`
         q, v = np.array(at.joint_position), np.array(at.joint_velocity)
         np.testing.assert_allclose(after.joint_torque, GRAVITY(q) - DRIVER_DAMPING * v, atol=1e-9)
+
+
+def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_over_limit_torque_stops_it():
+    """`lcm-sim empty --strict` in its own process, the client in this one over udpm (the message
+    definitions alone, and the arm's gravity torque from the controllers' model): the status is
+    stamped as drake-franka-driver's (utime the wall clock, robot_utime the robot's 1 ms clock,
+    torque mode, Idle then Move); 1 s of gravity compensation holds the arm within 1 mrad at the
+    real arm's timing; then a torque of 150 N m on joint 1 is refused: lcm-sim ends with exit
+    code 1 and the reason on one line, no traceback, and the torque was never applied."""
+    import json
+    import subprocess
+    import sys
+    import time
+
+    from test_lcm_robot import _free_udp_port
+
+    url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
+    sim = subprocess.Popen([sys.executable, "-m", "moca_drake.cli", "lcm-sim", "empty", "--strict", "--lcm-url", url],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lcm = DrakeLcm(url)
+    client = Client(lcm, lambda status: None)
+    wall_start = time.time()
+    try:
+        deadline = time.monotonic() + 240.0
+        while not client.statuses:  # lcm-sim starting (imports, the plant)
+            assert time.monotonic() < deadline and sim.poll() is None, sim.communicate()
+            lcm.HandleSubscriptions(20)
+        client.torque = lambda status: _hold(status) if status.robot_utime < 1_000_000 else (
+            np.r_[150.0, _hold(status)[1:]])
+        while sim.poll() is None and time.monotonic() < deadline:
+            lcm.HandleSubscriptions(2)
+            client.poll(0.0)
+        out, err = sim.communicate(timeout=30.0)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+        sim.wait()
+    first, statuses = client.statuses[0], client.statuses
+    assert first.robot_mode == lcmtypes.lcmt_panda_status.kIdle and first.control_mode == \
+        lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE
+    assert abs(first.utime * 1e-6 - wall_start) < 240.0  # the wall clock in µs, as the driver stamps it
+    held = [s for s in statuses if 0 < s.robot_utime <= 1_000_000]
+    assert held and all(s.robot_mode == lcmtypes.lcmt_panda_status.kMove for s in held)
+    assert np.diff([s.robot_utime for s in held]).min() == 1000  # one status a cycle
+    q0, q1 = np.array(held[0].joint_position), np.array(held[-1].joint_position)
+    assert np.max(np.abs(q1 - q0)) < 1e-3
+    assert max(abs(s.joint_torque[0]) for s in statuses) < 87.0  # the 150 N m never applied
+    assert sim.returncode == 1 and "Traceback" not in err, err
+    result = json.loads(out)
+    assert "joint_torque[0] = 150 N m beyond the Panda's limit of 87 N m" in result["ended"]
+    reason = [line for line in err.splitlines() if "ended:" in line]
+    assert len(reason) == 1 and "tau_J_range_violation" in reason[0]
