@@ -140,7 +140,7 @@ class ArmLcmLink(LeafSystem):
         self._status_msg = lcmtypes.lcmt_panda_status()
         self._status_msg.num_joints = NUM_ARM
         self._status_msg.joint_velocity_desired = self._status_msg.joint_acceleration_desired = [0.0] * NUM_ARM
-        self._status_msg.joint_torque_external = [0.0] * NUM_ARM
+        self._previous, self._external = None, np.zeros(NUM_ARM)
         self._status_msg.control_mode = lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE
         self._base_msg = lcmtypes.lcmt_drake_signal()
         self._base_msg.dim, self._base_msg.coord = len(BASE_STATUS_NAMES), list(BASE_STATUS_NAMES)
@@ -186,6 +186,7 @@ class ArmLcmLink(LeafSystem):
         msg.joint_position = msg.joint_position_desired = q
         msg.joint_velocity = v
         msg.joint_torque = msg.joint_torque_desired = tau.tolist()
+        msg.joint_torque_external = self._external.tolist()
         msg.control_command_success_rate = self._in_time / len(self._answered) if self._answered else 0.0
         msg.robot_mode = (lcmtypes.lcmt_panda_status.kReflex if self.ended else
                           lcmtypes.lcmt_panda_status.kMove if self._commanded else lcmtypes.lcmt_panda_status.kIdle)
@@ -231,6 +232,12 @@ class ArmLcmLink(LeafSystem):
         if self._commanded:
             self._pace(t)
         self._answer = None
+        q_all = np.concatenate([base[:3], x[:NUM_ARM]])
+        v_all = np.concatenate([base[3:], x[NUM_ARM:]])
+        if self._previous is not None:  # τ_ext over the last cycle, as the robot estimates it from its model
+            q_prev, v_prev = self._previous
+            self._external = self._gravity.dynamics(q_prev, v_prev, v_all, self._config.period) - tau_now
+        self._previous = (q_all, v_all)
         self._status(t, x, base, tau_now)
         self._publish()
         if self.ended is not None:  # stopped: the status goes on (mode Reflex) until the run ends
@@ -320,8 +327,10 @@ class ArmLcmLink(LeafSystem):
 
 
 def _ControllerModel():
-    """The arm's joint torque limits and its gravity torque g(q_arm), from the controllers' model of
-    MOCA (the same model files as the simulated arm's, the hand lumped)."""
+    """The arm's joint torque limits, its gravity torque g(q_arm) and the arm's rows of the rigid
+    body dynamics, from the controllers' model of MOCA (the same model files as the simulated
+    arm's, the hand lumped): ``dynamics(q, v, v_next, h)`` = [M(q) (v_next - v)/h + C(q, v) v -
+    tau_g(q)] over the arm's joints, for q, v over the base and the arm."""
     from moca_drake.plant import ARM_JOINTS, MakeMocaControllerPlant, _actuator_of
 
     plant = MakeMocaControllerPlant().plant
@@ -334,6 +343,13 @@ def _ControllerModel():
         plant.SetPositions(context, q)
         return -plant.CalcGravityGeneralizedForces(context)[3:]
 
+    def dynamics(q_all, v_all, v_next, h):
+        plant.SetPositionsAndVelocities(context, np.concatenate([q_all, v_all]))
+        M = plant.CalcMassMatrix(context)
+        rows = M @ ((v_next - v_all) / h) + plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
+        return rows[3:]
+
+    gravity.dynamics = dynamics
     return limits, gravity
 
 

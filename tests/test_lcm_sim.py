@@ -216,3 +216,23 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
     assert "joint_torque[0] = 150 N m beyond the Panda's limit of 87 N m" in result["ended"]
     reason = [line for line in err.splitlines() if "ended:" in line]
     assert len(reason) == 1 and "tau_J_range_violation" in reason[0]
+
+
+def test_the_external_torque_in_the_status_is_what_the_arms_model_does_not_explain():
+    """joint_torque_external, as the robot estimates it from its model (M v̇ + C v - τ_g - τ over
+    each cycle, the controllers' model of the same files): held by gravity compensation it is zero
+    to 0.01 N m; falling under zero torque it stays within 0.05 N m while the joints speed up to
+    several rad/s (gravity and the inertial terms, tens of N m, cancel), and it becomes large once
+    the falling arm meets what the model lacks (its joint limits, the floor)."""
+    lcm = DrakeLcm("memq://")
+    held = Client(lcm, _hold)
+    _run(held, 0.3)
+    assert np.abs([s.joint_torque_external for s in held.statuses[2:]]).max() < 0.01
+    lcm = DrakeLcm("memq://")
+    falling = Client(lcm, lambda status: np.zeros(7))
+    _run(falling, 1.5)
+    external = np.abs([s.joint_torque_external for s in falling.statuses])
+    speed = np.abs([s.joint_velocity for s in falling.statuses]).max(axis=1)
+    free = slice(3, 100)  # the first 0.1 s, before any joint reaches its limit
+    assert external[free].max() < 0.05 and speed[free].max() > 2.0
+    assert external.max() > 10.0
