@@ -81,6 +81,33 @@ def OpenLcm(url: str, option: str = "--lcm-url") -> DrakeLcm:
     return lcm
 
 
+class CtrlC:
+    """Ctrl-C (SIGINT) as a flag while a loop runs, so that the loop ends at its next check with its
+    summary: a KeyboardInterrupt raised inside a callback that LCM or Drake's C++ runs can be lost on
+    its way out (seen on a busy machine: the controller went on). Outside the main thread, or
+    after the loop, Ctrl-C is as before."""
+
+    def __enter__(self):
+        import signal
+
+        self.pressed = False
+        try:
+            self._previous = signal.signal(signal.SIGINT, self._on)
+        except ValueError:  # not the main thread
+            self._previous = None
+        return self
+
+    def _on(self, signum, frame) -> None:
+        self.pressed = True
+
+    def __exit__(self, *exc) -> bool:
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
 BASE_STATUS_NAMES = ("x", "y", "yaw", "vx", "vy", "wz")
 BASE_COMMAND_NAMES = ("vx", "vy", "wz")
 HAND_COMMAND_NAMES = ("closure",)
@@ -479,8 +506,12 @@ def RunLcmController(scenario, lcm_url: str, duration: float | None = None, prog
     synthetic = source.kind == "synthetic"
     T = float(duration if duration is not None else operator.duration if source.kind == "mvnx" else scenario.duration)
     t, start, first, warned, ended, next_check = 0.0, time.monotonic(), None, False, None, 0.05
+    ctrl_c = CtrlC().__enter__()
     try:
         while t < T - 1e-9:
+            if ctrl_c.pressed:
+                ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
+                break
             if not stepper.step(0.05):
                 now = time.monotonic()
                 if stepper.last_status_wall is None:
@@ -513,6 +544,8 @@ def RunLcmController(scenario, lcm_url: str, duration: float | None = None, prog
                 break
     except KeyboardInterrupt:
         ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
+    finally:
+        ctrl_c.__exit__(None, None, None)
     wall = time.monotonic() - first if first is not None else 0.0
     trigno = getattr(getattr(operator, "emg_source", None), "client", None)
     if trigno is not None:

@@ -47,7 +47,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 import drake as lcmtypes
 
 from moca_drake.lcm_robot import (BASE_COMMAND_NAMES, BASE_STATUS_NAMES, CHANNELS, HAND_COMMAND_NAMES, NUM_ARM,
-                                  OpenLcm, SignalReceiver, _rejected)
+                                  CtrlC, OpenLcm, SignalReceiver, _rejected)
 
 LOCKSTEP, STRICT = "lockstep", "strict"
 #: drake-franka-driver's damping in its fallback controller (SetGainsForJointStiffnessErrorToTorque).
@@ -150,6 +150,7 @@ class ArmLcmLink(LeafSystem):
         self._fallback = False  # strict: an expired command: gravity compensation and damping
         self.first_command_wall = None
         self.ended = None  # why the arm stopped (None: running)
+        self.interrupted = None  # a callable: True once Ctrl-C was pressed (the run ends)
         self.ended_at = None
         self.stats = {"statuses": 0, "resent": 0, "commands": 0, "lost_cycles": 0, "expired": 0, "waited_s": 0.0,
                       "longest_wait_s": 0.0}
@@ -166,6 +167,12 @@ class ArmLcmLink(LeafSystem):
         self._newest = (msg, now)
         if self._status_utime is not None and (msg.utime == self._status_utime or msg.utime not in self._recent_set):
             self._answer = msg
+
+    def _interrupted(self, t: float) -> bool:
+        if self.interrupted is not None and self.interrupted():
+            self._stop(f"interrupted (Ctrl-C) at t = {t:.3f} s")
+            return True
+        return False
 
     def _stop(self, reason: str) -> None:
         if self.ended is None:
@@ -265,6 +272,8 @@ class ArmLcmLink(LeafSystem):
         config = self._config
         start = sent = time.monotonic()
         while self._answer is None:
+            if self._interrupted(t):
+                return None
             now = time.monotonic()
             if now - sent > config.resend_s:
                 self._publish(resend=True)
@@ -290,6 +299,8 @@ class ArmLcmLink(LeafSystem):
         start = time.monotonic()
         if not self._commanded:  # on its brakes until the first command: wait for it
             while self._newest is None:
+                if self._interrupted(t):
+                    return None
                 if self._keep_waiting is not None and not self._keep_waiting():
                     self._stop("no controller")
                     return None
@@ -410,6 +421,8 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
     moca.grasp.Initialize(plant_context)
     simulator.Initialize()
     events, t, ended = [], 0.0, None
+    ctrl_c = CtrlC().__enter__()
+    link.interrupted = lambda: ctrl_c.pressed
     try:
         while t < duration - 1e-9 and link.ended is None:
             t = min(t + 0.05, duration)
@@ -418,6 +431,8 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
                 progress(t, duration)
     except KeyboardInterrupt:
         ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
+    finally:
+        ctrl_c.__exit__(None, None, None)
     t = context.get_time()
     wall = time.monotonic() - link.first_command_wall if link.first_command_wall is not None else 0.0
     angles = {}

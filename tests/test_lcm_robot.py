@@ -210,14 +210,14 @@ def _reap(*processes):
         p.wait()
 
 
-@pytest.mark.parametrize("killed", ["lcm-sim", "controller", "controller by Ctrl-C"])
+@pytest.mark.parametrize("killed", ["lcm-sim", "controller", "controller by Ctrl-C", "lcm-sim by Ctrl-C"])
 def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed, tmp_path):
     """The README's two terminals as two processes over udpm on this machine: once the robot's
     simulated time has passed 1 s, one is killed (SIGKILL); the other ends on its own with exit
     code 1 and says why. The controller's side ends ROBOT_GONE_S after the robot's status stops
     and prints its summary (FAILED, the reason); lcm-sim commands_gone_s after the commands stop.
-    Ctrl-C (SIGINT) of the controller ends it with its summary and its --metrics written up to
-    then. The bound in wall-clock seconds is generous (a busy machine); the reasons are exact."""
+    Ctrl-C (SIGINT) of either ends it with its summary (the controller's --metrics written up to
+    then), and the other as if it had been killed. The bound in wall-clock seconds is generous (a busy machine); the reasons are exact."""
     import signal
     import time
 
@@ -230,7 +230,7 @@ def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed,
     sim, ctl = _start("navigation", url, "--duration", "60", "--metrics", str(metrics))
     try:
         clock.wait_until(1.0, (sim, ctl), timeout=240.0)  # both started, commanding and answering
-        victim, survivor = (sim, ctl) if killed == "lcm-sim" else (ctl, sim)
+        victim, survivor = (sim, ctl) if killed.startswith("lcm-sim") else (ctl, sim)
         if killed == "controller by Ctrl-C":
             ctl.send_signal(signal.SIGINT)
             out, err = ctl.communicate(timeout=30.0)
@@ -238,6 +238,11 @@ def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed,
             assert "Traceback" not in err
             written = __import__("json").loads(metrics.read_text())
             assert written["ended"].startswith("interrupted (Ctrl-C)") and written["sim_time_s"] >= 1.0
+        elif killed == "lcm-sim by Ctrl-C":
+            sim.send_signal(signal.SIGINT)
+            sim_out, sim_err = sim.communicate(timeout=30.0)
+            assert sim.returncode == 1 and "Traceback" not in sim_err, sim_err
+            assert __import__("json").loads(sim_out)["ended"].startswith("interrupted (Ctrl-C) at t = ")
         else:
             victim.send_signal(signal.SIGKILL)
         start = time.perf_counter()
@@ -247,7 +252,7 @@ def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed,
         _reap(sim, ctl)
     assert survivor.returncode == 1, (out, err)
     assert elapsed < max(ROBOT_GONE_S, LcmSimConfig().commands_gone_s) + 5.0
-    if killed == "lcm-sim":
+    if killed.startswith("lcm-sim"):
         assert "navigation over LCM" in out and "FAILED" in out and "ended: the robot's status stopped" in out
     else:
         reason = [line for line in err.splitlines() if "ended:" in line]
