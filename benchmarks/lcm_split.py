@@ -31,7 +31,8 @@ import numpy as np
 from pydrake.lcm import DrakeLcm
 
 import drake as lcmtypes
-from moca_drake.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmStatus, DecodeSignal, MakeLcmController
+from moca_drake.lcm_controller import MakeLcmController
+from moca_drake.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmStatus, DecodeSignal
 from moca_drake.plant import Q_READY
 from moca_drake.scenarios import LoadScenario, ScenarioPath
 

@@ -340,7 +340,8 @@ def _apply_scenario_options(args, config) -> None:
 
 def _run_over_lcm(args, config, source) -> int:
     """`run SCENARIO --robot lcm`: the controllers against a robot over LCM (moca_drake.lcm_robot)."""
-    from moca_drake.lcm_robot import DEFAULT_LCM_URL, RunLcmController
+    from moca_drake.lcm_controller import RunLcmController
+    from moca_drake.lcm_url import DEFAULT_LCM_URL
 
     args.lcm_url = args.lcm_url or DEFAULT_LCM_URL
     unsupported = [f"--{o}" for o in ("html", "plot", "log", "overlay") if getattr(args, o) is not None]

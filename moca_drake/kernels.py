@@ -134,6 +134,17 @@ def Missing(kernels: list[Kernel] | None = None) -> list[Kernel]:
     return missing
 
 
+def Warm(modules: tuple[str, ...] | None = None) -> int:
+    """Loads the listed kernels (of ``modules``, by name prefix; default all) into this process
+    from numba's cache (compiling one the cache lacks), so that none loads at its first call in a
+    loop that must keep its pace: over LCM, a side whose tick stalls for a second to load a kernel
+    looks gone to the other (about 2 s for all 30 on the 2-core machine). Returns how many."""
+    listed = [k for k in Load() if modules is None or k.module.startswith(modules)]
+    for kernel in listed:
+        Dispatcher(kernel).compile(Signature(kernel))
+    return len(listed)
+
+
 def Cores() -> int:
     """The cores this process may run on (a container's or a job's CPU set, not the host's)."""
     try:

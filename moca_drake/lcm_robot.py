@@ -1,4 +1,4 @@
-"""MOCA behind LCM messages: the controllers on one side, the robot (real or simulated) on the other.
+"""MOCA behind LCM messages: the channels, and the controller's end of them.
 
 The hardware seam of the loop. The Panda speaks Drake's LCM types through drake-franka-driver
 (libfranka underneath); the base and the hand have no Drake message of their own, so they use
@@ -8,33 +8,29 @@ tool shows it with its names).
 
 | channel | message | from | to | content |
 |---|---|---|---|---|
-| ``PANDA_STATUS`` | ``lcmt_panda_status`` | robot | controller | arm q, v, τ (measured, commanded), 1 kHz |
+| ``PANDA_STATUS`` | ``lcmt_panda_status`` | robot | controller | arm q, v, τ (applied), τ_ext, 1 kHz |
 | ``PANDA_COMMAND`` | ``lcmt_panda_command`` | controller | robot | arm τ, torque mode, 1 kHz |
 | ``MOCA_BASE_STATUS`` | ``lcmt_drake_signal`` | robot | controller | base x, y, ψ, ẋ, ẏ, ψ̇ (world frame), 1 kHz |
 | ``MOCA_BASE_COMMAND`` | ``lcmt_drake_signal`` | controller | robot | base vx, vy, ωz desired (world frame), 300 Hz |
 | ``MOCA_HAND_COMMAND`` | ``lcmt_drake_signal`` | controller | robot | SoftHand closure σ ∈ [0, 1], 80 Hz |
 
 The torque sent is the controllers' whole command, gravity included, as the simulated arm takes
-it: run drake-franka-driver with ``--control_mode=torque --remove_gravity_compensation=true``
-(Franka's controller compensates gravity itself, and the driver subtracts its own gravity model).
-The driver drops a command whose ``utime`` is more than ``--expire_sec`` (0.1 s) from its wall
-clock, so against the real arm the controller stamps commands with the wall clock
-(``LcmRobotConfig.stamp_wall_clock``); the simulated robot does not check.
+it (docs/lcm.md gives drake-franka-driver's flags for the real arm). Each arm command answers one
+status and carries its ``utime`` (TorqueCommandPublisher): the driver's wall clock, which its
+expiry check compares with its own.
 
 Safety stays on the controller's side: a status that has not changed for ``status_timeout``
-(20 ms: 20 missed 1 kHz messages), or none yet, is a lost link; both impedance controllers then
-command their safe torque (gravity compensation plus joint damping, as on a collision) and the
-admittance stops the base, until the status is fresh again. The torque, torque-rate and
-velocity limits are the controllers', as in simulation. On the robot's side the base stops if no
-command arrives for ``command_timeout`` (0.2 s), as a base driver's command watchdog does.
+(20 ms: 20 missed 1 kHz messages), or none yet, is a lost link (RobotStatusReceiver); both
+impedance controllers then command their safe torque (gravity compensation plus joint damping, as
+on a collision) and the admittance stops the base, until the status is fresh again. The torque,
+torque-rate and velocity limits are the controllers', as in simulation.
 
-``AddLcmRobotInterface`` builds the controller's end (``moca-drake run SCENARIO --robot lcm``),
-``AddLcmSimulatedRobot`` the simulated MOCA's (``moca-drake lcm-sim SCENE``); with one in-process
-LCM (``memq://``) both can share one Simulator, joined only by the messages (``MakeLcmSplitDiagram``).
+``AddLcmRobotInterface`` builds the controller's end, which MakeTeleoperationDiagram connects in
+place of the plant; moca_drake.lcm_controller runs it (``moca-drake run SCENARIO --robot lcm``)
+and moca_drake.lcm_sim is the simulated MOCA on the other end (``moca-drake lcm-sim SCENE``).
 """
 
 from dataclasses import dataclass
-import math
 import time
 
 import numpy as np
@@ -388,166 +384,3 @@ def _rejected(receiver, root_context) -> float:
 def AddLcmInterface(builder: DiagramBuilder, lcm: DrakeLcm):
     """Drake's LcmInterfaceSystem: it hands the subscribers their messages at every step."""
     return builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
-
-
-class StatusDrivenStepper:
-    """Advances the controller's Simulator as FCI's control callback runs: one 1 ms tick per new
-    arm status, so that the robot's clock sets the controller's (several ticks when several
-    statuses came at once, at most ``max_catch_up``). The tick's RobotStatusReceiver update takes
-    in this status, so that the controllers' updates at that tick read it and the command
-    published at its end answers it. A status that comes again with
-    the same ``utime`` (the robot waited for an answer that was lost) is answered again with the
-    last command, without a tick."""
-
-    def __init__(self, simulator, teleop, lcm: DrakeLcm, period: float = 1e-3, max_catch_up: int = 50):
-        self._simulator, self._lcm, self._period, self._max = simulator, lcm, period, max_catch_up
-        root = simulator.get_mutable_context()
-        publisher = teleop["panda_command_publisher"]
-        self._publisher = (publisher, publisher.GetMyContextFromRoot(root))
-        self._latest, self._answered = None, None
-        self.fresh = self.repeats = 0
-        self.last_status_wall = None
-        self.ticks = 0
-        lcm.Subscribe(CHANNELS["status"], self._on_status)
-
-    def _on_status(self, data: bytes) -> None:
-        utime = int.from_bytes(data[8:16], "big", signed=True)  # the first field, after the fingerprint
-        if utime == self._latest:
-            self.repeats += 1
-        else:
-            self._latest = utime
-            self.fresh += 1
-        self.last_status_wall = time.monotonic()
-
-    def step(self, timeout: float) -> bool:
-        """Waits up to ``timeout`` (s) for a status and answers it; False if none came."""
-        deadline = time.monotonic() + timeout
-        while not (self.fresh or self.repeats):
-            remaining = deadline - time.monotonic()
-            self._lcm.HandleSubscriptions(max(0, min(5, int(math.ceil(remaining * 1e3)))))
-            if not (self.fresh or self.repeats) and time.monotonic() >= deadline:
-                return False
-        if self.fresh:
-            n = min(self.fresh, self._max)
-            self.fresh = self.repeats = 0
-            # On the periodic events' own grid (k * period, as Drake computes them): a boundary a
-            # rounding error past an event would publish its command before the update it answers.
-            k = round(self._simulator.get_context().get_time() / self._period)
-            self._simulator.AdvanceTo((k + n) * self._period)
-            self.ticks += n
-        else:
-            self.repeats = 0
-            publisher, context = self._publisher
-            publisher.ForcedPublish(context)
-        return True
-
-
-def MakeLcmController(scenario, lcm: DrakeLcm, operator=None, reflex: bool = True):
-    """The controller's side of ``run SCENARIO --robot lcm``: the scenario's operator, human side and
-    controllers (MakeTeleoperationDiagram with ``lcm``) in a Simulator stepped by the robot's
-    statuses (StatusDrivenStepper). Returns (simulator, teleop, stepper, tasks, source)."""
-    from pydrake.systems.analysis import Simulator
-
-    from moca_drake.scenarios import ResolveTasks, ScenarioTeleoperationConfig
-    from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
-
-    tasks = ResolveTasks(scenario.tasks, scenario.scene, f"{scenario.name}.tasks")
-    source = operator or OperatorSource()
-    teleop_config = ScenarioTeleoperationConfig(scenario, source)
-    if not reflex:
-        teleop_config.reflex = None
-    teleop = MakeTeleoperationDiagram(teleop_config, tasks, lcm=lcm, lcm_config=LcmRobotConfig())
-    builder = DiagramBuilder()
-    builder.AddNamedSystem("controller", teleop.diagram)  # LCM is pumped by the stepper, not an LcmInterfaceSystem
-    simulator = Simulator(builder.Build())
-    simulator.Initialize()
-    return simulator, teleop, StatusDrivenStepper(simulator, teleop, lcm), tasks, source
-
-
-def ControllerSummary(scenario, teleop, simulator, tasks, source, wall: float, ended: str) -> dict:
-    """What the controller's side measured (the robot's side measures the rest)."""
-    from moca_drake.analysis.signal_log import ExtractLog
-
-    context = simulator.get_context()
-    t = context.get_time()
-    operator = teleop["operator"]
-    log, _ = ExtractLog(teleop.loggers, context, None)
-    tau = log.get("arm_torque_commanded", np.zeros((0, NUM_ARM)))
-    limits = ArmEffortLimits()
-    status = log.get("lcm_link", np.zeros((0, 2)))
-    dt = np.diff(log["t"], prepend=log["t"][0]) if len(log["t"]) else np.zeros(0)
-    done = operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(context))[0] >= len(tasks)
-    return {"scenario": scenario.name, "sim_time_s": round(t, 3), "realtime_factor": round(t / wall, 3) if wall > 0 else None,
-            "link_lost_s": round(float(np.sum(dt[status[:, 0] > 0.5])) if len(status) else 0.0, 3),
-            "status_rejected": int(_rejected(teleop["lcm_robot_status"], context)),
-            "link_losses": int(status[-1, 1]) if len(status) else 0,
-            "max_torque_ratio": round(float(np.max(np.abs(tau) / limits)) if len(tau) else 0.0, 4),
-            "mode_switches": int(np.sum(np.abs(np.diff(log["mode"][:, 0])) > 0.5)) if "mode" in log and len(log["mode"]) else 0,
-            "tasks_completed": bool(done) if source.kind == "synthetic" else ended == "duration",
-            "ended": ended}
-
-
-def RunLcmController(scenario, lcm_url: str, duration: float | None = None, progress=None, warn=print,
-                     operator=None, reflex: bool = True) -> dict:
-    """``moca-drake run SCENARIO --robot lcm``: the scenario's operator, human side and controllers
-    against a robot over LCM (``lcm_url``), one tick per status of the robot (StatusDrivenStepper:
-    the robot's clock paces the loop). It waits for the robot's first status (a warning after 1 s),
-    and ends when the operator's tasks are done (the synthetic operator) or after ``duration`` (a
-    recording's length by default), when the robot's status has stopped for ROBOT_GONE_S, or on
-    Ctrl-C; returns what the controller's side measured (ControllerSummary). ``operator``: the
-    operator source (default the synthetic one doing the scenario's tasks; a recording or a live
-    stream, with or without live EMG, as in a simulated run); ``reflex=False`` leaves the
-    collision reflex out."""
-    lcm = OpenLcm(lcm_url)
-    simulator, teleop, stepper, tasks, source = MakeLcmController(scenario, lcm, operator, reflex)
-    context = simulator.get_context()
-    watchdog = teleop["lcm_robot_status"]
-    operator = teleop["operator"]
-    synthetic = source.kind == "synthetic"
-    T = float(duration if duration is not None else operator.duration if source.kind == "mvnx" else scenario.duration)
-    t, start, first, warned, ended, next_check = 0.0, time.monotonic(), None, False, None, 0.05
-    ctrl_c = CtrlC().__enter__()
-    try:
-        while t < T - 1e-9:
-            if ctrl_c.pressed:
-                ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
-                break
-            if not stepper.step(0.05):
-                now = time.monotonic()
-                if stepper.last_status_wall is None:
-                    if not warned and now - start > 1.0:
-                        warned = True
-                        warn(f"moca-drake: waiting for the robot's status on {CHANNELS['status']} ({lcm_url}): start "
-                             f"`moca-drake lcm-sim {scenario.scene}` or the robot's driver.")
-                elif now - stepper.last_status_wall > ROBOT_GONE_S:
-                    ended = (f"the robot's status stopped at t = {t:.2f} s (none for {ROBOT_GONE_S:g} s: the robot's "
-                             "side ended, or the link broke)")
-                    break
-                continue
-            first = first or time.monotonic()
-            t = context.get_time()
-            if t < next_check - 1e-9:
-                continue
-            next_check = t + 0.05
-            lost = watchdog.GetOutputPort("link_lost").Eval(watchdog.GetMyContextFromRoot(context))[0] > 0.5
-            if lost and t >= 1.0 and not warned:
-                warned = True
-                warn(f"moca-drake: warning: the robot's status on {CHANNELS['base_status']} ({lcm_url}) is stale at "
-                     f"t = {t:.1f} s: the safe torque is commanded and the base stopped until it is fresh.")
-            elif not lost and t >= 1.0:
-                warned = False
-            if progress is not None:
-                progress(t, T)
-            if synthetic and t > 1.0 and (operator.GetOutputPort("task_index").Eval(
-                    operator.GetMyContextFromRoot(context))[0] >= len(tasks)):
-                ended = "the operator's tasks done"
-                break
-    except KeyboardInterrupt:
-        ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
-    finally:
-        ctrl_c.__exit__(None, None, None)
-    wall = time.monotonic() - first if first is not None else 0.0
-    trigno = getattr(getattr(operator, "emg_source", None), "client", None)
-    if trigno is not None:
-        trigno.close()
-    return ControllerSummary(scenario, teleop, simulator, tasks, source, wall, ended or "duration")

@@ -110,13 +110,12 @@ class ArmLcmLink(LeafSystem):
     runs the controller in the same process passes one that steps it. ``keep_waiting()``, before
     the first command, returning False gives up (the run ends: no controller)."""
 
-    def __init__(self, lcm: DrakeLcm, config: LcmSimConfig, effort_limits, gravity, poll=None, keep_waiting=None):
+    def __init__(self, lcm: DrakeLcm, config: LcmSimConfig, model: "ArmModel", poll=None, keep_waiting=None):
         super().__init__()
         if config.mode not in (LOCKSTEP, STRICT):
             raise ValueError(f"LcmSimConfig.mode {config.mode!r}: {LOCKSTEP} or {STRICT}")
         self._lcm, self._config = lcm, config
-        self._effort = np.asarray(effort_limits, float)
-        self._gravity = gravity  # q_arm -> the torque that holds the arm against gravity
+        self._model = model
         self._poll = poll or (lambda timeout: lcm.HandleSubscriptions(max(0, min(5, int(math.ceil(timeout * 1e3))))))
         self._keep_waiting = keep_waiting
         self._arm = self.DeclareVectorInputPort("arm_state", 2 * NUM_ARM)
@@ -151,7 +150,6 @@ class ArmLcmLink(LeafSystem):
         self.first_command_wall = None
         self.ended = None  # why the arm stopped (None: running)
         self.interrupted = None  # a callable: True once Ctrl-C was pressed (the run ends)
-        self.ended_at = None
         self.stats = {"statuses": 0, "resent": 0, "commands": 0, "lost_cycles": 0, "expired": 0, "waited_s": 0.0,
                       "longest_wait_s": 0.0}
 
@@ -229,7 +227,7 @@ class ArmLcmLink(LeafSystem):
 
     def _hold(self, x: np.ndarray) -> np.ndarray:
         """Gravity compensation and the driver's damping: the arm with no usable command."""
-        return self._gravity(x[:NUM_ARM]) - DRIVER_DAMPING * x[NUM_ARM:]
+        return self._model.gravity(x[:NUM_ARM]) - DRIVER_DAMPING * x[NUM_ARM:]
 
     def _cycle(self, context, state) -> None:
         t = context.get_time()
@@ -243,7 +241,7 @@ class ArmLcmLink(LeafSystem):
         v_all = np.concatenate([base[3:], x[NUM_ARM:]])
         if self._previous is not None:  # τ_ext over the last cycle, as the robot estimates it from its model
             q_prev, v_prev = self._previous
-            self._external = self._gravity.dynamics(q_prev, v_prev, v_all, self._config.period) - tau_now
+            self._external = self._model.dynamics(q_prev, v_prev, v_all, self._config.period) - tau_now
         self._previous = (q_all, v_all)
         self._status(t, x, base, tau_now)
         self._publish()
@@ -252,7 +250,7 @@ class ArmLcmLink(LeafSystem):
             return
         command = self._wait_lockstep(t) if self._config.mode == LOCKSTEP else self._wait_strict(t)
         if self.ended is None and command is not None:
-            why = CheckTorqueCommand(command, self._effort)
+            why = CheckTorqueCommand(command, self._model.limits)
             if why is not None:
                 self._stop(f"a command refused at t = {t:.3f} s: {why}")
             elif not self._commanded:
@@ -264,8 +262,6 @@ class ArmLcmLink(LeafSystem):
             tau = self._hold(x) if self._fallback else tau_now
         else:
             tau = np.asarray(command.joint_torque, float)
-        if self.ended is not None and self.ended_at is None:
-            self.ended_at = t
         state.get_mutable_discrete_state(self._torque).SetFromVector(tau)
 
     def _wait_lockstep(self, t: float):
@@ -337,31 +333,33 @@ class ArmLcmLink(LeafSystem):
         return command
 
 
-def _ControllerModel():
-    """The arm's joint torque limits, its gravity torque g(q_arm) and the arm's rows of the rigid
-    body dynamics, from the controllers' model of MOCA (the same model files as the simulated
-    arm's, the hand lumped): ``dynamics(q, v, v_next, h)`` = [M(q) (v_next - v)/h + C(q, v) v -
-    tau_g(q)] over the arm's joints, for q, v over the base and the arm."""
-    from moca_drake.plant import ARM_JOINTS, MakeMocaControllerPlant, _actuator_of
+class ArmModel:
+    """The arm as the robot knows it, from the controllers' model of MOCA (the same model files as
+    the simulated arm's, the hand lumped): its joint torque limits, the torque that holds it
+    against gravity, and the arm's rows of its rigid body dynamics."""
 
-    plant = MakeMocaControllerPlant().plant
-    limits = np.array([_actuator_of(plant, plant.GetJointByName(name)).effort_limit() for name in ARM_JOINTS])
-    context = plant.CreateDefaultContext()
-    q = np.zeros(plant.num_positions())
+    def __init__(self):
+        from moca_drake.plant import ARM_JOINTS, MakeMocaControllerPlant, _actuator_of
 
-    def gravity(q_arm):
-        q[3:] = q_arm
-        plant.SetPositions(context, q)
-        return -plant.CalcGravityGeneralizedForces(context)[3:]
+        self._plant = plant = MakeMocaControllerPlant().plant
+        self.limits = np.array([_actuator_of(plant, plant.GetJointByName(name)).effort_limit() for name in ARM_JOINTS])
+        self._context = plant.CreateDefaultContext()
+        self._q = np.zeros(plant.num_positions())
 
-    def dynamics(q_all, v_all, v_next, h):
-        plant.SetPositionsAndVelocities(context, np.concatenate([q_all, v_all]))
-        M = plant.CalcMassMatrix(context)
-        rows = M @ ((v_next - v_all) / h) + plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
+    def gravity(self, q_arm) -> np.ndarray:
+        """g(q_arm): the joint torque that holds the arm still."""
+        self._q[3:] = q_arm
+        self._plant.SetPositions(self._context, self._q)
+        return -self._plant.CalcGravityGeneralizedForces(self._context)[3:]
+
+    def dynamics(self, q, v, v_next, h) -> np.ndarray:
+        """[M(q) (v_next - v)/h + C(q, v) v - tau_g(q)] over the arm's joints, for q, v over the base
+        and the arm: the joint torque that step took, less what the model applies itself."""
+        plant, context = self._plant, self._context
+        plant.SetPositionsAndVelocities(context, np.concatenate([q, v]))
+        rows = (plant.CalcMassMatrix(context) @ ((v_next - v) / h) + plant.CalcBiasTerm(context)
+                - plant.CalcGravityGeneralizedForces(context))
         return rows[3:]
-
-    gravity.dynamics = dynamics
-    return limits, gravity
 
 
 def MakeLcmSimulatedRobot(scene: str, lcm: DrakeLcm, plant_config=None, config: LcmSimConfig | None = None,
@@ -375,10 +373,9 @@ def MakeLcmSimulatedRobot(scene: str, lcm: DrakeLcm, plant_config=None, config: 
     builder = DiagramBuilder()
     moca = AddMocaPlant(builder, scene, plant_config or MocaPlantConfig())
     plant = moca.plant
-    limits, gravity = _ControllerModel()
     s = {}
     link = s["panda_lcm_link"] = builder.AddNamedSystem("panda_lcm_link", ArmLcmLink(
-        lcm, config, limits, gravity, poll=poll, keep_waiting=keep_waiting))
+        lcm, config, ArmModel(), poll=poll, keep_waiting=keep_waiting))
     builder.Connect(plant.get_state_output_port(moca.panda), link.GetInputPort("arm_state"))
     builder.Connect(plant.get_state_output_port(moca.summit_xl), link.GetInputPort("base_state"))
     builder.Connect(link.GetOutputPort("arm_torque"), moca.get_arm_actuation_input_port())
@@ -408,7 +405,11 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
     from moca_drake.grasp import AdvanceWithGrasp
     from moca_drake.plant import MocaPlantConfig
 
+    from moca_drake import kernels
+
     lcm = lcm or OpenLcm(lcm_url)
+    # The robot's own kernels loaded before the first status (the controller waits 0.5 s at most).
+    kernels.Warm(("moca_drake.proximity", "moca_drake.robot.base_velocity_interface", "moca_drake.robot.softhand_driver"))
     plant_config = MocaPlantConfig()
     if door_force is not None:
         plant_config.door_opening_force = float(door_force)

@@ -22,7 +22,7 @@ def test_in_lockstep_each_status_is_answered_by_the_command_computed_from_it():
     controller when it waits): each status is answered by exactly one command, which carries its
     utime, none is sent twice, the controller ticks once per status, and the torque the robot
     reports applying over a cycle is the command that answered the status before it."""
-    from moca_drake.lcm_robot import MakeLcmController
+    from moca_drake.lcm_controller import MakeLcmController
     from moca_drake.lcm_sim import RunLcmSim
 
     scenario = LoadScenario(ScenarioPath("navigation"))
@@ -185,9 +185,11 @@ class _RobotClock:
 
         deadline = time.monotonic() + timeout
         while self.t < t:
-            assert time.monotonic() < deadline, f"the robot's time reached {self.t:.3f} s of {t} s"
-            for p in processes:
-                assert p.poll() is None, p.communicate()
+            ended = [p for p in processes if p.poll() is not None]
+            if ended or time.monotonic() > deadline:
+                _reap(*processes)
+                pytest.fail(f"the robot's time reached {self.t:.3f} s of {t} s; "
+                            + "; ".join(f"{' '.join(p.args[3:5])} exit {p.returncode}: {p.communicate()}" for p in processes))
             self.lcm.HandleSubscriptions(20)
 
 

@@ -11,9 +11,9 @@ from pydrake.lcm import DrakeLcm
 
 import drake as lcmtypes
 from moca_drake.lcm_robot import CHANNELS
-from moca_drake.lcm_sim import DRIVER_DAMPING, RunLcmSim, _ControllerModel
+from moca_drake.lcm_sim import DRIVER_DAMPING, ArmModel, RunLcmSim
 
-LIMITS, GRAVITY = _ControllerModel()
+GRAVITY = ArmModel().gravity
 
 
 class Client:
