@@ -24,14 +24,15 @@ class StatusDrivenStepper:
     in this status, so that the controllers' updates at that tick read it and the command
     published at its end answers it. A status that comes again with
     the same ``utime`` (the robot waited for an answer that was lost) is answered again with the
-    last command, without a tick."""
+    last command, without a tick (before the first command, with one: the status may have come
+    without the base's, which the next tick then takes in)."""
 
     def __init__(self, simulator, teleop, lcm: DrakeLcm, period: float = 1e-3, max_catch_up: int = 50):
         self._simulator, self._lcm, self._period, self._max = simulator, lcm, period, max_catch_up
         root = simulator.get_mutable_context()
         publisher = teleop["panda_command_publisher"]
         self._publisher = (publisher, publisher.GetMyContextFromRoot(root))
-        self._latest, self._answered = None, None
+        self._latest = None
         self.fresh = self.repeats = 0
         self.last_status_wall = None
         self.ticks = 0
@@ -54,8 +55,9 @@ class StatusDrivenStepper:
             self._lcm.HandleSubscriptions(max(0, min(5, int(math.ceil(remaining * 1e3)))))
             if not (self.fresh or self.repeats) and time.monotonic() >= deadline:
                 return False
-        if self.fresh:
-            n = min(self.fresh, self._max)
+        publisher, context = self._publisher
+        if self.fresh or publisher.published == 0:  # (no command yet: the status again is a tick, not a resend)
+            n = max(1, min(self.fresh, self._max))
             self.fresh = self.repeats = 0
             # On the periodic events' own grid (k * period, as Drake computes them): a boundary a
             # rounding error past an event would publish its command before the update it answers.
@@ -64,7 +66,6 @@ class StatusDrivenStepper:
             self.ticks += n
         else:
             self.repeats = 0
-            publisher, context = self._publisher
             publisher.ForcedPublish(context)
         return True
 
