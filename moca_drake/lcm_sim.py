@@ -153,7 +153,6 @@ class ArmLcmLink(LeafSystem):
         self.stats = {"statuses": 0, "resent": 0, "commands": 0, "lost_cycles": 0, "expired": 0, "waited_s": 0.0,
                       "longest_wait_s": 0.0}
 
-    # -- the link ---------------------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
         try:
             msg = lcmtypes.lcmt_panda_command.decode(data)
