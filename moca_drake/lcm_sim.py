@@ -6,7 +6,7 @@ and the controller's torque for that cycle answers it. ``ArmLcmLink`` is that cy
 unrestricted update of the robot's Diagram: at t_k it publishes the status of x_k (the base's
 status first, then the arm's), obtains the command u_k, and holds it as its state, which the
 plant's step at t_k reads (Drake applies unrestricted updates before discrete ones). The base and
-the hand take their commands as before, from LcmSubscriberSystems (300 Hz and 80 Hz).
+the hand take their commands (sent at 300 Hz and 80 Hz) from SignalReceivers.
 
 How the command is obtained is the mode (``LcmSimConfig.mode``):
 
