@@ -13,8 +13,8 @@ import numpy as np
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.lcm_robot import (CHANNELS, NUM_ARM, ROBOT_GONE_S, ArmEffortLimits, CtrlC, LcmRobotConfig, OpenLcm,
-                                  _rejected)
+from moca_drake.lcm_robot import (CHANNELS, NUM_ARM, ROBOT_GONE_S, ArmEffortLimits, CtrlC, EncodedUtime,
+                                  LcmRobotConfig, OpenLcm, _rejected)
 
 
 class StatusDrivenStepper:
@@ -39,7 +39,7 @@ class StatusDrivenStepper:
         lcm.Subscribe(CHANNELS["status"], self._on_status)
 
     def _on_status(self, data: bytes) -> None:
-        utime = int.from_bytes(data[8:16], "big", signed=True)  # the first field, after the fingerprint
+        utime = EncodedUtime(data)
         if utime == self._latest:
             self.repeats += 1
         else:
@@ -137,46 +137,44 @@ def RunLcmController(scenario, lcm_url: str, duration: float | None = None, prog
     synthetic = source.kind == "synthetic"
     T = float(duration if duration is not None else operator.duration if source.kind == "mvnx" else scenario.duration)
     t, start, first, warned, ended, next_check = 0.0, time.monotonic(), None, False, None, 0.05
-    ctrl_c = CtrlC().__enter__()
-    try:
-        while t < T - 1e-9:
-            if ctrl_c.pressed:
-                ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
-                break
-            if not stepper.step(0.05):
-                now = time.monotonic()
-                if stepper.last_status_wall is None:
-                    if not warned and now - start > 1.0:
-                        warned = True
-                        warn(f"moca-drake: waiting for the robot's status on {CHANNELS['status']} ({lcm_url}): start "
-                             f"`moca-drake lcm-sim {scenario.scene}` or the robot's driver.")
-                elif now - stepper.last_status_wall > ROBOT_GONE_S:
-                    ended = (f"the robot's status stopped at t = {t:.2f} s (none for {ROBOT_GONE_S:g} s: the robot's "
-                             "side ended, or the link broke)")
+    with CtrlC() as ctrl_c:
+        try:
+            while t < T - 1e-9:
+                if ctrl_c.pressed:
+                    ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
                     break
-                continue
-            first = first or time.monotonic()
-            t = context.get_time()
-            if t < next_check - 1e-9:
-                continue
-            next_check = t + 0.05
-            lost = watchdog.GetOutputPort("link_lost").Eval(watchdog.GetMyContextFromRoot(context))[0] > 0.5
-            if lost and t >= 1.0 and not warned:
-                warned = True
-                warn(f"moca-drake: warning: the robot's status on {CHANNELS['base_status']} ({lcm_url}) is stale at "
-                     f"t = {t:.1f} s: the safe torque is commanded and the base stopped until it is fresh.")
-            elif not lost and t >= 1.0:
-                warned = False
-            if progress is not None:
-                progress(t, T)
-            if synthetic and t > 1.0 and (operator.GetOutputPort("task_index").Eval(
-                    operator.GetMyContextFromRoot(context))[0] >= len(tasks)):
-                ended = "the operator's tasks done"
-                break
-    except KeyboardInterrupt:
-        ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
-    finally:
-        ctrl_c.__exit__(None, None, None)
+                if not stepper.step(0.05):
+                    now = time.monotonic()
+                    if stepper.last_status_wall is None:
+                        if not warned and now - start > 1.0:
+                            warned = True
+                            warn(f"moca-drake: waiting for the robot's status on {CHANNELS['status']} ({lcm_url}): start "
+                                 f"`moca-drake lcm-sim {scenario.scene}` or the robot's driver.")
+                    elif now - stepper.last_status_wall > ROBOT_GONE_S:
+                        ended = (f"the robot's status stopped at t = {t:.2f} s (none for {ROBOT_GONE_S:g} s: the robot's "
+                                 "side ended, or the link broke)")
+                        break
+                    continue
+                first = first or time.monotonic()
+                t = context.get_time()
+                if t < next_check - 1e-9:
+                    continue
+                next_check = t + 0.05
+                lost = watchdog.GetOutputPort("link_lost").Eval(watchdog.GetMyContextFromRoot(context))[0] > 0.5
+                if lost and t >= 1.0 and not warned:
+                    warned = True
+                    warn(f"moca-drake: warning: the robot's status on {CHANNELS['base_status']} ({lcm_url}) is stale at "
+                         f"t = {t:.1f} s: the safe torque is commanded and the base stopped until it is fresh.")
+                elif not lost and t >= 1.0:
+                    warned = False
+                if progress is not None:
+                    progress(t, T)
+                if synthetic and t > 1.0 and (operator.GetOutputPort("task_index").Eval(
+                        operator.GetMyContextFromRoot(context))[0] >= len(tasks)):
+                    ended = "the operator's tasks done"
+                    break
+        except KeyboardInterrupt:
+            ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
     wall = time.monotonic() - first if first is not None else 0.0
     trigno = getattr(getattr(operator, "emg_source", None), "client", None)
     if trigno is not None:

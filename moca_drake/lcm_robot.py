@@ -119,6 +119,12 @@ class LcmRobotConfig:
     hand_command_period: float = 1.0 / 80.0
 
 
+def EncodedUtime(data: bytes) -> int:
+    """The ``utime`` of an encoded lcmt_panda_status or lcmt_panda_command, read without decoding
+    it: its first field, after the 8-byte type fingerprint."""
+    return int.from_bytes(data[8:16], "big", signed=True)
+
+
 def DecodeSignal(data: bytes, names) -> tuple | None:
     """(timestamp, values) of an encoded ``lcmt_drake_signal`` with the coordinates ``names`` and
     finite values; None for anything else."""

@@ -25,9 +25,9 @@ How the command is obtained is the mode (``LcmSimConfig.mode``):
   to gravity compensation and damping, as drake-franka-driver does (franka_driver.cc,
   DoTorqueControl).
 
-In both modes the run ends, with a reason, when the commands have stopped for
-``commands_gone_s`` (0.5 s of wall clock): the controller finished, was stopped, or the link
-broke. Until its first command the arm rests on its brakes and the robot waits, resending its
+The run ends, with a reason, when the commands stop: in lockstep after ``commands_gone_s`` (0.5 s
+of wall clock) without one, with ``--strict`` at the 21st lost cycle (the controller finished, was
+stopped, or the link broke). Until its first command the arm rests on its brakes and the robot waits, resending its
 status. A malformed command (not torque mode, joint positions or velocities given, not 7 torques,
 a torque not finite) or a torque beyond the Panda's limits stops the arm with the reason named
 (the driver checks the first, the robot refuses the second); ``lcm-sim`` then ends with exit
@@ -60,7 +60,7 @@ class LcmSimConfig:
     period: float = 1e-3
     # lockstep: a status unanswered this long (s of wall clock) is published again.
     resend_s: float = 0.05
-    # The controller is gone when no command has come for this long (s of wall clock).
+    # lockstep: the controller is gone when no command has come for this long (s of wall clock).
     commands_gone_s: float = 0.5
     # strict: FCI stops the arm after more than this many consecutive cycles without a command.
     lost_packets_tolerance: int = 20
@@ -70,12 +70,6 @@ class LcmSimConfig:
     base_command_timeout: float = 0.2
     # lockstep: how far (s) the simulation may fall behind the wall clock and still catch up.
     catch_up_s: float = 0.01
-
-
-def _utime(data: bytes) -> int:
-    """The ``utime`` of an encoded lcmt_panda_status or lcmt_panda_command: its first field, after
-    the 8-byte type fingerprint."""
-    return int.from_bytes(data[8:16], "big", signed=True)
 
 
 def CheckTorqueCommand(msg, effort_limits) -> str | None:
@@ -145,7 +139,6 @@ class ArmLcmLink(LeafSystem):
         self._base_msg.dim, self._base_msg.coord = len(BASE_STATUS_NAMES), list(BASE_STATUS_NAMES)
         self._lost_run = 0
         self._commanded = False
-        self._last_command_wall = None
         self._fallback = False  # strict: an expired command: gravity compensation and damping
         self.first_command_wall = None
         self.ended = None  # why the arm stopped (None: running)
@@ -303,7 +296,7 @@ class ArmLcmLink(LeafSystem):
                     self._publish(resend=True)
                     start = time.monotonic()
                 self._poll(config.resend_s)
-            command, self._last_command_wall = self._newest
+            command, _ = self._newest
             self._newest = None
             return command
         deadline = start + config.period
@@ -316,12 +309,9 @@ class ArmLcmLink(LeafSystem):
             if self._lost_run > config.lost_packets_tolerance:
                 self._stop(f"communication_constraints_violation at t = {t:.3f} s: {self._lost_run} cycles in a row "
                            f"without a command (FCI tolerates {config.lost_packets_tolerance})")
-            if time.monotonic() - self._last_command_wall > config.commands_gone_s:
-                self._stop(f"the arm's commands stopped at t = {t:.3f} s (none for {config.commands_gone_s:g} s)")
             return None
-        command, arrived = self._newest
+        command, _ = self._newest
         self._newest = None
-        self._last_command_wall = arrived
         self._count(True)
         self._lost_run = 0
         if abs(time.time() * 1e6 - command.utime) > config.expire_s * 1e6:
@@ -421,18 +411,16 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
     moca.grasp.Initialize(plant_context)
     simulator.Initialize()
     events, t, ended = [], 0.0, None
-    ctrl_c = CtrlC().__enter__()
-    link.interrupted = lambda: ctrl_c.pressed
-    try:
-        while t < duration - 1e-9 and link.ended is None:
-            t = min(t + 0.05, duration)
-            AdvanceWithGrasp(simulator, t, moca.plant, moca.grasp, moca.sleep, [], events=events)
-            if progress is not None:
-                progress(t, duration)
-    except KeyboardInterrupt:
-        ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
-    finally:
-        ctrl_c.__exit__(None, None, None)
+    with CtrlC() as ctrl_c:
+        link.interrupted = lambda: ctrl_c.pressed
+        try:
+            while t < duration - 1e-9 and link.ended is None:
+                t = min(t + 0.05, duration)
+                AdvanceWithGrasp(simulator, t, moca.plant, moca.grasp, moca.sleep, [], events=events)
+                if progress is not None:
+                    progress(t, duration)
+        except KeyboardInterrupt:
+            ended = f"interrupted (Ctrl-C) at t = {context.get_time():.2f} s"
     t = context.get_time()
     wall = time.monotonic() - link.first_command_wall if link.first_command_wall is not None else 0.0
     angles = {}
