@@ -72,7 +72,8 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds")
     args = parser.parse_args()
     times, counts, first = instrument()
-    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+    from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+    from moca_drake.app.scenarios import RunScenario
 
     start = time.perf_counter()
     metrics = RunScenario(LoadScenario(ScenarioPath(args.scenario)), duration=args.duration)

@@ -1,5 +1,5 @@
 """What a first run pays for numba's kernels: compiled one by one at their first calls in the loop,
-as before `moca-drake compile`, against compiled ahead in worker processes (moca_drake.kernels).
+as before `moca-drake compile`, against compiled ahead in worker processes (moca_drake.app.kernels).
 
 Each variant runs in a child process with a fresh, empty numba cache (NUMBA_CACHE_DIR), on the same
 short stretch of a scenario (the mission's first 0.3 s by default, which calls every listed
@@ -26,8 +26,9 @@ import time
 
 CHILD = """
 import json, sys, time
-from moca_drake import kernels
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+from moca_drake.app import kernels
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from moca_drake.app.scenarios import RunScenario
 jobs, scenario, duration = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
 start = time.perf_counter()
 compiled = kernels.Compile(jobs=jobs) if jobs else None

@@ -46,13 +46,16 @@ from pydrake.systems.primitives import (
 )
 from pydrake.trajectories import PiecewisePolynomial
 
-from moca_drake.plant import Q_READY, BaseGains, MakeMocaControllerPlant
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.servos import BaseGains
+from moca_drake.plant.controller_plant import MakeMocaControllerPlant
 from moca_drake.robot.robot_model import RobotModel
-from moca_drake.teleoperation import AddRobotSide, TeleoperationConfig
+from moca_drake.robot.robot_side import AddRobotSide
+from moca_drake.teleoperation import TeleoperationConfig
 from moca_drake.robot.admittance import Admittance
 from moca_drake.robot.arm_impedance import ArmImpedanceController
 from moca_drake.robot.collision_reflex import CollisionReflexConfig
-from moca_drake.robot.base_velocity_interface import BaseVelocityInterface
+from moca_drake.plant.base_velocity_interface import BaseVelocityInterface
 from moca_drake.robot.cartesian_impedance_base import pose_vector
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
 from moca_drake.robot.impedance import stiffness_matrix

@@ -25,7 +25,8 @@ from moca_drake.human.mode_switch import ModeSwitch
 from moca_drake.human.motion_planner import MotionPlanner
 from moca_drake.human.postures import RandomStaticPosture
 from moca_drake.human.sesc import SescModel, sesc_from_body
-from moca_drake.human.synthetic_operator import DriveTo, EnterManipulation, ReachPose, SyntheticOperator
+from moca_drake.human.operator_tasks import DriveTo, EnterManipulation, ReachPose
+from moca_drake.human.synthetic_operator import SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance
 from moca_drake.human.virtual_torques import VirtualTorques
 

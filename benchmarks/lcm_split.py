@@ -1,6 +1,6 @@
 """The controller's side of the LCM seam alone (``moca-drake run SCENARIO --robot lcm``), unpaced.
 
-The controllers, the human side and the operator of a scenario (moca_drake.lcm_robot.
+The controllers, the human side and the operator of a scenario (moca_drake.devices.lcm_robot.
 MakeLcmController, on an in-process ``memq://`` LCM) answer a stand-in robot: every command is
 answered at once with the next status (the arm moving on a smooth trajectory, so that nothing is
 served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one JSON object:
@@ -13,7 +13,7 @@ served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one
   controllers' own cost, and what calling AdvanceTo once per tick adds (the Simulator
   redetermines the witness functions of every system at the end of each call: about 2 µs per
   Python system).
-- ``decode_us``: per message, the receivers' decoding and checks (moca_drake.lcm_robot.
+- ``decode_us``: per message, the receivers' decoding and checks (moca_drake.devices.lcm_robot.
   DecodeArmStatus, DecodeSignal: the generated decoder, run once in LCM's callback), against the
   deep copy of a Python message that Drake's LcmSubscriberSystem of a Python type makes at its
   every update and context copy: what the change to the receivers bought (the side cost 1418 µs
@@ -31,10 +31,10 @@ import numpy as np
 from pydrake.lcm import DrakeLcm
 
 import drake as lcmtypes
-from moca_drake.lcm_controller import MakeLcmController
-from moca_drake.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmStatus, DecodeSignal
-from moca_drake.plant import Q_READY
-from moca_drake.scenarios import LoadScenario, ScenarioPath
+from moca_drake.app.lcm_controller import MakeLcmController
+from moca_drake.devices.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmStatus, DecodeSignal
+from moca_drake.plant.models import Q_READY
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
 
 
 def _status_messages():

@@ -6,7 +6,7 @@ interface and servo, the hand driver) with the arm held at q_ready by an explici
 the gravity torques of q_ready, in one of Drake's C++ primitives (an AffineSystem of the arm's
 state): the arm is driven by a torque as in the loop, so the plant carries no SAP constraint for it,
 and no Python controller runs. The base is commanded to stand still and the hand to stay open.
-With ``sleep``, the scene's resting bodies fall asleep as in the loop (moca_drake.sleep), the check
+With ``sleep``, the scene's resting bodies fall asleep as in the loop (moca_drake.plant.sleep), the check
 every 10 ms included in the time; without it (the default, the reference of benchmarks/scenarios.py
 across releases) they stay awake.
 """
@@ -18,8 +18,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, ConstantVectorSource
 
-from moca_drake.grasp import AdvanceWithGrasp
-from moca_drake.plant import Q_READY, AddMocaPlant
+from moca_drake.plant.grasp import AdvanceWithGrasp
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.moca_plant import AddMocaPlant
 
 # Joint PD of the hold (N m/rad, N m s/rad): stable as an explicit loop on the Panda's links at 1 ms.
 HOLD_KP = np.array([600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
@@ -30,7 +31,7 @@ class HeldPlant:
     """A Simulator of the held plant with its handles."""
 
     def __init__(self, scene: str, sleep: bool = False):
-        self.sleep = sleep  # whether resting scene bodies sleep (moca_drake.sleep), checked every 10 ms
+        self.sleep = sleep  # whether resting scene bodies sleep (moca_drake.plant.sleep), checked every 10 ms
         builder = DiagramBuilder()
         self.moca = moca = AddMocaPlant(builder, scene)
         plant = moca.plant

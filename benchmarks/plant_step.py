@@ -9,7 +9,7 @@ coupler constraints, active grasps, joint-limit constraints and point-contact pa
 Prints one JSON object: per scene, the median and p95 wall time of a step in µs over interleaved
 rounds (the scenes take turns, so a change of the machine's speed affects them alike), timed over
 10 ms chunks (a step is a tenth of one), once with the scene's bodies awake and once (``asleep``)
-with its resting bodies asleep (moca_drake.sleep) and the sleep check every 10 ms included.
+with its resting bodies asleep (moca_drake.plant.sleep) and the sleep check every 10 ms included.
 """
 
 import argparse
@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from moca_drake.models import SCENES
+from moca_drake.plant.models import SCENES
 from plant_only import HeldPlant
 
 GOAL_US = 100.0  # the full_mission scene's held step (issue: keep up with a live operator)

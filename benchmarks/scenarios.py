@@ -11,14 +11,13 @@ Prints JSON: per scenario, the simulated time, the loop's wall time and real-tim
 plant-only real-time factor and µs per step, the loop's µs per step and the ratio loop / plant-only
 (how many plant steps' worth of time one loop step costs), and the scenario's success.
 
-With ``--processes both`` (the default) each scenario runs twice in a row: in one process, then
-with the simulated robot in a process of its own (``RunScenario(processes=2)``,
-moca_drake/robot_process.py), whose figures are under ``two_processes`` with the speed-up of the
-loop's real-time factor over the one-process run just before it (``speedup_two_processes``) and
-whether the two runs' metrics are the same (``same_metrics``: they must be, the split is exact).
-
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
-                                   [--processes 1|2|both]
+
+The simulated robot in a process of its own (moca_drake/robot_process.py, ``--processes 2``) was
+removed on 2026-12-20: on the 2-core machines this runs on (the CI's kind) it bought 0.84-1.59x
+per scenario over four runs of this benchmark (benchmarks/results/2026-12-18/round6, round8),
+never the 1.2x on every scenario that would pay for its 620 lines; LCM is the process split users
+need (benchmarks/lcm_split.py).
 """
 
 import argparse
@@ -27,7 +26,8 @@ import json
 import platform
 import time
 
-from moca_drake.scenarios import TIMING_METRICS, LoadScenario, RunScenario, ScenarioNames, ScenarioPath
+from moca_drake.app.scenarios import RunScenario
+from moca_drake.app.scenario_config import LoadScenario, ScenarioNames, ScenarioPath
 from plant_only import HeldPlant
 
 PLANT_CHUNK_S = 0.01  # plant-only simulated time per 50 ms of the loop
@@ -62,12 +62,12 @@ class Interleaved:
         self._resumed = end
 
 
-def measure(name: str, duration: float | None, processes: int) -> tuple[dict, dict]:
+def measure(name: str, duration: float | None) -> tuple[dict, dict]:
     """One run of the scenario, interleaved with its plant alone: (figures, the run's metrics)."""
     config = LoadScenario(ScenarioPath(name))
     probe = Interleaved(config.scene)
     start = time.perf_counter()
-    metrics = RunScenario(config, duration=duration, progress=probe, processes=processes)
+    metrics = RunScenario(config, duration=duration, progress=probe)
     total = time.perf_counter() - start
     loop_us = probe.loop_wall / probe.loop_sim * 1e3  # per 1 ms step
     plant_us = probe.plant_wall / probe.plant_sim * 1e3
@@ -88,24 +88,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenarios", nargs="*", default=None, help="default: all")
     parser.add_argument("--duration", type=float, default=None, help="simulated time per scenario (default: its own)")
-    parser.add_argument("--processes", choices=("1", "2", "both"), default="both",
-                        help="the robot in the loop's process (1), in its own (2), or both in turn (default)")
     args = parser.parse_args()
     results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
                "python": platform.python_version(), "machine": platform.machine()}
-    counts = {"1": (1,), "2": (2,), "both": (1, 2)}[args.processes]
     for name in args.scenarios or ScenarioNames():
-        runs = {p: measure(name, args.duration, p) for p in counts}
-        figures, metrics = runs[counts[0]]
-        if len(counts) == 2:
-            two, two_metrics = runs[2]
-            figures["two_processes"] = two
-            figures["speedup_two_processes"] = round(two["realtime_factor"] / figures["realtime_factor"], 3)
-            figures["same_metrics"] = all(str(metrics[k]) == str(two_metrics.get(k)) for k in metrics
-                                          if k not in TIMING_METRICS)
-        results[name] = figures
-    factors = [max(v["realtime_factor"], v.get("two_processes", {}).get("realtime_factor", 0.0))
-               for k, v in results.items() if isinstance(v, dict)]
+        results[name] = measure(name, args.duration)[0]
+    factors = [v["realtime_factor"] for v in results.values() if isinstance(v, dict)]
     results["goal"] = f"every scenario at least {GOAL_REALTIME_FACTOR}x real time"
     results["goal_met"] = bool(factors) and min(factors) >= GOAL_REALTIME_FACTOR
     print(json.dumps(results, indent=2))

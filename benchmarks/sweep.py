@@ -1,7 +1,7 @@
 """Wall time of a 4-run sweep on the machine's cores against the same 4 runs one after another.
 
 The runs: ``valve_turning`` with seeds 0-3, its whole task (about 25 s simulated each). First one
-after another in this process (``moca_drake.sweep.RunOne``, what each worker runs), then as
+after another in this process (``moca_drake.app.sweep.RunOne``, what each worker runs), then as
 ``moca-drake sweep valve_turning --seeds 0-3`` does: a Dask LocalCluster of one single-threaded
 worker process per core (``--workers``, default the machine's count), the cluster's start-up
 included in its time. Prints one JSON object: both wall times, their ratio (the speed-up), the
@@ -18,8 +18,8 @@ import platform
 import tempfile
 import time
 
-from moca_drake.scenarios import ScenarioPath
-from moca_drake.sweep import PlanSweep, RunOne, RunSweep
+from moca_drake.app.scenario_config import ScenarioPath
+from moca_drake.app.sweep import PlanSweep, RunOne, RunSweep
 
 SCENARIO = "valve_turning"
 SEEDS = [0, 1, 2, 3]

@@ -9,7 +9,7 @@ One run alone: `moca-drake run door_opening [--controller coupled|decoupled] ...
 import argparse
 from pathlib import Path
 
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+from moca_drake import LoadScenario, RunScenario, ScenarioPath
 
 
 def main() -> None:

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath  # noqa: E402
+from moca_drake import LoadScenario, RunScenario, ScenarioPath  # noqa: E402
 
 
 def door_angle_deg(log) -> np.ndarray:

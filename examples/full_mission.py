@@ -7,7 +7,7 @@ Without options it writes outputs/full_mission.{html,png,npz,json}.
 
 import sys
 
-from moca_drake.cli import main
+from moca_drake.app.cli import main
 
 if __name__ == "__main__":
     options = sys.argv[1:] or ["--html", "outputs/full_mission.html", "--plot", "outputs/full_mission.png",

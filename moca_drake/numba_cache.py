@@ -6,7 +6,7 @@ reads from other modules (``NUM_ARM``, the offsets of the model terms), are comp
 not part of that key. When one of them changes and its caller's file does not, numba loads the
 caller as it was compiled before (numba issue #6845): after a ``git pull`` that changes
 ``impedance.py`` alone, the whole-body controller's compiled tick (in
-``cartesian_impedance_base.py``) would run the old control law, and ``moca_drake.kernels`` would
+``cartesian_impedance_base.py``) would run the old control law, and ``moca_drake.app.kernels`` would
 find it cached.
 
 `Configure` gives numba a cache directory of its own for each version of the sources that can
@@ -166,7 +166,7 @@ def _writable(directory: Path) -> bool:
 def Configure(root: Path = PACKAGE_DIR) -> Path:
     """Points numba's cache at `CacheBase`/numba-`SourceKey`; returns that directory. Called once,
     when the package is imported, before any of its kernels is defined; child processes (the
-    compile workers of ``moca_drake.kernels``, the robot's process) inherit it through the
+    compile workers of ``moca_drake.app.kernels``, the robot's process) inherit it through the
     environment, unless given a ``NUMBA_CACHE_DIR`` of their own. Where that directory cannot be
     written (a read-only installation), the user's cache directory (``$XDG_CACHE_HOME`` or
     ``~/.cache``, ``moca-drake/``) holds it: numba would otherwise fall back, silently, to its own

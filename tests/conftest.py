@@ -13,22 +13,23 @@ from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
-from moca_drake.plant import AddMocaPlant, MakeMocaControllerPlant, MocaPlantConfig
+from moca_drake.plant.moca_plant import AddMocaPlant, MocaPlantConfig
+from moca_drake.plant.controller_plant import MakeMocaControllerPlant
 
 
 def pytest_configure(config):
     """The numba kernels numba's cache lacks (a fresh clone, a kernel's sources changed: moca_drake.
-    numba_cache), compiled once on every core before the tests (moca_drake.kernels), as ``moca-drake
+    numba_cache), compiled once on every core before the tests (moca_drake.app.kernels), as ``moca-drake
     compile`` does: else each of pytest-xdist's workers compiles the same kernels at its first calls."""
     if hasattr(config, "workerinput"):  # a pytest-xdist worker: the main process has done it
         return
     option = config.option
     if any(getattr(option, name, False) for name in ("collectonly", "help", "showfixtures", "version")):
         return
-    from moca_drake.cli import _compile_kernels  # what `moca-drake run` does first (it warns on a failure)
+    from moca_drake.app.kernels import CompileMissing  # what `moca-drake run` does first (it warns on a failure)
 
     try:
-        _compile_kernels(quiet=False)
+        CompileMissing(quiet=False)
     except Exception as e:  # noqa: BLE001 - a broken kernels.json: the tests that call a kernel meet it
         print(f"conftest: compiling the numba kernels ahead failed ({type(e).__name__}: {e}); "
               "each compiles at its first call.")

@@ -6,8 +6,8 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from conftest import apply_force
-from moca_drake.plant import BaseGains
-from moca_drake.robot.base_velocity_interface import BaseVelocityInterface, BaseVelocityInterfaceConfig
+from moca_drake.plant.servos import BaseGains
+from moca_drake.plant.base_velocity_interface import BaseVelocityInterface, BaseVelocityInterfaceConfig
 
 
 def base_twist_in_base_frame(rig):

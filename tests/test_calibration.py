@@ -1,4 +1,4 @@
-"""Calibration to the operator (moca_drake.human.calibration) and the gate judged against it.
+"""Calibration to the operator (moca_drake.devices.calibration) and the gate judged against it.
 
 The subjects here are not the default body: their proportions are those measured from a public
 Xsens MVN export of a 1.63 m subject (L5 115 mm above the pelvis where the default body has 79 mm,
@@ -16,12 +16,12 @@ from pydrake.systems.analysis import Simulator
 from scipy.spatial.transform import Rotation
 
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, ForwardKinematics, MakeBodyModel, Subject
-from moca_drake.human.calibration import (
+from moca_drake.devices.calibration import (
     BodyModelFromFrames, CalibrateFromStream, CalibrationConfig, CalibrationError, tracks_legs_in,
 )
 from moca_drake.human.human_signal import pack_poses
-from moca_drake.human.mvn_stream import MvnStreamReceiver, pack_mxtp02
-from moca_drake.human.mvnx import MVN_TO_MODEL
+from moca_drake.devices.mvn_stream import MvnStreamReceiver, pack_mxtp02
+from moca_drake.devices.mvnx import MVN_TO_MODEL
 from moca_drake.human.pose_gate import PoseGate
 from moca_drake.human.postures import StandingPose
 

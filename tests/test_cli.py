@@ -5,11 +5,11 @@ import sys
 
 import pytest
 
-from moca_drake.cli import RUNNABLE, main
+from moca_drake.app.cli import RUNNABLE, main
 
 
 def test_help_runs():
-    out = subprocess.run([sys.executable, "-m", "moca_drake.cli", "--help"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "moca_drake.app.cli", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "moca-drake" in out.stdout
 
 
@@ -80,8 +80,6 @@ def test_claims_table_marks_missing_runs(tmp_path, capsys):
     (["--html", "x.htm"], "--html"), (["--metrics", "m.yaml"], "--metrics"),
     (["--operator", "stream:notaport"], "stream"), (["--operator", "stream:70000"], "stream:70000"),
     (["--door-force", "-5"], "--door-force"), (["--door-force", "inf"], "--door-force"),
-    (["--processes", "2", "--html", "x.html"], "--processes 2: not with --html"),
-    (["--processes", "2", "--meshcat"], "--processes 2: not with --meshcat"),
 ])
 def test_bad_options_are_refused_before_anything_runs(argv, named, capsys):
     """One line naming the option, exit code 2, and no simulation (this returns at once)."""
@@ -108,7 +106,7 @@ def test_a_scenario_file_runs_by_path_and_its_errors_are_one_line(tmp_path, caps
     and the field, exit code 2, no traceback (--debug shows it)."""
     import shutil
 
-    from moca_drake.scenarios import ScenarioPath
+    from moca_drake.app.scenario_config import ScenarioPath
 
     mine = tmp_path / "my_valve.yaml"
     shutil.copy(ScenarioPath("valve_turning"), mine)
@@ -149,8 +147,8 @@ def test_a_port_in_use_is_one_line(capsys):
 def test_the_reflex_is_on_unless_asked_off(monkeypatch):
     """`moca-drake run` keeps the collision reflex unless --no-reflex; the locomotion demo, which
     has none, refuses either form; the playback's view is passed on, and an unknown one refused."""
-    import moca_drake.scenarios as scenarios
-    from moca_drake.cli import main
+    import moca_drake.app.scenarios as scenarios
+    from moca_drake.app.cli import main
 
     class Called(Exception):
         pass
@@ -176,23 +174,3 @@ def test_the_reflex_is_on_unless_asked_off(monkeypatch):
     with pytest.raises(SystemExit) as exit_info:
         main(["run", "navigation", "--view", "sideways"])
     assert exit_info.value.code == 2
-
-
-def test_run_with_the_robot_in_its_own_process(tmp_path, capsys):
-    """`run --processes 2`: the run ends, its summary printed, its metrics those of the robot in
-    the loop's process (tests/test_robot_process.py holds the two to the last sample)."""
-    import json
-
-    out = {}
-    for processes in ("1", "2"):
-        path = tmp_path / f"nav_{processes}.json"
-        # Cut short at 1 s the run has not met its criteria: exit code 1, with either process count.
-        assert main(["run", "navigation", "--duration", "1.0", "--quiet", "--processes", processes,
-                     "--metrics", str(path)]) == 1
-        out[processes] = json.loads(path.read_text())
-        assert out[processes]["success"] is False and out[processes]["sim_time_s"] == pytest.approx(1.0)
-    assert "navigation" in capsys.readouterr().out
-    from moca_drake.scenarios import TIMING_METRICS
-
-    assert ({k: v for k, v in out["1"].items() if k not in TIMING_METRICS}
-            == {k: v for k, v in out["2"].items() if k not in TIMING_METRICS})

@@ -9,7 +9,8 @@ from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
 from conftest import ControlRig
-from moca_drake.plant import Q_READY, HandGains
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.servos import HandGains
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig
 from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
 from moca_drake.robot.control_builder import ArmController
@@ -149,7 +150,7 @@ def test_pushing_into_the_closed_door_trips_the_reflex_and_the_arm_stops_pushing
     damping = np.asarray(rig.controller.config.safe_joint_damping)
     # The controller's gravity is its model's, whose lumped hand is at the open target; the plant's
     # fingers sag under gravity by their weight's moment over the servo stiffness, which shifts the
-    # hand's weight by at most Σ (m g d)² / Kp (moca_drake.plant.HandGains).
+    # hand's weight by at most Σ (m g d)² / Kp (moca_drake.plant.moca_plant.HandGains).
     gains = HandGains()
     sag = (0.06 * 9.81 * 0.039) ** 2 / gains.synergy_kp + (0.02 * 9.81 * 0.03) ** 2 / gains.thumb_kp
     np.testing.assert_allclose(tau, g - damping * qd, atol=sag + 1e-6)

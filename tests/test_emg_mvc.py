@@ -5,8 +5,8 @@ import pytest
 
 from moca_drake.errors import InputError
 from moca_drake.human.emg import EmgConfig, EmgProcessor, co_contraction, mvc_from_recording, reject_artefacts
-from moca_drake.human.emg_csv import EmgCsvError, read_emg_csv
-from moca_drake.teleoperation import OperatorSource, _recorded_mvc
+from moca_drake.devices.emg_csv import EmgCsvError, read_emg_csv
+from moca_drake.devices.operator_source import OperatorSource, _recorded_mvc
 from test_tele_impedance import synthetic_emg
 
 FS = 1000.0

@@ -1,4 +1,4 @@
-"""The fault matrix (moca_drake.faults): bad operator input through the real loop, in each mode.
+"""The fault matrix (moca_drake.app.faults): bad operator input through the real loop, in each mode.
 
 Each case corrupts the synthetic operator's poses in a window while the base drives (navigation)
 or while the door is being pulled (door opening) and holds the run's 1 kHz log to the controllers'
@@ -14,11 +14,11 @@ within 1 m/s, with no collision reflex in free space (against the held door the 
 
 import pytest
 
-from moca_drake.faults import FaultCases, RunFaultCases, Violations
+from moca_drake.app.faults import FaultCases, RunFaultCases, Violations
 
 @pytest.mark.parametrize("mode", ["locomotion", "manipulation"])
 def test_fault_matrix_keeps_every_bound(mode):
-    """Every case of the mode (one shared run, branched per case: moca_drake.faults.RunFaultCases)."""
+    """Every case of the mode (one shared run, branched per case: moca_drake.app.faults.RunFaultCases)."""
     cases = [c for c in FaultCases() if c.mode == mode]
     results = RunFaultCases(cases)
     broken = {r["case"]: Violations(r) for r in results if Violations(r)}
@@ -49,13 +49,13 @@ def test_fault_matrix_keeps_every_bound(mode):
 
 
 def test_damaged_recordings(tmp_path, capsys):
-    """The input files' cases (moca_drake.faults.InputFaultCases): every damage that leaves no
+    """The input files' cases (moca_drake.app.input_faults.InputFaultCases): every damage that leaves no
     usable recording is refused before the loop with a message naming the file; the frames no
     person can make are rejected by the gate (a loss, the base slowing) and the loop keeps every
     bound; an EMG artefact changes nothing the bounds see. Through the CLI, a refused file is exit
     code 2 with one line on stderr."""
-    from moca_drake.cli import main
-    from moca_drake.faults import InputFaultCases, InputViolations, RunInputFaultCases
+    from moca_drake.app.cli import main
+    from moca_drake.app.input_faults import InputFaultCases, InputViolations, RunInputFaultCases
 
     cases = InputFaultCases()
     results = RunInputFaultCases(cases, tmp_path)
@@ -74,13 +74,13 @@ def test_damaged_recordings(tmp_path, capsys):
 
 
 def test_stream_faults():
-    """The MVN stream's cases (moca_drake.faults.StreamFaultCases), a sender on loopback: a restarted
+    """The MVN stream's cases (moca_drake.app.stream_faults.StreamFaultCases), a sender on loopback: a restarted
     or jumping counter is a new run (counted, no loss of the operator); garbage is counted as
     malformed and stops the base as a loss; a 2 kHz burst is taken without a loss; a second sender
     flooding the port at 2 kHz is ignored (counted, no loss, no counter jump taken as a restart);
     with no sender the base never moves; every bound holds in each. Each run starts with the
     operator standing still, the stream's calibration."""
-    from moca_drake.faults import RunStreamFaultCases, StreamFaultCases
+    from moca_drake.app.stream_faults import RunStreamFaultCases, StreamFaultCases
 
     results = {r["fault"]: r for r in RunStreamFaultCases(StreamFaultCases())}
     assert {f: Violations(r) for f, r in results.items() if Violations(r)} == {}

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from moca_drake.human.body_model import NUM_SEGMENTS
-from moca_drake.human.emg_csv import EmgCsvError, read_emg_csv
-from moca_drake.human.mvn_stream import HEADER, ITEM, MvnStreamReceiver
-from moca_drake.human.mvnx import MvnxError, read_mvnx
+from moca_drake.devices.emg_csv import EmgCsvError, read_emg_csv
+from moca_drake.devices.mvn_stream import HEADER, ITEM, MvnStreamReceiver
+from moca_drake.devices.mvnx import MvnxError, read_mvnx
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -61,7 +61,7 @@ def test_valid_datagrams_parse_to_what_was_sent(receiver, counter, time_ms, posi
     """The other half of the properties above: every whole MXTP02 pose with finite positions and
     unit quaternions parses, to the values sent (float32), its counter and time code (a parser that
     refused every datagram would pass the fuzzing above and fail this)."""
-    from moca_drake.human.mvn_stream import pack_mxtp02
+    from moca_drake.devices.mvn_stream import pack_mxtp02
 
     p = np.array(positions, float)
     q = np.array(rotations, float)

@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from moca_drake.grasp import AdvanceWithGrasp, GraspConfig
-from moca_drake.plant import Q_READY, HandGains, MocaPlantConfig
+from moca_drake.plant.grasp import AdvanceWithGrasp, GraspConfig
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.servos import HandGains
+from moca_drake.plant.moca_plant import MocaPlantConfig
 
 ARM_KP = [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
 ARM_KD = [50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0]

@@ -6,7 +6,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from moca_drake.plant import Q_READY, AddMocaPlant
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.moca_plant import AddMocaPlant
 
 POSTURES = {
     "q_ready": Q_READY,

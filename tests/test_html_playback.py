@@ -2,7 +2,7 @@
 installs) with no network: the page loads, its 3D canvas shows something other than one colour,
 and no request fails. Every network name resolves to nothing, so a page that tried to fetch
 anything from outside would fail; Chromium's NetLog records every request and its error. The
-checks are tried on pages that must fail them. The overlay (moca_drake.overlay) is found in the
+checks are tried on pages that must fail them. The overlay (moca_drake.analysis.overlay) is found in the
 rendered page by its colours: every part has a hue of its own, and its pixels are counted against
 the same state rendered without the overlay."""
 
@@ -15,9 +15,10 @@ from matplotlib.image import imread
 
 from matplotlib.colors import rgb_to_hsv
 
-from moca_drake.overlay import COLORS, OverlayConfig
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
-from moca_drake.visualization import MakeMeshcat
+from moca_drake.analysis.overlay import COLORS, OverlayConfig
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from moca_drake.app.scenarios import RunScenario
+from moca_drake.analysis.visualization import MakeMeshcat
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # Chromium's own background services (time sync, updates, accounts), not the page.

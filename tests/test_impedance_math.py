@@ -8,7 +8,7 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from moca_drake.plant import Q_READY
+from moca_drake.plant.models import Q_READY
 from moca_drake.robot.cartesian_impedance_base import pose_vector
 from moca_drake.robot.impedance import (
     ImpedanceLimits,

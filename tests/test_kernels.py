@@ -1,4 +1,4 @@
-"""The kernels compiled ahead of a run (moca_drake/kernels.py): the list names the package's
+"""The kernels compiled ahead of a run (moca_drake/app/kernels.py): the list names the package's
 kernels, a compile in worker processes fills numba's cache for every other process, and the CLI
 reports what it did."""
 
@@ -10,8 +10,8 @@ import sys
 
 import pytest
 
-from moca_drake import kernels
-from moca_drake.cli import main
+from moca_drake.app import kernels
+from moca_drake.app.cli import main
 
 
 def test_the_list_names_cached_kernels_with_signatures_numba_takes():
@@ -33,8 +33,9 @@ def test_the_list_holds_every_signature_the_loop_calls():
     # (kernels.MANIPULATION_WORKLOAD), where kernels are called that Locomotion never calls.
     script = """
 import json
-from moca_drake import kernels
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+from moca_drake.app import kernels
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from moca_drake.app.scenarios import RunScenario
 kernels.Compile(jobs=1)
 RunScenario(LoadScenario(ScenarioPath("full_mission")), duration=0.3)
 locomotion = kernels.Asked()
@@ -51,14 +52,14 @@ print(json.dumps({"locomotion": len(locomotion), "called": len(called), "switche
     assert result["locomotion"] >= 20
     assert result["switches"] == 1 and result["grasps"] >= 1  # the run reached Manipulation and the grasp
     assert result["called"] > result["locomotion"]  # kernels Locomotion never calls were checked too
-    assert result["unlisted"] == [], "not in kernels.json (python -m moca_drake.kernels --record)"
+    assert result["unlisted"] == [], "not in kernels.json (python -m moca_drake.app.kernels --record)"
 
 
 def test_a_compile_in_worker_processes_fills_the_cache_other_processes_load(tmp_path):
     # A fresh cache: NUMBA_CACHE_DIR must be set before numba is imported, so in a child process.
     script = """
 import json, sys
-from moca_drake import kernels
+from moca_drake.app import kernels
 small = sorted(kernels.Load(), key=lambda k: k.seconds)[:3]
 before = len(kernels.Missing(small))
 result = kernels.Compile(small, jobs=2)
@@ -86,7 +87,7 @@ def test_a_kernel_that_fails_to_compile_stops_the_workers_and_is_raised():
 
     from numba.core.errors import TypingError
 
-    bad = kernels.Kernel("moca_drake.robot.softhand_driver", "_ramp", ("float64",) * 7, seconds=9.0)
+    bad = kernels.Kernel("moca_drake.plant.softhand_driver", "_ramp", ("float64",) * 7, seconds=9.0)
     good = min(kernels.Load(), key=lambda k: k.seconds)
     with pytest.raises(TypingError):
         kernels.Compile([bad, good], jobs=2)
@@ -94,18 +95,16 @@ def test_a_kernel_that_fails_to_compile_stops_the_workers_and_is_raised():
 
 
 def test_before_a_run_a_failed_compile_warns_and_the_run_goes_on(monkeypatch, capsys):
-    from moca_drake import cli
-
     def broken(missing, jobs, progress=None):
         raise OSError("no room left")
 
     monkeypatch.setattr(kernels, "Missing", lambda listed: listed[:2])
     monkeypatch.setattr(kernels, "Compile", broken)
-    cli._compile_kernels(quiet=False)
+    kernels.CompileMissing(quiet=False)
     err = capsys.readouterr().err
     assert "compiling 2 of the" in err and "warning: compiling the kernels ahead failed (OSError: no room left)" in err
     with pytest.raises(OSError):
-        cli._compile_kernels(quiet=False, command=True)
+        kernels.CompileMissing(quiet=False, command=True)
 
 
 def test_a_type_the_list_cannot_give_back_is_refused():

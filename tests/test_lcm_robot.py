@@ -1,4 +1,4 @@
-"""The loop split over Drake's LCM messages (moca_drake.lcm_robot, moca_drake.lcm_sim): in one
+"""The loop split over Drake's LCM messages (moca_drake.devices.lcm_robot, moca_drake.app.lcm_sim): in one
 process over ``memq://``, and as the README's two terminals, two processes over udpm on this
 machine (nothing leaves it: ttl=0)."""
 
@@ -9,11 +9,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 import drake as lcmtypes
-from moca_drake.lcm_robot import CHANNELS, AddLcmInterface
-from moca_drake.plant import Q_READY, MakeMocaControllerPlant
+from moca_drake.devices.lcm_robot import CHANNELS, AddLcmInterface, AddLcmRobotInterface
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.controller_plant import MakeMocaControllerPlant
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceConfig
-from moca_drake.scenarios import LoadScenario, ResolveTasks, ScenarioPath, ScenarioTeleoperationConfig
-from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource
+from moca_drake.app.scenario_config import LoadScenario, ResolveTasks, ScenarioPath, ScenarioTeleoperationConfig
+from moca_drake.teleoperation import MakeTeleoperationDiagram
+from moca_drake.devices.operator_source import OperatorSource
 
 
 def test_in_lockstep_each_status_is_answered_by_the_command_computed_from_it():
@@ -22,8 +24,8 @@ def test_in_lockstep_each_status_is_answered_by_the_command_computed_from_it():
     controller when it waits): each status is answered by exactly one command, which carries its
     utime, none is sent twice, the controller ticks once per status, and the torque the robot
     reports applying over a cycle is the command that answered the status before it."""
-    from moca_drake.lcm_controller import MakeLcmController
-    from moca_drake.lcm_sim import RunLcmSim
+    from moca_drake.app.lcm_controller import MakeLcmController
+    from moca_drake.app.lcm_sim import RunLcmSim
 
     scenario = LoadScenario(ScenarioPath("navigation"))
     lcm = DrakeLcm("memq://")
@@ -79,7 +81,7 @@ def test_a_stalled_status_gives_the_safe_command():
     lcm = DrakeLcm("memq://")
     config = ScenarioTeleoperationConfig(scenario, OperatorSource())
     config.reflex = None  # the status below moves the arm without moving it: the observer would see a collision
-    teleop = MakeTeleoperationDiagram(config, tasks, lcm=lcm)
+    teleop = MakeTeleoperationDiagram(config, tasks, add_robot=lambda builder: AddLcmRobotInterface(builder, lcm))
     builder = DiagramBuilder()
     builder.AddNamedSystem("controller", teleop.diagram)
     AddLcmInterface(builder, lcm)
@@ -124,7 +126,7 @@ def test_a_stalled_status_gives_the_safe_command():
 def test_a_bad_lcm_url_is_one_line_and_exit_2(command, url, capsys):
     """Before anything runs or is printed (LCM itself only prints "invalid URL" and goes on with a
     dead link): one line naming --lcm-url, exit code 2, on both sides of the link."""
-    from moca_drake.cli import main
+    from moca_drake.app.cli import main
 
     capsys.readouterr()
     assert main(command + ["--lcm-url", url]) == 2
@@ -135,7 +137,7 @@ def test_a_bad_lcm_url_is_one_line_and_exit_2(command, url, capsys):
 def test_an_lcm_that_does_not_loop_back_is_refused(monkeypatch):
     """A URL LCM accepts whose messages never come back (no multicast route on this machine): the
     self-test's message is not received within SELF_TEST_S, and OpenLcm refuses it by name."""
-    from moca_drake import lcm_robot
+    from moca_drake.devices import lcm_robot
     from moca_drake.errors import InputError
 
     class Deaf:
@@ -197,7 +199,7 @@ def _start(scene_or_scenario, url, *extra):
     import subprocess
     import sys
 
-    cli = [sys.executable, "-m", "moca_drake.cli"]
+    cli = [sys.executable, "-m", "moca_drake.app.cli"]
     sim = subprocess.Popen(cli + ["lcm-sim", scene_or_scenario, "--lcm-url", url], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
     ctl = subprocess.Popen(cli + ["run", scene_or_scenario, "--robot", "lcm", "--lcm-url", url, "--quiet", *extra],
@@ -223,8 +225,8 @@ def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed,
     import signal
     import time
 
-    from moca_drake.lcm_robot import ROBOT_GONE_S
-    from moca_drake.lcm_sim import LcmSimConfig
+    from moca_drake.devices.lcm_robot import ROBOT_GONE_S
+    from moca_drake.app.lcm_sim import LcmSimConfig
 
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
     clock = _RobotClock(url)

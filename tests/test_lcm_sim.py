@@ -1,4 +1,4 @@
-"""The simulated Panda's end of the LCM seam (moca_drake.lcm_sim) against a client written from the
+"""The simulated Panda's end of the LCM seam (moca_drake.app.lcm_sim) against a client written from the
 message definitions alone (Drake's lcmt_panda_status and lcmt_panda_command), in this process
 over ``memq://``: what it applies, what it refuses, and the strict mode's timing."""
 
@@ -10,8 +10,8 @@ import pytest
 from pydrake.lcm import DrakeLcm
 
 import drake as lcmtypes
-from moca_drake.lcm_robot import CHANNELS
-from moca_drake.lcm_sim import DRIVER_DAMPING, ArmModel, RunLcmSim
+from moca_drake.devices.lcm_robot import CHANNELS
+from moca_drake.app.lcm_sim import DRIVER_DAMPING, ArmModel, RunLcmSim
 
 GRAVITY = ArmModel().gravity
 
@@ -181,7 +181,7 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
     from test_lcm_robot import _free_udp_port
 
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
-    sim = subprocess.Popen([sys.executable, "-m", "moca_drake.cli", "lcm-sim", "empty", "--strict", "--lcm-url", url],
+    sim = subprocess.Popen([sys.executable, "-m", "moca_drake.app.cli", "lcm-sim", "empty", "--strict", "--lcm-url", url],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lcm = DrakeLcm(url)
     client = Client(lcm, lambda status: None)

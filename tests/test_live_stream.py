@@ -11,8 +11,8 @@ from pydrake.systems.analysis import Simulator
 
 from moca_drake.human.body_model import NUM_SEGMENTS
 from moca_drake.human.human_signal import unpack_poses
-from moca_drake.human.joystick import JoystickConfig, JoystickVirtualTorque
-from moca_drake.human.mvn_stream import LiveOperator, MvnStreamReceiver, pack_mxtp02
+from moca_drake.devices.gamepad import JoystickConfig, JoystickVirtualTorque
+from moca_drake.devices.mvn_stream import LiveOperator, MvnStreamReceiver, pack_mxtp02
 
 P = np.column_stack([np.linspace(0, 1, NUM_SEGMENTS), np.zeros(NUM_SEGMENTS), np.linspace(1, 2, NUM_SEGMENTS)])
 Q = np.tile([1.0, 0.0, 0.0, 0.0], (NUM_SEGMENTS, 1))
@@ -106,20 +106,19 @@ def test_joystick(axes, expected):
     np.testing.assert_allclose(js.GetOutputPort("virtual_torque").Eval(sim.get_context()), expected, atol=1e-9)
 
 
-@pytest.mark.parametrize("processes", [1, 2])
-def test_a_live_stream_paces_the_loop_to_the_wall_clock(processes):
+def test_a_live_stream_paces_the_loop_to_the_wall_clock():
     """The whole loop with the MVN stream as its operator (a sender on loopback streaming a standing
     person at 60 Hz) runs paced to the wall clock: 1.5 s of simulated time take at least 1.5 s,
     the reported largest lag is at least the lag at the end of the run, and the lag warning is
-    given exactly when that lag exceeds its threshold. With the robot in its own process the loop
-    paces, and the robot follows it step for step."""
+    given exactly when that lag exceeds its threshold."""
     import threading
 
     from moca_drake.human.synthetic_operator import SyntheticOperator
-    from moca_drake.scenarios import LIVE_LAG_WARNING_S, LoadScenario, RunScenario, ScenarioPath
-    from moca_drake.teleoperation import OperatorSource
+    from moca_drake.app.scenarios import LIVE_LAG_WARNING_S, RunScenario
+    from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+    from moca_drake.devices.operator_source import OperatorSource
 
-    from moca_drake.human.mvnx import MVN_TO_MODEL
+    from moca_drake.devices.mvnx import MVN_TO_MODEL
     from moca_drake.rotations import quaternion_to_rotation, rotations_to_quaternions
 
     standing = SyntheticOperator([])
@@ -147,8 +146,7 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock(processes):
     try:
         start = time.perf_counter()
         metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), duration=1.5,
-                              operator=OperatorSource(kind="stream", port=port), warn=warnings.append,
-                              processes=processes)
+                              operator=OperatorSource(kind="stream", port=port), warn=warnings.append)
         wall = time.perf_counter() - start
     finally:
         stop.set()
@@ -167,7 +165,7 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock(processes):
 def test_a_restarted_or_jumping_counter_is_a_new_run_not_a_blackout():
     """A sender restarted (counter back to 1) or a counter that jumped ahead (0xFFFFFFF0) and came
     back: the next datagrams are taken at once; a datagram a few samples late is still dropped."""
-    from moca_drake.human.mvn_stream import REORDER_WINDOW, MvnStreamReceiver, pack_mxtp02
+    from moca_drake.devices.mvn_stream import REORDER_WINDOW, MvnStreamReceiver, pack_mxtp02
 
     rx = MvnStreamReceiver(0)
     try:

@@ -7,7 +7,7 @@ from pydrake.systems.framework import DiagramBuilder
 from moca_drake.analysis.metrics import (
     BaseMotionMetrics, DrillingDefinition, Holes, NavigationMetrics, PhaseSegments, ToolWeight,
 )
-from moca_drake.plant import AddMocaPlant
+from moca_drake.plant.moca_plant import AddMocaPlant
 
 RATE = 50.0
 

@@ -183,7 +183,7 @@ def test_stiffness_is_rotated_by_the_entry_yaw_not_the_current_one():
     """The operator-frame stiffness maps onto the world with the yaw at Manipulation entry (as the
     hand does), so it does not change while the base turns."""
     from moca_drake.robot.impedance import stiffness_matrix
-    from moca_drake.teleoperation import BaseToWorld
+    from moca_drake.robot.robot_side import BaseToWorld
 
     system = BaseToWorld()
     ctx = system.CreateDefaultContext()

@@ -5,8 +5,10 @@ import pytest
 from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.models import SCENES, scene_directives_path
-from moca_drake.plant import ARM_JOINTS, BASE_JOINTS, AddMocaPlant, MakeMocaControllerPlant
+from moca_drake.plant.models import SCENES, scene_directives_path
+from moca_drake.plant.models import ARM_JOINTS, BASE_JOINTS
+from moca_drake.plant.moca_plant import AddMocaPlant
+from moca_drake.plant.controller_plant import MakeMocaControllerPlant
 
 
 @pytest.mark.parametrize("scene", SCENES)
@@ -98,7 +100,7 @@ def test_unknown_scene_is_named():
 def test_missing_model_file_is_named(tmp_path, monkeypatch):
     import shutil
 
-    from moca_drake.models import models_dir
+    from moca_drake.plant.models import models_dir
 
     copy = tmp_path / "models"
     shutil.copytree(models_dir(), copy)

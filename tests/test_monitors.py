@@ -3,8 +3,9 @@
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.plant import Q_READY, AddMocaPlant
-from moca_drake.teleoperation import AddMonitors
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.moca_plant import AddMocaPlant
+from moca_drake.analysis.monitors import AddMonitors
 
 
 def test_door_clearance_equals_the_smallest_distance_over_all_pairs():

@@ -102,7 +102,8 @@ def leaning_recording(tmp_path):
 
 
 def _run_recording(path, duration):
-    from moca_drake.teleoperation import MakeTeleoperationDiagram, OperatorSource, TeleoperationConfig
+    from moca_drake.teleoperation import MakeTeleoperationDiagram, TeleoperationConfig
+    from moca_drake.devices.operator_source import OperatorSource
 
     config = TeleoperationConfig(scene="navigation", operator_source=OperatorSource(kind="mvnx", mvnx=str(path)))
     teleop = MakeTeleoperationDiagram(config, tasks=[])
@@ -154,10 +155,11 @@ def test_a_stream_with_no_sender_is_never_calibrated(tmp_path, capsys, monkeypat
     acquired."""
     import json
 
-    from moca_drake import cli
-    from moca_drake.human import calibration
-    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
-    from moca_drake.teleoperation import OperatorSource
+    from moca_drake.app import cli
+    from moca_drake.devices import calibration
+    from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+    from moca_drake.app.scenarios import RunScenario
+    from moca_drake.devices.operator_source import OperatorSource
 
     source = OperatorSource(kind="stream", port=0, calibration_config=calibration.CalibrationConfig(timeout=0.5))
     with pytest.raises(calibration.CalibrationError,
@@ -185,8 +187,9 @@ def test_a_calibrated_stream_with_no_sender_warns_and_the_base_stays(tmp_path):
     had a valid frame to drive on)."""
     from test_recorded_data import write_mvnx
 
-    from moca_drake.scenarios import NO_SENDER_WARNING_S, LoadScenario, RunScenario, ScenarioPath
-    from moca_drake.teleoperation import OperatorSource
+    from moca_drake.app.scenarios import NO_SENDER_WARNING_S, RunScenario
+    from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+    from moca_drake.devices.operator_source import OperatorSource
 
     calibration = write_mvnx(tmp_path / "subject.mvnx", frames=30)
     messages = []

@@ -1,4 +1,4 @@
-"""The overlay's geometry (moca_drake.overlay): the stiffness ellipsoid, the virtual-torque arrow,
+"""The overlay's geometry (moca_drake.analysis.overlay): the stiffness ellipsoid, the virtual-torque arrow,
 the operator's bones, and its parts chosen from the command line. The drawing itself is found in
 the rendered page by tests/test_html_playback.py."""
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from moca_drake.errors import InputError
-from moca_drake.overlay import PARTS, ArrowPose, OverlayConfig, StiffnessEllipsoid, _bones
+from moca_drake.analysis.overlay import PARTS, ArrowPose, OverlayConfig, StiffnessEllipsoid, _bones
 
 
 def test_the_ellipsoid_is_the_stiffness_scaled():
@@ -65,7 +65,7 @@ def test_parts_are_chosen_by_name():
 
 
 def test_overlay_period_is_the_recordings_frame_rate():
-    from moca_drake.visualization import StartRecording
+    from moca_drake.analysis.visualization import StartRecording
     import inspect
 
     fps = inspect.signature(StartRecording).parameters["frames_per_second"].default

@@ -6,7 +6,8 @@ import pytest
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.plant import Q_READY, AddMocaPlant
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.moca_plant import AddMocaPlant
 
 # Franka's modified-DH table (Craig): a_{i-1}, d_i, alpha_{i-1}; the flange is a fixed 8th row.
 MDH = [

@@ -1,10 +1,11 @@
-"""The distance bounds of moca_drake.proximity against SceneGraph's exact signed distances."""
+"""The distance bounds of moca_drake.plant.proximity against SceneGraph's exact signed distances."""
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.plant import Q_READY, AddMocaPlant
-from moca_drake.proximity import GeometryBounds
+from moca_drake.plant.models import Q_READY
+from moca_drake.plant.moca_plant import AddMocaPlant
+from moca_drake.plant.proximity import GeometryBounds
 
 
 def test_bounds_never_exceed_the_signed_distance():
@@ -52,7 +53,7 @@ def test_box_bound_of_a_shape_deep_inside():
     """A ball of radius 0.1 centred 0.5 m inside a 2 m cube (half size 1) penetrates it by 0.6 m:
     its signed distance is -0.6 and the bound may not exceed it (it equals it, both being a box
     and a ball); outside, 0.5 m beyond a face, the bound is the gap, 0.4."""
-    from moca_drake.proximity import _pairs
+    from moca_drake.plant.proximity import _pairs
 
     X = np.zeros((2, 3, 4))
     X[:, :, :3] = np.eye(3)

@@ -6,11 +6,11 @@ from pydrake.systems.analysis import Simulator
 
 from moca_drake.human.arm_model import ArmSegmentRotations
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, SEGMENTS, ForwardKinematics, MakeBodyModel
-from moca_drake.human.emg_csv import EmgCsvError, read_emg_csv
+from moca_drake.devices.emg_csv import EmgCsvError, read_emg_csv
 from moca_drake.human.human_signal import unpack_poses
-from moca_drake.human.mvnx import BodyModelFromMvnx, MvnxError, WriteMvnx, read_mvnx
+from moca_drake.devices.mvnx import BodyModelFromMvnx, MvnxError, WriteMvnx, read_mvnx
 from moca_drake.human.postures import StandingPose
-from moca_drake.human.recorded_operator import RecordedOperator
+from moca_drake.devices.recorded_operator import RecordedOperator
 
 BODY = MakeBodyModel()
 CHILD_JOINT = {"L5": "jL5S1", "RightForeArm": "jRightElbow", "RightUpperArm": "jRightShoulder",
@@ -30,7 +30,7 @@ def frame_pose(t):
 
 
 def write_mvnx(path, frames=30, rate=60.0, corrupt=None, pose=None, configuration="FullBody"):
-    """An MVNX v4 file (moca_drake.human.mvnx.WriteMvnx) of the posture ``pose(t)`` (positions,
+    """An MVNX v4 file (moca_drake.devices.mvnx.WriteMvnx) of the posture ``pose(t)`` (positions,
     orientations, _), by default frame_pose, at ``rate``; ``corrupt`` damages it as named."""
     pose = pose or frame_pose
     times = np.arange(frames) / rate
@@ -163,7 +163,7 @@ def test_playback_emits_the_emg_of_each_frame(tmp_path):
 def test_bad_emg_files_are_one_line_naming_the_file(tmp_path, capsys, case, message):
     """`moca-drake run ... --operator mvnx:FILE,emg:FILE` with an EMG file that cannot be used:
     one line naming the file, exit code 2, before anything is simulated."""
-    from moca_drake.cli import main
+    from moca_drake.app.cli import main
 
     motion = write_mvnx(tmp_path / "m.mvnx", frames=30)
     rate, seconds = (200.0, 3.0) if case == "slow" else (1000.0, 0.6 if case == "short" else 3.0)
@@ -183,7 +183,7 @@ def test_emg_filters_follow_the_file_rate(tmp_path):
     """A 2 kHz EMG file is filtered at 2 kHz: its MVC normalisation equals that of the same
     signal's envelope computed with 2 kHz filters (not the 1 kHz default's)."""
     from moca_drake.human.emg import EmgConfig, EmgProcessor, mvc_from_recording
-    from moca_drake.teleoperation import _recorded_mvc
+    from moca_drake.devices.operator_source import _recorded_mvc
 
     rate = 2000.0
     t = np.arange(int(rate * 4.0)) / rate

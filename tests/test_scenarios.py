@@ -9,9 +9,10 @@ import pytest
 
 from moca_drake.robot.admittance import AdmittanceConfig
 
-from moca_drake.cli import main
-from moca_drake.plant import MocaPlantConfig
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioNames, ScenarioPath
+from moca_drake.app.cli import main
+from moca_drake.plant.moca_plant import MocaPlantConfig
+from moca_drake.app.scenario_config import LoadScenario, ScenarioNames, ScenarioPath
+from moca_drake.app.scenarios import RunScenario
 
 
 def test_navigation_reaches_the_goal_by_leaning(tmp_path):
@@ -165,7 +166,7 @@ def test_recorded_operator_drives_the_loop(tmp_path):
     end-effector target follows the hand up from there; nothing non-finite reaches the plant."""
     from test_recorded_data import frame_pose, write_emg, write_mvnx
 
-    from moca_drake.teleoperation import OperatorSource
+    from moca_drake.devices.operator_source import OperatorSource
 
     def raise_hold_raise(t):
         """The arm rises, is held still (the gesture), then rises on: the held raise switches."""
@@ -191,7 +192,7 @@ def test_recorded_operator_drives_the_loop(tmp_path):
 @pytest.mark.parametrize("text, message", [("mvnx:", "needs a file"), ("stream:abc", "UDP port"),
                                            ("mvnx:a.mvnx,foo:b", "emg:FILE"), ("joystick", "expected synthetic")])
 def test_operator_option_is_checked(text, message):
-    from moca_drake.teleoperation import OperatorSource
+    from moca_drake.devices.operator_source import OperatorSource
 
     with pytest.raises(ValueError, match=message):
         OperatorSource.Parse(text)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import apply_force
-from moca_drake.plant import MocaPlantConfig
+from moca_drake.plant.moca_plant import MocaPlantConfig
 
 DOOR_DAMPING = 1.5  # N m s/rad, closet.sdf
 DOOR_UPPER = np.radians(100.0)

@@ -1,13 +1,13 @@
-"""Sleeping scene bodies (moca_drake.sleep): a resting body is held where it rests while nothing
+"""Sleeping scene bodies (moca_drake.plant.sleep): a resting body is held where it rests while nothing
 moves near it, its contacts and constraints out of the plant's step, and it wakes before anything
 can reach it."""
 
 import numpy as np
 import pytest
 
-from moca_drake.grasp import AdvanceWithGrasp
-from moca_drake.plant import MocaPlantConfig
-from moca_drake.sleep import SleepConfig
+from moca_drake.plant.grasp import AdvanceWithGrasp
+from moca_drake.plant.moca_plant import MocaPlantConfig
+from moca_drake.plant.sleep import SleepConfig
 
 SLEEP = SleepConfig()
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from moca_drake.plant import HandGains
+from moca_drake.plant.servos import HandGains
 
 GAINS = HandGains()
 H = 1e-3  # the plant's step

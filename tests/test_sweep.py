@@ -1,4 +1,4 @@
-"""Sweeps (moca_drake.sweep): the plan of runs, the settings checked as a scenario file's, and a
+"""Sweeps (moca_drake.app.sweep): the plan of runs, the settings checked as a scenario file's, and a
 small sweep on a local Dask cluster whose runs are the same simulations as direct runs and whose
 failed runs are rows of the results."""
 
@@ -6,11 +6,12 @@ import csv
 
 import pytest
 
-from moca_drake.cli import main
+from moca_drake.app.cli import main
 from moca_drake.errors import InputError
-from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath, ScenarioTeleoperationConfig
-from moca_drake.sweep import ParseSeeds, ParseSets, PlanSweep
-from moca_drake.teleoperation import OperatorSource
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath, ScenarioTeleoperationConfig
+from moca_drake.app.scenarios import RunScenario
+from moca_drake.app.sweep import ParseSeeds, ParseSets, PlanSweep
+from moca_drake.devices.operator_source import OperatorSource
 
 
 def test_seeds_and_settings_are_parsed():

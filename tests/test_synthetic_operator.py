@@ -13,9 +13,8 @@ from moca_drake.human.emg import EmgConfig, EmgProcessor, mvc_from_recording
 from moca_drake.human.mode_switch import ModeSwitch, Phase
 from moca_drake.human.motion_planner import MotionPlanner
 from moca_drake.human.sesc import IdentifySesc
-from moca_drake.human.synthetic_operator import (
-    CloseHand, DriveTo, EnterManipulation, ExitManipulation, OperatorConfig, ReachPose, SyntheticOperator, Wait,
-)
+from moca_drake.human.operator_tasks import CloseHand, DriveTo, EnterManipulation, ExitManipulation, ReachPose, Wait
+from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig
 from moca_drake.human.virtual_torques import VirtualTorques
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
@@ -174,7 +173,7 @@ def test_unknown_task_is_rejected():
 
 
 def test_tasks_from_a_scenario_list():
-    from moca_drake.human.synthetic_operator import MakeTasks
+    from moca_drake.human.operator_tasks import MakeTasks
 
     tasks = MakeTasks([{"DriveTo": {"x": 2.0, "y": 0.5}}, {"EnterManipulation": {}},
                        {"ReachPose": {"position": [1.0, 0.0, 0.9], "co_contraction": 0.3}}, {"CloseHand": None}])
@@ -190,7 +189,7 @@ def test_tasks_from_a_scenario_list():
 def test_follow_path_waits_for_a_lagging_robot(follows):
     """The person sweeps the target along the path while the end-effector follows; if it does not
     (a jammed door), they wait and the task times out instead of running the target away."""
-    from moca_drake.human.synthetic_operator import FollowPath
+    from moca_drake.human.operator_tasks import FollowPath
 
     path = (tuple(EE0[:3]), tuple(EE0[:3] + [0.0, -0.10, 0.0]), tuple(EE0[:3] + [-0.05, -0.15, 0.0]))
     tasks = [EnterManipulation(), ReachPose(path[0], tolerance=0.01), FollowPath(path, speed=0.05, timeout=8.0),

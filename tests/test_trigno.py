@@ -1,4 +1,4 @@
-"""Live EMG from a Delsys Trigno SDK server (moca_drake.human.trigno), against a Trigno-like server
+"""Live EMG from a Delsys Trigno SDK server (moca_drake.devices.trigno), against a Trigno-like server
 on 127.0.0.1 in this process written to the SDK guide (MAN-025) as its open clients quote it: the
 banner; a command runs only once its packet ends with two CR LF pairs and every reply ends with two
 as well, sent cut at a random byte; FRAME INTERVAL? 0.0135 s and MAX SAMPLES EMG? 26 (legacy
@@ -17,10 +17,10 @@ import pytest
 from conftest import wait_for
 
 from moca_drake.errors import InputError
-from moca_drake.human.trigno import (
+from moca_drake.devices.trigno import (
     FRAME_BYTES, NUM_CHANNELS, FrameAssembler, RecordTrigno, TrignoClient, TrignoConfig, TrignoEmg,
 )
-from moca_drake.teleoperation import OperatorSource
+from moca_drake.devices.operator_source import OperatorSource
 
 FRAME_INTERVAL = 0.0135
 
@@ -236,7 +236,7 @@ def test_the_client_takes_the_mapped_channels_and_reports_a_stall(server):
 
 
 def test_a_recorded_trial_is_an_emg_csv(server, tmp_path):
-    from moca_drake.human.emg_csv import read_emg_csv
+    from moca_drake.devices.emg_csv import read_emg_csv
 
     path = tmp_path / "mvc.csv"
     n, rate = RecordTrigno(TrignoConfig.Parse(server.spec("/3/4")), 1.2, path)
@@ -254,8 +254,9 @@ def test_live_emg_sets_the_stiffness_and_a_stall_drops_it_to_the_floor(tmp_path)
     of the stall's detection the stiffness is back at the floor and the run reports the EMG lost.
     The arm hangs with the elbow at 14°: the posture term of Eq. (17) is large along the arm's axis
     there, and half of the MVC saturates the stiffness at its 3000 N/m ceiling (docs/trigno.md)."""
-    from moca_drake import faults
-    from moca_drake.scenarios import LoadScenario, RunScenario, ScenarioPath
+    from moca_drake.app import stream_faults as faults
+    from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+    from moca_drake.app.scenarios import RunScenario
 
     mvc = FakeTrigno(amplitude=lambda t: (1e-3, 1e-3), native=29)
     try:
@@ -353,8 +354,8 @@ def test_a_refused_command_is_one_line_naming_it():
 def test_an_mvc_trial_is_accepted_at_the_servers_rate(tmp_path, trial_native, live_native, accepted):
     """An MVC trial recorded at 1925.9 or 2148.1 Hz (trigno-record, true time stamps) is accepted by
     a server at the same rate, refused by one at another (one line naming the file and both rates)."""
-    from moca_drake.scenarios import LoadScenario, ScenarioPath, ScenarioTeleoperationConfig
-    from moca_drake.teleoperation import AddOperatorSource
+    from moca_drake.app.scenario_config import LoadScenario, ScenarioPath, ScenarioTeleoperationConfig
+    from moca_drake.devices.operator_source import AddOperatorSource
     from pydrake.systems.framework import DiagramBuilder
 
     trial = FakeTrigno(native=trial_native)
@@ -374,11 +375,11 @@ def test_an_mvc_trial_is_accepted_at_the_servers_rate(tmp_path, trial_native, li
         config = ScenarioTeleoperationConfig(LoadScenario(ScenarioPath("navigation")), source)
         if accepted:
             builder = DiagramBuilder()
-            operator, _, _ = AddOperatorSource(builder, config, [])
-            emg = builder.GetSubsystemByName("trigno_emg")
+            operator = AddOperatorSource(builder, config, [])
             assert config.tele_impedance.emg.sample_rate == pytest.approx(live_native / 0.0135)
-            emg.client.close()
-            operator.receiver.close()
+            assert operator.emg == operator.systems["trigno_emg"].GetOutputPort("emg")
+            operator.live["trigno"].close()
+            operator.live["mvn_stream"].close()
         else:
             with pytest.raises(InputError, match=r"mvc\.csv: the MVC trial is sampled at 1925\.9 Hz, the Trigno "
                                                  r"server's EMG at 2148\.1 Hz"):

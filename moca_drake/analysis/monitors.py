@@ -13,7 +13,10 @@ from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.proximity import GeometryBounds
+from pydrake.systems.framework import DiagramBuilder
+
+from moca_drake.plant.moca_plant import MocaPlant
+from moca_drake.plant.proximity import GeometryBounds
 
 
 class ContactForceMonitor(LeafSystem):
@@ -72,7 +75,7 @@ class ClearanceMonitor(LeafSystem):
     apart from the arm).
 
     Exact, without querying every pair (80 for the door and the robot): the pairs are taken in the
-    order of a lower bound of their distance (moca_drake.proximity, from the bodies' poses) and
+    order of a lower bound of their distance (moca_drake.plant.proximity, from the bodies' poses) and
     queried until no bound is below the smallest distances found.
 
     .. pydrake_system::
@@ -124,3 +127,24 @@ class ClearanceMonitor(LeafSystem):
         output.SetAtIndex(0, d)
         if self._size == 2:
             output.SetAtIndex(1, d_subset)
+
+
+def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
+    """The measurements of the scenarios (not part of the loop): the drill's force on the wall and
+    the door's clearance to the platform and the arm (the hand touches the handle by design)."""
+    add = add or builder.AddNamedSystem
+    plant = moca.plant
+    systems = {}
+    robot_bodies = [plant.get_body(i) for name in ("summit_xl", "panda")
+                    for i in plant.GetBodyIndices(plant.GetModelInstanceByName(name))]
+    if plant.HasModelInstanceNamed("drill") and plant.HasModelInstanceNamed("wall"):
+        tool = systems["tool_force_monitor"] = add("tool_force_monitor", ContactForceMonitor(
+            plant, [plant.GetBodyByName("drill_body")], [plant.GetBodyByName("wall_body")]))
+        builder.Connect(plant.get_contact_results_output_port(), tool.get_contact_results_input_port())
+    if plant.HasBodyNamed("closet_door"):
+        platform = [plant.get_body(i) for i in plant.GetBodyIndices(plant.GetModelInstanceByName("summit_xl"))]
+        clearance = systems["door_clearance_monitor"] = add("door_clearance_monitor", ClearanceMonitor(
+            plant, moca.scene_graph, [plant.GetBodyByName("closet_door")], robot_bodies, subset=platform))
+        builder.Connect(moca.scene_graph.get_query_output_port(), clearance.get_query_object_input_port())
+        builder.Connect(plant.get_body_poses_output_port(), clearance.get_body_poses_input_port())
+    return systems

@@ -82,7 +82,7 @@ SIGNALS = {
                          "live EMG (Trigno SDK server): stalled or disconnected (0/1), age of the newest frame (s), "
                          "frames and dropped frames so far, connections made, a flat channel (0/1)"),
     "lcm_link": Signal("lcm_robot_status", "link_status", ("lost", "losses"),
-                       "the robot over LCM: its status stale (0/1), the losses so far (moca_drake.lcm_robot)"),
+                       "the robot over LCM: its status stale (0/1), the losses so far (moca_drake.devices.lcm_robot)"),
     "door_clearance": Signal("door_clearance_monitor", "clearance", ("d", "d_platform"),
                              "smallest distance between the door and the robot's platform and arm (not the hand, which "
                              "holds the handle), and between the door and the platform alone (m)"),

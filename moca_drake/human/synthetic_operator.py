@@ -33,97 +33,27 @@ from dataclasses import dataclass, field
 import copy
 import math
 
-from numba import njit
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.errors import InputError
-from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry, _axis_rotation, _mm3, _mv3
+from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry
 from moca_drake.human.body_model import (
     INDEX, NUM_SEGMENTS, PARENT_INDEX, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
-    _forward_kinematics,
 )
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import Phase
-from moca_drake.human.postures import IndividualBody, OrientationsFromJointRotations, RandomStaticPosture, _compose
+from moca_drake.human.postures import IndividualBody, RandomStaticPosture
 from moca_drake.human.support_polygon import MakeDeadZone
 from moca_drake.rotations import (
-    quaternion_into,
     quaternion_to_rotation,
     rotation_exp,
     rotation_log,
     rotations_to_quaternions,
 )
-
-
-# --- tasks ------------------------------------------------------------------------------------
-@dataclass
-class DriveTo:
-    x: float
-    y: float
-    tolerance: float = 0.05
-    timeout: float = 60.0
-
-
-@dataclass
-class EnterManipulation:
-    timeout: float = 5.0
-
-
-@dataclass
-class ExitManipulation:
-    timeout: float = 8.0
-
-
-@dataclass
-class ReachPose:
-    position: tuple
-    orientation_wxyz: tuple | None = None
-    tolerance: float = 0.01
-    co_contraction: float = 0.1
-    timeout: float = 15.0
-
-
-@dataclass
-class FollowPath:
-    waypoints: tuple  # world points the target passes through, in order
-    # Optional orientation (w, x, y, z) at each waypoint, interpolated along the path (the door's
-    # handle turns as it opens); None keeps the hand's orientation.
-    orientations_wxyz: tuple | None = None
-    speed: float = 0.08
-    co_contraction: float = 0.4
-    # The person only sweeps on while the end-effector they see keeps within this of the target
-    # (they wait for a door that lags, and give up at the timeout if it never follows).
-    lag_limit: float = 0.08
-    timeout: float = 40.0
-
-
-@dataclass
-class Push:
-    direction: tuple  # world direction
-    depth: float  # how far beyond the pose at the start the target goes (m)
-    duration: float = 3.0
-    co_contraction: float = 0.6
-    timeout: float = 20.0
-
-
-@dataclass
-class CloseHand:
-    duration: float = 0.8
-
-
-@dataclass
-class OpenHand:
-    duration: float = 0.8
-
-
-@dataclass
-class Wait:
-    duration: float = 1.0
-
-
-TASKS = (DriveTo, EnterManipulation, ExitManipulation, ReachPose, FollowPath, Push, CloseHand, OpenHand, Wait)
+from moca_drake.human.operator_pose import _FOOT_SEGMENTS, _POSE_SEGMENTS, _arm_ik, _operator_pose, _slerp_matrix
+from moca_drake.human.operator_tasks import (TASKS, CloseHand, DriveTo, EnterManipulation, ExitManipulation, FollowPath,
+                                           OpenHand, Push, ReachPose, Wait)
 
 
 @dataclass
@@ -535,164 +465,3 @@ class SyntheticOperator(LeafSystem):
         return (st.hand_cmd, st.R_hand_cmd), done
 
 
-#: The segments _relative_rotations sets: Pelvis, the feet, the right arm, the left upper arm and forearm.
-# The foot points of FootPoints: right heel (Foot), right toe tip (Toe), left heel, left toe tip.
-_FOOT_SEGMENTS = np.array([INDEX[n] for n in ("RightFoot", "RightToe", "LeftFoot", "LeftToe")])
-_POSE_SEGMENTS = np.array([INDEX[n] for n in ("Pelvis", "RightFoot", "LeftFoot", "RightUpperArm", "RightForeArm",
-                                              "RightHand", "LeftUpperArm", "LeftForeArm")], dtype=np.int64)
-
-
-@njit(cache=True)
-def _principal_rotation(k, positive, angle):
-    """arm_model._rot for the axis ±e_k: the same closed form."""
-    c, s = math.cos(angle), math.sin(angle) if positive else -math.sin(angle)
-    R = np.zeros((3, 3))
-    if k == 0:
-        R[0, 0], R[1, 1], R[1, 2], R[2, 1], R[2, 2] = 1.0, c, -s, s, c
-    elif k == 1:
-        R[0, 0], R[0, 2], R[1, 1], R[2, 0], R[2, 2] = c, s, 1.0, -s, c
-    else:
-        R[0, 0], R[0, 1], R[1, 0], R[1, 1], R[2, 2] = c, -s, s, c, 1.0
-    return R
-
-
-@njit(cache=True)
-def _relative_rotations(lean_pitch, lean_roll, q, left, segments, rel):
-    """The operator's joint rotations (SyntheticOperator._pose): the lean about the ankles (feet
-    flat), the right arm's 7 joints (arm_model.py), the left arm hanging or raised; the identity
-    elsewhere."""
-    for i in range(rel.shape[0]):
-        rel[i] = np.eye(3)
-    L = _principal_rotation(0, True, lean_roll) @ _principal_rotation(1, True, lean_pitch)
-    rel[segments[0]] = L
-    rel[segments[1]] = L.T
-    rel[segments[2]] = L.T
-    rel[segments[3]] = (_principal_rotation(1, False, q[0]) @ _principal_rotation(0, False, q[1])
-                        @ _principal_rotation(2, True, q[2]))
-    rel[segments[4]] = _principal_rotation(1, False, q[3]) @ _principal_rotation(2, True, q[4])
-    rel[segments[5]] = _principal_rotation(1, False, q[5]) @ _principal_rotation(0, True, q[6])
-    rel[segments[6]] = _principal_rotation(1, False, left) @ _principal_rotation(0, True, -0.12)
-    rel[segments[7]] = _principal_rotation(1, False, 0.25)
-
-
-@njit(cache=True)
-def _operator_pose(lean_pitch, lean_roll, q, left, segments, parent, offsets, heel, toe_tip, feet, p, R):
-    """SyntheticOperator._pose: the joint rotations (_relative_rotations), the orientations down
-    the tree (postures._compose), the segment origins (body_model._forward_kinematics) and the
-    shift that puts the feet's midpoint (heels and toe tips, as FootPoints) under the origin and
-    the lowest of them on the floor."""
-    rel = np.empty((R.shape[0], 3, 3))
-    _relative_rotations(lean_pitch, lean_roll, q, left, segments, rel)
-    _compose(parent, rel, np.eye(3), R)
-    _forward_kinematics(parent, offsets, np.zeros(3), R, p)
-    sx, sy, z_min = 0.0, 0.0, math.inf
-    for k in range(4):
-        i = feet[k]
-        local = heel if k % 2 == 0 else toe_tip
-        for a in range(3):
-            x = p[i, a] + R[i, a, 0] * local[0] + R[i, a, 1] * local[1] + R[i, a, 2] * local[2]
-            if a == 0:
-                sx += x
-            elif a == 1:
-                sy += x
-            else:
-                z_min = min(z_min, x)
-    for i in range(p.shape[0]):
-        p[i, 0] -= 0.25 * sx
-        p[i, 1] -= 0.25 * sy
-        p[i, 2] -= z_min
-
-
-@njit(cache=True)
-def _rotation_log(R):
-    """rotation_log (moca_drake.rotations) for the kernel below."""
-    q = np.empty(4)
-    quaternion_into(R, q)
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out = np.empty(3)
-    n = math.sqrt(x * x + y * y + z * z)
-    k = 2.0 if n < 1e-12 else 2.0 * math.atan2(n, w) / n
-    out[0], out[1], out[2] = k * x, k * y, k * z
-    return out
-
-
-@njit(cache=True)
-def _arm_ik(q, R_T8, wrist_target, R_hand_target, oriented, iterations, damping, max_joint_step, lo, hi, lengths,
-            axes_local):
-    """SyntheticOperator._ik in one native call: damped least squares on the wrist position
-    (relative to the shoulder) and, if ``oriented``, the hand's orientation, with the arm's frames
-    of ArmModel.frames (shoulder at the origin)."""
-    q = q.copy()
-    Rj = np.empty((8, 3, 3))
-    axes = np.empty((7, 3))
-    down = np.zeros(3)
-    for _ in range(iterations):
-        Rj[0] = R_T8
-        for j in range(7):
-            axes[j] = _mv3(Rj[j], axes_local[j])
-            Rj[j + 1] = _mm3(Rj[j], _axis_rotation(axes_local[j], q[j]))
-        down[2] = -lengths[0]
-        p_elbow = _mv3(Rj[3], down)
-        down[2] = -lengths[1]
-        wrist = p_elbow + _mv3(Rj[5], down)
-        J = np.zeros((6, 7))
-        for j in range(5):
-            point = np.zeros(3) if j < 3 else p_elbow  # the wrist moves with ω_j × (p_wrist - p_j)
-            w, r = axes[j], wrist - point
-            J[0, j] = w[1] * r[2] - w[2] * r[1]
-            J[1, j] = w[2] * r[0] - w[0] * r[2]
-            J[2, j] = w[0] * r[1] - w[1] * r[0]
-        e = np.zeros(6)
-        e[:3] = wrist_target - wrist
-        if oriented:
-            J[3:, :] = axes.T
-            e[3:] = _rotation_log(_mm3(R_hand_target, Rj[7].T.copy()))
-        # dq = Jᵀ (J Jᵀ + λ² I)⁻¹ e, the products written out (small: see arm_model._mv3).
-        A = np.empty((6, 6))
-        for a in range(6):
-            for b in range(6):
-                acc = damping * damping if a == b else 0.0
-                for j in range(7):
-                    acc += J[a, j] * J[b, j]
-                A[a, b] = acc
-        y = np.linalg.solve(A, e)
-        dq = np.zeros(7)
-        for j in range(7):
-            for a in range(6):
-                dq[j] += J[a, j] * y[a]
-        largest = np.max(np.abs(dq))
-        if largest > max_joint_step:
-            dq *= max_joint_step / largest
-        q = np.minimum(np.maximum(q + dq, lo), hi)
-    return q
-
-
-def _slerp_matrix(q0, q1, u: float) -> np.ndarray:
-    """Rotation matrix of the spherical interpolation from q0 to q1 (w, x, y, z) at u ∈ [0, 1]."""
-    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
-    if q0 @ q1 < 0:
-        q1 = -q1
-    R0, R1 = quaternion_to_rotation(q0), quaternion_to_rotation(q1)
-    return rotation_exp(u * rotation_log(R1 @ R0.T)) @ R0
-
-
-def MakeTasks(entries: list[dict], source: str = "tasks") -> list:
-    """Tasks from plain dictionaries, e.g. a scenario YAML's list:
-    ``[{DriveTo: {x: 2.0, y: 0.0}}, {EnterManipulation: {}}, {ReachPose: {position: [1, 0, 0.9]}}]``.
-
-    Raises:
-        ValueError: naming the entry (index, kind or field) that is not a task.
-    """
-    kinds = {t.__name__: t for t in TASKS}
-    tasks = []
-    for i, entry in enumerate(entries):
-        if not isinstance(entry, dict) or len(entry) != 1:
-            raise InputError(f"{source}[{i}]: a task is a one-key mapping {{Kind: {{fields}}}}, got {entry!r}.")
-        (kind, fields), = entry.items()
-        if kind not in kinds:
-            raise InputError(f"{source}[{i}]: unknown task {kind!r}; tasks are {', '.join(kinds)}.")
-        try:
-            tasks.append(kinds[kind](**(fields or {})))
-        except TypeError as e:
-            raise InputError(f"{source}[{i}] ({kind}): {e}.") from None
-    return tasks

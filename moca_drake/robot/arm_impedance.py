@@ -4,7 +4,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from moca_drake.robot.cartesian_impedance_base import LAW_ARM, CartesianImpedanceBase, CartesianImpedanceConfig
+from moca_drake.robot.impedance_law import LAW_ARM
+from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
 from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick, quaternion_conjugate_product
 from moca_drake.robot.controller_model import ModelTerms
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel

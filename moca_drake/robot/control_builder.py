@@ -7,7 +7,7 @@ import enum
 from pydrake.systems.framework import DiagramBuilder
 
 from moca_drake.primitives import ConstantVector
-from moca_drake.plant import MocaPlant
+from moca_drake.plant.moca_plant import MocaPlant
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
 from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.robot.compiled_model import _terms_or_nan
+from moca_drake.robot.chain_kernels import _terms_or_nan
 from moca_drake.robot.robot_model import NUM_BASE, NUM_DOF, RobotModel
 
 # Layout of the model_terms vector.
@@ -28,6 +28,9 @@ _P_WR = slice(_Q_WE.stop, _Q_WE.stop + 3)  # ΣR (panda_link0) in the world
 _R_WR = slice(_P_WR.stop, _P_WR.stop + 9)  # row-major
 _Q_WR = slice(_R_WR.stop, _R_WR.stop + 4)  # (w, x, y, z)
 NUM_TERMS = _Q_WR.stop
+#: Where each term starts in the vector (the compiled laws index it so: moca_drake.robot.impedance_law).
+T_Q, T_V, T_M, T_G, T_B, T_J = (s.start for s in (_Q, _V, _M, _G, _B, _J))
+T_P_WE, T_Q_WE, T_P_WR, T_R_WR, T_Q_WR = (s.start for s in (_P_WE, _Q_WE, _P_WR, _R_WR, _Q_WR))
 
 
 def CalcModelTerms(model: RobotModel, x: np.ndarray, out: np.ndarray, compiled: bool = False) -> None:

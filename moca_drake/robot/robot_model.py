@@ -14,7 +14,8 @@ import math
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from moca_drake.plant import MocaControllerPlant, MakeMocaControllerPlant
+from moca_drake.plant.controller_plant import ArmEffortLimits, MakeMocaControllerPlant, MocaControllerPlant
+from moca_drake.robot.compiled_model import CompiledChain
 
 #: Rows of a Drake spatial Jacobian ([ω; v]) reordered to [v; ω].
 TRANSLATION_FIRST = np.array([3, 4, 5, 0, 1, 2])
@@ -40,9 +41,7 @@ class RobotModel:
         self._v = np.zeros(NUM_DOF)
         self._state = np.zeros(2 * NUM_DOF)
         self._v_arm_only = np.zeros(NUM_DOF)
-        actuators = [plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices()]
-        arm_limits = {a.joint().name(): a.effort_limit() for a in actuators}
-        self.arm_effort_limits = np.array([arm_limits[j.name()] for j in self._cp.arm_joints])
+        self.arm_effort_limits = ArmEffortLimits(plant)
         self.arm_velocity_limits = np.array([j.velocity_upper_limits()[0] for j in self._cp.arm_joints])
 
     @property
@@ -55,8 +54,6 @@ class RobotModel:
         built on first use and shared by every RobotModel of this controller plant."""
         chain = getattr(self._cp, "_compiled_chain", None)
         if chain is None:
-            from moca_drake.robot.compiled_model import CompiledChain
-
             chain = CompiledChain(self._cp)
             self._cp._compiled_chain = chain
         return chain

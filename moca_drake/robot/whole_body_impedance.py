@@ -5,13 +5,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from moca_drake.robot.admittance import AdmittanceConfig
-from moca_drake.robot.cartesian_impedance_base import (
-    LAW_COMPENSATED,
-    LAW_DECOUPLED,
-    LAW_WHOLE_BODY,
-    CartesianImpedanceBase,
-    CartesianImpedanceConfig,
-)
+from moca_drake.robot.impedance_law import LAW_COMPENSATED, LAW_DECOUPLED, LAW_WHOLE_BODY
+from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
 from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick
 from moca_drake.robot.controller_model import ModelTerms
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel

@@ -1,0 +1,254 @@
+"""moca-drake: run MOCA-Drake's simulations from the command line.
+
+Each command imports what it needs when it runs (``--help``, ``list`` and a bad option answer in
+a fraction of a second, without loading Drake and numba); `run` and `lcm-sim` are
+moca_drake.app.cli_run's.
+"""
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+import sys
+
+from moca_drake.app.cli_run import _cmd_lcm_sim, _cmd_run, _scenario_file
+from moca_drake.app.kernels import CompileMissing
+from moca_drake.errors import InputError
+from moca_drake.plant.models import SCENES
+
+#: What `moca-drake run` can run today, with a one-line description.
+RUNNABLE = {
+    "locomotion": "Locomotion mode: scripted virtual torques (a leaning operator's) drive the base "
+    "through the admittance (Eq. 5) while the arm holds its pose under Cartesian impedance",
+}
+
+
+def _cmd_list(args) -> int:
+    from moca_drake.app.scenario_config import ScenarioNames
+
+    print("Runnable (moca-drake run NAME):")
+    for name, text in RUNNABLE.items():
+        print(f"  {name:14s} {text}")
+    for name in ScenarioNames():
+        print(f"  {name:14s} scenario examples/scenarios/{name}.yaml (synthetic operator in the loop)")
+    print("Scenes (models/scenes/NAME.dmd.yaml):")
+    for name in SCENES:
+        print(f"  {name}")
+    return 0
+
+
+def _cmd_compile(args) -> int:
+    """`compile`: the kernels numba's cache lacks, compiled now on every core (moca_drake.app.kernels)."""
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs {args.jobs}: must be 1 or more.")
+    CompileMissing(quiet=False, jobs=args.jobs, command=True)
+    return 0
+
+
+def _cmd_claims(args) -> int:
+    from pathlib import Path
+
+    from moca_drake.analysis.claims import RUNS, ClaimsTable, LoadRuns
+    from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+    from moca_drake.app.scenarios import RunScenario
+
+    folder = Path(args.dir)
+    if args.run:
+        CompileMissing(quiet=False)
+    for name, (scenario, controller, compensation) in RUNS.items():
+        path = folder / f"{name}.json"
+        if args.run and (args.rerun or not path.is_file()):
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+            config = LoadScenario(ScenarioPath(scenario))
+            config.controller = controller
+            config.nullspace_compensation = compensation
+            RunScenario(config, metrics_path=path)
+    runs = LoadRuns(folder)
+    missing = [name for name in RUNS if name not in runs]
+    if missing:
+        print(f"moca-drake claims: no metrics for {', '.join(missing)} in {folder}; `moca-drake claims --run` "
+              "runs them (about 7 minutes). The table marks those rows \"not run\".", file=sys.stderr)
+    print(ClaimsTable(runs))
+    return 1 if missing else 0
+
+
+def _cmd_sweep(args) -> int:
+    """One run per combination of seeds and --set values on Dask (moca_drake.app.sweep); results.csv and
+    summary.png in --out. Exit 0 when every run succeeded, 1 when one failed or did not meet its
+    criteria."""
+    from moca_drake.app.sweep import ParseSeeds, ParseSets, PlanSweep, RunSweep
+
+    path = _scenario_file(args.name)
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers {args.workers}: must be 1 or more.")
+    runs = PlanSweep(path, ParseSeeds(args.seeds), ParseSets(args.set))
+    if args.address is None:
+        CompileMissing(args.quiet)  # once here, not in every local worker at the same time
+    where = f"the Dask scheduler at {args.address}" if args.address else \
+        f"{args.workers or os.cpu_count()} local worker processes"
+    print(f"sweep {path.stem}: {len(runs)} runs on {where}", file=sys.stderr, flush=True)
+    rows = RunSweep(path, runs, Path(args.out), address=args.address, workers=args.workers, progress=not args.quiet)
+    failed = [r for r in rows if r["error"]]
+    unmet = [r for r in rows if not r["error"] and r.get("success") is not True]
+    print(f"{len(rows)} runs: {len(rows) - len(failed) - len(unmet)} met their criteria, {len(unmet)} did not, "
+          f"{len(failed)} failed; {Path(args.out) / 'results.csv'}, {Path(args.out) / 'summary.png'}")
+    for r in failed:
+        print(f"  run {r['run']} (seed {r['seed']}): {r['error']}")
+    return 0 if not failed and not unmet else 1
+
+
+def _cmd_trigno_record(args) -> int:
+    """Records an MVC trial (or any EMG) from a Trigno SDK server into the EMG CSV format."""
+    from moca_drake.devices.trigno import RecordTrigno, TrignoConfig
+
+    if not (math.isfinite(args.duration) and 1.0 <= args.duration <= 600.0):
+        raise InputError(f"--duration {args.duration}: give 1 to 600 s (an MVC trial needs at least 1 s).")
+    config = TrignoConfig.Parse(args.server)
+    n, rate = RecordTrigno(config, args.duration, args.out)
+    print(f"{n} samples of channels {config.channels[0]} (biceps) and {config.channels[1]} (triceps) at "
+          f"{rate:.3f} Hz (the server's rate) to {args.out}")
+    return 0
+
+
+def _cmd_faults(args) -> int:
+    """Runs the fault matrix through the loop and prints it (moca_drake.app.faults): the operator's
+    poses corrupted in each mode, then (unless ``--no-inputs``) damaged MVNX and EMG files and the
+    MVN stream's faults; exit 1 if a case broke a bound or a file that should be refused was not."""
+    import tempfile
+
+    from moca_drake.app.faults import FaultCases, FaultTable, RunFaultCases, Violations
+    from moca_drake.app.input_faults import InputFaultCases, InputFaultTable, InputViolations, RunInputFaultCases
+    from moca_drake.app.stream_faults import RunStreamFaultCases, StreamFaultCases, StreamFaultTable
+
+    cases = [c for c in FaultCases() if not args.mode or c.mode == args.mode]
+    CompileMissing(quiet=False)
+    inputs = InputFaultCases() if args.inputs and args.mode in (None, "locomotion") else []
+    streams = StreamFaultCases() if inputs else []
+    print(f"running {len(cases) + len(inputs) + len(streams)} cases ...", file=sys.stderr, flush=True)
+    results = RunFaultCases(cases)
+    print("Operator's poses corrupted in the loop:\n")
+    print(FaultTable(results))
+    input_results = []
+    if inputs:
+        with tempfile.TemporaryDirectory(prefix="moca_faults_") as directory:
+            input_results = RunInputFaultCases(inputs, directory)
+        print("\nDamaged recordings (`--operator mvnx:FILE,emg:FILE`, the navigation scene):\n")
+        print(InputFaultTable(input_results))
+    stream_results = RunStreamFaultCases(streams) if streams else []
+    if streams:
+        print("\nThe MVN stream (`--operator stream:PORT`, a sender on loopback, the navigation scene, 3 s in real time):\n")
+        print(StreamFaultTable(stream_results))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"poses": results, "inputs": input_results, "stream": stream_results},
+                                              indent=2))
+    broken = [r for r in results + stream_results if Violations(r)] + [r for r in input_results if InputViolations(r)]
+    return 1 if broken else 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="moca-drake", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_list = sub.add_parser("list", help="list what can be run, and the scenes")
+    p_list.set_defaults(func=_cmd_list)
+    p_run = sub.add_parser("run", help="run a simulation")
+    p_run.add_argument("name", help="what to run: a name from `moca-drake list`, or a scenario's .yaml file")
+    p_run.add_argument("--duration", type=float, default=None, help="simulated time in s")
+    p_run.add_argument("--html", default=None, help="write the Meshcat playback to this HTML file")
+    p_run.add_argument("--controller", choices=("coupled", "decoupled"), default=None,
+                       help="the Manipulation-mode controller (scenarios)")
+    p_run.add_argument("--seed", type=int, default=None, help="the synthetic operator's seed (scenarios)")
+    p_run.add_argument("--nullspace-compensation", action="store_true",
+                       help="the whole-body controller's null-space compensation, beyond the paper's law (scenarios)")
+    p_run.add_argument("--robot", choices=("sim", "lcm"), default="sim",
+                       help="sim (default): the simulated MOCA in this process; lcm: the controllers only, the robot "
+                            "(real, or `moca-drake lcm-sim SCENE`) over LCM (scenarios)")
+    p_run.add_argument("--lcm-url", default=None, help="with --robot lcm: the LCM URL (default udpm://239.255.76.67:7667?ttl=0, "
+                                                     "this machine only)")
+    p_run.add_argument("--overlay", default=None, metavar="PARTS",
+                       help="what is drawn beside the robot in the playback and the live view: all (default), none, or "
+                            "some of operator,support,virtual_torque,stiffness,mode (scenarios)")
+    p_run.add_argument("--door-force", type=float, default=None, metavar="N",
+                       help="the force a door needs at its handle to keep opening, in N (default 22.2, the ADA's most "
+                            "for an interior door; 0: a frictionless hinge) (scenarios)")
+    p_run.add_argument("--operator", default="synthetic",
+                       help="the operator: synthetic (default), mvnx:FILE[,emg:FILE[,mvc:FILE]], "
+                            "stream:[HOST:]PORT[,emg:trigno:HOST[/B/T],mvc:FILE] or gamepad (scenarios)")
+    p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
+    p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this .png, .pdf or .svg (scenarios)")
+    p_run.add_argument("--log", default=None, help="write every logged signal to this .npz or .csv (scenarios)")
+    p_run.add_argument("--reflex", action=argparse.BooleanOptionalAction, default=None,
+                       help="the collision reflex (Franka's joint thresholds on the observer's estimate): on "
+                            "unless --no-reflex (scenarios)")
+    p_run.add_argument("--view", choices=("follow", "robot", "scene"), default="follow",
+                       help="the --html playback's view: the robot kept in view (default), from its camera_link "
+                            "(what the paper's operator watched), or the scene's fixed view (scenarios)")
+    p_run.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (localhost)")
+    p_run.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_run.add_argument("--debug", action="store_true", help="show the traceback of an input error")
+    p_run.set_defaults(func=_cmd_run)
+    p_claims = sub.add_parser("claims", help="the paper's claims beside the measured metrics (Markdown)")
+    p_claims.add_argument("--dir", default="outputs/claims", help="folder of the runs' metrics JSON")
+    p_claims.add_argument("--run", action="store_true", help="run the scenarios whose metrics are missing")
+    p_claims.add_argument("--rerun", action="store_true", help="with --run: run all of them again")
+    p_claims.set_defaults(func=_cmd_claims)
+    p_sweep = sub.add_parser("sweep", help="one run per combination of seeds and settings, on Dask (results.csv, summary.png)")
+    p_sweep.add_argument("name", help="a scenario from `moca-drake list`, or a scenario's .yaml file")
+    p_sweep.add_argument("--seeds", default="0", help="the operator's seeds: 0-9, 0,3,5 or 4 (default 0)")
+    p_sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE[,VALUE...]",
+                         help="a scenario field or a TeleoperationConfig field by dotted path, e.g. controller=decoupled, "
+                              "tele_impedance.max_stiffness=1000,2000; repeat for a grid")
+    p_sweep.add_argument("--address", default=None,
+                         help="a running Dask scheduler (e.g. tcp://10.0.0.5:8786); default: a local cluster on 127.0.0.1")
+    p_sweep.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    p_sweep.add_argument("--out", required=True, help="folder for results.csv and summary.png")
+    p_sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_sweep.set_defaults(func=_cmd_sweep)
+    p_rec = sub.add_parser("trigno-record", help="record EMG (an MVC trial) from a Delsys Trigno SDK server to CSV")
+    p_rec.add_argument("server", metavar="HOST[:CMD_PORT:DATA_PORT][/BICEPS/TRICEPS]",
+                       help="the Trigno Control Utility's address (ports 50040, 50041 by default; channels 1 and 2)")
+    p_rec.add_argument("--duration", type=float, default=5.0, help="seconds to record (default 5)")
+    p_rec.add_argument("--out", required=True, help="the CSV to write (time_s,biceps,triceps)")
+    p_rec.set_defaults(func=_cmd_trigno_record)
+    p_lcm = sub.add_parser("lcm-sim", help="the simulated MOCA behind the LCM channels of `run --robot lcm`")
+    p_lcm.add_argument("scene", help="a scene from `moca-drake list`")
+    p_lcm.add_argument("--lcm-url", default=None, help="the LCM URL (default udpm://239.255.76.67:7667?ttl=0, this machine only)")
+    p_lcm.add_argument("--duration", type=float, default=None,
+                       help="simulated seconds at most (default: until the controller's commands stop)")
+    p_lcm.add_argument("--door-force", type=float, default=None, metavar="N",
+                       help="the door's opening force at the handle in N (default 22.2; 0: frictionless)")
+    p_lcm.add_argument("--strict", action="store_true",
+                       help="the real arm's timing: a command late by a cycle is lost, more than 20 lost in a row stop "
+                            "the arm, an expired one falls back to damping (default: lockstep, the robot waits for "
+                            "each command)")
+    p_lcm.set_defaults(func=_cmd_lcm_sim)
+    p_faults = sub.add_parser("faults", help="bad operator input through the loop: the fault matrix (Markdown)")
+    p_faults.add_argument("--mode", choices=("locomotion", "manipulation"), default=None, help="only this mode's cases")
+    p_faults.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p_faults.add_argument("--no-inputs", dest="inputs", action="store_false",
+                          help="leave out the damaged MVNX and EMG files and the stream's cases")
+    p_faults.set_defaults(func=_cmd_faults)
+    p_compile = sub.add_parser("compile", help="compile the numba kernels numba's cache lacks, on every core "
+                                               "(a first run does it too)")
+    p_compile.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p_compile.set_defaults(func=_cmd_compile)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as e:
+        if getattr(args, "debug", False):
+            raise
+        print(f"moca-drake: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # Ctrl-C: no traceback (a compile's workers are stopped with it)
+        print("moca-drake: interrupted.", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

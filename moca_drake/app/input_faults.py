@@ -1,0 +1,187 @@
+"""The fault matrix's input files (InputFaultCases): a recording of the synthetic operator leaning
+forward, written as MVNX with its EMG as CSV, one file damaged per case; a damage that leaves no
+usable recording must be refused before the loop starts with one line naming the file, one that
+leaves frames a person cannot make runs through the real loop, held to the bounds of
+moca_drake.app.faults.
+"""
+
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+
+import numpy as np
+
+from moca_drake.app.faults import AdvanceLoop, Evaluate, NewSimulator, Violations
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from moca_drake.devices.mvnx import WriteMvnx
+from moca_drake.devices.operator_source import OperatorSource
+from moca_drake.errors import InputError
+from moca_drake.human.synthetic_operator import Q_ARM_DOWN, SyntheticOperator
+from moca_drake.teleoperation import MakeTeleoperationDiagram, TeleoperationConfig
+
+
+#: The recording: 3 s at 60 Hz of the operator leaning forward from 0.5 s (the base drives off),
+#: arms down; its EMG at 1 kHz, a low co-contraction.
+_RECORDING_S, _RECORDING_RATE, _EMG_RATE = 3.0, 60.0, 1000.0
+
+
+@dataclass
+class InputFaultCase:
+    name: str
+    file: str  # "mvnx" or "emg": the file damaged
+    damage: str  # see _Damage
+    # Refused with an error naming the file (else the loop runs and the gate rejects the frames).
+    error_due: bool
+    stop_due: bool = False
+    start: float = 1.5  # s, the damaged frames' time (the base is driving by then)
+    mode: str = "locomotion"
+    fault: str = ""
+
+
+def InputFaultCases() -> list[InputFaultCase]:
+    cases = [
+        InputFaultCase("MVNX: intact (reference)", "mvnx", "none", False),
+        InputFaultCase("MVNX: truncated at 60%", "mvnx", "truncated", True),
+        InputFaultCase("MVNX: not XML", "mvnx", "not_xml", True),
+        InputFaultCase("MVNX: empty file", "mvnx", "empty", True),
+        InputFaultCase("MVNX: 22 segments (LeftHand missing)", "mvnx", "missing_segment", True),
+        InputFaultCase("MVNX: NaN in one frame's positions", "mvnx", "nan", True),
+        InputFaultCase("MVNX: one frame, every position at 1e30", "mvnx", "huge", False, stop_due=True),
+        InputFaultCase("MVNX: one frame, the body 5 m away", "mvnx", "jump", False, stop_due=True),
+        InputFaultCase("EMG: NaN samples", "emg", "nan", True),
+        InputFaultCase("EMG: a 20 ms burst at 1e6 (artefact)", "emg", "burst", False),
+        InputFaultCase("EMG: sampled at 200 Hz", "emg", "slow", True),
+        InputFaultCase("EMG: 0.4 s long", "emg", "short", True),
+        InputFaultCase("EMG: all zero", "emg", "zero", True),
+    ]
+    for c in cases:
+        c.fault = f"{c.file}:{c.damage}"
+    return cases
+
+
+def WriteRecording(directory: Path, seed: int = 0):
+    """The intact recording (MVNX, EMG CSV) of the synthetic operator leaning forward."""
+
+    operator = SyntheticOperator([])
+    times = np.arange(0.0, _RECORDING_S, 1.0 / _RECORDING_RATE)
+    # rad, forward: the CoM moves 0.17 m ahead of upright, the CoP about 1.5 cm beyond the dead-zone
+    lean = 0.19 * np.clip((times - 0.5) / 0.5, 0.0, 1.0)
+    poses = [operator._pose(np.array([pitch, 0.0]), Q_ARM_DOWN, 0.0) for pitch in lean]
+    mvnx = WriteMvnx(directory / "recording.mvnx", times, np.array([p for p, _ in poses]),
+                     np.array([R for _, R in poses]), operator.body)
+    t = np.arange(0.0, _RECORDING_S, 1.0 / _EMG_RATE)
+    samples = 1e-4 * np.random.default_rng(seed).normal(0.0, 1.0, (t.size, 2)) * np.array([0.3, 0.2])
+    return mvnx, _WriteEmg(directory / "recording.csv", t, samples)
+
+
+def _WriteEmg(path: Path, t, samples) -> Path:
+    rows = "\n".join(f"{ti:.4f},{a:.6g},{b:.6g}" for ti, (a, b) in zip(t, samples))
+    path.write_text("time_s,biceps,triceps\n" + rows + "\n")
+    return path
+
+
+def _Damage(case: InputFaultCase, mvnx: Path, emg: Path, directory: Path) -> tuple[Path, Path]:
+    """Copies of the recording with the case's damage."""
+    name = case.damage
+    if case.file == "mvnx":
+        text = mvnx.read_text()
+        frame = int(round(case.start * _RECORDING_RATE))
+        marker = f'index="{frame}"'
+        head, tail = text.split(marker, 1)
+        pos_start = tail.index("<position>") + len("<position>")
+        pos_end = tail.index("</position>")
+        values = np.array(tail[pos_start:pos_end].split(), float).reshape(-1, 3)
+        if name == "truncated":
+            text = text[: int(0.6 * len(text))]
+        elif name == "not_xml":
+            text = "time,pelvis_x,pelvis_y\n0.0,0.0,0.0\n"
+        elif name == "empty":
+            text = ""
+        elif name == "missing_segment":
+            start = text.index('<segment label="LeftHand"')
+            text = text[:start] + text[text.index("</segment>", start) + len("</segment>"):]
+        elif name in ("nan", "huge", "jump"):
+            if name == "nan":
+                values[0, 0] = math.nan
+            elif name == "huge":
+                values[:] = 1e30
+            else:
+                values[:, 0] += 5.0
+            tail = tail[:pos_start] + " ".join(f"{v:.6g}" for v in values.ravel()) + tail[pos_end:]
+            text = head + marker + tail
+        path = directory / f"{name}.mvnx"
+        path.write_text(text)
+        return path, emg
+    rows = np.array([[float(v) for v in line.split(",")] for line in emg.read_text().splitlines()[1:]])
+    t, samples = rows[:, 0], rows[:, 1:]
+    k = int(case.start * _EMG_RATE)
+    if name == "nan":
+        samples[k:k + 50] = math.nan
+    elif name == "burst":
+        samples[k:k + 20] = 1e6
+    elif name == "slow":
+        t, samples = t[::5], samples[::5]
+    elif name == "short":
+        t, samples = t[:400], samples[:400]
+    elif name == "zero":
+        samples[:] = 0.0
+    return mvnx, _WriteEmg(directory / f"{name}.csv", t, samples)
+
+
+def RunInputFaultCases(cases: list[InputFaultCase], directory: str | Path) -> list[dict]:
+    """Writes the recording and each case's damaged copy under ``directory`` and runs each as
+    ``moca-drake run navigation --operator mvnx:FILE,emg:FILE`` does (the navigation scene, the
+    loop logged at 1 kHz): the error where one is due, else what the robot did (Evaluate)."""
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    mvnx, emg = WriteRecording(directory)
+    config = LoadScenario(ScenarioPath("navigation"))
+    results = []
+    for case in cases:
+        mvnx_path, emg_path = (mvnx, emg) if case.damage == "none" else _Damage(case, mvnx, emg, directory)
+        source = OperatorSource.Parse(f"mvnx:{mvnx_path},emg:{emg_path}")
+        teleop_config = TeleoperationConfig(scene=config.scene, controller=config.controller,
+                                            operator_source=source, log_period=1e-3)
+        result = {"case": case.name, "mode": case.mode, "fault": case.fault, "error_due": case.error_due}
+        try:
+            teleop = MakeTeleoperationDiagram(teleop_config, [])
+        except InputError as e:
+            result["error"] = str(e)
+            result["error_names_file"] = str(mvnx_path if case.file == "mvnx" else emg_path) in str(e)
+            results.append(result)
+            continue
+        simulator, context = NewSimulator(teleop)
+        AdvanceLoop(simulator, teleop, float(teleop["operator"].duration))
+        result.update(Evaluate(case, teleop, teleop_config, context))
+        result["error"] = None
+        results.append(result)
+    return results
+
+
+def InputViolations(result: dict) -> list[str]:
+    """Violations for an input case: the refusal where one is due (naming the file), else the
+    loop's bounds (Violations)."""
+    if result["error_due"]:
+        if result.get("error") is None:
+            return ["ran, but the file should have been refused"]
+        return [] if result["error_names_file"] else ["the error does not name the file"]
+    if result.get("error") is not None:
+        return [f"refused: {result['error']}"]
+    return Violations(result)
+
+
+def InputFaultTable(results: list[dict]) -> str:
+    rows = ["| case | outcome | max abs(tau)/tau_max | max planar speed / limit | stiffness (N/m) "
+            "| losses, frames rejected | verdict |", "|---|---|---|---|---|---|---|"]
+    for r in results:
+        bad = InputViolations(r)
+        if r.get("error") is not None:
+            message = r["error"].split(": ", 1)[-1] if ": " in r["error"] else r["error"]
+            rows.append(f"| {r['case']} | refused (exit 2): {message} | - | - | - | - | {'; '.join(bad) or 'ok'} |")
+            continue
+        rows.append(f"| {r['case']} | ran | {r['torque_ratio_max']:.2f} | {r['base_speed_ratio_max']:.2f} "
+                    f"| {r['stiffness_min_N_per_m']:.0f}-{r['stiffness_max_N_per_m']:.0f} "
+                    f"| {r['losses']}, {r['rejected_frames']} | {'; '.join(bad) or 'ok'} |")
+    return "\n".join(rows)

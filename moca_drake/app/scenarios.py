@@ -1,0 +1,326 @@
+"""Running a scenario (moca_drake.app.scenario_config): the whole loop (moca_drake.teleoperation)
+simulated in chunks, its outputs written, and the outcome measured on the plant (ComputeMetrics).
+"""
+
+from dataclasses import dataclass, field
+import json
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from moca_drake.plant.grasp import AdvanceWithGrasp
+from moca_drake.human.operator_tasks import DriveTo
+from moca_drake.analysis.metrics import (
+    BaseMotionMetrics, CommonMetrics, DoorMetrics, ForceMetrics, Holes, LeanMetrics,
+    NavigationMetrics, OperatorMetrics, PhaseMetrics, StiffnessMetrics, ToolWeight, ValveMetrics,
+)
+from moca_drake.plant.moca_plant import MocaPlantConfig
+from moca_drake.analysis.signal_log import ExtractLog, SaveLog
+from moca_drake.analysis.figures import PlotRun
+from moca_drake.analysis.visualization import FollowBase, MakeMeshcat, RobotCameraView, SaveRecordingHtml, StartRecording
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from moca_drake.devices.operator_source import OperatorSource
+from moca_drake.teleoperation import MakeTeleoperationDiagram, Teleoperation, TeleoperationConfig
+from moca_drake.app.scenario_config import ResolveTasks, ScenarioConfig, ScenarioTeleoperationConfig
+
+#: With a live MVN stream, the time without any datagram (s) after which a warning is printed.
+NO_SENDER_WARNING_S = 2.0
+#: With a live operator, the lag of the simulation behind the wall clock (s) that draws a warning.
+LIVE_LAG_WARNING_S = 0.1
+
+
+#: The metrics that depend on the wall clock, not on the simulation (they differ from run to run).
+TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
+
+#: The loop's AdvanceTo() chunk: its progress, stop and live-lag checks (and the grasp and sleep
+#: checks' restart).
+CHUNK_S = 0.05
+
+
+@dataclass
+class ScenarioRun:
+    """A scenario's loop built and initialized, ready to step (BuildScenario): the diagram of
+    moca_drake.teleoperation (``teleop``), its Simulator, and what the run has seen so far."""
+
+    config: ScenarioConfig
+    teleop_config: TeleoperationConfig
+    operator_source: OperatorSource
+    tasks: list  # the synthetic operator's, resolved against the scene
+    teleop: Teleoperation
+    simulator: Simulator
+    duration: float  # the simulated time the run is for (s)
+    events: list = field(default_factory=list)  # the grasp's (moca_drake.plant.grasp)
+    sleep_events: list = field(default_factory=list)  # the sleeping scene bodies' (moca_drake.plant.sleep)
+    chunk_end: float = 0.0  # where the last chunk ended (s)
+
+    @property
+    def diagram(self):
+        return self.teleop.diagram
+
+    @property
+    def context(self):
+        return self.simulator.get_mutable_context()
+
+    @property
+    def plant(self):
+        return self.teleop.moca.plant
+
+    @property
+    def plant_context(self):
+        return self.plant.GetMyMutableContextFromRoot(self.context)
+
+    @property
+    def time(self) -> float:
+        return self.context.get_time()
+
+    def Advance(self, t: float) -> None:
+        """Steps the loop to simulated time ``t`` (s), in CHUNK_S chunks on the grid the grasp's and
+        the sleeping bodies' checks run on (moca_drake.plant.grasp.AdvanceWithGrasp)."""
+        moca = self.teleop.moca
+        while self.chunk_end < t - 1e-9:
+            # The chunks' ends, not the context's time, make the grid: a grasp drawn in ends a chunk
+            # within 1e-12 s of its end (moca_drake.plant.grasp.AdvanceInChecks).
+            self.chunk_end = min(self.chunk_end + CHUNK_S, t)
+            self.events += AdvanceWithGrasp(self.simulator, self.chunk_end, moca.plant, moca.grasp, moca.sleep,
+                                            self.sleep_events)
+
+    def Eval(self, port):
+        """The value of an output port of the loop's diagram (a system's: ``run.teleop[name]``) now."""
+        return port.Eval(port.get_system().GetMyContextFromRoot(self.context))
+
+    def TasksDone(self) -> bool:
+        """Whether a synthetic operator has worked through all its tasks (never for other operators)."""
+        if self.operator_source.kind != "synthetic":
+            return False
+        operator = self.teleop["operator"]
+        return operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(self.context))[0] >= len(self.tasks)
+
+
+def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSource | None = None,
+                  duration: float | None = None, meshcat=None, reflex: bool = True, overlay=None, warn=None,
+                  record: bool = False, live_view: bool = False) -> ScenarioRun:
+    """Builds a scenario's loop (a ScenarioConfig, or a scenario's name or YAML path) and its
+    Simulator, initialized and ready to step (ScenarioRun.Advance). ``operator``: the operator
+    (default: the synthetic one doing the scenario's tasks); ``duration``: the run's simulated time
+    (default the scenario's; a recording's own length); ``meshcat``: draw the robot there, and
+    with ``record`` record it for a playback (moca_drake.analysis.visualization, ``live_view``:
+    keep the live view updating while recording); ``reflex=False`` leaves the collision reflex out;
+    ``overlay``: what is drawn beside the robot (moca_drake.analysis.overlay.OverlayConfig);
+    ``warn(message)``: where the loop's notes and warnings go (default: stderr)."""
+    config = scenario if isinstance(scenario, ScenarioConfig) else LoadScenario(
+        scenario if Path(str(scenario)).suffix in (".yaml", ".yml") else ScenarioPath(str(scenario)))
+    operator_source = operator or OperatorSource()
+    tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
+    teleop_config = ScenarioTeleoperationConfig(config, operator_source)
+    if not reflex:
+        teleop_config.reflex = None
+    if overlay is not None:
+        teleop_config.overlay = overlay
+    warn = warn or _warn
+    teleop = MakeTeleoperationDiagram(teleop_config, tasks, meshcat=meshcat, notify=warn)
+    simulator = Simulator(teleop.diagram)
+    context = simulator.get_mutable_context()
+    teleop.moca.grasp.Initialize(teleop.moca.plant.GetMyMutableContextFromRoot(context))
+    if record:
+        StartRecording(meshcat, live=live_view)
+    if duration is not None:
+        T = float(duration)
+    elif operator_source.kind == "mvnx":
+        T = float(teleop["operator"].duration)
+    else:
+        T = float(config.duration)
+    simulator.Initialize()
+    if operator_source.live:
+        simulator.set_target_realtime_rate(1.0)
+        simulator.ResetStatistics()  # pace from now, not from Initialize()
+    return ScenarioRun(config=config, teleop_config=teleop_config, operator_source=operator_source, tasks=tasks,
+                       teleop=teleop, simulator=simulator, duration=T)
+
+
+def _warn(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
+                metrics_path: str | Path | None = None, log_path: str | Path | None = None,
+                plot_path: str | Path | None = None, meshcat=None, progress=None,
+                operator: OperatorSource | None = None, reflex: bool = True, warn=None,
+                view: str = "follow", overlay=None) -> dict:
+    """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
+    the figures where asked. ``progress(t, T)`` is called as the simulation advances.
+
+    ``operator`` chooses the operator (default: the synthetic one doing the scenario's tasks). A
+    recorded operator plays until the recording ends (or ``duration``); live operators run in real
+    time until ``duration``: the Simulator is paced to the wall clock, the largest lag of the
+    simulation behind it is reported (metric ``realtime_lag_max_s``) and ``warn(message)`` (default:
+    print on stderr) is called when the lag first exceeds LIVE_LAG_WARNING_S and each time it has
+    doubled since, since a live operator's motion is then no longer replayed in real time.
+    ``reflex=False`` leaves the collision reflex out (TeleoperationConfig.reflex, on by default).
+    ``view``: the playback's view: "follow" (the robot kept in view), "robot" (from its camera_link,
+    what the paper's operator saw) or "scene" (the scene's fixed view). ``overlay``: what is drawn
+    beside the robot in the playback and the live view (moca_drake.analysis.overlay.OverlayConfig; default:
+    everything).
+    """
+    warn = warn or _warn
+    live_view = meshcat is not None  # the caller shows it: keep it updating while recording
+    if html is not None and meshcat is None:
+        meshcat = MakeMeshcat(quiet=True)  # a recording only: no "listening at" line
+    run = BuildScenario(config, operator, duration=duration, meshcat=meshcat, reflex=reflex, overlay=overlay,
+                        warn=warn, record=html is not None, live_view=live_view)
+    teleop, operator_source, tasks = run.teleop, run.operator_source, run.tasks
+    moca, plant, context, T = teleop.moca, run.plant, run.context, run.duration
+    operator = teleop["operator"]
+    operator_context = operator.GetMyContextFromRoot(context)
+    synthetic = operator_source.kind == "synthetic"
+    for note in teleop.notes:
+        warn(f"moca-drake: note: {note}")
+    receiver = teleop.live.get("mvn_stream")
+    trigno = teleop.live.get("trigno")
+    silence_warned, emg_warned = False, False
+    lag_max, lag_warned = 0.0, LIVE_LAG_WARNING_S / 2.0
+    start, t = time.perf_counter(), 0.0
+    while t < T - 1e-9:
+        t = min(t + CHUNK_S, T)
+        run.Advance(t)
+        if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
+            silence_warned = True
+            warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
+                 f"{NO_SENDER_WARNING_S:.0f} s (is MVN streaming to this address and port?); the base stays "
+                 "stopped until a valid stream arrives.")
+        if trigno is not None:
+            status = trigno.status()
+            bad = status["stalled"] or not status["connected"] or status["flat"]
+            if bad and not emg_warned and t >= 0.5:
+                emg_warned = True
+                what = ("a flat channel (a sensor off or unpaired?)" if status["flat"] else
+                        f"no EMG frame for {status['age']:.2f} s" if status["connected"] else "the connection lost")
+                warn(f"moca-drake: warning: live EMG: {what} at t = {t:.1f} s; the stiffness is at its floor until "
+                     "the EMG is good again.")
+            elif not bad:
+                emg_warned = False
+        if operator_source.live:
+            lag = (time.perf_counter() - start) - t  # wall clock minus simulated time since the start
+            lag_max = max(lag_max, lag)
+            if lag > 2.0 * lag_warned:
+                lag_warned = lag
+                warn(f"moca-drake: warning: the simulation is {lag:.2f} s behind the live operator at "
+                     f"t = {t:.1f} s (the loop runs slower than real time; the operator's motion is "
+                     "compressed in simulated time).")
+        if progress is not None:
+            progress(t, T)
+        if t > 1.0 and run.TasksDone():
+            break
+    wall = time.perf_counter() - start
+    if trigno is not None:
+        trigno.close()  # STOP, then the sockets
+    events, sleep_events = run.events, run.sleep_events
+    log, columns = ExtractLog(teleop.loggers, context, plant)
+    if html is not None:
+        if view == "follow" and "plant_state" in log:
+            FollowBase(meshcat, log["t"], log["plant_state"][:, :2])
+        elif view == "robot" and "plant_state" in log:
+            RobotCameraView(meshcat, log["t"], log["plant_state"][:, :3], _camera_at_origin(plant))
+        SaveRecordingHtml(meshcat, html)
+    task_log = operator.task_log(operator_context) if synthetic else []
+    metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
+                             moca.arm_effort_limits())
+    metrics["operator"] = operator_source.kind
+    if teleop.calibration is not None:
+        c = teleop.calibration
+        metrics["calibration"] = {"source": c.source, "stature_m": round(float(c.body.subject.height), 3),
+                                  "tracks_legs": c.tracks_legs, "frames": c.frames, "waited_s": c.waited_s}
+    if operator_source.kind == "mvnx":
+        # The recording's end is its end: the frames after it are not implausible ones.
+        end = float(operator.duration) + float(operator.frame_period)
+        metrics["recording_duration_s"] = round(float(operator.duration), 3)
+        if context.get_time() > end:
+            metrics["recording_ended_s"] = round(end, 3)
+            metrics.update(OperatorMetrics(log, until=end))
+    if operator_source.kind in ("mvnx", "stream") and not operator_source.emg and operator_source.trigno is None:
+        metrics["no_emg"] = True  # the stiffness stays at the tele-impedance's floor
+    metrics["sleep_events"] = [(round(t0, 2), e) for t0, e in sleep_events]
+    metrics["wall_time_s"] = round(wall, 2)
+    metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
+    if operator_source.live:
+        metrics["realtime_lag_max_s"] = round(lag_max, 3)
+    if metrics_path is not None:
+        Path(metrics_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(metrics_path).write_text(json.dumps(metrics, indent=2))
+    if log_path is not None:
+        SaveLog(log_path, log, columns, metadata=metrics)
+    if plot_path is not None:
+        PlotRun(log, metrics, plot_path)
+    return metrics
+
+
+def _camera_at_origin(plant):
+    """camera_link's pose in the world with the base at the origin (x = y = ψ = 0)."""
+    context = plant.CreateDefaultContext()
+    q = plant.GetPositions(context)
+    for name in ("base_x", "base_y", "base_yaw"):
+        q[plant.GetJointByName(name).position_start()] = 0.0
+    plant.SetPositions(context, q)
+    return plant.GetFrameByName("camera_link").CalcPoseInWorld(context)
+
+
+def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
+    """The metrics of a run (moca_drake.analysis.metrics) and its success by the scenario's criteria."""
+    metrics = {"scenario": config.name, "scene": config.scene, "controller": config.controller, "seed": config.seed,
+               "nullspace_compensation": bool(config.nullspace_compensation),
+               "door_opening_force_N": (MocaPlantConfig.door_opening_force if config.door_opening_force is None
+                                        else float(config.door_opening_force)),
+               "settings": dict(config.settings)}
+    metrics.update(CommonMetrics(log, effort_limits))
+    metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}
+                        for _, name, t0, t1, ok in task_log]
+    metrics["tasks_total"] = len(tasks)
+    metrics["tasks_completed"] = all(entry[4] for entry in task_log) and len(task_log) == len(tasks)
+    metrics["grasp_events"] = [(round(t0, 2), e) for t0, e in events]
+    metrics.update(ForceMetrics(log))
+    metrics.update(StiffnessMetrics(log))
+    metrics.update(BaseMotionMetrics(log, plant))
+    metrics.update(LeanMetrics(log, plant))
+    base = log["plant_state"][:, :3]
+    course = [tuple(base[0, :2])] + [(task.x, task.y) for task in tasks if isinstance(task, DriveTo)]
+    if config.scene == "navigation":
+        metrics.update(NavigationMetrics(log, course, task_log))
+    if config.goal is not None:
+        metrics["goal_distance_m"] = round(float(np.hypot(*(base[-1, :2] - np.asarray(config.goal)))), 3)
+    if plant.HasJointNamed("closet_door_hinge"):
+        metrics.update(DoorMetrics(log, plant))
+    if plant.HasJointNamed("valve_joint"):
+        metrics.update(ValveMetrics(log, plant))
+    if plant.HasModelInstanceNamed("drill"):
+        weight = ToolWeight(log, task_log, events)
+        metrics["tool_weight_N"] = None if weight is None else round(weight, 2)
+        grasps = [t0 for t0, e in events if e.startswith("grasp:drill::")]
+        if grasps:  # the stiffness the operator set while taking the drill (the second before)
+            window = (log["t"] >= grasps[0] - 1.0) & (log["t"] <= grasps[0])
+            diag = np.median(log["stiffness"][window][:, [0, 7, 14]], axis=0)
+            metrics["stiffness_at_drill_grasp_N_per_m"] = {a: round(float(diag[i]), 1) for i, a in enumerate("xyz")}
+        holes = Holes(log, plant, config.drilling)
+        metrics["holes"] = len(holes)
+        metrics["hole_list"] = holes
+        if holes and "stiffness_N_per_m" in holes[0]:
+            metrics["stiffness_while_drilling_N_per_m"] = {
+                a: round(float(np.median([h["stiffness_N_per_m"][a] for h in holes])), 1) for a in "xyz"}
+        if "tool_force" in log:
+            z = plant.GetFrameByName("drill_target").CalcPoseInWorld(plant.CreateDefaultContext()).rotation().col(2)
+            metrics["peak_drill_force_N"] = round(float(np.max(log["tool_force"][:, :3] @ z)), 2)
+    if config.phases:
+        metrics["phases"] = PhaseMetrics(log, plant, config.phases, events, config.drilling)
+    failures = []
+    for key, bound in (config.success.get("min") or {}).items():
+        if metrics.get(key) is None or metrics[key] < bound:
+            failures.append(f"{key} = {metrics.get(key)} < {bound}")
+    for key, bound in (config.success.get("max") or {}).items():
+        if metrics.get(key) is None or metrics[key] > bound:
+            failures.append(f"{key} = {metrics.get(key)} > {bound}")
+    if config.success.get("tasks_completed", False) and not metrics["tasks_completed"]:
+        failures.append("not every task was completed")
+    metrics["success"] = not failures
+    metrics["failures"] = failures
+    return metrics

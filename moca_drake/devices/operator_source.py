@@ -1,0 +1,271 @@
+"""Where the operator's signals come from: the synthetic operator, an MVNX recording with EMG
+files, a live MVN stream with Trigno EMG, or the gamepad; picked and calibrated in one place
+(AddOperatorSource), as an experimenter calibrates a subject before a session.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
+
+from moca_drake.errors import InputError
+from moca_drake.human.emg import EmgProcessor, mvc_from_recording
+from moca_drake.devices.emg_csv import read_emg_csv
+from moca_drake.human.human_signal import EMG_CHANNELS
+from moca_drake.devices.mvnx import BodyModelFromMvnx, read_mvnx
+from moca_drake.devices.recorded_operator import RecordedOperator
+from moca_drake.human.sesc import IdentifySesc, SescModel, sesc_from_body
+from moca_drake.human.synthetic_operator import SyntheticOperator
+from moca_drake.devices.trigno import TrignoConfig
+from moca_drake.devices.calibration import Calibration, CalibrateFromFile, CalibrateFromStream, CalibrationConfig
+from moca_drake.devices.emg_csv import EmgCsvError
+from moca_drake.devices.gamepad import JoystickVirtualTorque
+from moca_drake.devices.mvn_stream import LiveOperator, MvnStreamReceiver
+from moca_drake.devices.trigno import TrignoClient, TrignoEmg
+from moca_drake.human.body_model import BodyModel
+
+
+@dataclass
+class OperatorSource:
+    """Where the operator's signals come from.
+
+    - ``synthetic``: the SyntheticOperator working through the scenario's tasks (calibrated like a
+      subject: SESC from its static postures on a force plate, EMG MVC from its MVC trial).
+    - ``mvnx``: an Xsens MVNX recording (``mvnx``), optionally with EMG (``emg``, CSV), played back in
+      simulated time. The body model comes from the file's segment points and ``subject_mass``; with
+      no force-plate calibration, the SESC is that body model's (de Leva) parameters. The EMG MVC is
+      the 99th percentile of the artefact-rejected envelope of the MVC trial (``mvc``, CSV, as the
+      EMG) when given, else of the recording's own.
+      No hand command is recorded: the hand stays open.
+    - ``stream``: a live MVN network stream (MXTP02) on 127.0.0.1:``port``; the body model
+      calibrated to the operator (from ``calibration``, an MVNX file of the subject, or the
+      stream's first still seconds; ``subject_mass`` for the masses), the SESC that body's; an
+      upper-body suit detected then; no hand command. EMG from a
+      Delsys Trigno SDK server when ``trigno`` is given (moca_drake.devices.trigno), normalized by the
+      MVC trial ``mvc`` (CSV, recorded with the same sensors); without it none (the stiffness stays
+      at its floor).
+    - ``gamepad``: Meshcat's gamepad (needs ``meshcat``) drives the base in Locomotion through the
+      admittance; a standing synthetic operator supplies the body signals, so the mode stays
+      Locomotion.
+    """
+
+    kind: str = "synthetic"
+    mvnx: str | None = None
+    emg: str | None = None
+    mvc: str | None = None  # a dedicated MVC trial for the EMG's normalisation (CSV, as emg)
+    port: int = 9763
+    subject_mass: float = 75.0
+    trigno: "TrignoConfig | None" = None  # live EMG with the stream (moca_drake.devices.trigno)
+    # The address the MVN stream is received on: this machine only unless asked (stream:HOST:PORT,
+    # e.g. 0.0.0.0 for MVN on another computer).
+    host: str = "127.0.0.1"
+    # The stream's calibration to the operator (moca_drake.devices.calibration): from an MVNX file of
+    # the same subject (stream:PORT,calibration:FILE.mvnx), else from the stream's first still
+    # seconds (``calibration_config``).
+    calibration: str | None = None
+    calibration_config: "CalibrationConfig | None" = None
+
+    @staticmethod
+    def Parse(text: str) -> "OperatorSource":
+        """From the CLI's form: synthetic | mvnx:FILE[,emg:FILE[,mvc:FILE]] | stream:PORT | gamepad."""
+        if text in ("synthetic", "gamepad"):
+            return OperatorSource(kind=text)
+        if text.startswith("mvnx:"):
+            parts = text.split(",")
+            source = OperatorSource(kind="mvnx", mvnx=parts[0][len("mvnx:"):])
+            for part in parts[1:]:
+                kind, _, name = part.partition(":")
+                if kind not in ("emg", "mvc") or getattr(source, kind) is not None:
+                    raise InputError(f"--operator {text!r}: after the MVNX file emg:FILE and then mvc:FILE can follow, "
+                                     f"got {part!r}.")
+                if not name:
+                    raise InputError(f"--operator {text!r}: {kind}: needs a file name.")
+                setattr(source, kind, name)
+            if not source.mvnx:
+                raise InputError(f"--operator {text!r}: mvnx: needs a file name.")
+            if source.mvc is not None and source.emg is None:
+                raise InputError(f"--operator {text!r}: mvc:FILE (an MVC trial) needs the recording's emg:FILE.")
+            return source
+        if text.startswith("stream:"):
+            parts = text.split(",")
+            host, _, port_text = parts[0][len("stream:"):].rpartition(":")
+            try:
+                port = int(port_text)
+            except ValueError:
+                raise InputError(f"--operator {text!r}: stream:[HOST:]PORT needs a UDP port number.") from None
+            if not 1 <= port <= 65535:
+                raise InputError(f"--operator {text!r}: a UDP port is a number from 1 to 65535.")
+            source = OperatorSource(kind="stream", port=port, host=host or "127.0.0.1")
+            for part in parts[1:]:
+                kind, _, name = part.partition(":")
+                if kind == "emg" and name.startswith("trigno:") and source.trigno is None:
+                    source.trigno = TrignoConfig.Parse(name[len("trigno:"):])
+                elif kind == "mvc" and name and source.mvc is None:
+                    source.mvc = name
+                elif kind == "calibration" and name and source.calibration is None:
+                    source.calibration = name
+                else:
+                    raise InputError(f"--operator {text!r}: after stream:PORT emg:trigno:HOST[:CMD_PORT:DATA_PORT]"
+                                     f"[/BICEPS/TRICEPS], mvc:FILE and calibration:FILE.mvnx can follow, got {part!r}.")
+            if source.trigno is not None and source.mvc is None:
+                raise InputError(f"--operator {text!r}: live EMG needs an MVC trial recorded with the same sensors: "
+                                 "add ,mvc:FILE (`moca-drake trigno-record HOST --out FILE.csv` records one).")
+            if source.mvc is not None and source.trigno is None:
+                raise InputError(f"--operator {text!r}: mvc:FILE needs the live EMG emg:trigno:HOST before it.")
+            return source
+        raise InputError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE[,mvc:FILE]], "
+                         "stream:PORT[,emg:trigno:HOST,mvc:FILE] or gamepad.")
+
+    @property
+    def live(self) -> bool:
+        return self.kind in ("stream", "gamepad")
+
+
+def _recorded_mvc(emg_config, emg, trial=None) -> np.ndarray:
+    """The MVC normalisation of a recorded EMG file, with the filters designed for the file's own
+    sample rate (set in ``emg_config``): the 99th percentile of the envelope after its first 0.5 s,
+    its artefacts rejected (moca_drake.human.emg.reject_artefacts), of the dedicated MVC trial
+    ``trial`` when given (an EmgRecording at the same sample rate), else of the recording itself.
+    A rate too low for surface EMG, a recording under 1 s, a trial at another rate or a flat
+    channel is an error naming the file."""
+    emg_config.sample_rate = float(emg.sample_rate)
+    try:
+        processor = EmgProcessor(emg_config)
+    except ValueError:
+        raise EmgCsvError(f"{emg.path}: sampled at {emg.sample_rate:.0f} Hz, too low for surface EMG: its "
+                          f"{emg_config.band[0]:.0f}-{emg_config.band[1]:.0f} Hz band needs more than "
+                          f"{2 * emg_config.band[1]:.0f} Hz (1 kHz or more).") from None
+    source = trial if trial is not None else emg
+    if trial is not None and abs(trial.sample_rate - emg.sample_rate) > 0.01 * emg.sample_rate:
+        raise EmgCsvError(f"{trial.path}: the MVC trial is sampled at {trial.sample_rate:.0f} Hz, the recording "
+                          f"{emg.path} at {emg.sample_rate:.0f} Hz: both must come from the same acquisition.")
+    duration = float(source.times_s[-1] - source.times_s[0])
+    if duration < 1.0:
+        raise EmgCsvError(f"{source.path}: {duration:.2f} s of EMG; the MVC normalisation needs at least 1 s.")
+    mvc = mvc_from_recording(processor, source.samples, percentile=99.0)
+    flat = [name for name, value in zip(EMG_CHANNELS, mvc) if not value > 0.0]
+    if flat:
+        raise EmgCsvError(f"{source.path}: the {flat[0]} channel carries no signal (its envelope is zero)." if len(flat) == 1
+                          else f"{source.path}: the {' and '.join(flat)} channels carry no signal (their envelopes are zero).")
+    return mvc
+
+
+@dataclass
+class Operator:
+    """What AddOperatorSource added: the operator's system and what the human side needs from it.
+
+    ``system`` ("operator") outputs ``segment_poses`` (the 23 segments' poses), and, as its kind
+    has them, ``frame_time`` (the frames' own time stamps), ``emg`` and ``hand_closure_commanded``.
+    """
+
+    system: LeafSystem
+    body: BodyModel  # the operator's body model (segment lengths, masses)
+    sesc: SescModel  # the SESC the CoP estimator takes
+    emg: OutputPort  # the EMG samples the tele-impedance takes (none: the stiffness stays at its floor)
+    tracks_legs: bool  # False: an upper-body suit (no feet, so no support polygon, no CoP)
+    frame_time: OutputPort | None = None  # the frames' own time stamps (a recording's, a stream's)
+    hand_closure: OutputPort | None = None  # the hand command; None: the hand stays open
+    # A virtual torque (F_x, F_y, τ_z, base frame) in place of the lean's (the gamepad's).
+    virtual_torque: OutputPort | None = None
+    # Whether the operator watches the robot (the synthetic one: inputs base_pose_observed,
+    # ee_pose_observed, phase_observed).
+    observes_robot: bool = False
+    calibration: Calibration | None = None  # a live stream's calibration to the operator
+    # The live devices' handles, for their health checks: "mvn_stream" (MvnStreamReceiver),
+    # "trigno" (TrignoClient).
+    live: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)  # what the user should know (e.g. no leg tracking)
+    systems: dict = field(default_factory=dict)  # the systems added beside ``system`` (name -> system)
+
+
+def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, notify=None) -> Operator:
+    """Adds the operator of ``config.operator_source`` (a TeleoperationConfig's): a
+    SyntheticOperator working through ``tasks``, a RecordedOperator of an MVNX recording, a
+    LiveOperator of an MVN stream (with a TrignoEmg for live EMG), or the gamepad (Meshcat's,
+    ``meshcat``) beside a standing synthetic operator; and calibrates what the human side needs
+    from it, as an experimenter calibrates a subject before a session. A synthetic operator's SESC
+    is identified from its own calibration postures and its EMG MVC (set in
+    ``config.tele_impedance.emg.mvc``) from its own MVC recording; a recording's MVC is the 99th
+    percentile of the envelope of its MVC trial (or of the recording itself), artefacts rejected.
+    A live stream is calibrated to the operator (moca_drake.devices.calibration: from
+    ``source.calibration``, an MVNX file of the subject, or from the stream's first still seconds,
+    ``notify(message)`` told as it waits)."""
+    add = builder.AddNamedSystem
+    source = config.operator_source
+    processor = EmgProcessor(config.tele_impedance.emg)
+    if source.kind == "gamepad" and meshcat is None:
+        raise InputError("The gamepad operator needs Meshcat (moca-drake run ... --meshcat).")
+    if source.kind in ("synthetic", "gamepad"):
+        system = add("operator", SyntheticOperator(tasks if source.kind == "synthetic" else [], config.operator))
+        sesc = IdentifySesc(*system.calibration_data(config.calibration_postures, config.calibration_noise),
+                            prior=system.nominal_body)
+        config.tele_impedance.emg.mvc = list(mvc_from_recording(processor, system.mvc_recording(), percentile=50.0))
+        operator = Operator(system=system, body=system.body, sesc=sesc, emg=system.GetOutputPort("emg"),
+                            tracks_legs=True, hand_closure=system.GetOutputPort("hand_closure_commanded"),
+                            observes_robot=True)
+        if source.kind == "gamepad":
+            gamepad = add("gamepad", JoystickVirtualTorque.FromMeshcat(meshcat))
+            operator.virtual_torque = gamepad.GetOutputPort("virtual_torque")
+            operator.systems["gamepad"] = gamepad
+        return operator
+    if source.kind == "mvnx":
+        recording = read_mvnx(source.mvnx)
+        emg = read_emg_csv(source.emg) if source.emg else None
+        trial = read_emg_csv(source.mvc) if source.mvc else None
+        system = add("operator", RecordedOperator(recording, emg))
+        body = BodyModelFromMvnx(recording, source.subject_mass)
+        sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
+        if emg is not None:
+            config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, emg, trial))
+        operator = Operator(system=system, body=body, sesc=sesc, emg=system.GetOutputPort("emg"),
+                            tracks_legs=system.tracks_legs, frame_time=system.GetOutputPort("frame_time"))
+        _note_legs(operator)
+        return operator
+    if source.kind == "stream":
+        live, emg = {}, None
+        if source.trigno is not None:
+            trial = read_emg_csv(source.mvc)
+            client = TrignoClient(source.trigno)  # asks the server its rate (FRAME INTERVAL?, MAX SAMPLES EMG?)
+            rate = client.sample_rate
+            if abs(trial.sample_rate - rate) > 0.01 * rate:
+                client.close()
+                raise InputError(f"{source.mvc}: the MVC trial is sampled at {trial.sample_rate:.1f} Hz, the Trigno "
+                                 f"server's EMG at {rate:.1f} Hz: record the trial with the same sensors "
+                                 "(moca-drake trigno-record).")
+            config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, trial))
+            config.tele_impedance.emg.sample_rate = rate  # the live EMG's filters at the server's rate
+            trigno_emg = add("trigno_emg", TrignoEmg(client, period=config.operator.period))
+            emg = trigno_emg.GetOutputPort("emg")
+            live["trigno"] = client
+        receiver = MvnStreamReceiver(source.port, host=source.host)
+        try:
+            if source.calibration is not None:
+                calibration = CalibrateFromFile(source.calibration, source.subject_mass)
+            else:
+                calibration = CalibrateFromStream(receiver, source.subject_mass, source.calibration_config,
+                                                  notify=notify)
+        except BaseException:
+            receiver.close()
+            raise
+        live["mvn_stream"] = receiver
+        system = add("operator", LiveOperator(receiver, tracks_legs=calibration.tracks_legs))
+        body = calibration.body
+        sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
+        operator = Operator(system=system, body=body, sesc=sesc, emg=emg or system.GetOutputPort("emg"),
+                            tracks_legs=calibration.tracks_legs,
+                            frame_time=system.GetOutputPort("frame_time"), calibration=calibration, live=live,
+                            notes=[calibration.Describe()],
+                            systems={"trigno_emg": trigno_emg} if source.trigno is not None else {})
+        _note_legs(operator)
+        return operator
+    raise ValueError(f"OperatorSource.kind must be synthetic, mvnx, stream or gamepad, got {source.kind!r}.")
+
+
+def _note_legs(operator: Operator) -> None:
+    """A recording or stream without leg tracking (an "UpperBody" configuration: no feet, so no
+    support polygon and no CoP) leaves Locomotion's input neutral (AddHumanSide); the user is told."""
+    if not operator.tracks_legs:
+        system = operator.system
+        operator.notes.append(f"{system.source_path}: configuration {system.configuration!r} has no leg tracking: "
+                              "the feet, and so the lean, are not measured; Locomotion input stays neutral (the base "
+                              "does not drive); the arm gestures and Manipulation work.")

@@ -1,0 +1,91 @@
+"""The human side of Fig. 2 in one call (AddHumanSide): on the operator's signals, the CoP estimator
+and the virtual torques (Locomotion, Eq. 16), the mode switch (the arm gestures), the motion planner
+and the tele-impedance (Manipulation, Eq. 17). It returns its output ports, what the robot side
+takes, and the input ports of what the operator and the planner see of the robot; the loop
+(moca_drake.teleoperation) connects the two sides.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder, OutputPort
+
+from moca_drake.human.cop_estimator import CopEstimator
+from moca_drake.human.mode_switch import ModeSwitch
+from moca_drake.human.motion_planner import MotionPlanner
+from moca_drake.human.tele_impedance import TeleImpedance
+from moca_drake.human.virtual_torques import VirtualTorques
+from moca_drake.primitives import ConstantVector
+
+
+@dataclass
+class HumanSide:
+    """The ports of the human side (AddHumanSide)."""
+
+    # To the robot side, in the order of Fig. 2:
+    virtual_torque: OutputPort  # (F_x, F_y, τ_z) in the base frame, Eq. (16) (Locomotion)
+    mode: OutputPort  # 0 Locomotion, 1 Manipulation (the mode switch)
+    ee_pose_desired: OutputPort  # the TCP target (x, y, z, qw, qx, qy, qz), world (Manipulation)
+    ee_twist_desired: OutputPort  # its twist [v; ω]
+    stiffness: OutputPort  # the endpoint stiffness (6 x 6, row-major) in the operator's frame, Eq. (17)
+    stiffness_frame_yaw: OutputPort  # the base yaw at Manipulation entry: the operator's frame
+    hand_closure: OutputPort  # the SoftHand command (0 open, 1 closed)
+    # From the robot side (what the planner and an operator who watches the robot see):
+    ee_pose_measured: list = field(default_factory=list)  # input ports of the TCP pose (7)
+    base_pose_measured: list = field(default_factory=list)  # input ports of the base pose (x, y, ψ)
+    systems: dict = field(default_factory=dict)  # name -> system
+
+
+def AddHumanSide(builder: DiagramBuilder, config, operator, poses: OutputPort,
+                 frame_time: OutputPort | None = None) -> HumanSide:
+    """Adds the human side of Fig. 2 on the signals of ``operator`` (moca_drake.devices.
+    operator_source.Operator) to ``builder``, configured by ``config`` (a TeleoperationConfig):
+    ``poses`` and ``frame_time`` are the output ports of the segment poses it takes and of their
+    time stamps (the plausibility gate's; ``frame_time`` None for an operator without). A source
+    without leg tracking (an upper-body suit: no feet, no support polygon, no CoP) leaves the
+    Locomotion input neutral (ΔCP = 0: the base does not drive); a source with its own virtual
+    torque (the gamepad) gives it in place of the lean's."""
+    systems = {}
+
+    def named(name, system):
+        systems[name] = builder.AddNamedSystem(name, system)
+        return systems[name]
+
+    period = config.operator.period
+    cop = named("cop_estimator", CopEstimator(operator.sesc, operator.body, period=period))
+    virtual = named("virtual_torques", VirtualTorques(virtual_mass=config.admittance.mass[0], period=period))
+    switch = named("mode_switch", ModeSwitch(config.mode_switch))
+    planner = named("motion_planner", MotionPlanner(config.planner))
+    tele = named("tele_impedance", TeleImpedance(operator.body, config.tele_impedance))
+    for sink in (cop.get_segment_poses_input_port(), switch.get_segment_poses_input_port(),
+                 planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
+        builder.Connect(poses, sink)
+    builder.Connect(operator.emg, tele.get_emg_input_port())
+    if frame_time is not None:  # a recording's or a stream's own times
+        builder.Connect(frame_time, virtual.get_frame_time_input_port())
+    if operator.tracks_legs:
+        builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
+    else:
+        neutral = named("cop_displacement_neutral", ConstantVector(np.zeros(2)))
+        builder.Connect(neutral.get_output_port(), virtual.get_cop_displacement_input_port())
+    builder.Connect(switch.GetOutputPort("phase"), planner.get_phase_input_port())
+    hand = operator.hand_closure
+    if hand is None:
+        hand = named("hand_open", ConstantVector(np.zeros(1))).get_output_port()
+    side = HumanSide(
+        virtual_torque=operator.virtual_torque or virtual.get_virtual_torque_output_port(),
+        mode=switch.GetOutputPort("mode"),
+        ee_pose_desired=planner.GetOutputPort("ee_pose_desired"),
+        ee_twist_desired=planner.GetOutputPort("ee_twist_desired"),
+        stiffness=tele.GetOutputPort("stiffness_desired"),
+        stiffness_frame_yaw=planner.GetOutputPort("base_yaw_at_entry"),
+        hand_closure=hand,
+        ee_pose_measured=[planner.get_ee_pose_measured_input_port()],
+        base_pose_measured=[planner.get_base_pose_measured_input_port()],
+        systems=systems)
+    if operator.observes_robot:  # the synthetic operator watches the robot and the mode it is in
+        system = operator.system
+        side.ee_pose_measured.append(system.GetInputPort("ee_pose_observed"))
+        side.base_pose_measured.append(system.GetInputPort("base_pose_observed"))
+        builder.Connect(switch.GetOutputPort("phase"), system.GetInputPort("phase_observed"))
+    return side

@@ -1,0 +1,292 @@
+"""The robot side of Fig. 2 in one call: the controllers of both modes, the switches between them, the
+last torque stage and the frames the operator's quantities are turned into (AddRobotSide).
+"""
+
+from dataclasses import dataclass, field
+import math
+
+from numba import njit
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import DiagramBuilder, InputPort, InputPortIndex, LeafSystem, OutputPort
+from pydrake.systems.primitives import Adder, Demultiplexer, PortSwitch
+
+from moca_drake.primitives import ConstantVector
+from moca_drake.plant.models import Q_READY
+from moca_drake.robot.admittance import Admittance
+from moca_drake.robot.arm_impedance import ArmImpedanceController
+from moca_drake.robot.cartesian_impedance_base import pose_vector
+from moca_drake.robot.collision_reflex import CollisionReflex
+from moca_drake.robot.controller_model import NUM_TERMS, ControllerModel, ModelTerms
+from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
+from moca_drake.robot.robot_model import NUM_ARM, RobotModel
+from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
+
+
+class ModeToPortIndex(LeafSystem):
+    """The mode (0 Locomotion, 1 Manipulation) as a PortSwitch selector: input 1 or 2 (input 0 of a
+    PortSwitch is the selector itself), and as an ``enabled`` flag per mode."""
+
+    def __init__(self):
+        super().__init__()
+        self._mode = self.DeclareVectorInputPort("mode", 1)
+        mode = {self._mode.ticket()}  # recomputed when the mode changes, not every tick
+        self.DeclareAbstractOutputPort("port_index", lambda: AbstractValue.Make(InputPortIndex(1)), self._calc, mode)
+        self.DeclareVectorOutputPort("locomotion_enabled", 1, lambda c, o: o.SetAtIndex(0, 1.0 - self._m(c)), mode)
+        self.DeclareVectorOutputPort("manipulation_enabled", 1, lambda c, o: o.SetAtIndex(0, self._m(c)), mode)
+
+    def _m(self, context) -> float:
+        m = self._mode.Eval(context)[0]
+        return 1.0 if math.isfinite(m) and m >= 0.5 else 0.0
+
+    def _calc(self, context, value):
+        value.set_value(InputPortIndex(2 if self._m(context) else 1))
+
+
+@njit(cache=True)
+def _planar_to_world(f, psi, out):
+    """(F_x, F_y, τ_z) from the base frame into the world: R_z(ψ) on the force."""
+    c, s = math.cos(psi), math.sin(psi)
+    out[0], out[1], out[2] = c * f[0] - s * f[1], s * f[0] + c * f[1], f[2]
+
+
+@njit(cache=True)
+def _stiffness_to_world(K, psi, out):
+    """K_W = R K Rᵀ with R = diag(R_z(ψ), R_z(ψ)), K and K_W 6 x 6 row-major."""
+    c, s = math.cos(psi), math.sin(psi)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    R = np.zeros((6, 6))
+    R[:3, :3] = Rz
+    R[3:, 3:] = Rz
+    out[:] = (R @ K.reshape(6, 6) @ R.T).ravel()
+
+
+class BaseToWorld(LeafSystem):
+    """Operator-side quantities into the world frame: the virtual torque (F_x, F_y, τ_z), given in
+    the base frame, by the measured base yaw; the tele-impedance stiffness, given in the operator's
+    frame, by the yaw at Manipulation entry, the rotation with which the motion planner maps the
+    hand (K_W = R K Rᵀ, R = diag(R_z(ψ0), R_z(ψ0))). The stiffness output thus changes only when
+    the operator's stiffness does, not with every tick of the base's motion."""
+
+    def __init__(self):
+        super().__init__()
+        self._base = self.DeclareVectorInputPort("base_state", 6)
+        self._planar = self.DeclareVectorInputPort("planar_in_base", 3)
+        self._yaw0 = self.DeclareVectorInputPort("stiffness_frame_yaw", 1)
+        self._stiffness = self.DeclareVectorInputPort("stiffness_in_base", 36)
+        self.DeclareVectorOutputPort("planar_in_world", 3, self._calc_planar)
+        self.DeclareVectorOutputPort("stiffness_in_world", 36, self._calc_stiffness,
+                                     {self._yaw0.ticket(), self._stiffness.ticket()})
+
+    def _calc_planar(self, context, output):
+        _planar_to_world(self._planar.Eval(context), self._base.Eval(context)[2], output.get_mutable_value())
+
+    def _calc_stiffness(self, context, output):
+        _stiffness_to_world(self._stiffness.Eval(context), self._yaw0.Eval(context)[0], output.get_mutable_value())
+
+
+class TcpPose(LeafSystem):
+    """The TCP pose (x, y, z, qw, qx, qy, qz) in the world, what the operator's camera view and the
+    motion planner see, read off the ControllerModel's terms (NaN for a broken measurement)."""
+
+    def __init__(self):
+        super().__init__()
+        self._terms = self.DeclareVectorInputPort("model_terms", NUM_TERMS)
+        self.DeclareVectorOutputPort("ee_pose", 7, self._calc, {self._terms.ticket()})
+
+    def _calc(self, context, output):
+        p_WE, q_WE = ModelTerms(self._terms.Eval(context), None).EndEffectorPositionQuaternion()
+        out = output.get_mutable_value()
+        out[:3] = p_WE
+        out[3:] = q_WE if q_WE[0] >= 0.0 else -q_WE  # w ≥ 0
+
+
+@njit(cache=True)
+def _limit_rate(s, u, step, tau_max, out):
+    """TorqueRateLimiter's output from its state s = (last command, has one) and its input u."""
+    n = out.shape[0]
+    if not math.isfinite(u.dot(u)):
+        out[:] = s[:n]
+        return
+    for i in range(n):
+        target = u[i] if s[n] == 0.0 else s[i] + min(max(u[i] - s[i], -step), step)
+        out[i] = min(max(target, -tau_max[i]), tau_max[i])
+
+
+@njit(cache=True)
+def _store_command(tau, s):
+    """TorqueRateLimiter's memory: the command sent, and whether it is one (finite)."""
+    n = tau.shape[0]
+    s[:n] = tau
+    s[n] = 1.0 if math.isfinite(tau.dot(tau)) else 0.0
+
+
+class TorqueRateLimiter(LeafSystem):
+    """The last stage before the Panda: |Δτ| ≤ rate h per tick and |τ| ≤ τ_max; NaN holds the last
+    command. The output is this tick's command, from its input and the last command (the state,
+    which the periodic update sets to what the output computed); the first tick starts from its
+    input (gravity)."""
+
+    def __init__(self, limits, rate: float = 1000.0, period: float = 1e-3):
+        super().__init__()
+        self._tau_max = np.asarray(limits, float)
+        self._step = float(rate) * period
+        self._input = self.DeclareVectorInputPort("torque_in", NUM_ARM)
+        # The last command (7) and whether there is one (1).
+        self._state = self.DeclareDiscreteState(NUM_ARM + 1)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self._output = self.DeclareVectorOutputPort(
+            "torque_out", NUM_ARM, self._calc, {self.discrete_state_ticket(self._state), self._input.ticket()})
+
+    def _calc(self, context, output):
+        _limit_rate(context.get_discrete_state(self._state).value(), self._input.Eval(context), self._step,
+                    self._tau_max, output.get_mutable_value())
+
+    def _update(self, context, discrete_state):
+        _store_command(self._output.Eval(context), discrete_state.get_mutable_value(self._state))
+
+
+@dataclass
+class RobotSide:
+    """The ports of the robot side (AddRobotSide)."""
+
+    # From the human side, in the order of Fig. 2:
+    virtual_torque: InputPort  # (F_x, F_y, τ_z) in the base frame (Locomotion)
+    mode: InputPort  # 0 Locomotion, 1 Manipulation
+    ee_pose_desired: InputPort  # the TCP target (x, y, z, qw, qx, qy, qz), world (Manipulation)
+    ee_twist_desired: InputPort  # its twist [v; ω]
+    stiffness: InputPort  # the endpoint stiffness (6 x 6, row-major) in the operator's frame
+    stiffness_frame_yaw: InputPort  # the yaw of that frame (the base yaw at Manipulation entry)
+    # To the robot:
+    arm_torque: OutputPort  # the arm's joint torque command (7), rate-limited and saturated
+    base_velocity_commanded: OutputPort  # the base's twist command (admittance, Eq. 5)
+    # What the operator sees of the robot:
+    ee_pose: OutputPort  # the TCP pose (7), world
+    base_pose: OutputPort  # the base pose (x, y, ψ)
+    systems: dict = field(default_factory=dict)  # name -> system
+
+
+def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_effort_limits,
+                 operator_lost=None, link_lost=None) -> RobotSide:
+    """Adds the robot side of Fig. 2 to ``builder``, configured by ``config`` (a
+    TeleoperationConfig: its admittance, whole_body, arm and reflex), and returns its ports and
+    systems: the ControllerModel, the arm (Locomotion) and whole-body (Manipulation) impedance
+    controllers with their references, the mode's switches, the final torque-rate limiter, the
+    external-torque observer, the admittance (and the collision reflex if ``config.reflex``).
+
+    ``robot_state`` is an output port of the measured (q, v) of base and arm (20), ``base_state`` of
+    the base's (x, y, ψ, ẋ, ẏ, ψ̇); ``arm_effort_limits`` the Panda's torque limits. ``operator_lost``
+    (an output port, OperatorWatchdog's): when set, the admittance brings the base to rest (its
+    ``stop`` input, with the collision reflex's if there is one). ``link_lost`` (an output port): when
+    set, both controllers command their safe torque and the base stops (the robot's status over
+    LCM gone stale, moca_drake.devices.lcm_robot).
+    """
+    systems = {}
+
+    def named(name, system):
+        systems[name] = builder.AddNamedSystem(name, system)
+        return systems[name]
+
+    model = RobotModel()
+    controller_model = named("controller_model", ControllerModel(RobotModel(model.controller_plant)))
+    adm_config = config.admittance
+    wb_config = config.whole_body
+    whole_body = named("whole_body_impedance", WholeBodyImpedanceController(wb_config, model=model))
+    arm = named("arm_impedance", ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant)))
+    admittance = named("admittance", Admittance(adm_config))
+    observer = named("external_torque_observer", ExternalTorqueObserver(model=RobotModel(model.controller_plant)))
+    limiter = named("torque_rate_limiter", TorqueRateLimiter(arm_effort_limits, wb_config.limits.torque_rate_limit))
+    selector = named("mode_selector", ModeToPortIndex())
+    tcp = named("tcp_pose", TcpPose())
+    to_world = named("base_to_world", BaseToWorld())
+    zero3 = named("zero3", ConstantVector(np.zeros(3)))
+    zero6 = named("zero6", ConstantVector(np.zeros(6)))
+    base_demux = named("base_state_split", Demultiplexer([3, 3]))
+
+    for sink in (whole_body.get_robot_state_input_port(), arm.get_robot_state_input_port(),
+                 observer.get_robot_state_input_port(), controller_model.get_robot_state_input_port()):
+        builder.Connect(robot_state, sink)
+    terms = controller_model.get_model_terms_output_port()
+    for sink in (whole_body.get_model_terms_input_port(), arm.get_model_terms_input_port(),
+                 observer.get_model_terms_input_port(), tcp.GetInputPort("model_terms")):
+        builder.Connect(terms, sink)
+    builder.Connect(base_state, base_demux.get_input_port())
+    builder.Connect(base_state, admittance.get_base_state_measured_input_port())
+    builder.Connect(base_state, to_world.GetInputPort("base_state"))
+
+    arm_switch = named("arm_torque_switch", PortSwitch(NUM_ARM))
+    vir_switch = named("virtual_torque_switch", PortSwitch(3))
+    ext_switch = named("external_torque_switch", PortSwitch(3))
+    for switch in (arm_switch, vir_switch, ext_switch):
+        switch.DeclareInputPort("locomotion")
+        switch.DeclareInputPort("manipulation")
+        builder.Connect(selector.GetOutputPort("port_index"), switch.get_port_selector_input_port())
+    builder.Connect(arm.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("locomotion"))
+    builder.Connect(whole_body.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("manipulation"))
+    builder.Connect(arm_switch.get_output_port(), limiter.GetInputPort("torque_in"))
+    # The Panda's joint-torque sensing: the command within the effort limits is what the arm applies.
+    builder.Connect(limiter.GetOutputPort("torque_out"), observer.get_arm_torque_measured_input_port())
+    builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
+    builder.Connect(whole_body.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
+    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
+    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
+    builder.Connect(observer.get_base_external_torque_estimated_output_port() if wb_config.coupled
+                    else zero3.get_output_port(), ext_switch.GetInputPort("manipulation"))
+    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
+    builder.Connect(selector.GetOutputPort("locomotion_enabled"), arm.get_enabled_input_port())
+    builder.Connect(selector.GetOutputPort("manipulation_enabled"), whole_body.get_enabled_input_port())
+    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), whole_body.get_stiffness_desired_input_port())
+    # What stops the controllers (their safe command: gravity plus joint damping, zero base torque):
+    # the collision reflex, and a lost link to the robot (LCM, moca_drake.devices.lcm_robot). What stops the
+    # base: those, and a lost operator. Several are summed: at or above 0.5 (NaN too) is a stop.
+    arm_stops = []
+    if config.reflex is not None:
+        reflex = named("collision_reflex", CollisionReflex(config.reflex))
+        builder.Connect(observer.get_external_torque_estimated_output_port(),
+                        reflex.get_external_torque_estimated_input_port())
+        arm_stops.append(reflex.get_reflex_output_port())
+    if link_lost is not None:
+        arm_stops.append(link_lost)
+
+    def either(name, ports):
+        if len(ports) == 1:
+            return ports[0]
+        adder = named(name, Adder(len(ports), 1))
+        for i, port in enumerate(ports):
+            builder.Connect(port, adder.get_input_port(i))
+        return adder.get_output_port()
+
+    if arm_stops:
+        stop = either("arm_stop", arm_stops)
+        for port in (whole_body.get_stop_input_port(), arm.get_stop_input_port()):
+            builder.Connect(stop, port)
+    base_stops = arm_stops + ([operator_lost] if operator_lost is not None else [])
+    if base_stops:
+        builder.Connect(either("base_stop", base_stops), admittance.get_stop_input_port())
+
+    # Locomotion references: hold the TCP where q_ready puts it relative to the arm's base.
+    arm.model.SetState(np.concatenate([np.zeros(3), Q_READY]), np.zeros(10))
+    X_RE = arm.model.EndEffectorPoseInArmBase()
+    for name, port, value in (("arm_pose_reference", arm.get_ee_pose_desired_input_port(), pose_vector(X_RE)),
+                              ("arm_posture_reference", arm.get_posture_desired_input_port(), Q_READY),
+                              ("arm_stiffness_reference", arm.get_stiffness_desired_input_port(),
+                               arm.initial_stiffness().ravel()),
+                              ("whole_body_posture_reference", whole_body.get_posture_desired_input_port(),
+                               np.concatenate([np.zeros(3), Q_READY]))):
+        source = named(name, ConstantVector(value))
+        builder.Connect(source.get_output_port(), port)
+    for port in (arm.get_ee_twist_desired_input_port(), arm.get_ee_acceleration_desired_input_port(),
+                 whole_body.get_ee_acceleration_desired_input_port()):
+        builder.Connect(zero6.get_output_port(), port)
+    return RobotSide(
+        virtual_torque=to_world.GetInputPort("planar_in_base"),
+        mode=selector.GetInputPort("mode"),
+        ee_pose_desired=whole_body.get_ee_pose_desired_input_port(),
+        ee_twist_desired=whole_body.get_ee_twist_desired_input_port(),
+        stiffness=to_world.GetInputPort("stiffness_in_base"),
+        stiffness_frame_yaw=to_world.GetInputPort("stiffness_frame_yaw"),
+        arm_torque=limiter.GetOutputPort("torque_out"),
+        base_velocity_commanded=admittance.get_base_velocity_commanded_output_port(),
+        ee_pose=tcp.GetOutputPort("ee_pose"),
+        base_pose=base_demux.get_output_port(0),
+        systems=systems)

@@ -1,0 +1,104 @@
+"""The package's layers (docs/architecture.md): walking every module's imports with ast, no module
+imports one of a layer above its own, the modules' top-level imports form no cycle, imports are at
+module top but where a module states why not, and no module is much over 400 lines."""
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "moca_drake"
+
+#: Bottom up. A module's layer is its package's (a top-level module's: its own entry).
+LAYERS = (
+    ("errors", "rotations", "numba_cache", "primitives"),
+    ("plant",),
+    ("robot",),
+    ("human",),
+    ("devices",),
+    ("analysis",),
+    ("teleoperation",),
+    ("app",),
+)
+#: Modules whose imports inside functions are on purpose, and why.
+LAZY = {
+    "moca_drake.app.cli": "each command imports what it needs: --help and a bad option answer without Drake",
+    "moca_drake.app.cli_run": "as moca_drake.app.cli",
+    "moca_drake.app.kernels": "the compile workers import the kernels' modules only; the recording workloads "
+                              "(scenarios, the locomotion demo) only when recording",
+}
+MAX_LINES = 470
+
+
+def _modules():
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        yield name, path
+
+
+def _layer(name: str) -> int:
+    first = name.split(".")[1] if "." in name else None
+    for i, layer in enumerate(LAYERS):
+        if first in layer:
+            return i
+    raise AssertionError(f"{name}: in no layer of tests/test_layers.py")
+
+
+def _imports(path: Path):
+    """(module imported, at module top) for each import of a moca_drake module in ``path``."""
+    tree = ast.parse(path.read_text())
+    top = {id(node) for node in tree.body}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("moca_drake"):
+            names = [f"{node.module}.{a.name}" for a in node.names]
+            yield from ((n if (PACKAGE.parent / (n.replace(".", "/") + ".py")).exists() else node.module,
+                         id(node) in top) for n in names)
+        elif isinstance(node, ast.Import):
+            yield from ((a.name, id(node) in top) for a in node.names if a.name.startswith("moca_drake."))
+
+
+MODULES = dict(_modules())
+PACKAGED = {name: path for name, path in MODULES.items() if name != "moca_drake"}  # the API (__init__) is above all
+
+
+def test_no_module_imports_from_a_layer_above_its_own():
+    upward = {name: sorted({m for m, _ in _imports(path) if m != "moca_drake" and _layer(m) > _layer(name)})
+              for name, path in PACKAGED.items()}
+    assert {name: above for name, above in upward.items() if above} == {}
+
+
+def test_imports_are_at_module_top_unless_a_module_says_why():
+    inner = {name: sorted({m for m, at_top in _imports(path) if not at_top}) for name, path in PACKAGED.items()
+             if name not in LAZY}
+    assert {name: found for name, found in inner.items() if found} == {}
+
+
+def test_the_top_level_imports_form_no_cycle():
+    graph = {name: {m for m, at_top in _imports(path) if at_top and m in MODULES and m != name}
+             for name, path in MODULES.items()}
+    done, path = set(), []
+
+    def visit(node):
+        if node in path:
+            raise AssertionError("import cycle: " + " -> ".join(path[path.index(node):] + [node]))
+        if node in done:
+            return
+        path.append(node)
+        for nxt in sorted(graph[node]):
+            visit(nxt)
+        path.pop()
+        done.add(node)
+
+    for node in sorted(graph):
+        visit(node)
+
+
+def test_the_walk_sees_what_python_imports():
+    """The ast walk is checked against itself: teleoperation imports the robot side, and the
+    robot side the controllers (a walk that found nothing would pass every test above)."""
+    assert ("moca_drake.robot.robot_side", True) in set(_imports(MODULES["moca_drake.teleoperation"]))
+    assert ("moca_drake.robot.whole_body_impedance", True) in set(_imports(MODULES["moca_drake.robot.robot_side"]))
+
+
+def test_no_module_is_much_over_400_lines():
+    lines = {name: len(path.read_text().splitlines()) for name, path in MODULES.items()}
+    assert {name: n for name, n in lines.items() if n > MAX_LINES} == {}, "split them along their jobs"
