@@ -92,11 +92,18 @@ def test_bad_options_are_refused_before_anything_runs(argv, named, capsys):
     assert time.perf_counter() - start < 5.0
 
 
-def test_output_in_a_directory_that_cannot_exist_is_refused(tmp_path, capsys):
-    """An output whose folder cannot be made (a file stands in its way): one line, exit code 2."""
-    blocker = tmp_path / "a_file"
-    blocker.write_text("")
-    assert main(["run", "valve_turning", "--metrics", str(blocker / "sub" / "m.json")]) == 2
+def test_output_in_a_directory_that_cannot_exist_is_refused(tmp_path, capsys, monkeypatch):
+    """An output's missing folder is created only inside the current directory (outputs/ of a clone);
+    elsewhere it is refused, and inside one whose folder cannot be made (a file stands in its way)
+    too: one line, exit code 2, nothing created."""
+    elsewhere = tmp_path / "not_here" / "m.json"
+    assert main(["run", "valve_turning", "--metrics", str(elsewhere)]) == 2
+    err = capsys.readouterr().err
+    assert "--metrics" in err and "does not exist" in err and err.count("\n") == 1
+    assert not elsewhere.parent.exists()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a_file").write_text("")
+    assert main(["run", "valve_turning", "--metrics", "a_file/sub/m.json"]) == 2
     err = capsys.readouterr().err
     assert "--metrics" in err and "cannot create the directory" in err and "Traceback" not in err
 
@@ -174,3 +181,35 @@ def test_the_reflex_is_on_unless_asked_off(monkeypatch):
     with pytest.raises(SystemExit) as exit_info:
         main(["run", "navigation", "--view", "sideways"])
     assert exit_info.value.code == 2
+
+
+def test_ctrl_c_writes_the_run_so_far_and_exits_130(tmp_path, capsys, monkeypatch):
+    """Ctrl-C in a run: the log and the metrics of the run so far are written (the metrics say where
+    it was interrupted and that it did not succeed), then the CLI exits 130 with one line."""
+    import json
+
+    from moca_drake.app import scenarios
+
+    real = scenarios.BuildScenario
+
+    def interrupted_at_half_a_second(*args, **kwargs):
+        run = real(*args, **kwargs)
+        advance = run.Advance
+
+        def advance_then_interrupt(t):
+            advance(t)
+            if t >= 0.5 - 1e-9:  # the chunks' ends are sums of 0.05 s
+                raise KeyboardInterrupt
+        run.Advance = advance_then_interrupt
+        return run
+
+    monkeypatch.setattr(scenarios, "BuildScenario", interrupted_at_half_a_second)
+    metrics, log = tmp_path / "m.json", tmp_path / "log.npz"
+    assert main(["run", "navigation", "--quiet", "--metrics", str(metrics), "--log", str(log)]) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "moca-drake: interrupted."
+    written = json.loads(metrics.read_text())
+    assert written["interrupted_at_s"] == pytest.approx(0.5) and written["success"] is False
+    assert 0.5 - 0.02 - 1e-9 <= written["sim_time_s"] <= 0.5  # the last logged sample's time
+    import numpy as np
+
+    assert 0.5 - 0.02 - 1e-9 <= np.load(log)["t"][-1] <= 0.5  # within one 50 Hz period of the interrupt

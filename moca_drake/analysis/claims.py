@@ -63,6 +63,13 @@ def _get(m: dict, *keys, default="n/a"):
     return m
 
 
+def _reflex(m: dict) -> str:
+    """Whether a run's collision reflex tripped ("n/a" for a run not made)."""
+    if "reflex_tripped" not in m:
+        return "n/a"
+    return "tripped" if m["reflex_tripped"] else "not tripped"
+
+
 def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
     nav, door, dec = runs.get("navigation", {}), runs.get("door_opening", {}), runs.get("door_opening_decoupled", {})
     comp = runs.get("door_opening_compensated", {})
@@ -159,7 +166,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          "K_x high at the grasp; K_y and F_y high while piercing; several holes",
          f"K at the grasp {_xyz(drill.get('stiffness_at_drill_grasp_N_per_m'), 'N/m')}; while piercing "
          f"{_xyz(drill.get('stiffness_while_drilling_N_per_m'), 'N/m')}; holes {_get(drill, 'holes')} "
-         f"(thrust {', '.join(str(h['force_N']) for h in drill.get('hole_list', []))} N, along the wall's normal, y); "
+         f"(thrust {', '.join(str(h['force_N']) for h in drill['hole_list']) + ' N' if drill.get('hole_list') else 'n/a'}"
+         ", along the wall's normal, y); "
          f"F_ext peak {_xyz(drill.get('peak_force_N'), 'N')} (z carries the tool's weight)",
          drill_note),
         ("Valve turning (Sec. V, video only)", "done by a second subject; results similar",
@@ -173,8 +181,7 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"{_get(mission, 'mode_switches')}; door {_get(phases, 'door_opening', 'door_angle_deg')}°, holes "
          f"{_get(phases, 'drilling', 'holes')}; {_get(mission, 'sim_time_s')} s simulated; max torque ratio "
          f"{_get(mission, 'max_torque_ratio')}; collision reflex on, "
-         f"{'tripped' if mission.get('reflex_tripped') else 'not tripped'} (largest ratio of τ̂_ext to its "
-         f"threshold {_get(mission, 'reflex_peak_ratio')})",
+         f"{_reflex(mission)} (largest ratio of τ̂_ext to its threshold {_get(mission, 'reflex_peak_ratio')})",
          "Our operator approaches the door 10 cm to the left of the handle, so that the pull does not draw "
          "the platform into the door's way."),
         ("Rates (Sec. V): impedance controllers at 1 kHz, admittance at 300 Hz, human interface at 80 Hz",

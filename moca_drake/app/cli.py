@@ -54,6 +54,8 @@ def _cmd_claims(args) -> int:
     from moca_drake.app.scenarios import RunScenario
 
     folder = Path(args.dir)
+    if not args.run and not folder.is_dir():
+        raise InputError(f"--dir {args.dir}: no such folder (`moca-drake claims --run --dir {args.dir}` makes the runs).")
     if args.run:
         CompileMissing(quiet=False)
     for name, (scenario, controller, compensation) in RUNS.items():
@@ -147,8 +149,15 @@ def _cmd_faults(args) -> int:
     return 1 if broken else 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, its errors on one line (exit 2) with where to find the options, not the usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message} (`{self.prog} --help` lists the options)\n")
+
+
 def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="moca-drake", description=__doc__)
+    parser = _Parser(prog="moca-drake", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_list = sub.add_parser("list", help="list what can be run, and the scenes")
     p_list.set_defaults(func=_cmd_list)

@@ -133,6 +133,9 @@ def _check_run_options(args) -> None:
         if path.is_dir():
             raise InputError(f"--{option} {value}: is a directory.")
         folder = path.parent
+        if not folder.exists() and not folder.resolve().is_relative_to(Path.cwd().resolve()):
+            raise InputError(f"--{option} {value}: the directory {folder} does not exist (a missing one is "
+                             "created only inside the current directory, e.g. outputs/).")
         if not folder.exists():
             try:
                 folder.mkdir(parents=True)
@@ -187,6 +190,10 @@ def _cmd_run(args) -> int:
 
     path = _scenario_file(args.name)
     source = OperatorSource.Parse(args.operator)
+    if source.kind == "stream" and source.port != 0:
+        from moca_drake.devices.mvn_stream import MvnStreamReceiver
+
+        MvnStreamReceiver(source.port, host=source.host).close()  # a taken port named before anything runs
     config = LoadScenario(path)
     _apply_scenario_options(args, config)
     CompileMissing(args.quiet)

@@ -212,7 +212,7 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
     for mode, group in dict.fromkeys((c.mode, c.group) for c in cases):
         scenario, _ = _SCENARIO[mode]
         config = LoadScenario(ScenarioPath(scenario))
-        tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
+        tasks = ResolveTasks(config.tasks, config.scene, f"{config.source or config.name}: tasks")
         teleop_config = ScenarioTeleoperationConfig(config, OperatorSource(), log_period=1e-3)
         injector, stiffness_injector = FaultInjector(), ReferenceFaultInjector(36)
         teleop = MakeTeleoperationDiagram(teleop_config, tasks, pose_filter=injector, stiffness_filter=stiffness_injector)

@@ -83,7 +83,7 @@ def MakeLcmController(scenario, lcm: DrakeLcm, operator=None, reflex: bool = Tru
 
 
     kernels.Warm()  # before the first status is answered: the robot waits 0.5 s at most per cycle
-    tasks = ResolveTasks(scenario.tasks, scenario.scene, f"{scenario.name}.tasks")
+    tasks = ResolveTasks(scenario.tasks, scenario.scene, f"{scenario.source or scenario.name}: tasks")
     source = operator or OperatorSource()
     teleop_config = ScenarioTeleoperationConfig(scenario, source)
     if not reflex:

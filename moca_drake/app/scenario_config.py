@@ -42,7 +42,7 @@ import yaml
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.human.operator_tasks import CloseHand, FollowPath, MakeTasks, Push, ReachPose
+from moca_drake.human.operator_tasks import CloseHand, FollowPath, MakeTask, Push, ReachPose
 from moca_drake.analysis.metrics import (
     DrillingDefinition,
 )
@@ -88,6 +88,8 @@ class ScenarioConfig:
     #: ``tele_impedance.max_stiffness: 2000``, ``admittance.max_velocity: [0.4, 0.4, 1.0]``), applied
     #: after everything else; each must name an existing field and have its type.
     settings: dict = field(default_factory=dict)
+    #: Where the scenario came from (its file), for the errors that name it; not a YAML field.
+    source: str = ""
 
 
 def LoadScenario(path: str | Path) -> ScenarioConfig:
@@ -103,7 +105,10 @@ def ReadScenarioData(path: str | Path) -> dict:
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
-        raise InputError(f"{path}: not valid YAML: {e}") from None
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise InputError(f"{path}: not valid YAML{where}: {problem}.") from None
     if not isinstance(data, dict):
         raise InputError(f"{path}: a scenario is a mapping of fields.")
     return data
@@ -128,7 +133,7 @@ def ScenarioFromData(data: dict, name: str, source: str) -> ScenarioConfig:
     """A ScenarioConfig from a scenario's mapping of fields, every field checked; errors start
     with ``source`` (the file, or the file and the command line's settings) and name the field."""
     data = dict(data)
-    known = set(ScenarioConfig.__dataclass_fields__) - {"name"}
+    known = set(ScenarioConfig.__dataclass_fields__) - {"name", "source"}
     unknown = set(data) - known
     if unknown:
         raise InputError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}; fields are {', '.join(sorted(known))}.")
@@ -159,7 +164,10 @@ def ScenarioFromData(data: dict, name: str, source: str) -> ScenarioConfig:
         ApplySettings(teleop_config, settings)
         _ValidateConfigs(teleop_config, source)
     data["settings"] = dict(settings)
-    config = ScenarioConfig(name=name, drilling=DrillingDefinition(**drilling), **data)
+    for i, entry in enumerate(data.get("tasks") or []):  # the operator's own (scene tasks: ResolveTasks)
+        if not (isinstance(entry, dict) and len(entry) == 1 and next(iter(entry)) in SCENE_TASKS):
+            MakeTask(entry, f"{source}: tasks[{i}]")
+    config = ScenarioConfig(name=name, drilling=DrillingDefinition(**drilling), source=source, **data)
     if config.goal is not None:
         config.goal = tuple(float(v) for v in config.goal)
     return config
@@ -276,6 +284,10 @@ def _frame_pose(plant, context, name: str) -> RigidTransform:
     return _frame(plant, name).CalcPoseInWorld(context)
 
 
+#: The tasks resolved against the scene's layout (the module docstring); the others are the operator's.
+SCENE_TASKS = ("GraspFrame", "PullDoor", "TurnJoint", "ReachFrame", "DrillHoles")
+
+
 def ResolveTasks(entries: list, scene: str, source: str = "tasks") -> list:
     """The operator's tasks, with GraspFrame and PullDoor resolved against the scene's layout."""
     moca = AddMocaPlant(DiagramBuilder(), scene)
@@ -284,13 +296,13 @@ def ResolveTasks(entries: list, scene: str, source: str = "tasks") -> list:
     plain, tasks = [], []
 
     def flush():
-        tasks.extend(MakeTasks(plain, source))
+        tasks.extend(MakeTask(entry, f"{source}[{i}]") for i, entry in plain)
         plain.clear()
 
     for i, entry in enumerate(entries):
         kind = next(iter(entry)) if isinstance(entry, dict) and len(entry) == 1 else None
         fields = (entry or {}).get(kind) or {} if kind else {}
-        if kind in ("GraspFrame", "PullDoor", "TurnJoint", "ReachFrame", "DrillHoles"):
+        if kind in SCENE_TASKS:
             try:
                 _resolve_scene_task(plant, context, kind, fields, tasks, flush)
             except InputError:
@@ -300,7 +312,7 @@ def ResolveTasks(entries: list, scene: str, source: str = "tasks") -> list:
             except (RuntimeError, TypeError, ValueError) as e:
                 raise InputError(f"{source}[{i}] ({kind}): {e}") from None
         else:
-            plain.append(entry)
+            plain.append((i, entry))
     flush()
     return tasks
 

@@ -113,7 +113,7 @@ def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSou
     config = scenario if isinstance(scenario, ScenarioConfig) else LoadScenario(
         scenario if Path(str(scenario)).suffix in (".yaml", ".yml") else ScenarioPath(str(scenario)))
     operator_source = operator or OperatorSource()
-    tasks = ResolveTasks(config.tasks, config.scene, f"{config.name}.tasks")
+    tasks = ResolveTasks(config.tasks, config.scene, f"{config.source or config.name}: tasks")
     teleop_config = ScenarioTeleoperationConfig(config, operator_source)
     if not reflex:
         teleop_config.reflex = None
@@ -182,37 +182,41 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     silence_warned, emg_warned = False, False
     lag_max, lag_warned = 0.0, LIVE_LAG_WARNING_S / 2.0
     start, t = time.perf_counter(), 0.0
-    while t < T - 1e-9:
-        t = min(t + CHUNK_S, T)
-        run.Advance(t)
-        if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
-            silence_warned = True
-            warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
-                 f"{NO_SENDER_WARNING_S:.0f} s (is MVN streaming to this address and port?); the base stays "
-                 "stopped until a valid stream arrives.")
-        if trigno is not None:
-            status = trigno.status()
-            bad = status["stalled"] or not status["connected"] or status["flat"]
-            if bad and not emg_warned and t >= 0.5:
-                emg_warned = True
-                what = ("a flat channel (a sensor off or unpaired?)" if status["flat"] else
-                        f"no EMG frame for {status['age']:.2f} s" if status["connected"] else "the connection lost")
-                warn(f"moca-drake: warning: live EMG: {what} at t = {t:.1f} s; the stiffness is at its floor until "
-                     "the EMG is good again.")
-            elif not bad:
-                emg_warned = False
-        if operator_source.live:
-            lag = (time.perf_counter() - start) - t  # wall clock minus simulated time since the start
-            lag_max = max(lag_max, lag)
-            if lag > 2.0 * lag_warned:
-                lag_warned = lag
-                warn(f"moca-drake: warning: the simulation is {lag:.2f} s behind the live operator at "
-                     f"t = {t:.1f} s (the loop runs slower than real time; the operator's motion is "
-                     "compressed in simulated time).")
-        if progress is not None:
-            progress(t, T)
-        if t > 1.0 and run.TasksDone():
-            break
+    interrupted = None  # Ctrl-C: the run so far is written, then the interrupt goes on
+    try:
+        while t < T - 1e-9:
+            t = min(t + CHUNK_S, T)
+            run.Advance(t)
+            if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
+                silence_warned = True
+                warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
+                     f"{NO_SENDER_WARNING_S:.0f} s (is MVN streaming to this address and port?); the base stays "
+                     "stopped until a valid stream arrives.")
+            if trigno is not None:
+                status = trigno.status()
+                bad = status["stalled"] or not status["connected"] or status["flat"]
+                if bad and not emg_warned and t >= 0.5:
+                    emg_warned = True
+                    what = ("a flat channel (a sensor off or unpaired?)" if status["flat"] else
+                            f"no EMG frame for {status['age']:.2f} s" if status["connected"] else "the connection lost")
+                    warn(f"moca-drake: warning: live EMG: {what} at t = {t:.1f} s; the stiffness is at its floor until "
+                         "the EMG is good again.")
+                elif not bad:
+                    emg_warned = False
+            if operator_source.live:
+                lag = (time.perf_counter() - start) - t  # wall clock minus simulated time since the start
+                lag_max = max(lag_max, lag)
+                if lag > 2.0 * lag_warned:
+                    lag_warned = lag
+                    warn(f"moca-drake: warning: the simulation is {lag:.2f} s behind the live operator at "
+                         f"t = {t:.1f} s (the loop runs slower than real time; the operator's motion is "
+                         "compressed in simulated time).")
+            if progress is not None:
+                progress(t, T)
+            if t > 1.0 and run.TasksDone():
+                break
+    except KeyboardInterrupt:
+        interrupted = run.time
     wall = time.perf_counter() - start
     if trigno is not None:
         trigno.close()  # STOP, then the sockets
@@ -246,6 +250,9 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
     if operator_source.live:
         metrics["realtime_lag_max_s"] = round(lag_max, 3)
+    if interrupted is not None:
+        metrics["interrupted_at_s"] = round(interrupted, 3)
+        metrics["success"] = False
     if metrics_path is not None:
         Path(metrics_path).parent.mkdir(parents=True, exist_ok=True)
         Path(metrics_path).write_text(json.dumps(metrics, indent=2))
@@ -253,6 +260,8 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
         SaveLog(log_path, log, columns, metadata=metrics)
     if plot_path is not None:
         PlotRun(log, metrics, plot_path)
+    if interrupted is not None:
+        raise KeyboardInterrupt
     return metrics
 
 

@@ -80,7 +80,8 @@ class MvnStreamReceiver:
             self._sock.bind((host, int(port)))
         except OSError as e:
             self._sock.close()
-            raise InputError(f"stream:{port}: cannot listen on {host}:{port} ({e.strerror or e}).") from None
+            spec = f"stream:{port}" if host == "127.0.0.1" else f"stream:{host}:{port}"
+            raise InputError(f"{spec}: cannot listen on {host}:{port} ({e.strerror or e}).") from None
         self._sock.settimeout(0.02)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, int(receive_buffer_bytes))
         self.receive_buffer_bytes = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)

@@ -3,6 +3,7 @@ each kind a dataclass of its fields; MakeTasks reads a list of ``{Kind: {fields}
 """
 
 
+import dataclasses
 from dataclasses import dataclass
 
 
@@ -84,16 +85,34 @@ def MakeTasks(entries: list[dict], source: str = "tasks") -> list:
     Raises:
         ValueError: naming the entry (index, kind or field) that is not a task.
     """
+    return [MakeTask(entry, f"{source}[{i}]") for i, entry in enumerate(entries)]
+
+
+def MakeTask(entry, where: str = "task"):
+    """One task from its one-key mapping ``{Kind: {fields}}``; errors start with ``where``."""
     kinds = {t.__name__: t for t in TASKS}
-    tasks = []
-    for i, entry in enumerate(entries):
-        if not isinstance(entry, dict) or len(entry) != 1:
-            raise InputError(f"{source}[{i}]: a task is a one-key mapping {{Kind: {{fields}}}}, got {entry!r}.")
-        (kind, fields), = entry.items()
-        if kind not in kinds:
-            raise InputError(f"{source}[{i}]: unknown task {kind!r}; tasks are {', '.join(kinds)}.")
-        try:
-            tasks.append(kinds[kind](**(fields or {})))
-        except TypeError as e:
-            raise InputError(f"{source}[{i}] ({kind}): {e}.") from None
-    return tasks
+    if not isinstance(entry, dict) or len(entry) != 1:
+        raise InputError(f"{where}: a task is a one-key mapping {{Kind: {{fields}}}}, got {entry!r}.")
+    (kind, fields), = entry.items()
+    if kind not in kinds:
+        raise InputError(f"{where}: unknown task {kind!r}; tasks are {', '.join(kinds)}.")
+    CheckTaskFields(kinds[kind], fields, f"{where} ({kind})")
+    return kinds[kind](**(fields or {}))
+
+
+def CheckTaskFields(kind: type, fields, where: str) -> None:
+    """A task's fields against its dataclass: a mapping, every key one of its fields, every field
+    without a default given; the error names ``where`` and the fields it takes."""
+    if fields is not None and not isinstance(fields, dict):
+        raise InputError(f"{where}: the fields are a mapping {{field: value}}, got {fields!r}.")
+    given = set(fields or {})
+    declared = dataclasses.fields(kind)
+    names = [f.name for f in declared]
+    unknown = sorted(given - set(names))
+    required = [f.name for f in declared if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    missing = [n for n in required if n not in given]
+    if unknown or missing:
+        what = (f"unknown field{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}" if unknown else
+                f"missing field{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
+        raise InputError(f"{where}: {what}; {kind.__name__} takes {', '.join(names)}"
+                         + (f" ({', '.join(required)} required)." if required else "."))
