@@ -10,6 +10,7 @@ each quantity is.
 """
 
 from pathlib import Path
+import textwrap
 
 import matplotlib
 
@@ -80,11 +81,15 @@ def PlotRun(log: dict, metrics: dict, path: str | Path) -> Path:
         _lines(col[3], t[sl], log["ee_wrench_estimated"][sl, :3], xyz, r"$F_{ext}$ (N)")
         col[0].set_title(f"Fig. 5, Manipulation: {manip_names[j]}", fontsize=9)
         col[3].set_xlabel("$t$ (s)")
-    fig.text(0.01, 0.005, "Grey: Locomotion stretches (ΔCP and τ_vir drawn only there). "
-             r"$x_H^S$: the operator's hand in the shoulder frame; $x_{EE}^W$: the end-effector in the world; "
-             r"$K$: the stiffness set by tele-impedance (diagonal, world axes); $F_{ext}$: the observer's "
-             "estimate at the end-effector.", fontsize=7, color="0.3")
-    fig.tight_layout(rect=(0.0, 0.02, 1.0, 1.0))
+    note = ("Grey: Locomotion stretches (ΔCP and τ_vir drawn only there). "
+            r"$x_H^S$: the operator's hand in the shoulder frame; $x_{EE}^W$: the end-effector in the world; "
+            r"$K$: the stiffness set by tele-impedance (diagonal, world axes); $F_{ext}$: the observer's "
+            "estimate at the end-effector.")
+    # Wrapped to the figure's width (about 16 characters of 7 pt per inch, the mathtext's markup
+    # counted as characters: a margin), so that no column count cuts it.
+    lines = textwrap.wrap(note, width=int(16 * fig.get_figwidth()))
+    fig.text(0.01, 0.005, "\n".join(lines), fontsize=7, color="0.3", va="bottom")
+    fig.tight_layout(rect=(0.0, 0.005 + 0.016 * len(lines), 1.0, 1.0))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -95,6 +95,16 @@ class OverlayConfig:
         return OverlayConfig(**{p: p in chosen for p in PARTS})
 
 
+def Legend(config: OverlayConfig) -> list:
+    """What the playback's legend names: (label, colour) of each part ``config`` draws."""
+    entries = {"operator": [("the operator (motion capture)", "operator")],
+               "support": [("support polygon", "support"), ("its dead-zone", "dead_zone"), ("CoP", "cop")],
+               "virtual_torque": [("virtual torque τ_vir (base)", "virtual_torque")],
+               "stiffness": [("stiffness ellipsoid K (TCP)", "stiffness")],
+               "mode": [("Locomotion", "locomotion"), ("Manipulation", "manipulation")]}
+    return [(label, COLORS[color]) for part in PARTS if getattr(config, part) for label, color in entries[part]]
+
+
 def StiffnessEllipsoid(K: np.ndarray, scale: float) -> tuple[RotationMatrix, np.ndarray] | None:
     """The endpoint stiffness ellipsoid of the translational stiffness ``K`` (3 x 3, symmetric):
     (rotation whose columns are K's eigenvectors, semi-axes = ``scale`` times its eigenvalues), so

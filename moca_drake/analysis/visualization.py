@@ -2,6 +2,7 @@
 
 import logging
 import math
+from html import escape as html_escape
 from pathlib import Path
 
 import numpy as np
@@ -125,11 +126,29 @@ def RobotCameraView(meshcat: Meshcat, times: np.ndarray, base_xy_yaw: np.ndarray
             recording.SetTransform(k, path, X)
 
 
-def SaveRecordingHtml(meshcat: Meshcat, path: str | Path) -> Path:
-    """Stops the recording, publishes it and writes Meshcat's self-contained HTML to ``path``."""
+def SaveRecordingHtml(meshcat: Meshcat, path: str | Path, legend=()) -> Path:
+    """Stops the recording, publishes it and writes Meshcat's self-contained HTML to ``path``, with
+    the playback's time shown in its lower left corner and, below it, ``legend``: (label, Rgba) pairs
+    (moca_drake.analysis.overlay.Legend)."""
     meshcat.StopRecording()
     meshcat.PublishRecording()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(meshcat.StaticHtml(), encoding="utf-8")
+    html = meshcat.StaticHtml()
+    at = html.rfind("</body>")
+    path.write_text(html[:at] + _PlaybackLegend(legend) + html[at:] if at >= 0 else html, encoding="utf-8")
     return path
+
+
+def _PlaybackLegend(legend) -> str:
+    """The HTML of the playback's time display and legend (no external resource)."""
+    rows = "".join(
+        f'<div><span style="display:inline-block;width:10px;height:10px;margin-right:5px;'
+        f'background:rgb({round(255 * c.r())},{round(255 * c.g())},{round(255 * c.b())})"></span>'
+        f"{html_escape(label)}</div>" for label, c in legend)
+    return ('<div id="moca-legend" style="position:absolute;left:8px;bottom:8px;font:12px sans-serif;'
+            'color:#222;background:rgba(255,255,255,0.8);padding:5px 8px;border-radius:4px;'
+            f'pointer-events:none"><div id="moca-time">t = 0.00 s</div>{rows}</div>'
+            "<script>setInterval(function () { try { var a = viewer.animator;"
+            " document.getElementById('moca-time').textContent = 't = ' + a.time.toFixed(2) + ' s of '"
+            " + a.duration.toFixed(1) + ' s'; } catch (e) {} }, 100);</script>")

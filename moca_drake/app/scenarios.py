@@ -20,6 +20,7 @@ from moca_drake.analysis.metrics import (
 from moca_drake.plant.moca_plant import MocaPlantConfig
 from moca_drake.analysis.signal_log import ExtractLog, SaveLog
 from moca_drake.analysis.figures import PlotRun
+from moca_drake.analysis.overlay import Legend
 from moca_drake.analysis.visualization import FollowBase, MakeMeshcat, RobotCameraView, SaveRecordingHtml, StartRecording
 from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
 from moca_drake.devices.operator_source import OperatorSource
@@ -227,7 +228,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
             FollowBase(meshcat, log["t"], log["plant_state"][:, :2])
         elif view == "robot" and "plant_state" in log:
             RobotCameraView(meshcat, log["t"], log["plant_state"][:, :3], _camera_at_origin(plant))
-        SaveRecordingHtml(meshcat, html)
+        SaveRecordingHtml(meshcat, html, legend=Legend(run.teleop_config.overlay))
     task_log = operator.task_log(operator_context) if synthetic else []
     metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
                              moca.arm_effort_limits())

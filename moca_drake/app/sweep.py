@@ -34,8 +34,7 @@ import traceback
 import yaml
 
 from moca_drake.errors import InputError
-from moca_drake.app.scenario_config import ReadScenarioData, ScenarioConfig
-from moca_drake.app.scenario_config import ScenarioFromData
+from moca_drake.app.scenario_config import LoadScenario, ReadScenarioData, ScenarioConfig, ScenarioFromData
 from moca_drake.app.scenarios import RunScenario
 
 #: The outcome of each scenario that the summary plots.
@@ -230,13 +229,16 @@ def RunSweep(scenario_path: Path, runs: list[SweepRun], out: Path, address: str 
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         writer.writerows(ordered)
-    SummaryFigure(ordered, scenario_path.stem, list(runs[0].settings) if runs else [], out / "summary.png")
+    SummaryFigure(ordered, scenario_path.stem, list(runs[0].settings) if runs else [], out / "summary.png",
+                  criteria=LoadScenario(scenario_path).success)
     return ordered
 
 
-def SummaryFigure(rows: list[dict], scenario: str, keys: list[str], path: Path) -> None:
+def SummaryFigure(rows: list[dict], scenario: str, keys: list[str], path: Path, criteria: dict | None = None) -> None:
     """The scenario's primary metric and the real-time factor per run, grouped by the settings
-    varied (one group per combination), failed runs marked."""
+    varied (one group per combination), each run a point labelled with its seed, blue if it met the
+    scenario's criteria, orange if not, failed runs counted; the primary metric's bound in the
+    scenario's criteria (``criteria``: its ``success`` mapping) and real time drawn as lines."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -244,6 +246,9 @@ def SummaryFigure(rows: list[dict], scenario: str, keys: list[str], path: Path) 
     import numpy as np
 
     metric = PRIMARY_METRIC.get(scenario, "success")
+    criteria = criteria or {}
+    bounds = {name: (kind, criteria[kind][name]) for kind in ("min", "max") for name in (criteria.get(kind) or {})}
+    bounds["realtime_factor"] = ("real time", 1.0)
     keys = [k for k in keys if len({str(r.get(k)) for r in rows}) > 1]  # label by what varies
     groups = list(dict.fromkeys(tuple(str(r.get(k)) for k in keys) for r in rows))
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
@@ -253,17 +258,27 @@ def SummaryFigure(rows: list[dict], scenario: str, keys: list[str], path: Path) 
             ok = [r for r in members if not r["error"] and isinstance(r.get(name), (int, float, bool))]
             y = np.array([float(r[name]) for r in ok])
             x = g + np.linspace(-0.15, 0.15, len(y)) if len(y) > 1 else np.full(len(y), float(g))
-            ax.plot(x, y, "o", color="tab:blue" if all(r.get("success") for r in ok) else "tab:orange", ms=5)
+            for xi, yi, r in zip(x, y, ok):
+                ax.plot(xi, yi, "o", color="tab:blue" if r.get("success") else "tab:orange", ms=5)
+                ax.annotate(str(r["seed"]), (xi, yi), xytext=(0, 4), textcoords="offset points", ha="center",
+                            fontsize=6, color="0.35")
             failed = len(members) - len(ok)
             if failed:
                 ax.annotate(f"{failed} failed", (g, 0), xycoords=("data", "axes fraction"), ha="center",
                             va="bottom", color="tab:red", fontsize=8)
+        if name in bounds:
+            kind, value = bounds[name]
+            ax.axhline(float(value), color="0.4", lw=0.8, ls="--")
+            ax.annotate(f"{kind} {value}" if kind != "real time" else kind, (1.0, float(value)),
+                        xycoords=("axes fraction", "data"), xytext=(-2, 2), textcoords="offset points",
+                        ha="right", va="bottom", fontsize=7, color="0.4")
         ax.set_xticks(range(len(groups)))
         ax.set_xticklabels([", ".join(f"{k}={v}" for k, v in zip(keys, group)) or "seeds" for group in groups],
                            fontsize=7, rotation=15)
+        ax.set_xlim(-0.5, len(groups) - 0.5)
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{scenario}: {len(rows)} runs (blue: success, orange: not met)", fontsize=10)
+    fig.suptitle(f"{scenario}: {len(rows)} runs, labelled by seed (blue: criteria met, orange: not met)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
