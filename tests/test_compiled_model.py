@@ -9,6 +9,8 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from moca_drake.robot.controller_model import NUM_TERMS, CalcModelTerms, ModelTerms
 from moca_drake.robot.robot_model import NUM_BASE, NUM_DOF, RobotModel
 
+import impedance_reference as reference  # tests/impedance_reference.py: the oracle
+
 RNG = np.random.default_rng(7)
 STATES = [RNG.uniform(-2.5, 2.5, 2 * NUM_DOF) for _ in range(8)]
 
@@ -94,15 +96,16 @@ def test_controllers_compute_the_same_torque_on_both_paths(x, kind):
     K = stiffness_matrix([600.0, 900.0, 400.0], [25.0, 30.0, 20.0])
     posture = q + 0.1 if kind != "arm" else q[NUM_BASE:] + 0.1
     g_r = view.Gravity()[NUM_BASE:]
-    tau = [controller._control(q, v, m, p_D, q_D, V_d, A_d, K, posture, g_r) for m in (view, model)]
+    tau = [reference.law(controller, q, v, m, p_D, q_D, V_d, A_d, K, posture, g_r) for m in (view, model)]
     np.testing.assert_allclose(tau[0][0], tau[1][0], rtol=0.0, atol=1e-5)
     np.testing.assert_allclose(tau[0][1], tau[1][1], rtol=0.0, atol=1e-5)
     assert np.abs(tau[0][0] - g_r).max() > 0.1  # the law did something
 
 
 def _tick_runs(controller, x0, case, ticks=6):
-    """The controller's state after each tick, from the compiled path (model_terms connected) and
-    from the reference path (its own RobotModel, step by step in Python), same inputs."""
+    """The controller's state after each tick, from its compiled tick (model_terms connected) and
+    from the reference (tests/impedance_reference.py: its own RobotModel, step by step in Python),
+    same inputs."""
     from moca_drake.robot.cartesian_impedance_base import pose_vector
     from moca_drake.robot.impedance import stiffness_matrix
 
@@ -133,7 +136,9 @@ def _tick_runs(controller, x0, case, ticks=6):
                 terms = np.empty(NUM_TERMS)
                 CalcModelTerms(model, x, terms, compiled=True)
                 controller.get_model_terms_input_port().FixValue(context, terms)
-            context.SetDiscreteState(controller.EvalUniquePeriodicDiscreteUpdate(context))
+                context.SetDiscreteState(controller.EvalUniquePeriodicDiscreteUpdate(context))
+            else:
+                context.SetDiscreteState(reference.reference_update(controller, context))
             states.append(context.get_discrete_state_vector().CopyToVector())
         runs.append(np.array(states))
     return runs
@@ -142,7 +147,7 @@ def _tick_runs(controller, x0, case, ticks=6):
 @pytest.mark.parametrize("case", ["track", "idle", "stop", "nan"])
 @pytest.mark.parametrize("kind", ["coupled", "decoupled", "arm", "coupled_compensated", "decoupled_compensated"])
 def test_compiled_tick_equals_the_reference_tick(kind, case):
-    """CartesianImpedanceBase's compiled tick and its Python reference give the same command,
+    """CartesianImpedanceBase's compiled tick and the Python reference give the same command,
     stiffness, fault flag and held terms over six ticks (the dynamics terms refreshed on the first
     and fifth, held in between): to the J̇u forward difference's error."""
     from moca_drake.robot.arm_impedance import ArmImpedanceController
@@ -154,6 +159,6 @@ def test_compiled_tick_equals_the_reference_tick(kind, case):
         controller = WholeBodyImpedanceController(WholeBodyImpedanceConfig(
             coupled=kind.startswith("coupled"), nullspace_compensation=kind.endswith("compensated")))
     x0 = np.concatenate([STATES[1][:NUM_DOF] * 0.5, 0.3 * STATES[1][NUM_DOF:]])
-    compiled, reference = _tick_runs(controller, x0, case)
-    np.testing.assert_allclose(compiled, reference, rtol=0.0, atol=1e-6 * max(1.0, np.abs(reference).max()))
+    compiled, stepwise = _tick_runs(controller, x0, case)
+    np.testing.assert_allclose(compiled, stepwise, rtol=0.0, atol=1e-6 * max(1.0, np.abs(stepwise).max()))
     assert np.abs(compiled[-1]).max() > 0.0

@@ -78,7 +78,10 @@ def test_non_finite_measurement_holds_the_last_command(cls):
     c.get_stiffness_desired_input_port().FixValue(context, stiffness_matrix(500, 30).ravel())
     c.get_posture_desired_input_port().FixValue(context, q if c.get_posture_desired_input_port().size() == 10 else q[3:])
     context.SetDiscreteState(c.EvalUniquePeriodicDiscreteUpdate(context).get_vector().value())
-    tau_good = c.get_arm_torque_commanded_output_port().Eval(context).copy()
+    from moca_drake.robot.impedance_law import _TAU_ARM
+
+    tau_good = context.get_discrete_state_vector().value()[_TAU_ARM].copy()  # the last command sent
+    assert np.abs(tau_good).max() > 1.0  # gravity: a command, not zeros
     bad = np.concatenate([q, np.zeros(10)])
     bad[5] = np.nan
     c.get_robot_state_input_port().FixValue(context, bad)

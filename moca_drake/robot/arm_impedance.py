@@ -6,9 +6,7 @@ import numpy as np
 
 from moca_drake.robot.impedance_law import LAW_ARM
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick, quaternion_conjugate_product
-from moca_drake.robot.controller_model import ModelTerms
-from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, RobotModel
+from moca_drake.robot.robot_model import RobotModel
 
 
 @dataclass
@@ -60,40 +58,5 @@ class ArmImpedanceController(CartesianImpedanceBase):
         super().__init__(config, posture_size=7, model=model)
         self._Kn = np.asarray(config.nullspace_stiffness, float)
         self._Dn = np.asarray(config.nullspace_damping, float)
-        self._M_inv = np.zeros((NUM_ARM, NUM_ARM))
         self._law_id = LAW_ARM
         self.set_name("arm_impedance")
-
-    def _control(self, q, v, model, p_RD, q_RD, V_d, A_d, K, posture, g_r, cache=None):
-        R_WR = model.ArmBaseRotation()
-        J_W = model.WholeBodyJacobian()[:, NUM_BASE:]
-        J = np.empty((6, NUM_ARM))
-        J[:3] = R_WR.T @ J_W[:3]
-        J[3:] = R_WR.T @ J_W[3:]
-        M_inv = self._M_inv  # scratch, set from the held M_r⁻¹ below
-        M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: dynamics_terms(
-            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, MIN_EIGENVALUE))
-        M_inv[:] = M_r_inv
-        p_WE, q_WE = model.EndEffectorPositionQuaternion()
-        p_RE = R_WR.T @ (p_WE - model.ArmBasePosition())
-        q_RE = quaternion_conjugate_product(model.ArmBaseQuaternion(), q_WE)
-        qd = v[NUM_BASE:]
-        feedforward = self._zero_wrench
-        if V_d.dot(V_d) > 0.0:
-            # μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d, with the arm's own J̇ (base held still),
-            # rotated into ΣR.
-            Minv_JT = M_inv @ J.T
-            v_arm = np.concatenate([np.zeros(NUM_BASE), qd])
-            if isinstance(model, ModelTerms):  # the 1 kHz path: one compiled call
-                feedforward = model.CartesianCoriolisFeedforward(J, V_d, Lambda, Minv_JT, self._zero_base, v=v_arm, R=R_WR.T)
-            else:
-                u = Minv_JT @ (Lambda @ V_d)
-                Cu = model.ArmCoriolisTimes(u)
-                Jdot_u_W = model.WholeBodyJacobianDotTimes(np.concatenate([np.zeros(NUM_BASE), u]), v=v_arm)
-                Jdot_u = np.concatenate([R_WR.T @ Jdot_u_W[:3], R_WR.T @ Jdot_u_W[3:]])
-                feedforward = Lambda @ (Minv_JT.T @ Cu - Jdot_u)
-        tau = np.empty(NUM_ARM)
-        impedance_tick(J, M_inv, K, Lambda, D, p_RE, q_RE, p_RD, np.asarray(q_RD, float), self._angle_axis,
-                       self._max_position_error, self._max_orientation_error, J, qd, V_d, A_d, feedforward, qd,
-                       q[NUM_BASE:], posture, self._Kn, self._Dn, tau)
-        return g_r + tau, self._zero_base

@@ -4,7 +4,6 @@ state, the 1 kHz update with its limits and fault handling. The control laws are
 """
 
 from dataclasses import dataclass, field
-import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -15,14 +14,12 @@ from moca_drake.robot.impedance import (
     ImpedanceLimits,
     OrientationError,
     clamp_stiffness,
-    limit_speeds,
     stiffness_matrix,
 )
-from moca_drake.robot.controller_model import NUM_TERMS, ModelTerms, ModelTermsAt
+from moca_drake.robot.controller_model import NUM_TERMS, CalcModelTerms
 from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
-from moca_drake.robot.impedance_law import (_DAMP, _FAULT, _K, _LAMBDA, _MINV, _SPEED, _STATE_SIZE, _TAU_ARM, _TAU_BASE,
-                                            _TAU_D, _TICK, _at_rest, _compiled_tick_refs, _limit_torque, _rate_limited,
-                                            _references_valid)
+from moca_drake.robot.impedance_law import (_FAULT, _K, _SPEED, _STATE_SIZE, _TAU_ARM, _TAU_BASE,
+                                            _at_rest, _compiled_tick_refs, _references_valid)
 
 
 @dataclass
@@ -72,16 +69,13 @@ class CartesianImpedanceBase(LeafSystem):
     excess, a TCP beyond 0.8 m/s relative to the arm's base a Cartesian damping; ``speed_limited``
     counts the ticks on which they acted.
 
-    Subclasses implement ``_control(q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None)``
-    (``model`` a ModelTerms or a RobotModel set to the state; ``cache`` is passed to
-    ``_held_dynamics``; None computes everything afresh), with the desired orientation q_WD as
-    (w, x, y, z), returning (τ_r, τ_base), τ_r including gravity.
+    Subclasses set their law (``_law_id``, moca_drake.robot.impedance_law: Eq. 7-15 coupled or
+    decoupled, the arm's) and its gains; the law runs compiled, from the ControllerModel's terms
+    when ``model_terms`` is connected, else from the same terms of the controller's own model.
     """
 
     def __init__(self, config: CartesianImpedanceConfig, posture_size: int, model: RobotModel | None):
         super().__init__()
-        if not callable(getattr(self, "_control", None)):
-            raise TypeError(f"{type(self).__name__} must define _control().")
         self._config = config
         self._model = model or RobotModel()
         self._h = float(config.period)
@@ -98,6 +92,7 @@ class CartesianImpedanceBase(LeafSystem):
         K0 = stiffness_matrix(config.initial_translational_stiffness, config.initial_rotational_stiffness)
         self._K0 = clamp_stiffness(K0, limits)
         self._memo_key, self._memo_K = None, None
+        self._own_terms = np.empty(NUM_TERMS)  # the terms without a ControllerModel (scratch)
         self._zero_base = np.zeros(NUM_BASE)
         self._zero_wrench = np.zeros(6)
         self._angle_axis = config.orientation_error is OrientationError.kAngleAxis
@@ -227,20 +222,6 @@ class CartesianImpedanceBase(LeafSystem):
             self._memo_K = clamp_stiffness(K_des.reshape(6, 6), self._limits).ravel()
         return self._memo_K
 
-    def _held_dynamics(self, cache, compute):
-        """(M_r⁻¹, Λ, D_d): from ``compute()`` when ``cache`` is None or asks for a refresh (then
-        stored in the state), else the values held in the state (see dynamics_update_ticks)."""
-        if cache is None:
-            return compute()
-        refresh, s, out = cache
-        if refresh:
-            M_r_inv, Lambda, D = compute()
-            out[_MINV] = M_r_inv.ravel()
-            out[_LAMBDA] = Lambda.ravel()
-            out[_DAMP] = D.ravel()
-            return M_r_inv, Lambda, D
-        return s[_MINV].reshape(NUM_ARM, NUM_ARM), s[_LAMBDA].reshape(6, 6), s[_DAMP].reshape(6, 6)
-
     def _t(self, context) -> np.ndarray:
         """This tick's values (command and next memory), in the layout of the state."""
         return self._tick.Eval(context)
@@ -258,19 +239,15 @@ class CartesianImpedanceBase(LeafSystem):
             return False
         return not (self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5)
 
-    def _terms(self, context):
-        if self._terms_port.HasValue(context):
-            return ModelTerms(self._terms_port.Eval(context), self._model)
-        return ModelTermsAt(self._model, self._state_port.Eval(context))
-
     def _calc_tick(self, context, value):
         s = self._s(context)
         out = value.get_mutable_value()  # the cache's array (a Python object: read back without a cast)
         if self._terms_port.HasValue(context):
-            self._calc_tick_compiled(context, s, out)  # sets out = s first
-        else:
-            out[:] = s
-            self._calc_tick_reference(context, s, out)
+            terms = self._terms_port.Eval(context)
+        else:  # no ControllerModel connected: the same terms from the controller's own model
+            terms = self._own_terms
+            CalcModelTerms(self._model, self._state_port.Eval(context), terms, compiled=True)
+        self._calc_tick_compiled(context, s, out, terms)  # sets out = s first
 
     def _calc_references(self, context, value):
         refs = value.get_mutable_value()
@@ -290,60 +267,20 @@ class CartesianImpedanceBase(LeafSystem):
             refs[51:57] = A_d
             refs[57:] = posture
 
-    def _calc_tick_compiled(self, context, s, out):
-        """The tick from the ControllerModel's terms in one compiled call (_compiled_tick, the same
-        steps as _calc_tick_reference with the subclass's law as _law)."""
+    def _calc_tick_compiled(self, context, s, out, terms):
+        """The tick from the model terms in one compiled call (moca_drake.robot.impedance_law: the
+        subclass's law is ``_law_id``; tests/impedance_reference.py is the step-by-step Python
+        reference the tests hold it to)."""
         stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
         refs = self._stopped_refs if stop else self._refs.Eval(context)
         if self._chain_arrays is None:
             self._chain_arrays = self._model.compiled.arrays
-        _compiled_tick_refs(self._law_id, self._terms_port.Eval(context), s, out, refs, stop,
+        _compiled_tick_refs(self._law_id, terms, s, out, refs, stop,
                             self._chain_arrays, self._dK_max, self._dtau_max, self._tau_max,
                             self._safe_damping, self._dynamics_ticks, self._zeta, self._angle_axis,
                             self._max_position_error, self._max_orientation_error, self._Kn, self._Dn, self._m_adm,
                             self._d_adm, MIN_EIGENVALUE, self._speed_limits)
 
-    def _calc_tick_reference(self, context, s, out):
-        """The tick from the controller's own model (no ControllerModel connected), step by step in
-        Python with the subclass's ``_control``: the reference the compiled tick is tested against."""
-        model = self._terms(context)
-        q, v = model.q, model.v
-        if not math.isfinite(q.dot(q) + v.dot(v)):  # NaN/Inf anywhere (a dot product is cheaper than sum())
-            # Nothing can be computed from a broken measurement: hold the last command.
-            out[_FAULT] = 1.0
-            return
-        g_r = model.Gravity()[NUM_BASE:]
-        fault, safe = 1.0, True  # safe: command gravity plus joint damping
-        idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
-        stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
-        tick = int(s[_TICK])
-        out[_TICK] = 0.0  # stopped, idle or faulty ticks: the next good tick recomputes the dynamics terms
-        if stop:
-            fault = 0.0  # stopped on request (collision reflex), not an input fault
-        elif idle:
-            tau_r, tau_base, fault, safe = g_r, self._zero_base, 0.0, False
-        elif _references_valid(pose := self._pose_port.Eval(context), K_des := self._stiffness_port.Eval(context),
-                               V_d := self._twist_port.Eval(context), A_d := self._accel_port.Eval(context),
-                               posture := self._posture_port.Eval(context)):
-            K = out[_K]
-            _rate_limited(s[_K], self._target_stiffness(K_des), self._dK_max, K)
-            tau_r, tau_base = self._control(
-                q, v, model, pose[:3], pose[3:], V_d, A_d, K.reshape(6, 6), posture, g_r, (tick == 0, s, out))
-            if math.isfinite(tau_r.dot(tau_r) + tau_base.dot(tau_base)):
-                fault, safe = 0.0, False
-                out[_TICK] = (tick + 1) % self._dynamics_ticks
-        if safe:
-            tau_r = g_r - self._safe_damping * v[NUM_BASE:]
-            tau_base = self._zero_base
-        elif not idle:
-            M = model.MassMatrix()
-            tau_r = np.array(tau_r, float)
-            if limit_speeds(tau_r, g_r, np.ascontiguousarray(v[NUM_BASE:]), np.ascontiguousarray(np.diag(M)[NUM_BASE:]),
-                            np.ascontiguousarray(model.WholeBodyJacobian()[:3, NUM_BASE:]), self._speed_limits):
-                out[_SPEED] = s[_SPEED] + 1.0
-        _limit_torque(tau_r, g_r, s[_TAU_D], self._dtau_max, self._tau_max, out[_TAU_D], out[_TAU_ARM])
-        out[_TAU_BASE] = tau_base
-        out[_FAULT] = fault
 
 
 def pose_vector(X) -> np.ndarray:

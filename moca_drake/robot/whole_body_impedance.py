@@ -7,9 +7,7 @@ import numpy as np
 from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.impedance_law import LAW_COMPENSATED, LAW_DECOUPLED, LAW_WHOLE_BODY
 from moca_drake.robot.cartesian_impedance_base import CartesianImpedanceBase, CartesianImpedanceConfig
-from moca_drake.robot.impedance import MIN_EIGENVALUE, dynamics_terms, impedance_tick
-from moca_drake.robot.controller_model import ModelTerms
-from moca_drake.robot.robot_model import NUM_ARM, NUM_BASE, NUM_DOF, RobotModel
+from moca_drake.robot.robot_model import NUM_BASE, NUM_DOF, RobotModel
 
 
 @dataclass
@@ -92,13 +90,6 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
         self._Dn = np.concatenate([config.base_nullspace_damping, config.nullspace_damping])
         if not self._coupled:
             self._Kn, self._Dn = self._Kn[NUM_BASE:], self._Dn[NUM_BASE:]
-        self._M = np.zeros((NUM_DOF, NUM_DOF))
-        self._M_inv = np.zeros((NUM_DOF, NUM_DOF))
-        self._M[:NUM_BASE, :NUM_BASE] = np.diag(self._m_adm)
-        self._M_inv[:NUM_BASE, :NUM_BASE] = np.diag(1.0 / self._m_adm)
-        self._M_r_inv = np.zeros((NUM_ARM, NUM_ARM))
-        self._zero_base = np.zeros(NUM_BASE)
-        self._J_w = None  # the Jacobian of the tick in progress (recomputed every tick)
         self._compensate = bool(config.nullspace_compensation)
         self._law_id = (LAW_WHOLE_BODY if self._coupled else LAW_DECOUPLED) + (LAW_COMPENSATED if self._compensate else 0)
         self._Kn, self._Dn = np.ascontiguousarray(self._Kn, float), np.ascontiguousarray(self._Dn, float)
@@ -107,56 +98,3 @@ class WholeBodyImpedanceController(CartesianImpedanceBase):
     @property
     def coupled(self) -> bool:
         return self._coupled
-
-    def CoriolisTimes(self, u: np.ndarray, model=None) -> np.ndarray:
-        """C u with C = diag(D_adm, C_r) (coupled) or C_r (decoupled), at the model's state."""
-        model = model or self._model
-        if self._coupled:
-            return np.concatenate([self._d_adm * u[:NUM_BASE], model.ArmCoriolisTimes(u[NUM_BASE:])])
-        return model.ArmCoriolisTimes(u)
-
-    def CartesianCoriolisFeedforward(self, J, V_d, Lambda, Minv_JT, model=None) -> np.ndarray:
-        """μ ẋ_d of Eq. (9)-(10) at the model's state: μ ẋ_d = Λ (J M⁻¹ C u - J̇ u), u = J̄ ẋ_d.
-        With a ModelTerms (the 1 kHz path) in one compiled call; with a RobotModel from the plant's
-        queries (the reference the tests hold the compiled call to)."""
-        model = model or self._model
-        if isinstance(model, ModelTerms):
-            return model.CartesianCoriolisFeedforward(J, V_d, Lambda, Minv_JT, self._d_adm)
-        u = Minv_JT @ (Lambda @ V_d)
-        Cu = self.CoriolisTimes(u, model)
-        u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
-        return Lambda @ (Minv_JT.T @ Cu - model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
-
-    def NullspaceLeak(self, J, qd, Lambda, Minv_JT, model=None) -> np.ndarray:
-        """Λ (J M⁻¹ C - J̇)(I - J̄ J) q̇ at the model's state (the compensation of
-        ``nullspace_compensation``), from the plant's queries as CartesianCoriolisFeedforward."""
-        model = model or self._model
-        u = qd - Minv_JT @ (Lambda @ (J @ qd))
-        Cu = self.CoriolisTimes(u, model)
-        u_full = u if self._coupled else np.concatenate([np.zeros(NUM_BASE), u])
-        return Lambda @ (Minv_JT.T @ Cu - model.WholeBodyJacobianDotTimes(u_full, J_now=self._J_w))
-
-    def _control(self, q, v, model, p_WD, q_WD, V_d, A_d, K, posture, g_r, cache=None):
-        J_w = self._J_w = model.WholeBodyJacobian()
-        p_WE, q_WE = model.EndEffectorPositionQuaternion()
-        if self._coupled:
-            J, qd, q_now, q_d0 = J_w, v, q, posture
-        else:
-            J, qd, q_now, q_d0 = np.ascontiguousarray(J_w[:, NUM_BASE:]), v[NUM_BASE:], q[NUM_BASE:], posture[NUM_BASE:]
-        M_inv = self._M_inv if self._coupled else self._M_r_inv  # scratch: the arm block is set below
-        M_r_inv, Lambda, D = self._held_dynamics(cache, lambda: dynamics_terms(
-            np.ascontiguousarray(model.MassMatrix()[NUM_BASE:, NUM_BASE:]), J, M_inv, K, self._zeta, MIN_EIGENVALUE))
-        M_inv[-NUM_ARM:, -NUM_ARM:] = M_r_inv
-        feedforward = self._zero_wrench
-        if V_d.dot(V_d) > 0.0:
-            feedforward = self.CartesianCoriolisFeedforward(J, V_d, Lambda, M_inv @ J.T, model)
-        if self._compensate:
-            feedforward = feedforward + self.NullspaceLeak(J, qd, Lambda, M_inv @ J.T, model)
-        tau = np.empty(J.shape[1])
-        # The actual TCP twist J_w q̇ includes the base's motion in both modes.
-        impedance_tick(J, M_inv, K, Lambda, D, p_WE, q_WE, p_WD, np.asarray(q_WD, float), self._angle_axis,
-                       self._max_position_error, self._max_orientation_error, J_w, v, V_d, A_d, feedforward, qd,
-                       q_now, q_d0, self._Kn, self._Dn, tau)
-        if self._coupled:
-            return g_r + tau[NUM_BASE:], tau[:NUM_BASE]
-        return g_r + tau, self._zero_base
