@@ -132,7 +132,7 @@ class ControlRig:
         from pydrake.systems.primitives import LogVectorOutput
 
         from moca_drake.robot.cartesian_impedance_base import pose_vector
-        from moca_drake.robot.control_builder import AddRobotControl, ArmController
+        from moca_drake.robot.robot_side import AddRobotControl, ArmController
         from moca_drake.robot.impedance import stiffness_matrix
 
         arm_controller = arm_controller or ArmController.kWholeBody
@@ -169,7 +169,7 @@ class ControlRig:
 
     def tcp_pose(self):
         """The TCP pose in the controller's reference frame (world, or ΣR for the arm controller)."""
-        from moca_drake.robot.control_builder import ArmController
+        from moca_drake.robot.robot_side import ArmController
 
         if self.arm_controller is ArmController.kArm:
             return self.moca.ee_frame.CalcPose(self.plant_context, self.arm_frame)

@@ -6,7 +6,7 @@ from pydrake.systems.analysis import Simulator
 
 from conftest import ControlRig
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
-from moca_drake.robot.control_builder import ArmController
+from moca_drake.robot.robot_side import ArmController
 
 
 def run_alone(system, tau_vir, t_final, tau_ext=(0, 0, 0), base_state=np.zeros(6)):

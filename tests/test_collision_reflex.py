@@ -13,7 +13,7 @@ from moca_drake.plant.models import Q_READY
 from moca_drake.plant.servos import HandGains
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig
 from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
-from moca_drake.robot.control_builder import ArmController
+from moca_drake.robot.robot_side import ArmController
 from moca_drake.robot.impedance import stiffness_matrix
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
 

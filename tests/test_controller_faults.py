@@ -5,7 +5,7 @@ import pytest
 
 from conftest import ControlRig
 from moca_drake.robot.arm_impedance import ArmImpedanceController
-from moca_drake.robot.control_builder import ArmController
+from moca_drake.robot.robot_side import ArmController
 from moca_drake.robot.impedance import stiffness_matrix
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import ControlRig, apply_tcp_wrench
-from moca_drake.robot.control_builder import ArmController
+from moca_drake.robot.robot_side import ArmController
 
 PUSH = np.array([6.0, -4.0, -8.0])
 

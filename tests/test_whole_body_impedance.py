@@ -9,7 +9,7 @@ import pytest
 from pydrake.math import RigidTransform
 
 from conftest import ControlRig, apply_tcp_wrench
-from moca_drake.robot.control_builder import ArmController
+from moca_drake.robot.robot_side import ArmController
 from moca_drake.robot.impedance import ImpedanceLimits, stiffness_matrix
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig
 

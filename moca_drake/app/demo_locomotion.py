@@ -23,7 +23,7 @@ from moca_drake.plant.models import Q_READY
 from moca_drake.plant.moca_plant import AddMocaPlant
 from moca_drake.robot.admittance import AdmittanceConfig, TorqueFrame
 from moca_drake.robot.cartesian_impedance_base import pose_vector
-from moca_drake.robot.control_builder import AddRobotControl, ArmController
+from moca_drake.robot.robot_side import AddRobotControl, ArmController
 from moca_drake.analysis.visualization import AddMocaVisualizer, MakeMeshcat, SaveRecordingHtml, StartRecording
 
 #: (start time s, F_x N, F_y N, τ_z N m): virtual torques in the base frame; the last row stops.

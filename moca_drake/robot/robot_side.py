@@ -2,7 +2,9 @@
 last torque stage and the frames the operator's quantities are turned into (AddRobotSide).
 """
 
+import copy
 from dataclasses import dataclass, field
+import enum
 import math
 
 from numba import njit
@@ -13,14 +15,14 @@ from pydrake.systems.primitives import Adder, Demultiplexer, PortSwitch
 
 from moca_drake.primitives import ConstantVector
 from moca_drake.plant.models import Q_READY
-from moca_drake.robot.admittance import Admittance
-from moca_drake.robot.arm_impedance import ArmImpedanceController
+from moca_drake.robot.admittance import Admittance, AdmittanceConfig
+from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
 from moca_drake.robot.cartesian_impedance_base import pose_vector
-from moca_drake.robot.collision_reflex import CollisionReflex
+from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
 from moca_drake.robot.controller_model import NUM_TERMS, ControllerModel, ModelTerms
-from moca_drake.robot.external_torque_observer import ExternalTorqueObserver
+from moca_drake.robot.external_torque_observer import ExternalTorqueObserver, ExternalTorqueObserverConfig
 from moca_drake.robot.robot_model import NUM_ARM, RobotModel
-from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
+from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
 
 
 class ModeToPortIndex(LeafSystem):
@@ -147,6 +149,42 @@ class TorqueRateLimiter(LeafSystem):
 
 
 @dataclass
+class ControlCore:
+    """What the robot's controllers share (AddControlCore)."""
+
+    model: ControllerModel  # "controller_model": the controller plant's terms, once per tick
+    admittance: Admittance  # "admittance": the base's, Eq. (5)
+    observer: ExternalTorqueObserver  # "external_torque_observer": τ̂_ext and τ_ext,v
+
+
+def AddControlCore(builder: DiagramBuilder, robot_state, base_state, controllers: dict, admittance_config,
+                   observer_config=None, add=None) -> ControlCore:
+    """Adds the ControllerModel, the impedance ``controllers`` (name -> controller), the base
+    admittance and the external-torque observer, and connects what they all read: ``robot_state``
+    (the measured (q, v) of base and arm) to the controllers, the observer and the ControllerModel,
+    whose terms go to the controllers and the observer; ``base_state`` (x, y, ψ and rates) to the
+    admittance. The commands and the observer's measured torque are left to the caller (the robot
+    side of Fig. 2, AddRobotSide; one controller alone, AddRobotControl). ``add(name, system)``
+    adds a named system (default ``builder.AddNamedSystem``)."""
+    add = add or builder.AddNamedSystem
+    plant = next(iter(controllers.values())).model.controller_plant
+    controller_model = add("controller_model", ControllerModel(RobotModel(plant)))
+    for name, controller in controllers.items():
+        add(name, controller)
+    controllers = list(controllers.values())
+    admittance = add("admittance", Admittance(admittance_config))
+    observer = add("external_torque_observer", ExternalTorqueObserver(observer_config, model=RobotModel(plant)))
+    for sink in [c.get_robot_state_input_port() for c in controllers] + [observer.get_robot_state_input_port(),
+                                                                         controller_model.get_robot_state_input_port()]:
+        builder.Connect(robot_state, sink)
+    terms = controller_model.get_model_terms_output_port()
+    for sink in [c.get_model_terms_input_port() for c in controllers] + [observer.get_model_terms_input_port()]:
+        builder.Connect(terms, sink)
+    builder.Connect(base_state, admittance.get_base_state_measured_input_port())
+    return ControlCore(model=controller_model, admittance=admittance, observer=observer)
+
+
+@dataclass
 class RobotSide:
     """The ports of the robot side (AddRobotSide)."""
 
@@ -188,13 +226,12 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
         return systems[name]
 
     model = RobotModel()
-    controller_model = named("controller_model", ControllerModel(RobotModel(model.controller_plant)))
-    adm_config = config.admittance
+    whole_body = WholeBodyImpedanceController(config.whole_body, model=model)
+    arm = ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant))
+    core = AddControlCore(builder, robot_state, base_state, {"whole_body_impedance": whole_body, "arm_impedance": arm},
+                          config.admittance, add=named)
+    controller_model, admittance, observer = core.model, core.admittance, core.observer
     wb_config = config.whole_body
-    whole_body = named("whole_body_impedance", WholeBodyImpedanceController(wb_config, model=model))
-    arm = named("arm_impedance", ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant)))
-    admittance = named("admittance", Admittance(adm_config))
-    observer = named("external_torque_observer", ExternalTorqueObserver(model=RobotModel(model.controller_plant)))
     limiter = named("torque_rate_limiter", TorqueRateLimiter(arm_effort_limits, wb_config.limits.torque_rate_limit))
     selector = named("mode_selector", ModeToPortIndex())
     tcp = named("tcp_pose", TcpPose())
@@ -202,16 +239,8 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
     zero3 = named("zero3", ConstantVector(np.zeros(3)))
     zero6 = named("zero6", ConstantVector(np.zeros(6)))
     base_demux = named("base_state_split", Demultiplexer([3, 3]))
-
-    for sink in (whole_body.get_robot_state_input_port(), arm.get_robot_state_input_port(),
-                 observer.get_robot_state_input_port(), controller_model.get_robot_state_input_port()):
-        builder.Connect(robot_state, sink)
-    terms = controller_model.get_model_terms_output_port()
-    for sink in (whole_body.get_model_terms_input_port(), arm.get_model_terms_input_port(),
-                 observer.get_model_terms_input_port(), tcp.GetInputPort("model_terms")):
-        builder.Connect(terms, sink)
+    builder.Connect(controller_model.get_model_terms_output_port(), tcp.GetInputPort("model_terms"))
     builder.Connect(base_state, base_demux.get_input_port())
-    builder.Connect(base_state, admittance.get_base_state_measured_input_port())
     builder.Connect(base_state, to_world.GetInputPort("base_state"))
 
     arm_switch = named("arm_torque_switch", PortSwitch(NUM_ARM))
@@ -290,3 +319,84 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
         ee_pose=tcp.GetOutputPort("ee_pose"),
         base_pose=base_demux.get_output_port(0),
         systems=systems)
+
+
+class ArmController(enum.Enum):
+    """Which impedance controller drives the arm."""
+
+    kWholeBody = "coupled"  # Eq. (6)-(15), base and arm together (Manipulation)
+    kDecoupled = "decoupled"  # arm alone, base left to its admittance (Section VI baseline)
+    kArm = "arm"  # arm alone relative to the base, low stiffness (Locomotion)
+
+
+@dataclass
+class RobotControl:
+    controller: WholeBodyImpedanceController | ArmImpedanceController
+    admittance: Admittance
+    observer: ExternalTorqueObserver
+    model: ControllerModel
+    reflex: CollisionReflex | None = None
+
+
+def AddRobotControl(
+    builder: DiagramBuilder,
+    moca,
+    arm_controller: ArmController = ArmController.kWholeBody,
+    *,
+    whole_body_config: WholeBodyImpedanceConfig | None = None,
+    arm_config: ArmImpedanceConfig | None = None,
+    admittance_config: AdmittanceConfig | None = None,
+    observer_config: ExternalTorqueObserverConfig | None = None,
+    connect_virtual_torque: bool = True,
+    collision_reflex: CollisionReflexConfig | None = None,
+) -> RobotControl:
+    """Adds one impedance controller alone with what it shares (AddControlCore: the base admittance,
+    the external-torque observer and the ControllerModel) and connects them to ``moca`` (a
+    RobotInterface: tests and the locomotion demo drive a controller this way):
+
+    - robot_state → ControllerModel, controller, observer; its model_terms → controller, observer;
+      the controller's arm torque (the command the arm applies) → observer;
+    - controller.arm_torque_commanded → the Panda's actuation input;
+    - admittance.base_velocity_commanded → the base velocity interface; base state → admittance;
+    - with the whole-body controller: observer.base_external_torque_estimated → admittance
+      external_torque (τ_ext,v of Eq. 5-6); otherwise that input is zero (no coupling);
+    - if ``connect_virtual_torque``: controller.base_virtual_torque → admittance virtual_torque
+      (leave it False to route the virtual torque yourself, e.g. from the operator's CoP);
+    - with ``collision_reflex``: a CollisionReflex on the observer's τ̂_ext, its ``reflex`` output
+      to the ``stop`` inputs of the controller and the admittance.
+
+    The controller's reference inputs (pose, twist, acceleration, stiffness, posture) are left for
+    the caller to connect or fix.
+    """
+    admittance_config = admittance_config or AdmittanceConfig()
+    model = RobotModel()
+    if arm_controller is ArmController.kArm:
+        controller = ArmImpedanceController(arm_config, model=model)
+    else:
+        config = copy.deepcopy(whole_body_config) if whole_body_config is not None else WholeBodyImpedanceConfig()
+        config.coupled = arm_controller is ArmController.kWholeBody
+        config.admittance = admittance_config
+        controller = WholeBodyImpedanceController(config, model=model)
+    core = AddControlCore(builder, moca.get_robot_state_output_port(), moca.get_base_state_output_port(),
+                          {controller.get_name(): controller}, admittance_config, observer_config)
+    admittance, observer = core.admittance, core.observer
+    builder.Connect(controller.get_arm_torque_commanded_output_port(), observer.get_arm_torque_measured_input_port())
+    builder.Connect(controller.get_arm_torque_commanded_output_port(), moca.get_arm_actuation_input_port())
+    builder.Connect(admittance.get_base_velocity_commanded_output_port(), moca.get_base_velocity_commanded_input_port())
+    if arm_controller is ArmController.kWholeBody:
+        builder.Connect(observer.get_base_external_torque_estimated_output_port(),
+                        admittance.get_external_torque_input_port())
+    else:
+        zero = builder.AddNamedSystem("admittance_external_torque_zero", ConstantVector([0.0, 0.0, 0.0]))
+        builder.Connect(zero.get_output_port(), admittance.get_external_torque_input_port())
+    if connect_virtual_torque:
+        builder.Connect(controller.get_base_virtual_torque_output_port(), admittance.get_virtual_torque_input_port())
+    reflex = None
+    if collision_reflex is not None:
+        reflex = builder.AddNamedSystem("collision_reflex", CollisionReflex(collision_reflex))
+        builder.Connect(observer.get_external_torque_estimated_output_port(),
+                        reflex.get_external_torque_estimated_input_port())
+        builder.Connect(reflex.get_reflex_output_port(), controller.get_stop_input_port())
+        builder.Connect(reflex.get_reflex_output_port(), admittance.get_stop_input_port())
+    return RobotControl(controller=controller, admittance=admittance, observer=observer, model=core.model,
+                        reflex=reflex)
