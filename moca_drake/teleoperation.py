@@ -24,7 +24,7 @@ from moca_drake.human.mode_switch import ModeSwitchConfig
 from moca_drake.human.motion_planner import MotionPlannerConfig
 from moca_drake.human.operator_watchdog import OperatorWatchdog, OperatorWatchdogConfig
 from moca_drake.human.pose_gate import PoseGate, PoseGateConfig
-from moca_drake.human.synthetic_operator import OperatorConfig
+from moca_drake.human.operator_tasks import OperatorConfig
 from moca_drake.human.tele_impedance import TeleImpedanceConfig
 from moca_drake.analysis.overlay import AddTeleoperationOverlay, OverlayConfig
 from moca_drake.plant.moca_plant import AddMocaPlant, MocaPlantConfig

@@ -14,7 +14,8 @@ from moca_drake.human.mode_switch import ModeSwitch, Phase
 from moca_drake.human.motion_planner import MotionPlanner
 from moca_drake.human.sesc import IdentifySesc
 from moca_drake.human.operator_tasks import CloseHand, DriveTo, EnterManipulation, ExitManipulation, ReachPose, Wait
-from moca_drake.human.synthetic_operator import OperatorConfig, SyntheticOperator
+from moca_drake.human.operator_tasks import OperatorConfig
+from moca_drake.human.synthetic_operator import SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig
 from moca_drake.human.virtual_torques import VirtualTorques
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame

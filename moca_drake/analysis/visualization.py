@@ -96,6 +96,29 @@ def FollowBase(meshcat: Meshcat, times: np.ndarray, base_xy: np.ndarray, frames_
             recording.SetTransform(k, path, RigidTransform([-fx, -fy, 0.0]))
 
 
+def FadeOpenDoors(meshcat: Meshcat, times: np.ndarray, door_angles: dict, frames_per_second: float = 32.0,
+                  open_angle: float = 0.5, opacity: float = 0.3) -> None:
+    """In the playback, a door opened past ``open_angle`` (rad) is drawn ``opacity`` transparent,
+    so that the robot working beside or behind it (drilling in the closet's shadow) stays in view;
+    shut or ajar, it is opaque. ``door_angles``: the Meshcat path of each door leaf (a body of the
+    visualizer's tree, e.g. /drake/moca/closet/closet_door) -> its hinge angle per sample of
+    ``times``. A path Meshcat does not have is left alone. Call before SaveRecordingHtml."""
+    recording = meshcat.get_mutable_recording()
+    times = np.asarray(times, float)
+    if len(times) == 0:
+        return
+    frames = np.arange(0.0, times[-1] + 1e-9, 1.0 / frames_per_second)
+    for path, angles in door_angles.items():
+        if not meshcat.HasPath(path):
+            continue
+        opened = np.abs(np.interp(frames, times, np.asarray(angles, float))) > open_angle
+        last = None
+        for k, is_open in enumerate(opened):
+            if is_open != last:
+                recording.SetProperty(k, path, "modulated_opacity", opacity if is_open else 1.0)
+                last = is_open
+
+
 def RobotCameraView(meshcat: Meshcat, times: np.ndarray, base_xy_yaw: np.ndarray, X_WC0: RigidTransform,
                     frames_per_second: float = 32.0, paths: tuple = VIEW_PATHS) -> None:
     """The playback seen from the robot's camera (camera_link: z the optical axis, y down), what the
@@ -141,7 +164,8 @@ def SaveRecordingHtml(meshcat: Meshcat, path: str | Path, legend=()) -> Path:
 
 
 def _PlaybackLegend(legend) -> str:
-    """The HTML of the playback's time display and legend (no external resource)."""
+    """The HTML of the playback's time display and legend (no external resource); a URL ending in
+    ``#t=SECONDS`` opens the playback paused at that time."""
     rows = "".join(
         f'<div><span style="display:inline-block;width:10px;height:10px;margin-right:5px;'
         f'background:rgb({round(255 * c.r())},{round(255 * c.g())},{round(255 * c.b())})"></span>'
@@ -151,4 +175,9 @@ def _PlaybackLegend(legend) -> str:
             f'pointer-events:none"><div id="moca-time">t = 0.00 s</div>{rows}</div>'
             "<script>setInterval(function () { try { var a = viewer.animator;"
             " document.getElementById('moca-time').textContent = 't = ' + a.time.toFixed(2) + ' s of '"
-            " + a.duration.toFixed(1) + ' s'; } catch (e) {} }, 100);</script>")
+            " + a.duration.toFixed(1) + ' s'; } catch (e) {} }, 100);"
+            # playback.html#t=60: opens paused at 60 s (a moment to show or to link to).
+            " var moca_t = parseFloat((location.hash.match(/t=([0-9.]+)/) || [])[1]);"
+            " if (moca_t >= 0) { setTimeout(function () { try { viewer.animator.pause();"
+            " viewer.animator.seek(moca_t); viewer.animator.display_progress(moca_t); } catch (e) {} }, 300); }"
+            "</script>")

@@ -4,8 +4,9 @@ The loop's arithmetic runs in numba kernels (``@njit(cache=True)``): each is com
 call and kept in numba's cache (``*.nbi``, ``*.nbc``), so a run loads it in milliseconds. The
 cache's directory is keyed by the sources the kernels are compiled from, their callees and
 constants in other modules included (moca_drake.numba_cache: numba's own key misses those). The
-first run on a machine, or after a kernel or anything it calls changed, compiles them: on the development machine 80-95 s for the mission's, one after
-the other in the loop's process, before the loop can go on (benchmarks/compile.py).
+first run on a machine, or after a kernel or anything it calls changed, compiles them, one after
+the other in the loop's process, before the loop can go on (a minute or more on two cores:
+benchmarks/compile.py measures it).
 
 `Compile` does that work ahead of a run in worker processes, one per core by default, from the list
 of signatures the loop calls (``kernels.json``, written by ``python -m moca_drake.app.kernels

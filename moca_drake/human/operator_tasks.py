@@ -1,13 +1,13 @@
-"""The synthetic operator's tasks (moca_drake.human.synthetic_operator), as a scenario file names them:
-each kind a dataclass of its fields; MakeTasks reads a list of ``{Kind: {fields}}`` mappings.
+"""The synthetic operator's tasks and settings (moca_drake.human.synthetic_operator): each task kind
+a dataclass of its fields, as a scenario file names them (MakeTasks reads a list of
+``{Kind: {fields}}`` mappings); OperatorConfig the person's.
 """
 
-
 import dataclasses
-from dataclasses import dataclass
-
+from dataclasses import dataclass, field
 
 from moca_drake.errors import InputError
+from moca_drake.human.body_model import Subject
 
 
 @dataclass
@@ -116,3 +116,39 @@ def CheckTaskFields(kind: type, fields, where: str) -> None:
                 f"missing field{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
         raise InputError(f"{where}: {what}; {kind.__name__} takes {', '.join(names)}"
                          + (f" ({', '.join(required)} required)." if required else "."))
+
+
+@dataclass
+class OperatorConfig:
+    subject: Subject = field(default_factory=Subject)
+    seed: int = 0
+    period: float = 1.0 / 80.0
+    # Latency of the person's view of the robot (camera stream and reaction), 150-250 ms.
+    reaction_delay: float = 0.2
+    # Standard deviation of the per-frame postural noise (rad) on lean and arm joints.
+    motor_noise: float = 0.002
+    # Time constants of the lean and of the arm (s), and the hand's top speed (m/s).
+    lean_time_constant: float = 0.35
+    arm_time_constant: float = 0.15
+    hand_speed: float = 0.35
+    # The person's model of the interface, for choosing a lean: K_S and D_adm (x, y).
+    virtual_stiffness: float = 300.0
+    admittance_damping: float = 40.0
+    dead_zone_fraction: float = 0.5
+    # Locomotion: the base velocity the person asks for, v = sat(gain e, max_speed).
+    drive_gain: float = 0.6
+    max_speed: float = 0.2
+    # The motion planner's scale (robot motion per hand motion), which the person has learned.
+    planner_scale: float = 1.0
+    # Manipulation: the hand moves at reach_gain times the error the person sees (1/s), an
+    # integral action on the seen error (stable with the delay: gain x delay << π/2).
+    reach_gain: float = 1.5
+    reach_rotation_gain: float = 1.5
+    # Raw EMG amplitude at full activation, sample rate, and tonic activation of biceps and triceps.
+    emg_amplitude: float = 1.0
+    emg_rate: float = 1000.0
+    tonic_activation: tuple = (0.04, 0.03)
+    # Individual body variation (IndividualBody spreads).
+    mass_spread: float = 0.15
+    com_spread: float = 0.015
+    length_spread: float = 0.03

@@ -39,7 +39,7 @@ from pydrake.systems.framework import LeafSystem
 
 from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmModel, MakeArmGeometry
 from moca_drake.human.body_model import (
-    INDEX, NUM_SEGMENTS, PARENT_INDEX, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject,
+    INDEX, NUM_SEGMENTS, PARENT_INDEX, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel,
 )
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import Phase
@@ -53,43 +53,7 @@ from moca_drake.rotations import (
 )
 from moca_drake.human.operator_pose import _FOOT_SEGMENTS, _POSE_SEGMENTS, _arm_ik, _operator_pose, _slerp_matrix
 from moca_drake.human.operator_tasks import (TASKS, CloseHand, DriveTo, EnterManipulation, ExitManipulation, FollowPath,
-                                           OpenHand, Push, ReachPose, Wait)
-
-
-@dataclass
-class OperatorConfig:
-    subject: Subject = field(default_factory=Subject)
-    seed: int = 0
-    period: float = 1.0 / 80.0
-    # Latency of the person's view of the robot (camera stream and reaction), 150-250 ms.
-    reaction_delay: float = 0.2
-    # Standard deviation of the per-frame postural noise (rad) on lean and arm joints.
-    motor_noise: float = 0.002
-    # Time constants of the lean and of the arm (s), and the hand's top speed (m/s).
-    lean_time_constant: float = 0.35
-    arm_time_constant: float = 0.15
-    hand_speed: float = 0.35
-    # The person's model of the interface, for choosing a lean: K_S and D_adm (x, y).
-    virtual_stiffness: float = 300.0
-    admittance_damping: float = 40.0
-    dead_zone_fraction: float = 0.5
-    # Locomotion: the base velocity the person asks for, v = sat(gain e, max_speed).
-    drive_gain: float = 0.6
-    max_speed: float = 0.2
-    # The motion planner's scale (robot motion per hand motion), which the person has learned.
-    planner_scale: float = 1.0
-    # Manipulation: the hand moves at reach_gain times the error the person sees (1/s), an
-    # integral action on the seen error (stable with the delay: gain x delay << π/2).
-    reach_gain: float = 1.5
-    reach_rotation_gain: float = 1.5
-    # Raw EMG amplitude at full activation, sample rate, and tonic activation of biceps and triceps.
-    emg_amplitude: float = 1.0
-    emg_rate: float = 1000.0
-    tonic_activation: tuple = (0.04, 0.03)
-    # Individual body variation (IndividualBody spreads).
-    mass_spread: float = 0.15
-    com_spread: float = 0.015
-    length_spread: float = 0.03
+                                           OpenHand, OperatorConfig, Push, ReachPose, Wait)
 
 
 Q_ARM_DOWN = np.array([0.05, 0.12, 0.0, 0.25, 0.0, 0.0, 0.0])
@@ -133,6 +97,20 @@ class _State:
         return other
 
 
+@dataclass
+class _Aim:
+    """What the person aims at in one frame (a task's step sets it): the lean (the CoM's offset, m),
+    the right arm's joint target or the hand's (wrist, R_hand) in Σ_O, the left arm's raise, the
+    co-contraction, and whether the task is done."""
+
+    lean: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    q: np.ndarray = field(default_factory=lambda: Q_ARM_DOWN)
+    hand: tuple | None = None
+    left: float = 0.0
+    a_cc: float = 0.0
+    done: bool = False
+
+
 class SyntheticOperator(LeafSystem):
     """A seeded, closed-loop synthetic operator producing the human-frame signal.
 
@@ -162,6 +140,9 @@ class SyntheticOperator(LeafSystem):
             if not isinstance(task, TASKS):
                 raise TypeError(f"SyntheticOperator: unknown task {task!r}; tasks are {', '.join(t.__name__ for t in TASKS)}.")
         self._tasks = list(tasks)
+        self._steps = {DriveTo: self._step_drive, EnterManipulation: self._step_enter, ExitManipulation: self._step_exit,
+                       ReachPose: self._step_manipulate, FollowPath: self._step_manipulate, Push: self._step_manipulate,
+                       CloseHand: self._step_hand, OpenHand: self._step_hand, Wait: self._step_wait}
         rng = np.random.default_rng([c.seed, 7])
         self.nominal_body = MakeBodyModel(c.subject)
         self.body = IndividualBody(self.nominal_body, rng, c.mass_spread, c.com_spread, c.length_spread)
@@ -266,57 +247,23 @@ class SyntheticOperator(LeafSystem):
         seen_prev = st.delay[1] if len(st.delay) > 1 else seen
         rng = np.random.default_rng([c.seed, 1000 + st.k])
 
-        lean_target = np.zeros(2)
-        q_target, hand_target = Q_ARM_DOWN, None  # joint-space target, or (wrist, R_hand) in Σ_O
-        left_target = 0.0
-        a_cc = 0.0
-        done = False
+        aim = _Aim()
         if st.task < len(self._tasks):
             task = self._tasks[st.task]
             elapsed = t - st.task_start
             phase = int(round(seen[2][0])) if math.isfinite(seen[2][0]) else -1
-            if isinstance(task, DriveTo):
-                lean_target, done = self._drive(task, seen, seen_prev)
-            elif isinstance(task, EnterManipulation):
-                q_target = Q_ARM_READY
-                if phase == Phase.kManipulation:
-                    p, R = self._pose(st.lean, st.q_right, st.left)
-                    st.hand_cmd, st.R_hand_cmd = self._wrist_and_hand(p, R)
-                    st.entry = float(seen[0][2])
-                    st.target_W = seen[1][:3].copy()
-                    done = True
-            elif isinstance(task, ExitManipulation):
-                hand_target = self._hold_target(st)
-                if st.step == 0:
-                    left_target = LEFT_RAISED
-                    if phase == Phase.kSwitchingBack:
-                        st.step = 1
-                else:
-                    hand_target = None
-                    q_target = Q_ARM_DOWN
-                    if phase == Phase.kLocomotion:
-                        st.entry = None
-                        done = True
-            elif isinstance(task, (ReachPose, FollowPath, Push)):
-                a_cc = task.co_contraction
-                hand_target, done = self._manipulate(task, st, seen, elapsed)
-            elif isinstance(task, (CloseHand, OpenHand)):
-                hand_target = self._hold_target(st)
-                st.closure = 1.0 if isinstance(task, CloseHand) else 0.0
-                done = elapsed >= task.duration
-            elif isinstance(task, Wait):
-                hand_target = self._hold_target(st)
-                done = elapsed >= task.duration
-            if not done and elapsed > getattr(task, "timeout", math.inf):
+            self._steps[type(task)](task, st, aim, seen, seen_prev, phase, elapsed)
+            if not aim.done and elapsed > getattr(task, "timeout", math.inf):
                 st.log.append((st.task, type(task).__name__, st.task_start, t, False))
                 self._next(st, t)
-            elif done:
+            elif aim.done:
                 st.log.append((st.task, type(task).__name__, st.task_start, t, True))
                 self._next(st, t)
-            if hand_target is None and st.entry is not None and not isinstance(task, ExitManipulation):
-                hand_target = self._hold_target(st)
+            if aim.hand is None and st.entry is not None and not isinstance(task, ExitManipulation):
+                aim.hand = self._hold_target(st)
         elif st.entry is not None:
-            hand_target = self._hold_target(st)  # all done, still in Manipulation: keep the hand still
+            aim.hand = self._hold_target(st)  # all done, still in Manipulation: keep the hand still
+        lean_target, q_target, hand_target, left_target, a_cc = aim.lean, aim.q, aim.hand, aim.left, aim.a_cc
 
         # First-order dynamics of the body towards the targets, plus postural noise.
         a_lean = 1.0 - math.exp(-self._h / c.lean_time_constant)
@@ -351,6 +298,45 @@ class SyntheticOperator(LeafSystem):
         st.emg = c.emg_amplitude * activation * rng.normal(0.0, 1.0, (n_emg, 2))
         st.k += 1
         state.get_mutable_abstract_state(self._state).set_value(st)
+
+    # --- the tasks, one step each: what the person aims at this frame (``aim``), and whether done ---
+    def _step_drive(self, task, st, aim, seen, seen_prev, phase, elapsed):
+        aim.lean, aim.done = self._drive(task, seen, seen_prev)
+
+    def _step_enter(self, task, st, aim, seen, seen_prev, phase, elapsed):
+        aim.q = Q_ARM_READY
+        if phase == Phase.kManipulation:
+            p, R = self._pose(st.lean, st.q_right, st.left)
+            st.hand_cmd, st.R_hand_cmd = self._wrist_and_hand(p, R)
+            st.entry = float(seen[0][2])
+            st.target_W = seen[1][:3].copy()
+            aim.done = True
+
+    def _step_exit(self, task, st, aim, seen, seen_prev, phase, elapsed):
+        aim.hand = self._hold_target(st)
+        if st.step == 0:
+            aim.left = LEFT_RAISED
+            if phase == Phase.kSwitchingBack:
+                st.step = 1
+        else:
+            aim.hand = None
+            aim.q = Q_ARM_DOWN
+            if phase == Phase.kLocomotion:
+                st.entry = None
+                aim.done = True
+
+    def _step_manipulate(self, task, st, aim, seen, seen_prev, phase, elapsed):
+        aim.a_cc = task.co_contraction
+        aim.hand, aim.done = self._manipulate(task, st, seen, elapsed)
+
+    def _step_hand(self, task, st, aim, seen, seen_prev, phase, elapsed):
+        aim.hand = self._hold_target(st)
+        st.closure = 1.0 if isinstance(task, CloseHand) else 0.0
+        aim.done = elapsed >= task.duration
+
+    def _step_wait(self, task, st, aim, seen, seen_prev, phase, elapsed):
+        aim.hand = self._hold_target(st)
+        aim.done = elapsed >= task.duration
 
     def _next(self, st, t):
         st.task += 1

@@ -23,8 +23,7 @@ class VirtualTorques(LeafSystem):
     about 1 Hz), while the capture's noise and the body's frame-to-frame jitter are white up to the
     40 Hz Nyquist frequency of an 80 Hz capture; differentiated, they grow with frequency, and K_D
     turns them into force. 2 Hz passes the lean with a group delay of about 0.11 s and takes 40 dB
-    per decade off what lies above: in navigation the ripple of τ_vir while leaning (its RMS about a
-    1 s moving mean) fell from 6.7 N with the first-order 5 Hz filter used before to 1.6 N.
+    per decade off what lies above (docs/design.md gives the ripple of τ_vir it leaves in navigation).
     The operator faces the screen showing the robot's camera, so the stance frame maps onto the
     robot's base frame ΣM: leaning forward drives the robot forward, leaning left drives it left.
     The output is (F_x, F_y, τ_z = 0) in ΣM; a NaN or Inf ΔCP gives zero. Its planar norm is
@@ -36,7 +35,7 @@ class VirtualTorques(LeafSystem):
     recording or a stream whose rate is not the loop's 80 Hz), the difference is taken over the
     time between the frames, and a tick that brings no new frame (the same stamp: a 60 Hz capture
     sampled at 80 Hz) holds the last rate instead of reading a standstill; the filter runs every
-    tick as before.
+    tick.
 
     .. pydrake_system::
 

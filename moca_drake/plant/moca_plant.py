@@ -44,7 +44,7 @@ class MocaPlantConfig:
     # every joint named ``*_door_hinge``, its torque this force times the handle's distance from
     # the hinge's axis. 22.2 N (5 lbf) is the most an accessible interior hinged door may need
     # (2010 ADA Standards §404.2.9: the continuous force to open it fully, not the force to set it
-    # moving or to retract a latch). 0 gives the frictionless hinge of earlier releases (its
+    # moving or to retract a latch). 0 gives a frictionless hinge (its
     # damping only).
     door_opening_force: float = 22.2
     # The door friction's viscous slope below its Coulomb torque (N m s/rad): a door pushed with
