@@ -96,29 +96,6 @@ def FollowBase(meshcat: Meshcat, times: np.ndarray, base_xy: np.ndarray, frames_
             recording.SetTransform(k, path, RigidTransform([-fx, -fy, 0.0]))
 
 
-def FadeOpenDoors(meshcat: Meshcat, times: np.ndarray, door_angles: dict, frames_per_second: float = 32.0,
-                  open_angle: float = 0.5, opacity: float = 0.3) -> None:
-    """In the playback, a door opened past ``open_angle`` (rad) is drawn ``opacity`` transparent,
-    so that the robot working beside or behind it (drilling in the closet's shadow) stays in view;
-    shut or ajar, it is opaque. ``door_angles``: the Meshcat path of each door leaf (a body of the
-    visualizer's tree, e.g. /drake/moca/closet/closet_door) -> its hinge angle per sample of
-    ``times``. A path Meshcat does not have is left alone. Call before SaveRecordingHtml."""
-    recording = meshcat.get_mutable_recording()
-    times = np.asarray(times, float)
-    if len(times) == 0:
-        return
-    frames = np.arange(0.0, times[-1] + 1e-9, 1.0 / frames_per_second)
-    for path, angles in door_angles.items():
-        if not meshcat.HasPath(path):
-            continue
-        opened = np.abs(np.interp(frames, times, np.asarray(angles, float))) > open_angle
-        last = None
-        for k, is_open in enumerate(opened):
-            if is_open != last:
-                recording.SetProperty(k, path, "modulated_opacity", opacity if is_open else 1.0)
-                last = is_open
-
-
 def RobotCameraView(meshcat: Meshcat, times: np.ndarray, base_xy_yaw: np.ndarray, X_WC0: RigidTransform,
                     frames_per_second: float = 32.0, paths: tuple = VIEW_PATHS) -> None:
     """The playback seen from the robot's camera (camera_link: z the optical axis, y down), what the

@@ -9,7 +9,6 @@ import sys
 import time
 
 import numpy as np
-from pydrake.multibody.tree import JointIndex
 from pydrake.systems.analysis import Simulator
 
 from moca_drake.plant.grasp import AdvanceWithGrasp
@@ -22,8 +21,8 @@ from moca_drake.plant.moca_plant import MocaPlantConfig
 from moca_drake.analysis.signal_log import ExtractLog, SaveLog
 from moca_drake.analysis.figures import PlotRun
 from moca_drake.analysis.overlay import Legend
-from moca_drake.analysis.visualization import (VIEW_PATHS, FadeOpenDoors, FollowBase, MakeMeshcat, RobotCameraView,
-                                               SaveRecordingHtml, StartRecording)
+from moca_drake.analysis.visualization import (FollowBase, MakeMeshcat, RobotCameraView, SaveRecordingHtml,
+                                               StartRecording)
 from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
 from moca_drake.devices.operator_source import OperatorSource
 from moca_drake.teleoperation import MakeTeleoperationDiagram, Teleoperation, TeleoperationConfig
@@ -230,8 +229,6 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
             FollowBase(meshcat, log["t"], log["plant_state"][:, :2])
         elif view == "robot" and "plant_state" in log:
             RobotCameraView(meshcat, log["t"], log["plant_state"][:, :3], _camera_at_origin(plant))
-        if "plant_state" in log:
-            FadeOpenDoors(meshcat, log["t"], _door_angles(plant, log["plant_state"]))
         SaveRecordingHtml(meshcat, html, legend=Legend(run.teleop_config.overlay))
     task_log = operator.task_log(operator_context) if synthetic else []
     metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
@@ -268,19 +265,6 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
     if interrupted is not None:
         raise KeyboardInterrupt
     return metrics
-
-
-def _door_angles(plant, plant_state) -> dict:
-    """The Meshcat path of each door leaf (a revolute ``*_door_hinge``'s child body) -> its angle
-    per logged sample (``plant_state``: the plant's [q; v])."""
-    doors = {}
-    for i in range(plant.num_joints()):
-        joint = plant.get_joint(JointIndex(i))
-        if joint.name().endswith("_door_hinge") and joint.num_positions() == 1:
-            body = joint.child_body()
-            path = f"{VIEW_PATHS[0]}/{plant.GetModelInstanceName(body.model_instance())}/{body.name()}"
-            doors[path] = plant_state[:, joint.position_start()]
-    return doors
 
 
 def _camera_at_origin(plant):
