@@ -95,6 +95,13 @@ def test_playback_renders_offline(tmp_path):
     assert not _blank(png)
     # The robot itself is drawn (not only the viewer's background or the scene): its base's orange.
     assert _robot_pixels(png) >= 200, _robot_pixels(png)
+    # The time display follows the playback: opened at #t=1.5 it reads that time of the 2 s run.
+    dom = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
+                          "--enable-unsafe-swiftshader", "--no-first-run", f"--user-data-dir={tmp_path / 'dom'}",
+                          "--host-resolver-rules=MAP * ~NOTFOUND", f"--window-size={WINDOW}",
+                          f"--virtual-time-budget={VIRTUAL_TIME_MS}", "--dump-dom", html.as_uri() + "#t=1.5"],
+                         capture_output=True, text=True, timeout=TIMEOUT_S).stdout
+    assert '<div id="moca-time">t = 1.50 s of 2.0 s</div>' in dom, dom[dom.find("moca-legend") - 100:][:400]
 
 
 def test_the_checks_can_fail(tmp_path):
