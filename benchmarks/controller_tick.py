@@ -18,9 +18,8 @@ hot) on the arguments of a Manipulation tick of that harness, holding its dynami
 recomputing them (once every ``dynamics_update_ticks``).
 
 The other figures time one system alone, inputs fixed. The impedance controllers alone have no
-ControllerModel to read, so they evaluate their own model from the plant's queries and take the
-tick's Python reference path (what a standalone controller does; in the loop the compiled tick
-runs, and robot_side_* times it). Each system is built alone with its inputs fixed; every tick the measured state changes a little (so
+ControllerModel to read, so each computes the model terms from its own model (the compiled
+chain) and then runs the same compiled tick as in the loop (robot_side_* times the loop's). Each system is built alone with its inputs fixed; every tick the measured state changes a little (so
 nothing is served from Drake's caches) and the system's periodic update is evaluated and applied to
 its state, as the Simulator does (for the C++ controller, its output is evaluated). Prints one JSON object with the median and p99 per tick in µs:
 
@@ -209,7 +208,6 @@ def robot_side_diagram(manipulation: bool):
     base_state = builder.AddSystem(MatrixGain(select_base))
     builder.Connect(state.get_output_port(), base_state.get_input_port())
     config = TeleoperationConfig()
-    config.whole_body.admittance = config.admittance
     # The measured state is a sweep, not the plant's response to the command, so the observer's
     # residual (τ̂_ext) is the command's difference from the sweep's torques: tens of N m in
     # Manipulation, where libfranka's thresholds trip the reflex and both controllers would command
@@ -217,7 +215,7 @@ def robot_side_diagram(manipulation: bool):
     # and the controllers on their laws (_check_control_law holds the run to that).
     config.reflex = CollisionReflexConfig(joint_torque_thresholds=[1e9] * 7)
     systems = AddRobotSide(builder, config, state.get_output_port(), base_state.get_output_port(),
-                           RobotModel().arm_effort_limits)
+                           RobotModel().arm_effort_limits).systems
     whole_body, to_world = systems["whole_body_impedance"], systems["base_to_world"]
     model = whole_body.model
     model.SetState(Q, V)
@@ -263,6 +261,7 @@ def compiled_tick(ticks: int) -> dict:
     that recomputes them (every dynamics_update_ticks-th). Its arguments are those of a tick of the
     harness, taken as the controller passes them."""
     import moca_drake.robot.cartesian_impedance_base as base
+    from moca_drake.robot.impedance_law import _TICK
 
     taken = {}
     kernel = base._compiled_tick_refs
@@ -285,7 +284,7 @@ def compiled_tick(ticks: int) -> dict:
     args = taken["args"]
     result = {}
     for name, tick in (("held", 1.0), ("refresh", 0.0)):
-        args[2][base._TICK] = tick
+        args[2][_TICK] = tick
         for _ in range(200):
             kernel(*args)
         start = time.perf_counter()

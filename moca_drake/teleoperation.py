@@ -28,7 +28,7 @@ from moca_drake.human.operator_tasks import OperatorConfig
 from moca_drake.human.tele_impedance import TeleImpedanceConfig
 from moca_drake.analysis.overlay import AddTeleoperationOverlay, OverlayConfig
 from moca_drake.plant.moca_plant import AddMocaPlant, MocaPlantConfig
-from moca_drake.robot.admittance import AdmittanceConfig, TorqueFrame
+from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig
 from moca_drake.robot.collision_reflex import CollisionReflexConfig
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig
@@ -145,11 +145,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None
     """
     if config.controller not in ("coupled", "decoupled"):
         raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
-    config = copy.deepcopy(config)  # the settings derived below (frames, MVC, scale) stay local
-    config.admittance.virtual_torque_frame = TorqueFrame.kWorld
-    config.whole_body.coupled = config.controller == "coupled"
-    config.whole_body.admittance = config.admittance
-    config.operator.planner_scale = config.planner.scale
+    config = copy.deepcopy(config)  # what the parts derive from it stays theirs
     builder = DiagramBuilder()
     moca = (add_robot or (lambda b: AddMocaPlant(b, config.scene, config.plant)))(builder)
     plant = moca.plant

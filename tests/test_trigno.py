@@ -376,7 +376,7 @@ def test_an_mvc_trial_is_accepted_at_the_servers_rate(tmp_path, trial_native, li
         if accepted:
             builder = DiagramBuilder()
             operator = AddOperatorSource(builder, config, [])
-            assert config.tele_impedance.emg.sample_rate == pytest.approx(live_native / 0.0135)
+            assert operator.emg_config.sample_rate == pytest.approx(live_native / 0.0135)
             assert operator.emg == operator.systems["trigno_emg"].GetOutputPort("emg")
             operator.live["trigno"].close()
             operator.live["mvn_stream"].close()

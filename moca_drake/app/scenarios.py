@@ -111,7 +111,10 @@ def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSou
     with ``record`` record it for a playback (moca_drake.analysis.visualization, ``live_view``:
     keep the live view updating while recording); ``reflex=False`` leaves the collision reflex out;
     ``overlay``: what is drawn beside the robot (moca_drake.analysis.overlay.OverlayConfig);
-    ``warn(message)``: where the loop's notes and warnings go (default: stderr)."""
+    ``warn(message)``: told what a live calibration waits for (default: stderr); the diagram's
+    notes (e.g. a recording without leg tracking) are in ``run.teleop.notes``."""
+    if record and meshcat is None:
+        raise ValueError("BuildScenario: record=True needs a meshcat to record in.")
     config = scenario if isinstance(scenario, ScenarioConfig) else LoadScenario(
         scenario if Path(str(scenario)).suffix in (".yaml", ".yml") else ScenarioPath(str(scenario)))
     operator_source = operator or OperatorSource()
@@ -146,13 +149,14 @@ def _warn(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration: float | None = None,
+def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None = None, duration: float | None = None,
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
                 operator: OperatorSource | None = None, reflex: bool = True, warn=None,
                 view: str = "follow", overlay=None) -> dict:
-    """Runs a scenario; returns the metrics, and writes them, the HTML playback, the signal log and
-    the figures where asked. ``progress(t, T)`` is called as the simulation advances.
+    """Runs a scenario (a ScenarioConfig, or a scenario's name or YAML path); returns the metrics,
+    and writes them, the HTML playback, the signal log and the figures where asked.
+    ``progress(t, T)`` is called as the simulation advances.
 
     ``operator`` chooses the operator (default: the synthetic one doing the scenario's tasks). A
     recorded operator plays until the recording ends (or ``duration``); live operators run in real
@@ -172,6 +176,7 @@ def RunScenario(config: ScenarioConfig, html: str | Path | None = None, duration
         meshcat = MakeMeshcat(quiet=True)  # a recording only: no "listening at" line
     run = BuildScenario(config, operator, duration=duration, meshcat=meshcat, reflex=reflex, overlay=overlay,
                         warn=warn, record=html is not None, live_view=live_view)
+    config = run.config  # a scenario given by name or path: its ScenarioConfig
     teleop, operator_source, tasks = run.teleop, run.operator_source, run.tasks
     moca, plant, context, T = teleop.moca, run.plant, run.context, run.duration
     operator = teleop["operator"]

@@ -3,13 +3,14 @@ files, a live MVN stream with Trigno EMG, or the gamepad; picked and calibrated 
 (AddOperatorSource), as an experimenter calibrates a subject before a session.
 """
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 
 from moca_drake.errors import InputError
-from moca_drake.human.emg import EmgProcessor, mvc_from_recording
+from moca_drake.human.emg import EmgConfig, EmgProcessor, mvc_from_recording
 from moca_drake.devices.emg_csv import read_emg_csv
 from moca_drake.human.human_signal import EMG_CHANNELS
 from moca_drake.devices.mvnx import BodyModelFromMvnx, read_mvnx
@@ -170,6 +171,8 @@ class Operator:
     # Whether the operator watches the robot (the synthetic one: inputs base_pose_observed,
     # ee_pose_observed, phase_observed).
     observes_robot: bool = False
+    # The EMG processing the tele-impedance takes (its MVC normalisation from this operator's trial).
+    emg_config: EmgConfig | None = None
     calibration: Calibration | None = None  # a live stream's calibration to the operator
     # The live devices' handles, for their health checks: "mvn_stream" (MvnStreamReceiver),
     # "trigno" (TrignoClient).
@@ -184,22 +187,25 @@ def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, noti
     LiveOperator of an MVN stream (with a TrignoEmg for live EMG), or the gamepad (Meshcat's,
     ``meshcat``) beside a standing synthetic operator; and calibrates what the human side needs
     from it, as an experimenter calibrates a subject before a session. A synthetic operator's SESC
-    is identified from its own calibration postures and its EMG MVC (set in
-    ``config.tele_impedance.emg.mvc``) from its own MVC recording; a recording's MVC is the 99th
+    is identified from its own calibration postures and its EMG MVC (in ``Operator.emg_config``;
+    ``config`` is not modified) from its own MVC recording; a recording's MVC is the 99th
     percentile of the envelope of its MVC trial (or of the recording itself), artefacts rejected.
     A live stream is calibrated to the operator (moca_drake.devices.calibration: from
     ``source.calibration``, an MVNX file of the subject, or from the stream's first still seconds,
     ``notify(message)`` told as it waits)."""
     add = builder.AddNamedSystem
     source = config.operator_source
-    processor = EmgProcessor(config.tele_impedance.emg)
+    emg_config = copy.deepcopy(config.tele_impedance.emg)  # its MVC and rate set below, for the Operator
+    operator_config = copy.deepcopy(config.operator)
+    operator_config.planner_scale = config.planner.scale  # the hand's motion is scaled so onto the robot
+    processor = EmgProcessor(emg_config)
     if source.kind == "gamepad" and meshcat is None:
         raise InputError("The gamepad operator needs Meshcat (moca-drake run ... --meshcat).")
     if source.kind in ("synthetic", "gamepad"):
-        system = add("operator", SyntheticOperator(tasks if source.kind == "synthetic" else [], config.operator))
+        system = add("operator", SyntheticOperator(tasks if source.kind == "synthetic" else [], operator_config))
         sesc = IdentifySesc(*system.calibration_data(config.calibration_postures, config.calibration_noise),
                             prior=system.nominal_body)
-        config.tele_impedance.emg.mvc = list(mvc_from_recording(processor, system.mvc_recording(), percentile=50.0))
+        emg_config.mvc = list(mvc_from_recording(processor, system.mvc_recording(), percentile=50.0))
         operator = Operator(system=system, body=system.body, sesc=sesc, emg=system.GetOutputPort("emg"),
                             tracks_legs=True, hand_closure=system.GetOutputPort("hand_closure_commanded"),
                             observes_robot=True)
@@ -207,6 +213,7 @@ def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, noti
             gamepad = add("gamepad", JoystickVirtualTorque.FromMeshcat(meshcat))
             operator.virtual_torque = gamepad.GetOutputPort("virtual_torque")
             operator.systems["gamepad"] = gamepad
+        operator.emg_config = emg_config
         return operator
     if source.kind == "mvnx":
         recording = read_mvnx(source.mvnx)
@@ -216,10 +223,11 @@ def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, noti
         body = BodyModelFromMvnx(recording, source.subject_mass)
         sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
         if emg is not None:
-            config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, emg, trial))
+            emg_config.mvc = list(_recorded_mvc(emg_config, emg, trial))
         operator = Operator(system=system, body=body, sesc=sesc, emg=system.GetOutputPort("emg"),
                             tracks_legs=system.tracks_legs, frame_time=system.GetOutputPort("frame_time"))
         _note_legs(operator)
+        operator.emg_config = emg_config
         return operator
     if source.kind == "stream":
         live, emg = {}, None
@@ -232,12 +240,21 @@ def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, noti
                 raise InputError(f"{source.mvc}: the MVC trial is sampled at {trial.sample_rate:.1f} Hz, the Trigno "
                                  f"server's EMG at {rate:.1f} Hz: record the trial with the same sensors "
                                  "(moca-drake trigno-record).")
-            config.tele_impedance.emg.mvc = list(_recorded_mvc(config.tele_impedance.emg, trial))
-            config.tele_impedance.emg.sample_rate = rate  # the live EMG's filters at the server's rate
+            try:
+                emg_config.mvc = list(_recorded_mvc(emg_config, trial))
+            except BaseException:
+                client.close()
+                raise
+            emg_config.sample_rate = rate  # the live EMG's filters at the server's rate
             trigno_emg = add("trigno_emg", TrignoEmg(client, period=config.operator.period))
             emg = trigno_emg.GetOutputPort("emg")
             live["trigno"] = client
-        receiver = MvnStreamReceiver(source.port, host=source.host)
+        try:
+            receiver = MvnStreamReceiver(source.port, host=source.host)
+        except BaseException:
+            if "trigno" in live:
+                live["trigno"].close()
+            raise
         try:
             if source.calibration is not None:
                 calibration = CalibrateFromFile(source.calibration, source.subject_mass)
@@ -246,6 +263,8 @@ def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, noti
                                                   notify=notify)
         except BaseException:
             receiver.close()
+            if "trigno" in live:
+                live["trigno"].close()
             raise
         live["mvn_stream"] = receiver
         system = add("operator", LiveOperator(receiver, tracks_legs=calibration.tracks_legs))
@@ -257,6 +276,7 @@ def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, noti
                             notes=[calibration.Describe()],
                             systems={"trigno_emg": trigno_emg} if source.trigno is not None else {})
         _note_legs(operator)
+        operator.emg_config = emg_config
         return operator
     raise ValueError(f"OperatorSource.kind must be synthetic, mvnx, stream or gamepad, got {source.kind!r}.")
 

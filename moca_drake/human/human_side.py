@@ -5,6 +5,7 @@ takes, and the input ports of what the operator and the planner see of the robot
 (moca_drake.teleoperation) connects the two sides.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,7 +57,10 @@ def AddHumanSide(builder: DiagramBuilder, config, operator, poses: OutputPort,
     virtual = named("virtual_torques", VirtualTorques(virtual_mass=config.admittance.mass[0], period=period))
     switch = named("mode_switch", ModeSwitch(config.mode_switch))
     planner = named("motion_planner", MotionPlanner(config.planner))
-    tele = named("tele_impedance", TeleImpedance(operator.body, config.tele_impedance))
+    tele_config = config.tele_impedance
+    if operator.emg_config is not None:  # the EMG normalised by this operator's MVC (AddOperatorSource)
+        tele_config = dataclasses.replace(tele_config, emg=operator.emg_config)
+    tele = named("tele_impedance", TeleImpedance(operator.body, tele_config))
     for sink in (cop.get_segment_poses_input_port(), switch.get_segment_poses_input_port(),
                  planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
         builder.Connect(poses, sink)

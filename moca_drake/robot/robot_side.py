@@ -15,7 +15,7 @@ from pydrake.systems.primitives import Adder, Demultiplexer, PortSwitch
 
 from moca_drake.primitives import ConstantVector
 from moca_drake.plant.models import Q_READY
-from moca_drake.robot.admittance import Admittance, AdmittanceConfig
+from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
 from moca_drake.robot.cartesian_impedance_base import pose_vector
 from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
@@ -207,7 +207,7 @@ class RobotSide:
 def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_effort_limits,
                  operator_lost=None, link_lost=None) -> RobotSide:
     """Adds the robot side of Fig. 2 to ``builder``, configured by ``config`` (a
-    TeleoperationConfig: its admittance, whole_body, arm and reflex), and returns its ports and
+    TeleoperationConfig: its controller, admittance, whole_body, arm and reflex; not modified), and returns its ports and
     systems: the ControllerModel, the arm (Locomotion) and whole-body (Manipulation) impedance
     controllers with their references, the mode's switches, the final torque-rate limiter, the
     external-torque observer, the admittance (and the collision reflex if ``config.reflex``).
@@ -225,13 +225,20 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
         systems[name] = builder.AddNamedSystem(name, system)
         return systems[name]
 
+    # The settings the loop derives: the admittance takes world-frame torques (BaseToWorld turns the
+    # operator's into the world), the whole-body controller is coupled or not by config.controller
+    # and knows the admittance it drives.
+    adm_config = copy.deepcopy(config.admittance)
+    adm_config.virtual_torque_frame = TorqueFrame.kWorld
+    wb_config = copy.deepcopy(config.whole_body)
+    wb_config.coupled = config.controller == "coupled"
+    wb_config.admittance = adm_config
     model = RobotModel()
-    whole_body = WholeBodyImpedanceController(config.whole_body, model=model)
+    whole_body = WholeBodyImpedanceController(wb_config, model=model)
     arm = ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant))
     core = AddControlCore(builder, robot_state, base_state, {"whole_body_impedance": whole_body, "arm_impedance": arm},
-                          config.admittance, add=named)
+                          adm_config, add=named)
     controller_model, admittance, observer = core.model, core.admittance, core.observer
-    wb_config = config.whole_body
     limiter = named("torque_rate_limiter", TorqueRateLimiter(arm_effort_limits, wb_config.limits.torque_rate_limit))
     selector = named("mode_selector", ModeToPortIndex())
     tcp = named("tcp_pose", TcpPose())
