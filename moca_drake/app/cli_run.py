@@ -194,6 +194,10 @@ def _cmd_run(args) -> int:
         from moca_drake.devices.mvn_stream import MvnStreamReceiver
 
         MvnStreamReceiver(source.port, host=source.host).close()  # a taken port named before anything runs
+    for name, what in ((source.mvnx, "MVNX"), (source.emg, "EMG"), (source.mvc, "MVC trial"),
+                       (source.calibration, "calibration MVNX")):
+        if name is not None and not Path(name).is_file():  # named before the kernels compile
+            raise InputError(f"{name}: no such {what} file.")
     config = LoadScenario(path)
     _apply_scenario_options(args, config)
     CompileMissing(args.quiet)
@@ -221,31 +225,40 @@ def _cmd_run(args) -> int:
     # simulated time and the pace (simulated seconds per second: the real-time factor).
     until = {"synthetic": "until the operator's tasks are done, ", "mvnx": "until the recording ends, "}.get(
         source.kind, "")
-    with tqdm(total=round(T, 2), unit="sim s", desc=path.stem, disable=args.quiet, mininterval=0.5,
-              bar_format="{desc}: {n:.1f} sim s (" + until + "at most {total:.1f}) [{elapsed}, {rate_noinv_fmt}]") as bar:
-        def progress(t, total):
-            bar.total = round(total, 2)
-            bar.update(round(t - bar.n, 3))
+    # The bar opens at the first progress report, once the loop is built: an input refused while
+    # building it (a file, a calibration) leaves no bar behind on the terminal.
+    bars = []
 
-        from moca_drake.devices.calibration import CalibrationError
+    def progress(t, total):
+        if not bars:
+            bars.append(tqdm(total=round(total, 2), unit="sim s", desc=path.stem, disable=args.quiet, mininterval=0.5,
+                             bar_format="{desc}: {n:.1f} sim s (" + until + "at most {total:.1f}) "
+                                        "[{elapsed}, {rate_noinv_fmt}]"))
+        bar = bars[0]
+        bar.total = round(total, 2)
+        bar.update(round(t - bar.n, 3))
 
-        try:
-            metrics = RunScenario(config, html=args.html, duration=run_for, metrics_path=args.metrics,
-                                  log_path=args.log, plot_path=args.plot, meshcat=meshcat, progress=progress,
-                                  operator=source, reflex=args.reflex is not False, view=args.view, overlay=overlay,
-                                  warn=lambda message: tqdm.write(message, file=sys.stderr))
-        except CalibrationError as e:
-            # The operator never stood in: nothing ran, the robot never moved; a lost operator.
-            bar.disable = True
-            print(f"moca-drake: {path.stem}: FAILED: the operator was never calibrated: {e}", file=sys.stderr)
-            if args.metrics is not None:
-                Path(args.metrics).write_text(json.dumps(
-                    {"scenario": config.name, "success": False, "operator": source.kind, "operator_acquired": False,
-                     "operator_losses": 1, "sim_time_s": 0.0, "failures": [f"the operator was never calibrated: {e}"]},
-                    indent=2))
-            return 1
-        bar.total = bar.n  # the operator may finish before the scenario's duration
-        bar.refresh()
+    from moca_drake.devices.calibration import CalibrationError
+
+    try:
+        metrics = RunScenario(config, html=args.html, duration=run_for, metrics_path=args.metrics,
+                              log_path=args.log, plot_path=args.plot, meshcat=meshcat, progress=progress,
+                              operator=source, reflex=args.reflex is not False, view=args.view, overlay=overlay,
+                              warn=lambda message: tqdm.write(message, file=sys.stderr))
+    except CalibrationError as e:
+        # The operator never stood in: nothing ran, the robot never moved; a lost operator.
+        print(f"moca-drake: {path.stem}: FAILED: the operator was never calibrated: {e}", file=sys.stderr)
+        if args.metrics is not None:
+            Path(args.metrics).write_text(json.dumps(
+                {"scenario": config.name, "success": False, "operator": source.kind, "operator_acquired": False,
+                 "operator_losses": 1, "sim_time_s": 0.0, "failures": [f"the operator was never calibrated: {e}"]},
+                indent=2))
+        return 1
+    finally:
+        for bar in bars:
+            bar.total = bar.n  # the operator may finish before the scenario's duration
+            bar.refresh()
+            bar.close()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
                              "metrics": args.metrics}))
     return 0 if metrics["success"] else 1
