@@ -1,6 +1,6 @@
 """The controller's side of the LCM seam alone (``moca-drake run SCENARIO --robot lcm``), unpaced.
 
-The controllers, the human side and the operator of a scenario (moca_drake.devices.lcm_robot.
+The controllers, the human side and the operator of a scenario (moca_drake.app.lcm_controller.
 MakeLcmController, on an in-process ``memq://`` LCM) answer a stand-in robot: every command is
 answered at once with the next status (the arm moving on a smooth trajectory, so that nothing is
 served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one JSON object:

@@ -1,7 +1,7 @@
 """The plant of a scene alone, the arm held without a controller: the reference the loop's cost is
 read against (benchmarks/plant_step.py, benchmarks/scenarios.py).
 
-``MakeHeldPlant(scene)`` builds what ``AddMocaPlant`` builds (the plant, the base's velocity
+``HeldPlant(scene)`` builds what ``AddMocaPlant`` builds (the plant, the base's velocity
 interface and servo, the hand driver) with the arm held at q_ready by an explicit joint PD plus
 the gravity torques of q_ready, in one of Drake's C++ primitives (an AffineSystem of the arm's
 state): the arm is driven by a torque as in the loop, so the plant carries no SAP constraint for it,

@@ -1,7 +1,8 @@
 """The benchmark tables of README.md and docs/speed.md, generated from the benchmarks' JSON.
 
     python benchmarks/report.py AFTER_DIR [--before BEFORE_DIR] [--table scenarios|ticks|plant|all]
-    python benchmarks/report.py RUN_DIR --processes [MORE_RUN_DIRS ...]
+    python benchmarks/report.py RUN_DIR --processes [MORE_RUN_DIRS ...]   (archived runs of the removed
+        two-process split, benchmarks/results/2026-12-18)
 
 Each folder holds the JSON the benchmarks printed, one file per script: scenarios.json,
 plant_step.json, controller_tick.json, human_interface.json (missing files leave their rows

@@ -8,7 +8,7 @@ The same as `moca-drake run locomotion`.
 import argparse
 import json
 
-from moca_drake.app.demo_locomotion import run_locomotion
+from moca_drake import run_locomotion
 
 
 def main() -> None:

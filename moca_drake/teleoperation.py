@@ -1,15 +1,15 @@
-"""The whole loop of Fig. 2 in one Diagram: operator, human interface, robot controllers, plant.
+"""The whole loop of Fig. 2 in one Diagram: operator, human interface, robot controllers, robot.
 
-Mode routing follows the mode switch (Section IV): in Locomotion the arm is under the low-stiffness
-ArmImpedanceController and the admittance gets the operator's virtual torques (Eq. 16); in
-Manipulation the WholeBodyImpedanceController (or its decoupled baseline) drives the arm, its base
-virtual torque and the observer's τ_ext,v drive the admittance, the motion planner gives the target
-and the tele-impedance interface the stiffness. Drake PortSwitches select the arm torque, the
-virtual torque and the external torque; the idle controller is told so (its ``enabled`` input) and
-only holds gravity. The selected arm torque passes one last torque-rate limiter and saturation,
-so switching controllers cannot step the command. An optional collision reflex on the observer's
-τ̂_ext (``TeleoperationConfig.reflex``) stops both controllers and the base when a joint's external
-torque exceeds Franka's collision threshold.
+MakeTeleoperationDiagram adds the robot (a RobotInterface: the simulated MOCA or one over LCM),
+the operator behind the plausibility gate and the operator watchdog (devices/operator_source.py),
+the robot side (robot/robot_side.py) and the human side (human/human_side.py), and joins them in
+one block in the order of Fig. 2: the lean's virtual torque and the mode, the hand's target and
+the arm's stiffness, the hand. Mode routing follows the mode switch (Section IV): in Locomotion the
+arm is under the low-stiffness ArmImpedanceController and the admittance gets the operator's
+virtual torques (Eq. 16); in Manipulation the WholeBodyImpedanceController (or its decoupled
+baseline) drives the arm, its base virtual torque and the observer's τ_ext,v drive the admittance,
+the motion planner gives the target and the tele-impedance the stiffness. The switches, the last
+torque-rate limiter and the collision reflex (``TeleoperationConfig.reflex``) are the robot side's.
 """
 
 from dataclasses import dataclass, field

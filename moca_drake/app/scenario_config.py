@@ -53,12 +53,16 @@ from moca_drake.devices.operator_source import OperatorSource
 from moca_drake.teleoperation import TeleoperationConfig
 from moca_drake.errors import InputError
 
-#: With a live MVN stream, the time without any datagram (s) after which a warning is printed.
+#: The scenarios shipped with the project (examples/scenarios/NAME.yaml, beside the package in the
+#: source checkout it is installed from with pip install -e).
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "examples" / "scenarios"
 
 
 @dataclass
 class ScenarioConfig:
+    """A scenario: its scene, controller, operator's seed and tasks, duration and success criteria
+    (the YAML format: the module docstring; LoadScenario reads one)."""
+
     name: str
     scene: str
     controller: str = "coupled"
@@ -262,10 +266,12 @@ def ScenarioTeleoperationConfig(config: ScenarioConfig, operator_source: Operato
 
 
 def ScenarioNames() -> list[str]:
+    """The names of the shipped scenarios (SCENARIO_DIR), sorted."""
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 
 
 def ScenarioPath(name: str) -> Path:
+    """The YAML file of the shipped scenario ``name``; InputError naming the ones there are."""
     path = SCENARIO_DIR / f"{name}.yaml"
     if not path.is_file():
         raise InputError(f"Unknown scenario {name!r}; the scenarios are: {', '.join(ScenarioNames())}.")

@@ -19,7 +19,7 @@ dashboard.
 TeleoperationConfig by dotted path (``tele_impedance.max_stiffness``, ``admittance.mass``,
 ``operator.seed``: the scenario's ``settings``); values are read as YAML (``2000``, ``true``,
 ``[0.4, 0.4, 1.0]``), several separated by commas outside brackets, and checked as a scenario
-file's are (moca_drake.app.scenarios.ScenarioFromData) before anything runs.
+file's are (moca_drake.app.scenario_config.ScenarioFromData) before anything runs.
 """
 
 from dataclasses import dataclass

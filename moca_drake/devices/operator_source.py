@@ -38,7 +38,7 @@ class OperatorSource:
       the 99th percentile of the artefact-rejected envelope of the MVC trial (``mvc``, CSV, as the
       EMG) when given, else of the recording's own.
       No hand command is recorded: the hand stays open.
-    - ``stream``: a live MVN network stream (MXTP02) on 127.0.0.1:``port``; the body model
+    - ``stream``: a live MVN network stream (MXTP02) on ``host``:``port`` (127.0.0.1 unless asked); the body model
       calibrated to the operator (from ``calibration``, an MVNX file of the subject, or the
       stream's first still seconds; ``subject_mass`` for the masses), the SESC that body's; an
       upper-body suit detected then; no hand command. EMG from a
@@ -68,7 +68,8 @@ class OperatorSource:
 
     @staticmethod
     def Parse(text: str) -> "OperatorSource":
-        """From the CLI's form: synthetic | mvnx:FILE[,emg:FILE[,mvc:FILE]] | stream:PORT | gamepad."""
+        """From the CLI's form: synthetic | mvnx:FILE[,emg:FILE[,mvc:FILE]] |
+        stream:[HOST:]PORT[,emg:trigno:HOST[/B/T],mvc:FILE][,calibration:FILE.mvnx] | gamepad."""
         if text in ("synthetic", "gamepad"):
             return OperatorSource(kind=text)
         if text.startswith("mvnx:"):
@@ -115,7 +116,7 @@ class OperatorSource:
                 raise InputError(f"--operator {text!r}: mvc:FILE needs the live EMG emg:trigno:HOST before it.")
             return source
         raise InputError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE[,mvc:FILE]], "
-                         "stream:PORT[,emg:trigno:HOST,mvc:FILE] or gamepad.")
+                         "stream:[HOST:]PORT[,emg:trigno:HOST,mvc:FILE][,calibration:FILE.mvnx] or gamepad.")
 
     @property
     def live(self) -> bool:

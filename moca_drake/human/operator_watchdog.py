@@ -47,7 +47,7 @@ class OperatorWatchdog(LeafSystem):
     what a stalled stream, an ended recording or a broken source gives) marks the operator lost at
     once; after ``resume_frames`` consecutive valid frames the operator is back. The loop starts
     with the operator lost (no frame has been seen yet). ``operator_lost`` goes to the admittance's
-    ``stop`` input (moca_drake.teleoperation.MakeTeleoperationDiagram): while it is set the base's
+    ``stop`` input (moca_drake.robot.robot_side.AddRobotSide): while it is set the base's
     desired velocity ramps to zero (AdmittanceConfig.stop_deceleration) and stays there, whatever
     the lean or the whole-body controller asks; the arm holds its pose, since the motion planner
     holds its target and the tele-impedance its stiffness on an invalid frame.

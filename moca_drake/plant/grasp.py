@@ -298,9 +298,7 @@ def AdvanceInChecks(simulator: Simulator, t_final: float, period: float, step: f
     """Advances ``simulator`` to ``t_final`` in the steps of the grasp and sleep checks: before each
     advance ``check(t, due)`` runs at the current time t (``due``: a periodic check, every
     ``period`` from the call's start) and returns whether a grasp is being drawn in; the advance
-    is then one plant ``step``, else to the next periodic check. The one schedule of both
-    AdvanceWithGrasp and the loop of a robot in its own process (moca_drake.robot_process), so
-    that their AdvanceTo() calls end at the same times."""
+    is then one plant ``step``, else to the next periodic check. AdvanceWithGrasp's schedule."""
     root = simulator.get_context()
     next_check = root.get_time()
     while root.get_time() < t_final - 1e-12:

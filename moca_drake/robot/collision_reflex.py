@@ -39,7 +39,7 @@ class CollisionReflex(LeafSystem):
     Every period: a collision is |τ̂_ext,i| > threshold_i for any arm joint i, on every tick for
     ``min_duration`` (a non-finite τ̂_ext counts at once). It latches ``reflex`` at 1 until
     ``reset`` (optional input) reads ≥ 0.5; wired to
-    the ``stop`` inputs of the impedance controllers and the admittance (teleoperation.py), the arm
+    the ``stop`` inputs of the impedance controllers and the admittance (robot_side.py), the arm
     then holds gravity compensation plus joint damping and the base decelerates to rest at its
     acceleration limit, as Franka's reflex stops the arm instead of letting the controller keep
     pushing into what it hit. ``status`` is (tripped, joint that tripped it (1-7, 0 for a

@@ -338,6 +338,9 @@ class ArmController(enum.Enum):
 
 @dataclass
 class RobotControl:
+    """What AddRobotControl added: the controller, the admittance, the observer, the ControllerModel
+    and the collision reflex (None without one)."""
+
     controller: WholeBodyImpedanceController | ArmImpedanceController
     admittance: Admittance
     observer: ExternalTorqueObserver
@@ -359,7 +362,8 @@ def AddRobotControl(
 ) -> RobotControl:
     """Adds one impedance controller alone with what it shares (AddControlCore: the base admittance,
     the external-torque observer and the ControllerModel) and connects them to ``moca`` (a
-    RobotInterface: tests and the locomotion demo drive a controller this way):
+    RobotInterface; its link_lost is not wired: the tests and the locomotion demo drive a simulated
+    robot this way):
 
     - robot_state → ControllerModel, controller, observer; its model_terms → controller, observer;
       the controller's arm torque (the command the arm applies) → observer;
