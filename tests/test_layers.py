@@ -75,11 +75,12 @@ def test_imports_are_at_module_top_unless_a_module_says_why():
 def test_the_top_level_imports_form_no_cycle():
     graph = {name: {m for m, at_top in _imports(path) if at_top and m in MODULES and m != name}
              for name, path in MODULES.items()}
-    done, path = set(), []
+    done, path, cycles = set(), [], []
 
     def visit(node):
         if node in path:
-            raise AssertionError("import cycle: " + " -> ".join(path[path.index(node):] + [node]))
+            cycles.append(" -> ".join(path[path.index(node):] + [node]))
+            return
         if node in done:
             return
         path.append(node)
@@ -90,6 +91,8 @@ def test_the_top_level_imports_form_no_cycle():
 
     for node in sorted(graph):
         visit(node)
+    assert cycles == []
+    assert sum(len(edges) for edges in graph.values()) > 100  # the walk found the package's imports
 
 
 def test_the_walk_sees_what_python_imports():

@@ -15,7 +15,8 @@ from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
 from moca_drake.devices.mvn_stream import pack_mxtp02
 from moca_drake.devices.mvnx import MVN_TO_MODEL
 from moca_drake.devices.operator_source import OperatorSource
-from moca_drake.human.synthetic_operator import Q_ARM_DOWN, SyntheticOperator
+from moca_drake.human.operator_tasks import Q_ARM_DOWN
+from moca_drake.human.synthetic_operator import SyntheticOperator
 from moca_drake.rotations import rotations_to_quaternions
 from moca_drake.teleoperation import MakeTeleoperationDiagram, TeleoperationConfig
 

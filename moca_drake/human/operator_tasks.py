@@ -6,8 +6,13 @@ a dataclass of its fields, as a scenario file names them (MakeTasks reads a list
 import dataclasses
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from moca_drake.errors import InputError
 from moca_drake.human.body_model import Subject
+
+#: The right arm's joint angles hanging down (Locomotion's posture), the synthetic operator's default aim.
+Q_ARM_DOWN = np.array([0.05, 0.12, 0.0, 0.25, 0.0, 0.0, 0.0])
 
 
 @dataclass
@@ -109,7 +114,8 @@ def CheckTaskFields(kind: type, fields, where: str) -> None:
     declared = dataclasses.fields(kind)
     names = [f.name for f in declared]
     unknown = sorted(given - set(names))
-    required = [f.name for f in declared if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    required = [f.name for f in declared
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
     missing = [n for n in required if n not in given]
     if unknown or missing:
         what = (f"unknown field{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}" if unknown else
@@ -152,3 +158,17 @@ class OperatorConfig:
     mass_spread: float = 0.15
     com_spread: float = 0.015
     length_spread: float = 0.03
+
+
+@dataclass
+class Aim:
+    """What the person aims at in one frame (a task's step in the synthetic operator sets it): the
+    lean (the CoM's offset, m), the right arm's joint target or the hand's (wrist, R_hand) in Σ_O,
+    the left arm's raise, the co-contraction, and whether the task is done."""
+
+    lean: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    q: np.ndarray = field(default_factory=lambda: Q_ARM_DOWN)
+    hand: tuple | None = None
+    left: float = 0.0
+    a_cc: float = 0.0
+    done: bool = False

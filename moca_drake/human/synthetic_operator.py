@@ -52,11 +52,11 @@ from moca_drake.rotations import (
     rotations_to_quaternions,
 )
 from moca_drake.human.operator_pose import _FOOT_SEGMENTS, _POSE_SEGMENTS, _arm_ik, _operator_pose, _slerp_matrix
-from moca_drake.human.operator_tasks import (TASKS, CloseHand, DriveTo, EnterManipulation, ExitManipulation, FollowPath,
-                                           OpenHand, OperatorConfig, Push, ReachPose, Wait)
+from moca_drake.human.operator_tasks import (Q_ARM_DOWN, TASKS, Aim, CloseHand, DriveTo, EnterManipulation,
+                                           ExitManipulation, FollowPath, OpenHand, OperatorConfig, Push, ReachPose,
+                                           Wait)
 
 
-Q_ARM_DOWN = np.array([0.05, 0.12, 0.0, 0.25, 0.0, 0.0, 0.0])
 Q_ARM_READY = np.array([0.9, 0.05, 0.0, 1.5, 0.0, 0.0, 0.0])  # hand in front of the chest
 Q_LIMITS = (np.array([-0.8, -0.5, -1.5, 0.0, -1.5, -1.0, -0.5]), np.array([3.0, 2.5, 1.5, 2.5, 1.5, 1.0, 0.5]))
 LEFT_RAISED = 1.5
@@ -97,20 +97,6 @@ class _State:
         return other
 
 
-@dataclass
-class _Aim:
-    """What the person aims at in one frame (a task's step sets it): the lean (the CoM's offset, m),
-    the right arm's joint target or the hand's (wrist, R_hand) in Σ_O, the left arm's raise, the
-    co-contraction, and whether the task is done."""
-
-    lean: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    q: np.ndarray = field(default_factory=lambda: Q_ARM_DOWN)
-    hand: tuple | None = None
-    left: float = 0.0
-    a_cc: float = 0.0
-    done: bool = False
-
-
 class SyntheticOperator(LeafSystem):
     """A seeded, closed-loop synthetic operator producing the human-frame signal.
 
@@ -140,9 +126,10 @@ class SyntheticOperator(LeafSystem):
             if not isinstance(task, TASKS):
                 raise TypeError(f"SyntheticOperator: unknown task {task!r}; tasks are {', '.join(t.__name__ for t in TASKS)}.")
         self._tasks = list(tasks)
-        self._steps = {DriveTo: self._step_drive, EnterManipulation: self._step_enter, ExitManipulation: self._step_exit,
-                       ReachPose: self._step_manipulate, FollowPath: self._step_manipulate, Push: self._step_manipulate,
-                       CloseHand: self._step_hand, OpenHand: self._step_hand, Wait: self._step_wait}
+        self._steps = {DriveTo: self._step_drive, EnterManipulation: self._step_enter,
+                       ExitManipulation: self._step_exit, ReachPose: self._step_manipulate,
+                       FollowPath: self._step_manipulate, Push: self._step_manipulate, CloseHand: self._step_hand,
+                       OpenHand: self._step_hand, Wait: self._step_wait}
         rng = np.random.default_rng([c.seed, 7])
         self.nominal_body = MakeBodyModel(c.subject)
         self.body = IndividualBody(self.nominal_body, rng, c.mass_spread, c.com_spread, c.length_spread)
@@ -247,7 +234,7 @@ class SyntheticOperator(LeafSystem):
         seen_prev = st.delay[1] if len(st.delay) > 1 else seen
         rng = np.random.default_rng([c.seed, 1000 + st.k])
 
-        aim = _Aim()
+        aim = Aim()
         if st.task < len(self._tasks):
             task = self._tasks[st.task]
             elapsed = t - st.task_start
