@@ -13,7 +13,6 @@ torque-rate limiter and the collision reflex (``TeleoperationConfig.reflex``) ar
 """
 
 from dataclasses import dataclass, field
-import copy
 from typing import Protocol
 
 import numpy as np
@@ -145,7 +144,6 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None
     """
     if config.controller not in ("coupled", "decoupled"):
         raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
-    config = copy.deepcopy(config)  # what the parts derive from it stays theirs
     builder = DiagramBuilder()
     moca = (add_robot or (lambda b: AddMocaPlant(b, config.scene, config.plant)))(builder)
     plant = moca.plant
