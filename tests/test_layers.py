@@ -9,7 +9,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "moca_drake"
 
 #: Bottom up. A module's layer is its package's (a top-level module's: its own entry).
 LAYERS = (
-    ("errors", "rotations", "numba_cache", "primitives"),
+    ("errors", "rotations", "numba_cache", "primitives", "json_out"),
     ("plant",),
     ("robot",),
     ("human",),

@@ -65,6 +65,18 @@ def test_every_transition():
     assert s.system.GetOutputPort("mode").Eval(s.ctx)[0] == 1.0
 
 
+def test_both_arms_raised_do_not_enter_manipulation():
+    """Sec. IV: the right arm raised with the left at the side enters Manipulation; both hands
+    outside the cylinder (a T-pose, both arms raised forward) is not that gesture, however long
+    it is held. Lowering the left then leaves the paper's gesture: it enters after the hold."""
+    s = Switch()
+    assert set(s.hold(pose(right=1.5, left=1.5), 1.0)) == {Phase.kLocomotion}
+    phases = s.hold(pose(right=1.5), 1.0)
+    first = phases.index(Phase.kManipulation)
+    hold = ModeSwitchConfig().hold_frames * FRAME
+    assert hold - FRAME <= first * FRAME <= hold + FRAME
+
+
 def test_a_brief_gesture_is_ignored():
     s = Switch()
     s.hold(pose(right=1.5), 0.15)  # shorter than the debounce

@@ -50,7 +50,7 @@ class DrillingDefinition:
 
 
 def _round(x, n=3):
-    return round(float(x), n)
+    return round(float(x), n) + 0.0  # + 0.0: no negative zero
 
 
 def _task_windows(task_log, kind: str) -> list[tuple[float, float]]:
@@ -60,6 +60,18 @@ def _task_windows(task_log, kind: str) -> list[tuple[float, float]]:
 def _window_mean(t, values, t0, t1):
     mask = (t >= t0) & (t <= t1)
     return values[mask].mean(axis=0) if mask.any() else None
+
+
+def _ManipulationDisplacement(xy: np.ndarray, modes: np.ndarray):
+    """The base's displacement over the time spent in Manipulation: the sum, over each interval
+    in Manipulation, of the distance from where the base stood when it was entered to where it
+    stood when it was left (or at the end); None if Manipulation was never entered."""
+    inside = modes > 0.5
+    if not np.any(inside):
+        return None
+    edges = np.diff(np.concatenate([[False], inside, [False]]).astype(int))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return _round(float(sum(np.linalg.norm(xy[e] - xy[s]) for s, e in zip(starts, ends))))
 
 
 def CommonMetrics(log: dict, effort_limits) -> dict:
@@ -72,10 +84,9 @@ def CommonMetrics(log: dict, effort_limits) -> dict:
         "base_final": [_round(v, 4) for v in base[-1]],
         "base_travel_m": _round(np.sum(np.linalg.norm(np.diff(base[:, :2], axis=0), axis=1))),
         # Where the base ended up from where it started (the path length above counts every sway),
-        # and from where it was when Manipulation was first entered (NaN if it never was).
+        # and how far it was displaced while in Manipulation (None if it never was).
         "base_displacement_m": _round(float(np.linalg.norm(base[-1, :2] - base[0, :2]))),
-        "base_displacement_in_manipulation_m": _round(float(np.linalg.norm(
-            base[-1, :2] - base[int(np.argmax(modes > 0.5)), :2])) if np.any(modes > 0.5) else math.nan),
+        "base_displacement_in_manipulation_m": _ManipulationDisplacement(base[:, :2], modes),
         "sim_time_s": _round(t[-1]) if len(t) else 0.0,
         **ReflexMetrics(log),
         **OperatorMetrics(log),
@@ -104,6 +115,11 @@ def OperatorMetrics(log: dict, until: float | None = None) -> dict:
         counts = log["pose_gate"][last]
         out["operator_rejected_frames"] = {name: int(v) for name, v in zip(
             ("bad_values", "bad_lengths", "too_fast", "out_of_workspace"), counts)}
+    if "camera_status" in log and len(log["t"]):
+        # The camera's frames that gave no body, before the gate sees them (devices/pose_landmarks.Drop).
+        counts = log["camera_status"][last, 3:6]
+        out.setdefault("operator_rejected_frames", {}).update({f"camera_{name}": int(v) for name, v in zip(
+            ("not_seen", "impossible", "degenerate"), counts)})
     if "stream_status" in log and len(log["t"]):
         status = log["stream_status"]
         age = status[:, 1]

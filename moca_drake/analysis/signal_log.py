@@ -73,6 +73,14 @@ SIGNALS = {
                                 "of the last loss (s)"),
     "pose_gate": Signal("pose_gate", "gate_status", ("bad_values", "bad_lengths", "too_fast", "out_of_workspace"),
                         "plausibility gate: the operator's frames rejected so far, by reason"),
+    "camera_status": Signal("operator", "camera_status", ("seen", "ticks_seen", "ticks_lost", "not_seen", "impossible",
+                                                          "degenerate"),
+                            "camera operator: the person seen (0/1), ticks with and without the person so far, and "
+                            "the camera's frames that gave no body so far by reason: a needed landmark not seen, "
+                            "limbs no person of the calibrated body has, landmarks that define no frame"),
+    "feet_in_contact": Signal("cop_estimator", "feet_in_contact", ("right", "left"),
+                              "the feet that bear weight and make the support polygon (1), by the lowest point's "
+                              "height over the other foot's (moca_drake.human.cop_estimator)"),
     "stream_status": Signal("operator", "stream_status", ("stalled", "age", "malformed", "out_of_order",
                                                           "kernel_dropped"),
                             "MVN stream: stalled (0/1), age of the newest pose (s), datagrams dropped as "

@@ -6,7 +6,6 @@ moca_drake.app.cli_run's.
 """
 
 import argparse
-import json
 import math
 import os
 from pathlib import Path
@@ -14,6 +13,7 @@ import sys
 
 from moca_drake.app.cli_run import _cmd_lcm_sim, _cmd_run, _scenario_file
 from moca_drake.app.kernels import CompileMissing
+from moca_drake import json_out
 from moca_drake.errors import InputError
 from moca_drake.plant.models import SCENES
 
@@ -172,7 +172,7 @@ def _cmd_faults(args) -> int:
         print(StreamFaultTable(stream_results))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"poses": results, "inputs": input_results, "stream": stream_results},
+        Path(args.json).write_text(json_out.dumps({"poses": results, "inputs": input_results, "stream": stream_results},
                                               indent=2))
     broken = [r for r in results + stream_results if Violations(r)] + [r for r in input_results if InputViolations(r)]
     return 1 if broken else 0

@@ -4,13 +4,13 @@ As in moca_drake.app.cli, what a command needs is imported when it runs (``--hel
 option answer without loading Drake).
 """
 
-import json
 import math
 import os
 from pathlib import Path
 import sys
 
 from moca_drake.app.kernels import CompileMissing
+from moca_drake import json_out
 from moca_drake.errors import InputError
 from moca_drake.plant.models import SCENES
 
@@ -181,7 +181,7 @@ def _cmd_run(args) -> int:
         result = run_locomotion(duration=args.duration if args.duration is not None else 12.0, html=args.html)
         d = {"scenario": "locomotion", **result.as_dict()}
         if args.metrics is not None:
-            Path(args.metrics).write_text(json.dumps(d, indent=2))
+            Path(args.metrics).write_text(json_out.dumps(d))
         print(_locomotion_summary(d, {"HTML playback": args.html, "metrics": args.metrics}))
         return 0
     from moca_drake.app.scenario_config import LoadScenario
@@ -261,7 +261,7 @@ def _cmd_run(args) -> int:
         # The operator never stood in: nothing ran, the robot never moved; a lost operator.
         print(f"moca-drake: {path.stem}: FAILED: the operator was never calibrated: {e}", file=sys.stderr)
         if args.metrics is not None:
-            Path(args.metrics).write_text(json.dumps(
+            Path(args.metrics).write_text(json_out.dumps(
                 {"scenario": config.name, "success": False, "operator": source.kind, "operator_acquired": False,
                  "operator_losses": 1, "sim_time_s": 0.0, "failures": [f"the operator was never calibrated: {e}"]},
                 indent=2))
@@ -307,7 +307,7 @@ def _run_over_lcm(args, config, source) -> int:
                               warn=lambda message: print(message, file=sys.stderr, flush=True))
     result["success"] = bool(result["tasks_completed"]) and not result["ended"].startswith("the robot's status")
     if args.metrics is not None:
-        Path(args.metrics).write_text(json.dumps(result, indent=2))
+        Path(args.metrics).write_text(json_out.dumps(result))
     print(f"{config.name} over LCM ({args.lcm_url}): {'SUCCESS' if result['success'] else 'FAILED'}\n"
           f"  ended: {result['ended']}\n"
           f"  simulated {result['sim_time_s']:.1f} s (real-time factor {result['realtime_factor']:.2f}); mode switches "
@@ -339,7 +339,7 @@ def _cmd_lcm_sim(args) -> int:
           file=sys.stderr, flush=True)
     result = RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force,
                        strict=args.strict)
-    print(json.dumps(result, indent=2))
+    print(json_out.dumps(result))
     if result["ended"] not in ("duration",):
         # The controller's side stopped (it finished, was stopped, or the link broke), the arm was
         # stopped (a refused command, the strict timing), or Ctrl-C.

@@ -3,7 +3,6 @@ simulated in chunks, its outputs written, and the outcome measured on the plant 
 """
 
 from dataclasses import dataclass, field
-import json
 from pathlib import Path
 import sys
 import time
@@ -11,6 +10,7 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from moca_drake import json_out
 from moca_drake.plant.grasp import AdvanceWithGrasp
 from moca_drake.human.operator_tasks import DriveTo
 from moca_drake.analysis.metrics import (
@@ -284,7 +284,7 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
         metrics["success"] = False
     if metrics_path is not None:
         Path(metrics_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(metrics_path).write_text(json.dumps(metrics, indent=2))
+        Path(metrics_path).write_text(json_out.dumps(metrics))
     if log_path is not None:
         SaveLog(log_path, log, columns, metadata=metrics)
     if plot_path is not None:

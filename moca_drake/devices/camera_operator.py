@@ -24,6 +24,7 @@ What stands in for what:
   ``stall_timeout``) gives NaN poses: the watchdog's lost operator (the base stops).
 """
 
+import collections
 from dataclasses import dataclass, field
 import math
 
@@ -31,8 +32,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.devices.landmark_frames import LandmarkFrames
-from moca_drake.devices.pose_landmarks import LandmarkMapping, MakeLandmarkMapping, \
+from moca_drake.devices.landmark_filter import LandmarkFilter, LandmarkFilterConfig
+from moca_drake.devices.landmark_frames import NUM_LANDMARKS, LandmarkFrames
+from moca_drake.devices.pose_landmarks import Drop, LandmarkMapping, MakeLandmarkMapping, MapLandmarks, \
     SegmentPosesFromLandmarks
 from moca_drake.errors import InputError
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
@@ -55,20 +57,35 @@ def poses_from_landmarks(world: np.ndarray, mapping: LandmarkMapping) -> np.ndar
     return pack_poses(p, rotations_to_quaternions(R))
 
 
-def CalibrateLandmarks(frames: LandmarkFrames, mass: float, seconds: float = CALIBRATION_S) -> LandmarkMapping:
-    """The mapping calibrated on the frames in which the person stands straight (seen whole, knees
-    and hips straight: LandmarkFrames.standing), over ``seconds`` from the first of them; if no
-    frame shows the legs, on the first ``seconds`` in which the upper body is seen (sitting
-    upright: the upper body only, Manipulation only). An InputError naming the source if there is
-    no such frame."""
+def CalibrationFrames(frames: LandmarkFrames) -> tuple[np.ndarray, bool]:
+    """(which frames a calibration may use, whether they show the whole body): standing straight
+    with both arms at the sides (LandmarkFrames.standing and arms_down, the paper's starting
+    pose), or, if no frame shows the legs, the upper body upright with the upper arms down."""
     upper_body = not np.any(frames.seen())
-    usable = frames.seen(True) if upper_body else frames.standing()
+    usable = frames.arms_down(True) if upper_body else frames.standing() & frames.arms_down()
+    return usable, not upper_body
+
+
+def CalibrateLandmarks(frames: LandmarkFrames, mass: float, seconds: float = CALIBRATION_S) -> LandmarkMapping:
+    """The mapping calibrated on the frames in which the person stands straight with the arms
+    at the sides (CalibrationFrames), over ``seconds`` from the first of them; if no frame shows
+    the legs, on the first ``seconds`` in which the upper body is seen upright with the arms
+    down (sitting: the upper body only, Manipulation only). An InputError naming the source and
+    saying what the person did not do if there is no such frame."""
+    usable, whole = CalibrationFrames(frames)
     if not np.any(usable):
-        raise InputError(f"{frames.source}: no frame shows the person standing straight in full view (or, seated, "
-                         "the shoulders and arms): nothing to calibrate the body on.")
+        seen = frames.seen() if whole else frames.seen(True)
+        if not np.any(seen):
+            why = "no frame shows the person (shoulders to feet, or seated, the shoulders and arms)"
+        elif whole and not np.any(frames.standing()):
+            why = "the person never stands straight in full view (knees and hips straight)"
+        else:
+            why = "the person never has both arms at the sides (a T-pose or a raised arm is no calibration posture)"
+        raise InputError(f"{frames.source}: {why}: nothing to calibrate the body on; stand upright facing the camera, "
+                         "arms at the sides, for the first second.")
     t0 = frames.times_s[np.argmax(usable)]
     which = usable & (frames.times_s <= t0 + seconds)
-    return MakeLandmarkMapping(frames, mass, which, upper_body=upper_body)
+    return MakeLandmarkMapping(frames, mass, which, upper_body=not whole)
 
 
 @dataclass
@@ -77,34 +94,91 @@ class CameraFrame:
 
     time: float  # its own time stamp (s)
     poses: np.ndarray  # (161,) NaN where nobody is seen
-    right_hand: float  # closures, NaN where that hand is unseen
+    right_hand: float  # closures, NaN where that hand is unseen or uncalibrated
     left_hand: float
+    drop: int = Drop.kNone  # why the frame gives no body (pose_landmarks.Drop)
+
+
+#: A hand never seen relaxed in the calibration is calibrated later from this many frames that
+#: show it while the person stands in the calibration's posture (arms at the sides).
+HAND_LATE_CALIBRATION_FRAMES = 10
+
+
+class LandmarkPipeline:
+    """One person's frames, in their order, from the estimator's landmarks to what the operator
+    system takes: the One Euro filter (devices/landmark_filter.py), the mapping onto the
+    calibrated body (pose_landmarks.MapLandmarks, each drop with its reason), and the hands'
+    closures. A hand the calibration did not see is calibrated on HAND_LATE_CALIBRATION_FRAMES
+    frames that show it with the arms at the sides; until then its closure is unknown (NaN: the
+    SoftHand stays open, the clench counts as relaxed)."""
+
+    def __init__(self, mapping: LandmarkMapping, filter_config: LandmarkFilterConfig | None = None):
+        self.mapping = mapping
+        self._filter = LandmarkFilter(filter_config)
+        self._late = ([], [])  # the uncalibrated hands' ratios seen in the calibration posture
+
+    def __call__(self, t: float, world: np.ndarray, visibility: np.ndarray, right_ratio: float,
+                 left_ratio: float) -> CameraFrame:
+        mapping = self.mapping
+        w = np.asarray(world, float)
+        if w.shape != (NUM_LANDMARKS, 3):
+            w = np.full((NUM_LANDMARKS, 3), np.nan)
+        one = LandmarkFrames("", np.array([t]), w[None], np.asarray(visibility, float).reshape(1, -1))
+        seen = bool(one.seen(mapping.upper_body)[0])
+        filtered = self._filter(t, w if seen else np.full_like(w, np.nan))
+        mapped, drop = MapLandmarks(filtered, mapping, seen)
+        if mapped is None:
+            poses = np.full(POSE_SIZE, np.nan)
+        else:
+            poses = pack_poses(mapped[0], rotations_to_quaternions(mapped[1]))
+        ratios = (float(right_ratio), float(left_ratio))
+        if seen and not all(math.isfinite(r) for r in mapping.hands_relaxed):
+            self._calibrate_hands(one, ratios)
+        right, left = mapping.closures(*ratios)
+        return CameraFrame(float(t), poses, right, left, int(drop))
+
+    def _calibrate_hands(self, one: LandmarkFrames, ratios) -> None:
+        if not one.arms_down(self.mapping.upper_body)[0]:
+            return
+        relaxed = list(self.mapping.hands_relaxed)
+        for i, r in enumerate(ratios):
+            if math.isfinite(relaxed[i]) or not math.isfinite(r):
+                continue
+            self._late[i].append(r)
+            if len(self._late[i]) >= HAND_LATE_CALIBRATION_FRAMES:
+                relaxed[i] = float(np.median(self._late[i]))
+        self.mapping.hands_relaxed = tuple(relaxed)
 
 
 class RecordedCameraFrames:
-    """A video's frames (LandmarkFrames), mapped once with ``mapping``, played in simulated time:
-    at t the last frame at or before t; one frame period after the last, nobody (the operator gone)."""
+    """A video's frames (LandmarkFrames) through a LandmarkPipeline once, in order, played in
+    simulated time: at t the last frame at or before t; one frame period after the last, nobody
+    (the operator gone)."""
 
-    def __init__(self, frames: LandmarkFrames, mapping: LandmarkMapping):
+    def __init__(self, frames: LandmarkFrames, mapping: LandmarkMapping,
+                 filter_config: LandmarkFilterConfig | None = None):
         self.source = frames.source
         self._t = np.asarray(frames.times_s, float)
-        seen = frames.seen(mapping.upper_body)  # a landmark the mapping needs unseen: nobody (a lost operator)
-        self._poses = np.array([poses_from_landmarks(w, mapping) if ok else np.full(POSE_SIZE, np.nan)
-                                for w, ok in zip(frames.world, seen)])
         n = len(self._t)
         right = frames.right_hand if len(frames.right_hand) else np.full(n, np.nan)
         left = frames.left_hand if len(frames.left_hand) else np.full(n, np.nan)
-        closures = np.array([mapping.closures(r, l_) for r, l_ in zip(right, left)]).reshape(n, 2)
-        self._right, self._left = closures[:, 0], closures[:, 1]
+        pipeline = LandmarkPipeline(mapping, filter_config)
+        self._frames = [pipeline(t, w, v, r, l_) for t, w, v, r, l_ in
+                        zip(self._t, frames.world, frames.visibility, right, left)]
         self.frame_period = float(np.median(np.diff(self._t))) if len(self._t) > 1 else 1.0 / 30.0
         self.duration = float(self._t[-1])
         self.mapping = mapping
+
+    def drops(self) -> dict:
+        """How many of the recording's frames gave no body, by reason (pose_landmarks.Drop)."""
+        counts = collections.Counter(f.drop for f in self._frames)
+        return {d.name[1:]: counts.get(int(d), 0) for d in Drop if d is not Drop.kNone}
 
     def frame_at(self, t: float) -> CameraFrame | None:
         if t > self.duration + self.frame_period + 1e-9:
             return None
         k = max(int(np.searchsorted(self._t, t + 1e-9, side="right")) - 1, 0)
-        return CameraFrame(float(self._t[k]), self._poses[k], float(self._right[k]), float(self._left[k]))
+        return self._frames[k]
 
     def close(self) -> None:
         """Nothing to release (a live camera's frames stop their worker here)."""
@@ -122,6 +196,8 @@ class _State:
     seen: int = 0
     lost: int = 0
     k: int = 0
+    last_frame: float = float("nan")  # the time of the last frame counted in ``drops``
+    drops: tuple = (0, 0, 0)  # frames that gave no body: not seen, impossible, degenerate (Drop 1-3)
 
 
 class CameraOperator(LeafSystem):
@@ -138,7 +214,9 @@ class CameraOperator(LeafSystem):
         - co_contraction_proxy
         - camera_status
 
-    ``camera_status`` is (person seen 0/1, frames seen, frames without the person).
+    ``camera_status`` is (person seen 0/1, ticks with the person, ticks without, then the
+    camera's frames that gave no body so far by reason: not seen, impossible, degenerate
+    (pose_landmarks.Drop)).
     """
 
     def __init__(self, frames, period: float = 1.0 / 80.0, emg_rate: float = 1000.0, emg_amplitude: float = 1.0,
@@ -158,8 +236,8 @@ class CameraOperator(LeafSystem):
         self.DeclareAbstractOutputPort("emg", lambda: AbstractValue.Make(np.zeros((0, 2))),
                                        lambda ctx, v: v.set_value(s(ctx).emg), t)
         self.DeclareVectorOutputPort("co_contraction_proxy", 1, lambda ctx, o: o.SetAtIndex(0, s(ctx).activation), t)
-        self.DeclareVectorOutputPort("camera_status", 3, lambda ctx, o: o.SetFromVector(
-            [float(np.isfinite(s(ctx).poses[0])), s(ctx).seen, s(ctx).lost]), t)
+        self.DeclareVectorOutputPort("camera_status", 6, lambda ctx, o: o.SetFromVector(
+            [float(np.isfinite(s(ctx).poses[0])), s(ctx).seen, s(ctx).lost, *s(ctx).drops]), t)
 
     @property
     def frames(self):
@@ -182,8 +260,14 @@ class CameraOperator(LeafSystem):
     def _update(self, context, state):
         old = context.get_abstract_state(self._state).get_value()
         new = _State(hand=old.hand, hand_pending=old.hand_pending, seen=old.seen, lost=old.lost, k=old.k + 1,
-                     clench=old.clench)
+                     clench=old.clench, last_frame=old.last_frame, drops=old.drops)
         frame = self._frames.frame_at(context.get_time())
+        if frame is not None and frame.time != old.last_frame:  # each camera frame counted once
+            new.last_frame = frame.time
+            if frame.drop != Drop.kNone:
+                drops = list(old.drops)
+                drops[int(frame.drop) - 1] += 1
+                new.drops = tuple(drops)
         person = frame is not None and bool(np.all(np.isfinite(frame.poses)))
         if person:
             new.poses, new.frame_time = frame.poses, frame.time

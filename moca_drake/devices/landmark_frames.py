@@ -90,6 +90,13 @@ def hand_closure(ratio: float, relaxed: float = HAND_RELAXED_RATIO) -> float:
 STRAIGHT_DEG = 30.0
 
 
+#: The calibration's arms at the sides (arms_down): the upper arms within ARM_DOWN_DEG of the
+#: trunk's axis, the forearms within FOREARM_DOWN_DEG (a relaxed elbow bends by 10-30°; the
+#: standing woman of tests/data: upper arms 5-12°, forearms 8-20°). A T-pose is at 90°.
+ARM_DOWN_DEG = 35.0
+FOREARM_DOWN_DEG = 50.0
+
+
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     n = float(np.linalg.norm(a) * np.linalg.norm(b))
     return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b) / n)))) if n > 1e-12 else 180.0
@@ -128,6 +135,26 @@ class LandmarkFrames:
             for s in ("left", "right"):
                 thigh, shank = w[LM[f"{s}_hip"]] - w[LM[f"{s}_knee"]], w[LM[f"{s}_knee"]] - w[LM[f"{s}_ankle"]]
                 ok &= _angle_deg(thigh, shank) <= STRAIGHT_DEG and _angle_deg(trunk, thigh) <= STRAIGHT_DEG
+            out[k] = ok
+        return out
+
+    def arms_down(self, upper_body: bool = False) -> np.ndarray:
+        """(T,) whether each frame shows both arms at the sides, the calibration's posture (the
+        paper's starting pose, Sec. IV): seen (``upper_body``: the upper body's landmarks), each
+        upper arm within ARM_DOWN_DEG of the trunk's axis pointing down (mid-shoulders to
+        mid-hips) and, standing, each forearm within FOREARM_DOWN_DEG of it. A T-pose, an arm
+        raised or the hands on the hips are not it."""
+        seen = self.seen(upper_body)
+        out = np.zeros(len(self.times_s), bool)
+        for k in np.flatnonzero(seen):
+            w = self.world[k]
+            down = 0.5 * (w[LM["left_hip"]] + w[LM["right_hip"]]) - 0.5 * (w[LM["left_shoulder"]] + w[LM["right_shoulder"]])
+            ok = True
+            for s in ("left", "right"):
+                upper = w[LM[f"{s}_elbow"]] - w[LM[f"{s}_shoulder"]]
+                fore = w[LM[f"{s}_wrist"]] - w[LM[f"{s}_elbow"]]
+                ok &= _angle_deg(upper, down) <= ARM_DOWN_DEG
+                ok &= upper_body or _angle_deg(fore, down) <= FOREARM_DOWN_DEG
             out[k] = ok
         return out
 

@@ -30,17 +30,17 @@ the limbs, more at the spine and the hands).
 """
 
 from dataclasses import dataclass
+import enum
 import math
 
 import numpy as np
 
-from moca_drake.devices.landmark_frames import (CAMERA_TO_WORLD, HAND_RELAXED_RATIO, LM, MIN_LIMB_VISIBILITY,
+from moca_drake.devices.landmark_frames import (CAMERA_TO_WORLD, LM, MIN_LIMB_VISIBILITY,
                                                 MIN_VISIBILITY, NUM_LANDMARKS, REQUIRED, UPPER_REQUIRED,
                                                 LandmarkFrames, hand_closure)
 from moca_drake.errors import InputError
 from moca_drake.human.body_model import (INDEX, NUM_SEGMENTS, BodyModel, BodyModelFromOffsets, ForwardKinematics,
                                          MakeBodyModel, Subject)
-from moca_drake.human.pose_gate import PoseGateConfig
 from moca_drake.rotations import rotation_exp, rotation_log
 
 
@@ -58,6 +58,9 @@ _SHOULDER_OVER_ANKLE_H = _shoulder_over_ankle()
 #: Contini's joint centres give 0.332: MediaPipe's shoulder and wrist points lie inside theirs).
 #: The upper-body calibration takes the stature from it, so both calibrations agree.
 _ARM_H = 0.295
+#: A hand's relaxed ratio is measured on at least this many frames that show it (hands are found
+#: in fewer frames than the body; a handful of frames is no measure).
+HAND_CALIBRATION_FRAMES = 5
 
 
 class _Degenerate(Exception):
@@ -225,22 +228,25 @@ class LandmarkMapping:
     level: np.ndarray  # (3, 3) camera tilt removed (LevelingFromLandmarks)
     body: BodyModel
     anchor: np.ndarray  # (2,) where the feet's midpoint stands in the world (x, y)
-    # The person's relaxed finger ratios (right, left): their hands' closure 0 (hand_closure).
-    hands_relaxed: tuple = (HAND_RELAXED_RATIO, HAND_RELAXED_RATIO)
+    # The person's relaxed finger ratios (right, left): their hands' closure 0 (hand_closure);
+    # NaN for a hand not yet calibrated (not seen relaxed: its closure is unknown, NaN).
+    hands_relaxed: tuple = (math.nan, math.nan)
     # Only the upper body in view: the trunk upright, turning with the shoulders; the legs hang
     # from the pelvis; no feet (Locomotion's input stays neutral, as an upper-body suit's).
     upper_body: bool = False
 
     def closures(self, right_ratio: float, left_ratio: float) -> tuple[float, float]:
-        """The hands' closures (NaN where unseen) from their finger ratios."""
-        return hand_closure(right_ratio, self.hands_relaxed[0]), hand_closure(left_ratio, self.hands_relaxed[1])
+        """The hands' closures from their finger ratios: NaN where the hand is unseen or was
+        never seen relaxed (no calibration of that hand: what a fist is for it is unknown)."""
+        return tuple(hand_closure(r, relaxed) if math.isfinite(relaxed) else math.nan
+                     for r, relaxed in zip((right_ratio, left_ratio), self.hands_relaxed))
 
 
 def MakeLandmarkMapping(frames: LandmarkFrames, mass: float, which=None, upper_body: bool | None = None
                         ) -> LandmarkMapping:
     """The mapping calibrated on the frames ``which`` (default every seen one) of a standing person,
     hands relaxed: the leveling, the body model, the feet's midpoint placed at the world's origin,
-    and the hands' relaxed finger ratios (medians; HAND_RELAXED_RATIO for a hand not seen).
+    and the hands' relaxed finger ratios (medians; NaN for a hand not seen: uncalibrated).
     ``upper_body`` None: the whole body if some calibration frame shows it, else the upper body."""
     if upper_body is None:
         full = frames.seen() if which is None else which & frames.seen()
@@ -252,54 +258,84 @@ def MakeLandmarkMapping(frames: LandmarkFrames, mass: float, which=None, upper_b
     for ratios in (frames.right_hand, frames.left_hand):
         r = np.asarray(ratios, float)[seen] if len(ratios) else np.zeros(0)
         r = r[np.isfinite(r)]
-        relaxed.append(float(np.median(r)) if r.size else HAND_RELAXED_RATIO)
+        relaxed.append(float(np.median(r)) if r.size >= HAND_CALIBRATION_FRAMES else math.nan)
     return LandmarkMapping(level=level, body=body, anchor=np.zeros(2), hands_relaxed=tuple(relaxed),
                            upper_body=bool(upper_body))
 
 
-def SegmentPosesFromLandmarks(landmarks: np.ndarray, mapping: LandmarkMapping):
-    """One frame of pose world landmarks (33, 3, camera axes) → the 23 segments' origins (23, 3)
-    and orientations (23, 3, 3, world from segment, this project's frames), as the module
-    docstring describes; None if a REQUIRED landmark is not finite, a limb's length is not the
-    calibrated body's (_plausible), or the landmarks define no frame (coincident points: what no
-    person gives)."""
+class Drop(enum.IntEnum):
+    """Why a camera frame gives no body (counted per reason: operator_rejected_frames)."""
+
+    kNone = 0  # the frame is mapped
+    kNotSeen = 1  # a landmark the mapping needs not finite or below its visibility (LandmarkFrames.seen)
+    kImpossible = 2  # limbs no person of the calibrated body has (_Impossible)
+    kDegenerate = 3  # landmarks that define no frame (coincident points)
+
+
+#: What no person of the calibrated body can show, whatever a monocular estimate's error: the
+#: limbs as a whole (the median of the eight limb lengths over the calibrated body's) scaled by
+#: more than SCALE_RANGE (someone else detected, a collapsed or exploded estimate), or one limb
+#: beyond LIMB_RANGE of its calibrated length. The lifting keeps every length rigid at its
+#: calibrated value, so within these bounds a limb's apparent length changes nothing but its
+#: direction. Measured on the real people of tests/data (docs/operators.md): limbs within
+#: 0.62-1.45 of the calibration, their median within 0.84-1.15 (a T-pose, one-leg stance, tai
+#: chi, walking toward the camera); a frame of half size (the fault matrix) is refused.
+SCALE_RANGE = (0.6, 1.6)
+LIMB_RANGE = (0.35, 2.5)
+
+
+def MapLandmarks(landmarks: np.ndarray, mapping: LandmarkMapping, seen: bool = True):
+    """One frame of pose world landmarks (33, 3, camera axes) → ((positions (23, 3), orientations
+    (23, 3, 3)) or None, Drop): the 23 segments' origins and orientations (world from segment,
+    this project's frames) as the module docstring describes, or why there is none: ``seen``
+    False or a required landmark not finite (kNotSeen), limbs no person of this body has
+    (kImpossible), or landmarks that define no frame (kDegenerate)."""
     L = np.asarray(landmarks, float)
     required = UPPER_REQUIRED if mapping.upper_body else REQUIRED
-    if L.shape != (NUM_LANDMARKS, 3) or not np.all(np.isfinite(L[[LM[n] for n in required]])):
-        return None
-    if not _plausible(_world(L, mapping.level), mapping.body, mapping.upper_body):
-        return None
+    if not seen or L.shape != (NUM_LANDMARKS, 3) or not np.all(np.isfinite(L[[LM[n] for n in required]])):
+        return None, Drop.kNotSeen
+    if _Impossible(_world(L, mapping.level), mapping.body, mapping.upper_body):
+        return None, Drop.kImpossible
     try:
         positions, R = _segment_poses(L, mapping)
     except _Degenerate:
-        return None
+        return None, Drop.kDegenerate
     if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(R))):
-        return None
-    return positions, R
+        return None, Drop.kDegenerate
+    return (positions, R), Drop.kNone
 
 
-#: The limbs whose landmark lengths are checked against the calibrated body: (landmark, landmark,
+def SegmentPosesFromLandmarks(landmarks: np.ndarray, mapping: LandmarkMapping):
+    """MapLandmarks' poses: (positions, orientations), or None where the frame gives no body."""
+    return MapLandmarks(landmarks, mapping)[0]
+
+
+#: The limbs whose landmark lengths are compared with the calibrated body: (landmark, landmark,
 #: the segment whose offset is that length).
 _LIMBS = tuple((f"{s}_{a}", f"{s}_{b}", f"{side}{segment}") for s, side in (("left", "Left"), ("right", "Right"))
                for a, b, segment in (("shoulder", "elbow", "ForeArm"), ("elbow", "wrist", "Hand"),
                                      ("hip", "knee", "LowerLeg"), ("knee", "ankle", "Foot")))
-_GATE = PoseGateConfig()
 
 
-def _plausible(W: np.ndarray, body: BodyModel, upper_body: bool = False) -> bool:
-    """Whether a frame's limbs (upper arms, forearms, thighs, shanks, leveled landmarks) are as
-    long as the calibrated body's within the pose gate's tolerance (max(30 %, 3 cm)): the rigid
-    body of the mapping would hide a frame that is not this person (a detection on someone else,
-    a collapsed estimate), which the gate downstream cannot see. Measured on the clip of
-    tests/data: its limbs stay within 0.76-1.30 of the calibration."""
+def LimbRatios(W: np.ndarray, body: BodyModel, upper_body: bool = False) -> np.ndarray:
+    """Each limb's landmark length (leveled landmarks ``W``) over the calibrated body's: upper
+    arms, forearms and (not ``upper_body``) thighs and shanks."""
+    out = []
     for a, b, segment in _LIMBS:
-        if upper_body and "Leg" in segment or upper_body and segment.endswith("Foot"):
+        if upper_body and ("Leg" in segment or segment.endswith("Foot")):
             continue
         expected = float(np.linalg.norm(body.offsets[INDEX[segment]]))
-        d = float(np.linalg.norm(W[LM[a]] - W[LM[b]]))
-        if abs(d - expected) > max(_GATE.length_tolerance_relative * expected, _GATE.length_tolerance_absolute):
-            return False
-    return True
+        out.append(float(np.linalg.norm(W[LM[a]] - W[LM[b]])) / max(expected, 1e-9))
+    return np.array(out)
+
+
+def _Impossible(W: np.ndarray, body: BodyModel, upper_body: bool = False) -> bool:
+    """Whether a frame's limbs are what no person of the calibrated body shows (SCALE_RANGE,
+    LIMB_RANGE)."""
+    r = LimbRatios(W, body, upper_body)
+    scale = float(np.median(r))
+    return not (SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]
+                and np.all((r >= LIMB_RANGE[0]) & (r <= LIMB_RANGE[1])))
 
 
 def _segment_poses(L: np.ndarray, mapping: LandmarkMapping):

@@ -22,8 +22,8 @@ import time
 import numpy as np
 
 from moca_drake.devices.mediapipe_pose import MediaPipeDetector
-from moca_drake.devices.camera_operator import CALIBRATION_S, CameraFrame, poses_from_landmarks
-from moca_drake.devices.landmark_frames import NUM_LANDMARKS, LandmarkFrames, SaveLandmarks
+from moca_drake.devices.camera_operator import CALIBRATION_S, CameraFrame, LandmarkPipeline
+from moca_drake.devices.landmark_frames import LandmarkFrames, SaveLandmarks
 from moca_drake.devices.pose_landmarks import LandmarkMapping, MakeLandmarkMapping
 from moca_drake.errors import InputError
 
@@ -114,6 +114,7 @@ class LiveCameraFrames:
         self._lock = threading.Lock()
         self._latest = None  # (CameraFrame, received at)
         self._mapping: LandmarkMapping | None = None
+        self._pipeline: LandmarkPipeline | None = None
         self._frames = self._lost = 0
         self._estimator_s = collections.deque(maxlen=10000)  # the newest frames' (minutes at 30 fps)
         self._latency_s = collections.deque(maxlen=10000)
@@ -167,6 +168,7 @@ class LiveCameraFrames:
             notify(f"moca-drake: webcam {self.source!r}: stand upright facing the camera, whole body in view, arms "
                    f"at your sides, for {CALIBRATION_S:.0f} s ...")
         times, world, visibility, hands, legs, standing = [], [], [], [], [], []
+        told = None  # what the person was last told to do
         first = None  # the capture time of the first usable frame (standing straight, or an upper body)
         deadline = time.monotonic() + c.calibration_timeout
         while time.monotonic() < deadline:
@@ -186,23 +188,30 @@ class LiveCameraFrames:
             visibility.append(v)
             hands.append(payload[3:5])
             legs.append(bool(frame.seen()[0]))
-            standing.append(bool(frame.standing()[0]))
             # The whole body if it is in view in most frames so far, else the upper body only.
             whole = sum(legs) >= 0.5 * len(legs)
-            usable = standing if whole else [True] * len(times)
+            straight = bool(frame.standing()[0]) if legs[-1] else False
+            arms = bool(frame.arms_down(not legs[-1])[0])
+            standing.append((straight or not whole) and arms)
+            wrong = (None if standing[-1] else "arms at your sides (not a T-pose, no arm raised)" if not arms
+                     else "stand straight (knees and hips straight)")
+            if notify is not None and wrong is not None and wrong != told:
+                notify(f"moca-drake: webcam {self.source!r}: waiting for the calibration posture: {wrong} ...")
+            told = wrong if wrong is not None else told
+            usable = standing
             firsts = [t for t, ok in zip(times, usable) if ok]
             first = firsts[0] if firsts else None
             if first is not None and captured - first >= CALIBRATION_S:
                 break
         else:
-            raise InputError(f"webcam {self.source!r}: nobody seen standing straight (or, seated, the shoulders and "
-                             f"arms) for {CALIBRATION_S:.0f} s within {c.calibration_timeout:.0f} s: stand in full "
-                             "view of the camera.")
+            raise InputError(f"webcam {self.source!r}: nobody seen standing straight with the arms at the sides (or, "
+                             f"seated, upright with the arms down) for {CALIBRATION_S:.0f} s within "
+                             f"{c.calibration_timeout:.0f} s: stand in full view of the camera, arms at your sides.")
         hands = np.array(hands, float).reshape(-1, 2)
         frames = LandmarkFrames(f"webcam {self.source!r}", np.array(times), np.array(world), np.array(visibility),
                                 hands[:, 0], hands[:, 1])
-        which = np.array(standing) if whole else None
-        self._mapping = MakeLandmarkMapping(frames, mass, which, upper_body=not whole)
+        self._mapping = MakeLandmarkMapping(frames, mass, np.array(standing), upper_body=not whole)
+        self._pipeline = LandmarkPipeline(self._mapping)
 
     def _keep(self, payload) -> None:
         if self._record_path is not None:
@@ -224,18 +233,13 @@ class LiveCameraFrames:
             if kind != "frame":
                 self._ended, self._error = True, payload if kind == "error" else None
                 return
-            captured, w, _, right, left, estimator = payload
+            captured, w, v, right, left, estimator = payload
             self._keep(payload)
-            poses = poses_from_landmarks(w if w.shape == (NUM_LANDMARKS, 3) else np.full((NUM_LANDMARKS, 3), np.nan),
-                                         self._mapping)
-            frame = LandmarkFrames("", np.array([captured]), w[None], payload[2][None])
-            if not frame.seen(self._mapping.upper_body)[0]:
-                poses = np.full_like(poses, np.nan)
-            right, left = self._mapping.closures(right, left)
+            frame = self._pipeline(captured, w, v, right, left)
             with self._lock:
-                self._latest = (CameraFrame(captured, poses, right, left), time.monotonic())
+                self._latest = (frame, time.monotonic())
                 self._frames += 1
-                self._lost += int(not np.isfinite(poses[0]))
+                self._lost += int(not np.isfinite(frame.poses[0]))
                 self._estimator_s.append(estimator)
 
     def frame_at(self, t: float) -> CameraFrame | None:
@@ -255,7 +259,7 @@ class LiveCameraFrames:
             self._last_read = frame.time
             with self._lock:
                 self._latency_s.append(now - frame.time)
-        return CameraFrame(frame.time - self.origin, frame.poses, frame.right_hand, frame.left_hand)
+        return CameraFrame(frame.time - self.origin, frame.poses, frame.right_hand, frame.left_hand, frame.drop)
 
     def status(self) -> dict:
         """Frames received and without the person, whether the camera has ended (and the worker's

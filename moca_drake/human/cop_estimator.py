@@ -15,13 +15,41 @@ from moca_drake.human.support_polygon import DeadZoneMeasure, dead_zone_displace
 # order of FootPoints (right heel, right toe tip, left heel, left toe tip).
 _FEET = np.array([INDEX["RightFoot"], INDEX["RightToe"], INDEX["LeftFoot"], INDEX["LeftToe"]])
 
+#: Which feet bear weight: a foot is lifted once its lowest contact point (heel or toe tip) is
+#: FOOT_LIFT_M above the lowest of both feet's, and bears weight again below FOOT_LAND_M (the
+#: hysteresis keeps a heel that rises a little in a lean, or a camera's jitter of 1-2 cm, from
+#: toggling it). A walker's swing foot clears the floor by 1-2 cm at mid-swing but its heel rises
+#: 0.1-0.2 m after toe-off (Winter, "Biomechanics and Motor Control of Human Movement"); a foot
+#: raised to stand on the other is higher still.
+FOOT_LIFT_M = 0.05
+FOOT_LAND_M = 0.025
+#: Stepping is not leaning: the lean command (ΔCP) is given only once both feet have borne weight
+#: for STANCE_SETTLE_S. A walker's double support lasts 0.1-0.2 s of each step (about 10 % of the
+#: gait cycle each, Winter), so a person walking, stepping or balancing on one leg commands
+#: nothing; one who stops and stands leans again half a second later.
+STANCE_SETTLE_S = 0.5
+#: ... standing still: a foot moved by more than STEP_M relative to the other (the heels'
+#: horizontal offset) restarts the settling, so a step is caught whether or not the lifted
+#: foot's height shows it (a camera's legs, whose depth is uncertain).
+STEP_M = 0.05
+#: The breadth of a foot, 0.055 H (Drillis & Contini, Winter Fig. 4.1): on one foot the support
+#: polygon is that foot's heel and toe tip widened by half of it on each side.
+FOOT_BREADTH_H = 0.055
+
 
 @njit(cache=True)
-def _estimate(x, d, heel, toe_tip, feet, scale, out) -> bool:
+def _estimate(x, d, heel, toe_tip, feet, scale, half_breadth, lift, land, settle, step, contact, out) -> bool:
     """One frame of CopEstimator in one compiled call: the poses unpacked (unpack_poses), the
-    SESC CoM c = r_0 + Σ R_i d_i (SescModel.com), the foot points (FootPoints) and ΔCP in the
-    stance frame (dead_zone_displacement); out[:7] = (CoP, CoM, ΔCP). False for a bad frame (not
-    finite, a degenerate quaternion, no support polygon), ``out`` then untouched."""
+    SESC CoM c = r_0 + Σ R_i d_i (SescModel.com), the foot points (FootPoints), which feet bear
+    weight (``contact`` (5: right, left, the frames both have stood still since, and the heels'
+    offset then), updated in place with the FOOT_LIFT_M / FOOT_LAND_M hysteresis), and ΔCP in
+    the stance frame
+    (dead_zone_displacement) of the support polygon of the feet that bear weight: both feet's
+    hull, or one foot's heel and toe tip widened by ``half_breadth`` on each side; ΔCP = 0 unless
+    both feet have borne weight, neither moving by more than ``step`` relative to the other, for
+    ``settle`` frames (stepping is not leaning); out[:7] = (CoP,
+    CoM, ΔCP). False for a bad frame (not finite, a degenerate quaternion, no support polygon),
+    ``out`` and ``contact`` then untouched."""
     a = x.reshape(NUM_SEGMENTS, 7)
     R = np.empty((NUM_SEGMENTS, 3, 3))
     if not _unpack(a, R):
@@ -32,15 +60,57 @@ def _estimate(x, d, heel, toe_tip, feet, scale, out) -> bool:
         for i in range(NUM_SEGMENTS):
             c += R[i, j, 0] * d[i, 0] + R[i, j, 1] * d[i, 1] + R[i, j, 2] * d[i, 2]
         com[j] = c
-    pts = np.empty((4, 2))
+    pts = np.empty((4, 3))
     for k in range(4):
         i = feet[k]
         r = heel if k % 2 == 0 else toe_tip
-        for j in range(2):
+        for j in range(3):
             pts[k, j] = a[i, j] + R[i, j, 0] * r[0] + R[i, j, 1] * r[1] + R[i, j, 2] * r[2]
-    displacement = np.empty(2)
-    if not dead_zone_displacement(pts, scale, com[:2], displacement):
+    if not math.isfinite(pts.ravel().dot(pts.ravel())):
         return False
+    ground = min(pts[0, 2], pts[1, 2], pts[2, 2], pts[3, 2])
+    bearing = np.empty(2)
+    for f in range(2):
+        clearance = min(pts[2 * f, 2], pts[2 * f + 1, 2]) - ground
+        bearing[f] = contact[f]
+        if contact[f] > 0.5 and clearance > lift:
+            bearing[f] = 0.0
+        elif contact[f] < 0.5 and clearance < land:
+            bearing[f] = 1.0
+    if bearing[0] < 0.5 and bearing[1] < 0.5:  # the lowest foot touches the floor by definition
+        lowest = 0 if min(pts[0, 2], pts[1, 2]) <= min(pts[2, 2], pts[3, 2]) else 1
+        bearing[lowest] = 1.0
+    polygon = np.empty((4, 2))
+    if bearing[0] > 0.5 and bearing[1] > 0.5:
+        for k in range(4):
+            polygon[k, 0], polygon[k, 1] = pts[k, 0], pts[k, 1]
+    else:
+        f = 0 if bearing[0] > 0.5 else 1
+        i = feet[2 * f]  # the foot segment: its y axis is the foot's breadth
+        wx, wy = R[i, 0, 1], R[i, 1, 1]
+        norm = math.sqrt(wx * wx + wy * wy)
+        if norm < 1e-9:
+            return False
+        wx, wy = half_breadth * wx / norm, half_breadth * wy / norm
+        for k, side in ((0, 1.0), (2, -1.0)):  # (heel, toe) on the left edge, then on the right
+            polygon[k, 0], polygon[k, 1] = pts[2 * f, 0] + side * wx, pts[2 * f, 1] + side * wy
+            polygon[k + 1, 0], polygon[k + 1, 1] = pts[2 * f + 1, 0] + side * wx, pts[2 * f + 1, 1] + side * wy
+    displacement = np.empty(2)
+    if not dead_zone_displacement(polygon, scale, com[:2], displacement):
+        return False
+    double = bearing[0] > 0.5 and bearing[1] > 0.5
+    contact[0], contact[1] = bearing[0], bearing[1]
+    ox, oy = pts[0, 0] - pts[2, 0], pts[0, 1] - pts[2, 1]  # right heel from left heel
+    if not math.isfinite(contact[3]):  # the first frame: the offset to hold from now on
+        contact[3], contact[4] = ox, oy
+    still = (ox - contact[3]) ** 2 + (oy - contact[4]) ** 2 <= step * step
+    if double and still:
+        contact[2] = min(contact[2] + 1.0, settle)
+    else:
+        contact[2] = 0.0
+        contact[3], contact[4] = ox, oy
+    if contact[2] < settle:
+        displacement[0] = displacement[1] = 0.0
     out[0], out[1] = com[0], com[1]
     out[2], out[3], out[4] = com[0], com[1], com[2]
     out[5], out[6] = displacement[0], displacement[1]
@@ -60,8 +130,14 @@ class CopEstimator(LeafSystem):
     body model's contact points) and the dead-zone that polygon scaled to ``dead_zone_fraction`` of
     its area (or size); ΔCP = 0 inside the dead-zone, else the vector from its closest point to the
     CoP, expressed in the stance frame (x along the feet's mean heel-to-toe direction, y to the
-    left), the frame the virtual torques map onto the robot's base frame. A frame that is not finite
-    or has a degenerate quaternion gives ΔCP = 0 and ``fault`` = 1.
+    left), the frame the virtual torques map onto the robot's base frame. Only the feet that bear
+    weight make the support polygon: a foot whose lowest point is FOOT_LIFT_M above the other
+    foot's is lifted (back on the floor below FOOT_LAND_M), and on one foot the polygon is that
+    foot's, its heel and toe tip widened by FOOT_BREADTH_H; and ΔCP is 0 until both feet have
+    borne weight for STANCE_SETTLE_S (the paper's operator leans standing on both feet: a person
+    stepping, walking or balancing on one leg, whose CoP the static SESC does not give, commands
+    nothing). A frame that is not finite or has a degenerate quaternion gives ΔCP = 0 and
+    ``fault`` = 1.
 
     .. pydrake_system::
 
@@ -73,6 +149,9 @@ class CopEstimator(LeafSystem):
         - com_estimated
         - cop_displacement
         - fault
+        - feet_in_contact
+
+    ``feet_in_contact`` is (right, left), 1 where the foot bears weight.
     """
 
     def __init__(self, sesc: SescModel, body: BodyModel, period: float = 1.0 / 80.0,
@@ -89,12 +168,17 @@ class CopEstimator(LeafSystem):
         self._heel = np.asarray(body.heel, float)
         self._toe_tip = np.asarray(body.toe_tip, float)
         self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
-        # State: CoP (2), CoM (3), ΔCP (2), fault (1).
-        self._state = self.DeclareDiscreteState(8)
+        self._half_breadth = 0.5 * FOOT_BREADTH_H * float(body.subject.height)
+        self._settle = float(max(1, round(STANCE_SETTLE_S / period)))
+        # State: CoP (2), CoM (3), ΔCP (2), fault (1), feet bearing weight (2: both at the start),
+        # the frames both have stood still since (settled at the start) and the heels' offset
+        # then (NaN: the first frame sets it).
+        self._state = self.DeclareDiscreteState(np.array([0.0] * 8 + [1.0, 1.0, self._settle, np.nan, np.nan]))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, sl in (("cop_estimated", slice(0, 2)), ("com_estimated", slice(2, 5)),
-                         ("cop_displacement", slice(5, 7)), ("fault", slice(7, 8))):
+                         ("cop_displacement", slice(5, 7)), ("fault", slice(7, 8)),
+                         ("feet_in_contact", slice(8, 10))):
             self.DeclareVectorOutputPort(name, sl.stop - sl.start,
                                          lambda c, o, sl=sl: o.SetFromVector(c.get_discrete_state(self._state).value()[sl]),
                                          ticket)
@@ -109,7 +193,8 @@ class CopEstimator(LeafSystem):
     def _update(self, context, discrete_state):
         out = discrete_state.get_mutable_value(self._state)
         x = np.ascontiguousarray(self._poses.Eval(context), dtype=float)
-        if _estimate(x, self._d, self._heel, self._toe_tip, _FEET, self._scale, out):
+        if _estimate(x, self._d, self._heel, self._toe_tip, _FEET, self._scale, self._half_breadth, FOOT_LIFT_M,
+                     FOOT_LAND_M, self._settle, STEP_M, out[8:13], out):
             out[7] = 0.0
         else:
             out[5:7] = 0.0

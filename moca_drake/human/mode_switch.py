@@ -40,7 +40,8 @@ class ModeSwitchConfig:
 class ModeSwitch(LeafSystem):
     """Locomotion ↔ Manipulation from arm gestures (Section IV, Fig. 3).
 
-    Arms at the sides: Locomotion. The right hand outside the cylinder around the body: Manipulation.
+    Arms at the sides: Locomotion. The right hand outside the cylinder around the body, the left
+    inside it: Manipulation (both hands outside, a T-pose or both arms raised, does not enter).
     To go back, the operator raises the left arm too (kSwitchingBack: the motion planner holds the
     target), then lowers both arms: Locomotion. Lowering the right arm alone keeps Manipulation (the
     robot arm is still being teleoperated); lowering the left alone from kSwitchingBack resumes
@@ -112,9 +113,11 @@ class ModeSwitch(LeafSystem):
                 s[k] = 0.0
         right, left = s[1] > 0.5, s[2] > 0.5
         phase = Phase(int(s[0]))
-        # The hold needs the hand beyond the outer radius on every frame: a hand that came to rest
-        # inside the hysteresis band after a swing keeps its flag but is not a raised arm.
-        raised = self._distance(a, "RightHand") > self._r_out
+        # The hold needs the right hand beyond the outer radius on every frame (a hand that came to
+        # rest inside the hysteresis band after a swing keeps its flag but is not a raised arm) and
+        # the left hand inside the cylinder (Sec. IV: the right arm raised, the left at the side;
+        # both hands out, a T-pose or both arms up, is no gesture of the paper's).
+        raised = self._distance(a, "RightHand") > self._r_out and not left
         target = {Phase.kLocomotion: Phase.kManipulation if raised else None,
                   Phase.kManipulation: Phase.kSwitchingBack if left else None,
                   Phase.kSwitchingBack: (Phase.kLocomotion if not (right or left)
