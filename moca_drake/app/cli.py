@@ -116,7 +116,9 @@ def _cmd_trigno_record(args) -> int:
 def _cmd_landmarks(args) -> int:
     """`landmarks`: a video's MediaPipe landmarks into an NPZ that `--operator landmarks:FILE`
     replays without MediaPipe (moca_drake.devices.landmark_frames.SaveLandmarks)."""
-    from moca_drake.devices.mediapipe_pose import ReadVideo, RequireMediaPipe
+    import numpy as np
+
+    from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress, RequireMediaPipe
     from moca_drake.devices.landmark_frames import SaveLandmarks
 
     out = Path(args.out)
@@ -127,18 +129,16 @@ def _cmd_landmarks(args) -> int:
     if not Path(args.video).is_file():
         raise InputError(f"{args.video}: no such video file.")
     RequireMediaPipe()
-    from tqdm import tqdm
-
-    with tqdm(desc=args.video, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
-        def progress(k, n):
-            bar.total = n or None
-            bar.update(k - bar.n)
-
-        frames = ReadVideo(args.video, progress=progress)
+    frames = ReadVideoWithProgress(args.video, quiet=args.quiet)
+    seen, upper = frames.seen(), frames.seen(True)
+    if not np.any(upper):
+        raise InputError(f"{args.video}: no person found in any of its {frames.num_frames} frames (MediaPipe Pose saw "
+                         "nobody with the shoulders and arms in view): no landmark file written.")
     SaveLandmarks(out, frames)
-    seen = frames.seen()
-    print(f"{out}: {frames.num_frames} frames over {frames.times_s[-1]:.2f} s, the whole person seen in "
-          f"{int(seen.sum())} of them")
+    print(f"{out}: {frames.num_frames} frames over {frames.times_s[-1]:.2f} s; the whole person seen in "
+          f"{int(seen.sum())}, the upper body only in {int((upper & ~seen).sum())}, nobody in "
+          f"{int((~upper).sum())}" + ("" if np.any(seen) else " (upper body only: Locomotion disabled when it "
+                                                              "drives the robot)"))
     return 0
 
 

@@ -33,7 +33,12 @@ def _summary(metrics: dict, outputs: dict) -> str:
     if "recording_duration_s" in metrics:
         lines.append(f"  the recording: {metrics['recording_duration_s']:.2f} s"
                      + (f", ended at {metrics['recording_ended_s']:.2f} s (the operator gone from then: the base "
-                        "stopped)" if "recording_ended_s" in metrics else ", played to its end"))
+                        "stopped" + (f", {metrics['base_speed_at_end_m_s']:.2f} m/s at the run's end)"
+                                    if "base_speed_at_end_m_s" in metrics else ")")
+                        if "recording_ended_s" in metrics else ", cut short by --duration"))
+    if "camera_prepass_s" in metrics:
+        lines.append(f"  the video's landmarks (MediaPipe, before the loop): {metrics['camera_prepass_s']:.1f} s; "
+                     f"end to end {metrics['end_to_end_realtime_factor']:.2f}x real time")
     if metrics.get("no_emg"):
         lines.append("  no EMG: the stiffness stayed at the tele-impedance's floor (the arm at its most compliant)")
     if metrics.get("operator_acquired") is False:
@@ -55,8 +60,8 @@ def _summary(metrics: dict, outputs: dict) -> str:
                      + ("; still lost at the end" if metrics.get("operator_lost_at_end") else ""))
     rejected = {k: v for k, v in metrics.get("operator_rejected_frames", {}).items() if v}
     if rejected:
-        lines.append("  operator frames rejected as implausible: " + ", ".join(f"{v} {k.replace('_', ' ')}"
-                                                                         for k, v in rejected.items()))
+        lines.append("  operator frames dropped or rejected: " + ", ".join(f"{v} {k.replace('_', ' ')}"
+                                                                      for k, v in rejected.items()))
     if "stream" in metrics:
         st = metrics["stream"]
         lines.append(f"  stream: newest pose at most {st['age_max_s']} s old, stalled {st['stalled_s']} s, dropped "

@@ -35,7 +35,12 @@ LIVE_LAG_WARNING_S = 0.1
 
 
 #: The metrics that depend on the wall clock, not on the simulation (they differ from run to run).
-TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s")
+TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s", "camera_prepass_s",
+                  "end_to_end_realtime_factor")
+#: After a recording's last frame the operator is gone and the base's desired velocity ramps to
+#: zero (AdmittanceConfig: 0.6 m/s at 2 m/s², 0.3 s); the run goes on this long (s) so that it
+#: ends with the robot at rest, not at the last frame's speed.
+RECORDING_RAMP_DOWN_S = 1.0
 
 #: The loop's AdvanceTo() chunk: its progress, stop and live-lag checks (and the grasp and sleep
 #: checks' restart).
@@ -134,7 +139,10 @@ def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSou
     if duration is not None:
         T = float(duration)
     elif operator_source.recorded:
-        T = float(teleop["operator"].duration)
+        # The recording's last frame, one frame period (then the operator is gone and the base
+        # stops), and the ramp-down: the run ends with the robot at rest.
+        operator = teleop["operator"]
+        T = float(operator.duration) + float(operator.frame_period) + RECORDING_RAMP_DOWN_S
     else:
         T = float(config.duration)
     simulator.Initialize()
@@ -266,17 +274,26 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
             warn(f"moca-drake: the session's landmarks: {operator_source.record} (--operator "
                  f"landmarks:{operator_source.record} replays it)")
     if operator_source.recorded:
-        # The recording's end is its end: the frames after it are not implausible ones.
-        end = float(operator.duration) + float(operator.frame_period)
-        metrics["recording_duration_s"] = round(float(operator.duration), 3)
-        if context.get_time() > end:
-            metrics["recording_ended_s"] = round(end, 3)
-            metrics.update(OperatorMetrics(log, until=end))
+        # The recording's end is its end: the operator's counts and state as they stood at its
+        # last frame (what follows is the recording having ended, not frames rejected).
+        last = float(operator.duration)
+        metrics["recording_duration_s"] = round(last, 3)
+        if context.get_time() > last + float(operator.frame_period):
+            metrics["recording_ended_s"] = round(last + float(operator.frame_period), 3)
+            metrics.update(OperatorMetrics(log, until=last))
+            if "plant_state" in log:
+                v = plant.num_positions() + np.array([plant.GetJointByName(n).velocity_start() for n in ("base_x", "base_y")])
+                metrics["base_speed_at_end_m_s"] = round(float(np.hypot(*log["plant_state"][-1, v])), 3) + 0.0
+    prepass = getattr(getattr(operator, "frames", None), "prepass_s", None)
+    if prepass is not None:
+        metrics["camera_prepass_s"] = round(float(prepass), 2)
     if operator_source.kind in ("mvnx", "stream") and not operator_source.emg and operator_source.trigno is None:
         metrics["no_emg"] = True  # the stiffness stays at the tele-impedance's floor
     metrics["sleep_events"] = [(round(t0, 2), e) for t0, e in sleep_events]
     metrics["wall_time_s"] = round(wall, 2)
     metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
+    if prepass is not None:  # the video's estimator before the loop, and the loop: the user's wait
+        metrics["end_to_end_realtime_factor"] = round(float(context.get_time()) / (wall + float(prepass)), 3)
     if operator_source.live:
         metrics["realtime_lag_max_s"] = round(lag_max, 3)
     if interrupted is not None:

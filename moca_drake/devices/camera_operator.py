@@ -33,9 +33,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from moca_drake.devices.landmark_filter import LandmarkFilter, LandmarkFilterConfig
-from moca_drake.devices.landmark_frames import NUM_LANDMARKS, LandmarkFrames
-from moca_drake.devices.pose_landmarks import Drop, LandmarkMapping, MakeLandmarkMapping, MapLandmarks, \
-    SegmentPosesFromLandmarks
+from moca_drake.devices.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames
+from moca_drake.devices.pose_landmarks import Drop, LandmarkMapping, LevelingFromAxis, MakeLandmarkMapping, \
+    MapLandmarks, SegmentPosesFromLandmarks, StandingAxis
+from moca_drake.human.cop_estimator import STANCE_SETTLE_S, STEP_M
 from moca_drake.errors import InputError
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.rotations import rotations_to_quaternions
@@ -116,6 +117,10 @@ class LandmarkPipeline:
         self.mapping = mapping
         self._filter = LandmarkFilter(filter_config)
         self._late = ([], [])  # the uncalibrated hands' ratios seen in the calibration posture
+        self._feet = None  # the heels' offset (right from left, m) the person stands with
+        self._stepped = False  # a step since the last leveling
+        self._still = []  # (time, standing axis) of the frames since the feet came to rest
+        self.relevels = 0  # how many times the leveling was taken anew after a step
 
     def __call__(self, t: float, world: np.ndarray, visibility: np.ndarray, right_ratio: float,
                  left_ratio: float) -> CameraFrame:
@@ -126,6 +131,8 @@ class LandmarkPipeline:
         one = LandmarkFrames("", np.array([t]), w[None], np.asarray(visibility, float).reshape(1, -1))
         seen = bool(one.seen(mapping.upper_body)[0])
         filtered = self._filter(t, w if seen else np.full_like(w, np.nan))
+        if seen and not mapping.upper_body:
+            self._relevel_after_steps(t, filtered)
         mapped, drop = MapLandmarks(filtered, mapping, seen)
         if mapped is None:
             poses = np.full(POSE_SIZE, np.nan)
@@ -136,6 +143,32 @@ class LandmarkPipeline:
             self._calibrate_hands(one, ratios)
         right, left = mapping.closures(*ratios)
         return CameraFrame(float(t), poses, right, left, int(drop))
+
+    def _relevel_after_steps(self, t: float, world: np.ndarray) -> None:
+        """The camera's leveling taken anew where the person comes to rest after a step: a
+        monocular estimate tilts a person who stands upright by the change of the camera's view
+        of them (a person walking toward a camera mounted high, tests/data: 5° to 23° over 2 s),
+        so an upright person at a new place would read as leaning. A step is a heel moving by
+        more than STEP_M relative to the other (cop_estimator's rule); once the heels have stayed
+        put for STANCE_SETTLE_S, the median standing axis of those frames is the new vertical
+        (LevelingFromAxis). A lean with the feet in place is never re-leveled."""
+        offset = (world[LM["right_heel"]] - world[LM["left_heel"]]) @ CAMERA_TO_WORLD.T
+        if not np.all(np.isfinite(offset)):
+            return
+        if self._feet is None:
+            self._feet = offset
+        if np.linalg.norm(offset - self._feet) > STEP_M:
+            self._feet, self._stepped, self._still = offset, True, []
+            return
+        if not self._stepped:
+            return
+        self._still.append((t, StandingAxis(world)))
+        if t - self._still[0][0] >= STANCE_SETTLE_S - 1e-9:
+            level = LevelingFromAxis(np.median([a for _, a in self._still], axis=0))
+            if level is not None:
+                self.mapping.level = level
+                self.relevels += 1
+            self._stepped, self._still = False, []
 
     def _calibrate_hands(self, one: LandmarkFrames, ratios) -> None:
         if not one.arms_down(self.mapping.upper_body)[0]:

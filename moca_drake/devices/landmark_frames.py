@@ -95,6 +95,9 @@ STRAIGHT_DEG = 30.0
 #: standing woman of tests/data: upper arms 5-12°, forearms 8-20°). A T-pose is at 90°.
 ARM_DOWN_DEG = 35.0
 FOREARM_DOWN_DEG = 50.0
+#: Seated at a desk the upper arms reach forward to it: 23-54° in the seated woman of tests/data
+#: (5th to 95th percentile), 12-44° in the signer's.
+ARM_DOWN_SEATED_DEG = 60.0
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -142,8 +145,9 @@ class LandmarkFrames:
         """(T,) whether each frame shows both arms at the sides, the calibration's posture (the
         paper's starting pose, Sec. IV): seen (``upper_body``: the upper body's landmarks), each
         upper arm within ARM_DOWN_DEG of the trunk's axis pointing down (mid-shoulders to
-        mid-hips) and, standing, each forearm within FOREARM_DOWN_DEG of it. A T-pose, an arm
-        raised or the hands on the hips are not it."""
+        mid-hips) and each forearm within FOREARM_DOWN_DEG of it; seated (``upper_body``), the
+        upper arms within ARM_DOWN_SEATED_DEG, the forearms free (hands on a desk or the lap).
+        A T-pose or an arm raised is not it."""
         seen = self.seen(upper_body)
         out = np.zeros(len(self.times_s), bool)
         for k in np.flatnonzero(seen):
@@ -153,7 +157,7 @@ class LandmarkFrames:
             for s in ("left", "right"):
                 upper = w[LM[f"{s}_elbow"]] - w[LM[f"{s}_shoulder"]]
                 fore = w[LM[f"{s}_wrist"]] - w[LM[f"{s}_elbow"]]
-                ok &= _angle_deg(upper, down) <= ARM_DOWN_DEG
+                ok &= _angle_deg(upper, down) <= (ARM_DOWN_SEATED_DEG if upper_body else ARM_DOWN_DEG)
                 ok &= upper_body or _angle_deg(fore, down) <= FOREARM_DOWN_DEG
             out[k] = ok
         return out

@@ -8,8 +8,13 @@ label (which assumes a mirrored selfie image) is not relied on. ReadVideo runs t
 video file frame by frame, with the file's own frame times.
 """
 
+import contextlib
 from dataclasses import dataclass
+import os
 from pathlib import Path
+import re
+import sys
+import tempfile
 import warnings
 
 import numpy as np
@@ -38,6 +43,36 @@ def _cv2():
     except ImportError as e:
         raise InputError(f"The webcam and video operators need OpenCV ({WEBCAM_EXTRA}): {e}.") from None
     return cv2
+
+
+#: MediaPipe's and TensorFlow Lite's own C++ notices at start (absl's "W0000 ..." lines, TFLite's
+#: "INFO: Created TensorFlow Lite XNNPACK delegate"): printed by native code on the process's
+#: standard error, once per graph and worker thread, nothing a user can act on.
+_NATIVE_NOTICE = re.compile(r"^(W0000 |I0000 |INFO: Created TensorFlow Lite|WARNING: All log messages before absl)")
+
+
+@contextlib.contextmanager
+def NativeNoticesFiltered():
+    """Runs the block with the process's standard error (file descriptor 2, where MediaPipe's C++
+    writes) going to a temporary file, and yields a text stream on the real standard error for
+    the block's own output (a progress bar). Afterwards every line the native code wrote is
+    written out, but MediaPipe's start-up notices (_NATIVE_NOTICE)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as captured:
+        os.dup2(captured.fileno(), 2)
+        stream = os.fdopen(os.dup(saved), "w", buffering=1)
+        try:
+            yield stream
+        finally:
+            stream.flush()
+            stream.close()
+            os.dup2(saved, 2)
+            os.close(saved)
+            captured.seek(0)
+            for line in captured.read().decode(errors="replace").splitlines():
+                if line.strip() and not _NATIVE_NOTICE.match(line):
+                    print(line, file=sys.stderr)
 
 
 @dataclass
@@ -166,3 +201,18 @@ def ReadVideo(path: str | Path, detector: MediaPipeDetector | None = None, progr
     return LandmarkFrames(source=str(path), times_s=times - times[0], world=np.array(world),
                           visibility=np.array(visibility), right_hand=np.array(right), left_hand=np.array(left))
 
+
+
+def ReadVideoWithProgress(path: str | Path, quiet: bool = False) -> LandmarkFrames:
+    """ReadVideo with a progress bar on standard error (none if ``quiet`` or standard error is
+    not a terminal: a log file gets no carriage returns) and MediaPipe's native start-up notices
+    filtered out (NativeNoticesFiltered)."""
+    from tqdm import tqdm
+
+    with NativeNoticesFiltered() as stream:
+        with tqdm(desc=str(path), unit="frame", disable=quiet or not stream.isatty(), file=stream) as bar:
+            def progress(k, n):
+                bar.total = n or None
+                bar.update(k - bar.n)
+
+            return ReadVideo(path, progress=progress)

@@ -4,8 +4,10 @@ files, a live MVN stream with Trigno EMG, or the gamepad; picked and calibrated 
 """
 
 import copy
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
+import time
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
@@ -26,7 +28,7 @@ from moca_drake.devices.mvn_stream import LiveOperator, MvnStreamReceiver
 from moca_drake.devices.trigno import TrignoClient, TrignoEmg
 from moca_drake.human.body_model import BodyModel
 from moca_drake.devices.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames
-from moca_drake.devices.mediapipe_pose import ReadVideo
+from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress
 from moca_drake.devices.landmark_frames import LoadLandmarks
 from moca_drake.devices.webcam import LiveCameraFrames, WebcamConfig
 
@@ -354,13 +356,17 @@ def _AddCameraOperator(builder: DiagramBuilder, config, source: OperatorSource, 
     """A video's or a webcam's operator (devices/camera_operator.py), calibrated on the first
     second the person stands in view; the EMG stand-in's MVC from its unit-activation trial."""
     if source.kind in ("video", "landmarks"):
+        prepass = None
         if source.kind == "video":
             if notify is not None:
                 notify(f"moca-drake: {source.video}: finding the person in every frame (MediaPipe) ...")
-            landmarks = ReadVideo(source.video)
+            start = time.perf_counter()
+            landmarks = ReadVideoWithProgress(source.video, quiet=notify is None)
+            prepass = time.perf_counter() - start
         else:
             landmarks = LoadLandmarks(source.video)
         frames = RecordedCameraFrames(landmarks, CalibrateLandmarks(landmarks, source.subject_mass))
+        frames.prepass_s = prepass
         live = {}
     else:
         frames = LiveCameraFrames.Start(source.camera, source.subject_mass, config=source.webcam, notify=notify,
@@ -384,8 +390,17 @@ def _AddCameraOperator(builder: DiagramBuilder, config, source: OperatorSource, 
              "the left fist's clench (a stand-in for EMG)."]
     upper_body = frames.mapping.upper_body
     if upper_body:
-        notes.append(f"{where}: only the upper body in view in the calibration: no feet, so no lean; Locomotion's "
-                     "input stays neutral (the base does not drive); the arm gestures and Manipulation work.")
+        notes.append(f"{where}: upper body only: Locomotion disabled (no feet in view, so no lean; the base does not "
+                     "drive); the arm gestures and Manipulation work.")
+    for side, relaxed in zip(("right", "left"), frames.mapping.hands_relaxed):
+        if not math.isfinite(relaxed):
+            notes.append(f"{where}: the {side} hand was not seen relaxed in the calibration: "
+                         + ("the SoftHand stays open" if side == "right" else "the stiffness stays at its floor")
+                         + " until it is seen with the arms at the sides.")
+    drops = frames.drops() if hasattr(frames, "drops") else {}
+    if any(drops.values()):
+        notes.append(f"{where}: frames that give no body: " + ", ".join(f"{n} {k.replace('_', ' ')}"
+                                                                        for k, n in drops.items() if n) + ".")
     return Operator(system=system, body=body, sesc=sesc, emg=system.GetOutputPort("emg"), tracks_legs=not upper_body,
                     frame_time=system.GetOutputPort("frame_time"),
                     hand_closure=system.GetOutputPort("hand_closure_commanded"), emg_config=emg_config, live=live,

@@ -153,6 +153,28 @@ def LevelingFromLandmarks(frames: LandmarkFrames, which=None, upper_body: bool =
     if a is None:
         raise InputError(f"{frames.source}: the shoulders and the ankles coincide in the calibration frames: "
                          "not a standing person.")
+    level = LevelingFromAxis(a)
+    if level is None:
+        angle = math.degrees(math.acos(max(-1.0, min(1.0, float(a[2])))))
+        raise InputError(f"{frames.source}: the person's axis is {angle:.0f}° from the camera's "
+                         "vertical in the calibration: stand (or sit) upright, the camera upright.")
+    return level
+
+
+def StandingAxis(world: np.ndarray, upper_body: bool = False) -> np.ndarray:
+    """A frame's standing axis (33, 3 camera axes → the world's axes, not leveled): mid-ankles to
+    mid-shoulders (``upper_body``: mid-hips to mid-shoulders)."""
+    W = np.asarray(world, float) @ CAMERA_TO_WORLD.T
+    low = "hip" if upper_body else "ankle"
+    return 0.5 * (W[LM["left_shoulder"]] + W[LM["right_shoulder"]]) - 0.5 * (W[LM[f"left_{low}"]] + W[LM[f"right_{low}"]])
+
+
+def LevelingFromAxis(a: np.ndarray, max_deg: float = 45.0):
+    """The rotation taking the direction ``a`` (the world's axes) to the vertical, the smallest
+    one; None if ``a`` is more than ``max_deg`` from it (no camera is held that crooked)."""
+    a = _unit(np.asarray(a, float))
+    if a is None:
+        return None
     z = np.array([0.0, 0.0, 1.0])
     v = np.cross(a, z)
     s, c = float(np.linalg.norm(v)), float(a.dot(z))
@@ -160,9 +182,8 @@ def LevelingFromLandmarks(frames: LandmarkFrames, which=None, upper_body: bool =
         return np.eye(3)
     K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]]) / s
     angle = math.atan2(s, c)
-    if angle > math.radians(45.0):
-        raise InputError(f"{frames.source}: the person's axis is {math.degrees(angle):.0f}° from the camera's "
-                         "vertical in the calibration: stand (or sit) upright, the camera upright.")
+    if angle > math.radians(max_deg):
+        return None
     return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
 
 

@@ -28,10 +28,12 @@ FOOT_LAND_M = 0.025
 #: gait cycle each, Winter), so a person walking, stepping or balancing on one leg commands
 #: nothing; one who stops and stands leans again half a second later.
 STANCE_SETTLE_S = 0.5
-#: ... standing still: a foot moved by more than STEP_M relative to the other (the heels'
-#: horizontal offset) restarts the settling, so a step is caught whether or not the lifted
-#: foot's height shows it (a camera's legs, whose depth is uncertain).
-STEP_M = 0.05
+#: ... standing still: a heel moved by more than STEP_M relative to the other restarts the
+#: settling, so a step is caught whether or not the lifted foot's height shows it (a camera's
+#: legs, whose depth is uncertain). A short shuffle step moves a foot by 0.15 m or more; the
+#: estimate of planted feet moves by up to 4.8 cm (the CMU capture of tests/data, 99th
+#: percentile) and 9.4 cm in MediaPipe's view of deep squats (the squat clip).
+STEP_M = 0.08
 #: The breadth of a foot, 0.055 H (Drillis & Contini, Winter Fig. 4.1): on one foot the support
 #: polygon is that foot's heel and toe tip widened by half of it on each side.
 FOOT_BREADTH_H = 0.055
