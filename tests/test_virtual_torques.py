@@ -138,34 +138,46 @@ def test_virtual_torque_is_saturated_at_its_stated_limit():
 def test_estimator_equals_the_numpy_pipeline():
     """The CoP estimator's compiled frame equals SescModel.com, FootPoints and MakeDeadZone composed
     in numpy, for random postures (segments turned at random about the standing pose, the body
-    moved and turned on the floor)."""
+    moved and turned on the floor), each held still for the stance's settling time: ΔCP is the
+    dead-zone's where both feet bear weight (neither foot's lowest point FOOT_LIFT_M above the
+    other's), 0 on one foot."""
     from moca_drake.human.body_model import FootPoints
+    from moca_drake.human.cop_estimator import FOOT_LIFT_M, STANCE_SETTLE_S
     from moca_drake.human.human_signal import unpack_poses
-    from moca_drake.human.support_polygon import MakeDeadZone
+    from moca_drake.human.support_polygon import MakeDeadZone, closest_point_on_polygon
 
     body = MakeBodyModel()
     sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=0.0, num_postures=0)
     est = CopEstimator(sesc, body)
-    ctx = est.CreateDefaultContext()
     from moca_drake.human.body_model import ForwardKinematics
 
     rng = np.random.default_rng(8)
+    both = 0
     for _ in range(20):
+        ctx = est.CreateDefaultContext()
         rel = Rotation.from_rotvec(rng.normal(scale=0.15, size=(NUM_SEGMENTS, 3))).as_matrix()
         p_pelvis, R_seg = StandingPose(body, rel, yaw=rng.uniform(-3.0, 3.0), xy=rng.uniform(-2.0, 2.0, 2))
         p = ForwardKinematics(body, p_pelvis, R_seg)
         quat = Rotation.from_matrix(R_seg).as_quat(scalar_first=True)
         x = pack_poses(p, quat)
         est.get_segment_poses_input_port().FixValue(ctx, x)
-        ctx.SetDiscreteState(est.EvalUniquePeriodicDiscreteUpdate(ctx))
+        for _ in range(int(round(STANCE_SETTLE_S * 80.0))):  # the estimator's 80 Hz frames
+            ctx.SetDiscreteState(est.EvalUniquePeriodicDiscreteUpdate(ctx))
         pp, R = unpack_poses(x)
         com = sesc.com(pp[0], R)
-        zone = MakeDeadZone(FootPoints(body, pp, R), 0.5)
+        feet = FootPoints(body, pp, R)
+        zone = MakeDeadZone(feet, 0.5)
+        clearance = np.array([feet[:2, 2].min(), feet[2:, 2].min()]) - feet[:, 2].min()
+        on_both = bool(np.all(clearance <= FOOT_LIFT_M))
+        both += on_both
         assert est.GetOutputPort("fault").Eval(ctx)[0] == 0.0
+        np.testing.assert_array_equal(est.GetOutputPort("feet_in_contact").Eval(ctx), 1.0 * (clearance <= FOOT_LIFT_M))
         np.testing.assert_allclose(est.GetOutputPort("com_estimated").Eval(ctx), com, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(est.GetOutputPort("cop_estimated").Eval(ctx), com[:2], rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(est.GetOutputPort("cop_displacement").Eval(ctx),
-                                   zone.to_stance(zone.displacement(com[:2])), rtol=1e-9, atol=1e-12)
+        cop = closest_point_on_polygon(zone.support, com[:2])[0] if on_both else com[:2]  # inside the feet
+        np.testing.assert_allclose(est.GetOutputPort("cop_estimated").Eval(ctx), cop, rtol=1e-12, atol=1e-12)
+        expected = zone.to_stance(zone.displacement(cop)) if on_both else np.zeros(2)
+        np.testing.assert_allclose(est.GetOutputPort("cop_displacement").Eval(ctx), expected, rtol=1e-9, atol=1e-12)
+    assert 0 < both < 20  # both cases drawn (17 of the 20 on both feet)
 
 
 def test_the_derivative_filter_is_the_butterworth_design():

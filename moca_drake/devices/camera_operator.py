@@ -34,8 +34,8 @@ from pydrake.systems.framework import LeafSystem
 
 from moca_drake.devices.landmark_filter import LandmarkFilter, LandmarkFilterConfig
 from moca_drake.devices.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames
-from moca_drake.devices.pose_landmarks import Drop, LandmarkMapping, LevelingFromAxis, MakeLandmarkMapping, \
-    MapLandmarks, SegmentPosesFromLandmarks, StandingAxis
+from moca_drake.devices.pose_landmarks import Drop, ImpossibleLimbs, LandmarkMapping, LevelingFromAxis, \
+    MakeLandmarkMapping, MapLandmarks, SegmentPosesFromLandmarks, StandingAxis
 from moca_drake.human.cop_estimator import STANCE_SETTLE_S, STEP_M
 from moca_drake.errors import InputError
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
@@ -130,10 +130,16 @@ class LandmarkPipeline:
             w = np.full((NUM_LANDMARKS, 3), np.nan)
         one = LandmarkFrames("", np.array([t]), w[None], np.asarray(visibility, float).reshape(1, -1))
         seen = bool(one.seen(mapping.upper_body)[0])
-        filtered = self._filter(t, w if seen else np.full_like(w, np.nan))
-        if seen and not mapping.upper_body:
+        # A frame no person of this body gives is dropped before the filter, which would
+        # otherwise blend it into the next frames (and hide it from the limb check).
+        impossible = seen and ImpossibleLimbs(w, mapping)
+        filtered = self._filter(t, w) if seen and not impossible else np.full_like(w, np.nan)
+        if seen and not impossible and not mapping.upper_body:
             self._relevel_after_steps(t, filtered)
-        mapped, drop = MapLandmarks(filtered, mapping, seen)
+        if impossible:
+            mapped, drop = None, Drop.kImpossible
+        else:
+            mapped, drop = MapLandmarks(filtered, mapping, seen)
         if mapped is None:
             poses = np.full(POSE_SIZE, np.nan)
         else:
@@ -150,7 +156,8 @@ class LandmarkPipeline:
         of them (a person walking toward a camera mounted high, tests/data: 5° to 23° over 2 s),
         so an upright person at a new place would read as leaning. A step is a heel moving by
         more than STEP_M relative to the other (cop_estimator's rule); once the heels have stayed
-        put for STANCE_SETTLE_S, the median standing axis of those frames is the new vertical
+        put for STANCE_SETTLE_S with the person standing straight (LandmarkFrames.standing, as
+        the calibration's), the median standing axis of those frames is the new vertical
         (LevelingFromAxis). A lean with the feet in place is never re-leveled."""
         offset = (world[LM["right_heel"]] - world[LM["left_heel"]]) @ CAMERA_TO_WORLD.T
         if not np.all(np.isfinite(offset)):
@@ -161,6 +168,9 @@ class LandmarkPipeline:
             self._feet, self._stepped, self._still = offset, True, []
             return
         if not self._stepped:
+            return
+        if not LandmarkFrames("", np.array([t]), world[None], np.ones((1, NUM_LANDMARKS))).standing()[0]:
+            self._still = []  # only an upright stance (knees and hips straight) is the new vertical
             return
         self._still.append((t, StandingAxis(world)))
         if t - self._still[0][0] >= STANCE_SETTLE_S - 1e-9:

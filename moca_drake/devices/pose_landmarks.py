@@ -350,6 +350,13 @@ def LimbRatios(W: np.ndarray, body: BodyModel, upper_body: bool = False) -> np.n
     return np.array(out)
 
 
+def ImpossibleLimbs(landmarks: np.ndarray, mapping: LandmarkMapping) -> bool:
+    """Whether a frame's landmarks (33, 3, camera axes) show limbs no person of the calibrated
+    body has (SCALE_RANGE, LIMB_RANGE); NaN limbs count as impossible."""
+    with np.errstate(invalid="ignore"):
+        return _Impossible(_world(np.asarray(landmarks, float), mapping.level), mapping.body, mapping.upper_body)
+
+
 def _Impossible(W: np.ndarray, body: BodyModel, upper_body: bool = False) -> bool:
     """Whether a frame's limbs are what no person of the calibrated body shows (SCALE_RANGE,
     LIMB_RANGE)."""

@@ -34,24 +34,20 @@ STANCE_SETTLE_S = 0.5
 #: estimate of planted feet moves by up to 4.8 cm (the CMU capture of tests/data, 99th
 #: percentile) and 9.4 cm in MediaPipe's view of deep squats (the squat clip).
 STEP_M = 0.08
-#: The breadth of a foot, 0.055 H (Drillis & Contini, Winter Fig. 4.1): on one foot the support
-#: polygon is that foot's heel and toe tip widened by half of it on each side.
-FOOT_BREADTH_H = 0.055
 
 
 @njit(cache=True)
-def _estimate(x, d, heel, toe_tip, feet, scale, half_breadth, lift, land, settle, step, contact, out) -> bool:
+def _estimate(x, d, heel, toe_tip, feet, scale, lift, land, settle, step, contact, out) -> bool:
     """One frame of CopEstimator in one compiled call: the poses unpacked (unpack_poses), the
     SESC CoM c = r_0 + Σ R_i d_i (SescModel.com), the foot points (FootPoints), which feet bear
     weight (``contact`` (5: right, left, the frames both have stood still since, and the heels'
     offset then), updated in place with the FOOT_LIFT_M / FOOT_LAND_M hysteresis), and ΔCP in
-    the stance frame
-    (dead_zone_displacement) of the support polygon of the feet that bear weight: both feet's
-    hull, or one foot's heel and toe tip widened by ``half_breadth`` on each side; ΔCP = 0 unless
+    the stance frame of the two feet's support polygon (dead_zone_displacement); ΔCP = 0 unless
     both feet have borne weight, neither moving by more than ``step`` relative to the other, for
-    ``settle`` frames (stepping is not leaning); out[:7] = (CoP,
-    CoM, ΔCP). False for a bad frame (not finite, a degenerate quaternion, no support polygon),
-    ``out`` and ``contact`` then untouched."""
+    ``settle`` frames (stepping is not leaning); the CoP is the CoM's ground projection, or on
+    both feet its closest point of their support polygon; out[:7] = (CoP, CoM, ΔCP). False for a bad
+    frame (not finite, a degenerate quaternion, feet that span no polygon), ``out`` and
+    ``contact`` then untouched."""
     a = x.reshape(NUM_SEGMENTS, 7)
     R = np.empty((NUM_SEGMENTS, 3, 3))
     if not _unpack(a, R):
@@ -80,32 +76,32 @@ def _estimate(x, d, heel, toe_tip, feet, scale, half_breadth, lift, land, settle
         elif contact[f] < 0.5 and clearance < land:
             bearing[f] = 1.0
     if bearing[0] < 0.5 and bearing[1] < 0.5:  # the lowest foot touches the floor by definition
-        lowest = 0 if min(pts[0, 2], pts[1, 2]) <= min(pts[2, 2], pts[3, 2]) else 1
-        bearing[lowest] = 1.0
-    polygon = np.empty((4, 2))
-    if bearing[0] > 0.5 and bearing[1] > 0.5:
+        bearing[0 if min(pts[0, 2], pts[1, 2]) <= min(pts[2, 2], pts[3, 2]) else 1] = 1.0
+    double = bearing[0] > 0.5 and bearing[1] > 0.5
+    displacement = np.zeros(2)
+    cop = com[:2].copy()
+    if double:
+        polygon = np.empty((4, 2))
         for k in range(4):
             polygon[k, 0], polygon[k, 1] = pts[k, 0], pts[k, 1]
-    else:
-        f = 0 if bearing[0] > 0.5 else 1
-        i = feet[2 * f]  # the foot segment: its y axis is the foot's breadth
-        wx, wy = R[i, 0, 1], R[i, 1, 1]
-        norm = math.sqrt(wx * wx + wy * wy)
-        if norm < 1e-9:
+        # The CoP cannot leave the support polygon (the floor pushes only where the feet are): an
+        # estimate beyond it is the estimate's error, taken back to the polygon's closest point.
+        outside = np.empty(2)
+        if not dead_zone_displacement(polygon, 1.0, cop, outside):
             return False
-        wx, wy = half_breadth * wx / norm, half_breadth * wy / norm
-        for k, side in ((0, 1.0), (2, -1.0)):  # (heel, toe) on the left edge, then on the right
-            polygon[k, 0], polygon[k, 1] = pts[2 * f, 0] + side * wx, pts[2 * f, 1] + side * wy
-            polygon[k + 1, 0], polygon[k + 1, 1] = pts[2 * f + 1, 0] + side * wx, pts[2 * f + 1, 1] + side * wy
-    displacement = np.empty(2)
-    if not dead_zone_displacement(polygon, scale, com[:2], displacement):
-        return False
-    double = bearing[0] > 0.5 and bearing[1] > 0.5
-    contact[0], contact[1] = bearing[0], bearing[1]
+        fx = (polygon[1, 0] - polygon[0, 0]) + (polygon[3, 0] - polygon[2, 0])
+        fy = (polygon[1, 1] - polygon[0, 1]) + (polygon[3, 1] - polygon[2, 1])
+        norm = math.sqrt(fx * fx + fy * fy)
+        fx, fy = fx / norm, fy / norm
+        cop[0] -= fx * outside[0] - fy * outside[1]
+        cop[1] -= fy * outside[0] + fx * outside[1]
+        if not dead_zone_displacement(polygon, scale, cop, displacement):
+            return False
     ox, oy = pts[0, 0] - pts[2, 0], pts[0, 1] - pts[2, 1]  # right heel from left heel
     if not math.isfinite(contact[3]):  # the first frame: the offset to hold from now on
         contact[3], contact[4] = ox, oy
     still = (ox - contact[3]) ** 2 + (oy - contact[4]) ** 2 <= step * step
+    contact[0], contact[1] = bearing[0], bearing[1]
     if double and still:
         contact[2] = min(contact[2] + 1.0, settle)
     else:
@@ -113,7 +109,7 @@ def _estimate(x, d, heel, toe_tip, feet, scale, half_breadth, lift, land, settle
         contact[3], contact[4] = ox, oy
     if contact[2] < settle:
         displacement[0] = displacement[1] = 0.0
-    out[0], out[1] = com[0], com[1]
+    out[0], out[1] = cop[0], cop[1]
     out[2], out[3], out[4] = com[0], com[1], com[2]
     out[5], out[6] = displacement[0], displacement[1]
     return True
@@ -127,19 +123,22 @@ class CopEstimator(LeafSystem):
     """CoP from motion capture through the SESC, and its displacement out of the dead-zone.
 
     Every frame (one compiled call, _estimate; the numpy functions it matches are SescModel.com,
-    FootPoints and MakeDeadZone): c = r_0 + Σ R_i d_i (SESC, sesc.py), the CoP its ground projection (x, y); the
+    FootPoints and MakeDeadZone): c = r_0 + Σ R_i d_i (SESC, sesc.py), the CoP its ground
+    projection (x, y), taken to the support polygon's closest point if beyond it (the floor's
+    reaction acts only under the feet: a CoM projected outside them is no static stance, but an
+    error of the estimate, as a camera's depth gives; the operator's own lean stays inside); the
     support polygon is the convex hull of the heels and toe tips (from the segment poses and the
     body model's contact points) and the dead-zone that polygon scaled to ``dead_zone_fraction`` of
     its area (or size); ΔCP = 0 inside the dead-zone, else the vector from its closest point to the
     CoP, expressed in the stance frame (x along the feet's mean heel-to-toe direction, y to the
-    left), the frame the virtual torques map onto the robot's base frame. Only the feet that bear
-    weight make the support polygon: a foot whose lowest point is FOOT_LIFT_M above the other
-    foot's is lifted (back on the floor below FOOT_LAND_M), and on one foot the polygon is that
-    foot's, its heel and toe tip widened by FOOT_BREADTH_H; and ΔCP is 0 until both feet have
-    borne weight for STANCE_SETTLE_S (the paper's operator leans standing on both feet: a person
-    stepping, walking or balancing on one leg, whose CoP the static SESC does not give, commands
-    nothing). A frame that is not finite or has a degenerate quaternion gives ΔCP = 0 and
-    ``fault`` = 1.
+    left), the frame the virtual torques map onto the robot's base frame. The lean is the
+    paper's, made standing on both feet: a foot whose lowest point is FOOT_LIFT_M above the other
+    foot's is lifted (back on the floor below FOOT_LAND_M), and on one foot the support polygon
+    is that foot's alone, inside which a balancing person's CoP stays; a heel that moves by more
+    than STEP_M relative to the other is a step. ΔCP is 0 until both feet have borne weight,
+    standing still, for STANCE_SETTLE_S (from the start too): a person stepping, walking or
+    balancing on one leg, whose CoP the static SESC does not give, commands nothing. A frame that
+    is not finite or has a degenerate quaternion gives ΔCP = 0 and ``fault`` = 1.
 
     .. pydrake_system::
 
@@ -170,12 +169,11 @@ class CopEstimator(LeafSystem):
         self._heel = np.asarray(body.heel, float)
         self._toe_tip = np.asarray(body.toe_tip, float)
         self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
-        self._half_breadth = 0.5 * FOOT_BREADTH_H * float(body.subject.height)
         self._settle = float(max(1, round(STANCE_SETTLE_S / period)))
         # State: CoP (2), CoM (3), ΔCP (2), fault (1), feet bearing weight (2: both at the start),
-        # the frames both have stood still since (settled at the start) and the heels' offset
-        # then (NaN: the first frame sets it).
-        self._state = self.DeclareDiscreteState(np.array([0.0] * 8 + [1.0, 1.0, self._settle, np.nan, np.nan]))
+        # the frames both have stood still since (none at the start: a person is seen standing
+        # still before a lean counts) and the heels' offset then (NaN: the first frame sets it).
+        self._state = self.DeclareDiscreteState(np.array([0.0] * 8 + [1.0, 1.0, 0.0, np.nan, np.nan]))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, sl in (("cop_estimated", slice(0, 2)), ("com_estimated", slice(2, 5)),
@@ -195,7 +193,7 @@ class CopEstimator(LeafSystem):
     def _update(self, context, discrete_state):
         out = discrete_state.get_mutable_value(self._state)
         x = np.ascontiguousarray(self._poses.Eval(context), dtype=float)
-        if _estimate(x, self._d, self._heel, self._toe_tip, _FEET, self._scale, self._half_breadth, FOOT_LIFT_M,
+        if _estimate(x, self._d, self._heel, self._toe_tip, _FEET, self._scale, FOOT_LIFT_M,
                      FOOT_LAND_M, self._settle, STEP_M, out[8:13], out):
             out[7] = 0.0
         else:
