@@ -213,10 +213,13 @@ def test_the_clip_is_read_at_its_own_frame_times(squats):
 
 
 def test_a_squatting_person_drives_the_base_the_way_her_cop_moves(squats, tmp_path):
-    """The clip through the whole loop (navigation scene, Locomotion): every frame passes the
-    plausibility gate; while her CoP estimate is out of the dead-zone the base moves along the
-    virtual torque (Eq. 16 → Eq. 5: the admittance is isotropic, so within its transients, the
-    navigation scenario's bound); the squats take her CoM back, and the base backs away."""
+    """The clip through the whole loop (navigation scene, Locomotion): no frame dropped or
+    rejected; while her CoP estimate is out of the dead-zone the base moves along the virtual
+    torque (Eq. 16 → Eq. 5: the admittance is isotropic, so within its transients, the
+    navigation scenario's bound); the squats take her CoM estimate back, behind her heels (no
+    static stance has it there: MediaPipe's depth), so the CoP is taken back to the support
+    polygon and ΔCP is at most the margin between the dead-zone and the polygon, (1 − √0.5) of
+    the foot's half length; the base backs away, bounded so."""
     from moca_drake.app.scenarios import RunScenario
     from moca_drake.devices.operator_source import OperatorSource
 
@@ -224,7 +227,7 @@ def test_a_squatting_person_drives_the_base_the_way_her_cop_moves(squats, tmp_pa
     SaveLandmarks(path, squats)
     log = tmp_path / "log.npz"
     m = RunScenario("navigation", operator=OperatorSource.Parse(f"landmarks:{path}"), log_path=log)
-    assert m["operator_rejected_frames"] == {"bad_values": 0, "bad_lengths": 0, "too_fast": 0, "out_of_workspace": 0}
+    assert not any(m["operator_rejected_frames"].values()), m["operator_rejected_frames"]  # gate and camera
     assert m["operator_losses"] == 0
     assert m["lean_motion_angle_deg"]["median"] < 15.0
     data = np.load(log)
@@ -235,6 +238,9 @@ def test_a_squatting_person_drives_the_base_the_way_her_cop_moves(squats, tmp_pa
     assert backward.sum() > 0
     nq = data["plant_state"].shape[1] // 2
     assert np.mean(data["plant_state"][backward, nq]) < 0.0  # moving back while her CoP is behind
+    body = CalibrateLandmarks(squats, 75.0).body
+    foot = float(np.linalg.norm((body.offsets[INDEX["RightToe"]] + body.toe_tip) - body.heel))  # heel to toe tip
+    assert np.max(np.abs(cop[:, 0])) <= (1.0 - math.sqrt(0.5)) * 0.5 * foot + 0.005
     # She never makes a fist: the SoftHand stays open (her relaxed hands calibrated as relaxed).
     np.testing.assert_array_equal(data["hand_closure_commanded"], 0.0)
 
@@ -257,7 +263,8 @@ def test_a_lost_person_is_a_lost_operator(squats, tmp_path):
     data = np.load(log)
     t, lost = data["t"], data["operator_watchdog"][:, 0]
     assert np.all(lost[(t > 4.1) & (t < 5.9)] == 1.0)
-    assert np.all(lost[t > 6.5] == 0.0)
+    assert np.all(lost[(t > 6.5) & (t <= m["recording_duration_s"])] == 0.0)
+    assert lost[-1] == 1.0 and m["base_speed_at_end_m_s"] < 0.01  # the recording over: gone, the base at rest
 
 
 def test_the_cmu_bend_drives_the_base_the_way_the_cop_leaves_the_dead_zone(tmp_path):
@@ -273,7 +280,7 @@ def test_the_cmu_bend_drives_the_base_the_way_the_cop_leaves_the_dead_zone(tmp_p
     log = tmp_path / "log.npz"
     m = RunScenario("navigation", operator=OperatorSource.Parse(f"landmarks:{DATA / 'cmu_02_06_landmarks.npz'}"),
                     log_path=log)
-    assert m["operator_rejected_frames"] == {"bad_values": 0, "bad_lengths": 0, "too_fast": 0, "out_of_workspace": 0}
+    assert not any(m["operator_rejected_frames"].values()), m["operator_rejected_frames"]  # gate and camera
     assert m["operator_losses"] == 0
     assert m["lean_motion_angle_deg"]["median"] < 15.0
     data = np.load(log)
@@ -319,20 +326,23 @@ def test_the_camera_operator_holds_the_hand_and_stands_in_for_emg():
     """The right fist closes the SoftHand once held HAND_HOLD_S (hysteresis: a closure between
     HAND_OPEN and HAND_CLOSE changes nothing; held while the hand is unseen), an open hand held
     as long opens it; the left fist's closure held over the last HAND_HOLD_S is the EMG
-    stand-in's activation, relaxed when unseen. No hand is seen in the calibration's first second:
-    the relaxed ratio is HAND_RELAXED_RATIO."""
+    stand-in's activation, relaxed when unseen. Both hands are seen relaxed (a ratio of 1.4) in
+    the calibration's first second: that is their closure 0."""
     from moca_drake.devices.camera_operator import HAND_HOLD_S
-    from moca_drake.devices.landmark_frames import HAND_FIST_RATIO, HAND_OPEN_RATIO, HAND_RELAXED_RATIO
+    from moca_drake.devices.landmark_frames import HAND_FIST_RATIO, HAND_OPEN_RATIO
 
     frames = LoadLandmarks(DATA / "cmu_02_06_landmarks.npz")  # 30 Hz
     n = frames.num_frames
     right, left = np.full(n, np.nan), np.full(n, np.nan)
-    between = 0.5 * (HAND_RELAXED_RATIO + HAND_FIST_RATIO)  # closure 0.5
-    # After the calibration's first second (no hand seen in it: the relaxed ratio is the default).
+    relaxed = 1.4
+    right[:30] = left[:30] = relaxed  # seen relaxed in the calibration second
+    between = 0.5 * (relaxed + HAND_FIST_RATIO)  # closure 0.5
     right[40:50], right[50:60], right[70:80] = HAND_FIST_RATIO - 0.1, between, HAND_OPEN_RATIO
     left[40:60] = HAND_FIST_RATIO - 0.1
     frames = LandmarkFrames(frames.source, frames.times_s, frames.world, frames.visibility, right, left)
-    camera = CameraOperator(RecordedCameraFrames(frames, CalibrateLandmarks(frames, 75.0)))
+    mapping = CalibrateLandmarks(frames, 75.0)
+    assert mapping.hands_relaxed == (relaxed, relaxed)
+    camera = CameraOperator(RecordedCameraFrames(frames, mapping))
     sim = Simulator(camera)
     ctx = sim.get_context()
     hand = lambda: camera.GetOutputPort("hand_closure_commanded").Eval(ctx)[0]  # noqa: E731
@@ -344,6 +354,51 @@ def test_the_camera_operator_holds_the_hand_and_stands_in_for_emg():
         sim.AdvanceTo(frames.times_s[k] + 0.01)
         assert (hand(), proxy()) == (h, a), k
     assert camera.GetOutputPort("emg").Eval(ctx).shape[1] == 2
+
+
+def test_a_hand_never_seen_relaxed_never_closes_the_softhand():
+    """No hand in view in the calibration (the hands too small in the picture, say), then a
+    right fist held for a second with the arm raised: the hand was never calibrated, so what a
+    fist is for this person is unknown, and the SoftHand stays open; the left fist does not
+    stiffen the arm. Seen relaxed later with the arms at the sides, a hand is calibrated then:
+    a fist after that closes the SoftHand."""
+    from moca_drake.devices.camera_operator import HAND_LATE_CALIBRATION_FRAMES
+    from moca_drake.devices.landmark_frames import HAND_FIST_RATIO
+
+    frames = LoadLandmarks(DATA / "cmu_02_06_landmarks.npz")  # 30 Hz: standing frames first, then the bend
+    n = frames.num_frames
+    right, left = np.full(n, np.nan), np.full(n, np.nan)
+    right[40:70] = left[40:70] = HAND_FIST_RATIO - 0.1
+    unseen = LandmarkFrames(frames.source, frames.times_s, frames.world, frames.visibility, right, left)
+    mapping = CalibrateLandmarks(unseen, 75.0)
+    assert all(math.isnan(r) for r in mapping.hands_relaxed)
+    camera = CameraOperator(RecordedCameraFrames(unseen, mapping))
+    sim = Simulator(camera)
+    ctx = sim.get_context()
+    for k in range(40, 75, 5):
+        sim.AdvanceTo(frames.times_s[k] + 0.01)
+        assert camera.GetOutputPort("hand_closure_commanded").Eval(ctx)[0] == 0.0
+        assert camera.GetOutputPort("co_contraction_proxy").Eval(ctx)[0] == 0.0
+    # Seen relaxed with the arms at the sides after the calibration: its standing frames (the
+    # arms at the sides, 0-13) played again with the right hand seen relaxed, then with a fist.
+    standing = np.flatnonzero(frames.arms_down())
+    assert standing.size >= HAND_LATE_CALIBRATION_FRAMES
+    idx = np.concatenate([standing] * 4)
+    right2 = np.full(idx.size, np.nan)
+    right2[standing.size:2 * standing.size] = 1.4
+    right2[2 * standing.size:] = HAND_FIST_RATIO - 0.1
+    times = np.arange(idx.size) / 30.0
+    times[standing.size:] += 1.0  # the second block after the calibration's second
+    seen_late = LandmarkFrames(frames.source, times, frames.world[idx], frames.visibility[idx], right2,
+                               np.full(idx.size, np.nan))
+    mapping = CalibrateLandmarks(seen_late, 75.0)
+    assert math.isnan(mapping.hands_relaxed[0])  # calibrated on the first block: no hand seen
+    frames_late = RecordedCameraFrames(seen_late, mapping)
+    assert frames_late.mapping.hands_relaxed[0] == pytest.approx(1.4)  # then seen relaxed
+    camera = CameraOperator(frames_late)
+    sim = Simulator(camera)
+    sim.AdvanceTo(times[-1])
+    assert camera.GetOutputPort("hand_closure_commanded").Eval(sim.get_context())[0] == 1.0
 
 
 def test_a_live_camera_runs_its_estimator_in_another_process(tmp_path):
@@ -399,17 +454,21 @@ def test_limbs_unlike_the_calibrated_body_are_nobody(photos):
 @pytest.mark.parametrize("name", ["hand_fist_a", "hand_open_b"])
 def test_an_upper_body_in_view_is_calibrated_without_legs(name, tmp_path):
     """A man seated at a table (hips and legs hidden) and one standing cut at the thighs
-    (tests/data/README.md): no frame shows the legs, so the mapping takes the upper body only: a
-    plausible stature from the arms, each upper arm and forearm along MediaPipe's (within 1°;
-    their lengths the calibrated body's); through the loop no frame is rejected and the
-    base does not drive (no feet: Locomotion's input neutral, as an upper-body suit's)."""
-    from moca_drake.app.scenarios import RunScenario
+    (tests/data/README.md), each with a hand raised: that is not the calibration's posture (the
+    arms down), which CalibrateLandmarks says. Calibrated on the photograph anyway, the mapping
+    takes the upper body only: a plausible stature from the arms, each upper arm and forearm
+    along MediaPipe's (within 1°; their lengths the calibrated body's); through the loop no frame
+    is rejected and the base does not drive (no feet: Locomotion's input neutral, as an
+    upper-body suit's; tests/test_real_people.py runs a seated woman's clip)."""
+    from moca_drake.app.scenarios import BuildScenario
     from moca_drake.devices.operator_source import OperatorSource
 
     d = _detect(f"{name}.jpg")
     frames = _frames(d)
     assert not frames.seen()[0] and frames.seen(upper_body=True)[0]
-    mapping = CalibrateLandmarks(frames, 75.0)
+    with pytest.raises(InputError, match="arms at the sides"):
+        CalibrateLandmarks(frames, 75.0)
+    mapping = MakeLandmarkMapping(frames, 75.0)
     assert mapping.upper_body
     assert 1.5 < mapping.body.subject.height < 2.0
     p, R = SegmentPosesFromLandmarks(d.world, mapping)
@@ -425,11 +484,8 @@ def test_an_upper_body_in_view_is_calibrated_without_legs(name, tmp_path):
                            np.repeat(d.visibility[None], n, 0))
     path = tmp_path / "still.npz"
     SaveLandmarks(path, still)
-    log = tmp_path / "log.npz"
-    m = RunScenario("navigation", operator=OperatorSource.Parse(f"landmarks:{path}"), log_path=log)
-    assert m["operator_rejected_frames"] == {"bad_values": 0, "bad_lengths": 0, "too_fast": 0, "out_of_workspace": 0}
-    assert m["operator_losses"] == 0
-    assert np.max(np.abs(np.load(log)["plant_state"][:, :2])) < 1e-3
+    with pytest.raises(InputError, match="arms at the sides"):  # the loop's calibration refuses it too
+        BuildScenario("navigation", OperatorSource.Parse(f"landmarks:{path}"))
 
 
 def test_both_calibrations_agree_on_a_person_seen_whole(photos):

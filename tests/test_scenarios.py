@@ -12,7 +12,7 @@ from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.app.cli import main
 from moca_drake.plant.moca_plant import MocaPlantConfig
 from moca_drake.app.scenario_config import LoadScenario, ScenarioNames, ScenarioPath
-from moca_drake.app.scenarios import RunScenario
+from moca_drake.app.scenarios import RECORDING_RAMP_DOWN_S, RunScenario
 
 
 def test_navigation_reaches_the_goal_by_leaning(tmp_path):
@@ -178,13 +178,18 @@ def test_recorded_operator_drives_the_loop(tmp_path):
     metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), log_path=tmp_path / "log.npz",
                           operator=OperatorSource.Parse(f"mvnx:{mvnx},emg:{tmp_path / 'emg.csv'}"))
     assert metrics["operator"] == "mvnx"
-    assert metrics["sim_time_s"] == pytest.approx(179 / 80.0, abs=0.03)
+    # The recording's last frame, one frame period, then the ramp-down to rest.
+    assert metrics["sim_time_s"] == pytest.approx(180 / 80.0 + RECORDING_RAMP_DOWN_S, abs=0.03)
+    assert metrics["recording_duration_s"] == pytest.approx(179 / 80.0, abs=1e-3)
+    assert metrics["recording_ended_s"] == pytest.approx(180 / 80.0, abs=1e-3)
+    assert metrics["base_speed_at_end_m_s"] < 0.01
     assert metrics["mode_switches"] == 1
-    assert not metrics.get("no_emg") and "recording_ended_s" not in metrics  # played to its end, not beyond
+    assert not metrics.get("no_emg")
     log = np.load(tmp_path / "log.npz")
     manipulation = log["mode"][:, 0] > 0.5
-    hand_rise = log["hand_in_shoulder"][-1, 2] - log["hand_in_shoulder"][manipulation][0, 2]
-    target_rise = log["ee_pose_desired"][-1, 2] - log["ee_pose_desired"][manipulation][0, 2]
+    last = int(np.searchsorted(log["t"], metrics["recording_duration_s"], side="right")) - 1  # its last frame
+    hand_rise = log["hand_in_shoulder"][last, 2] - log["hand_in_shoulder"][manipulation][0, 2]
+    target_rise = log["ee_pose_desired"][last, 2] - log["ee_pose_desired"][manipulation][0, 2]
     assert hand_rise > 0.02 and target_rise > 0.5 * hand_rise  # the 2 Hz filter lags the hand
     assert np.all(np.isfinite(log["arm_torque_commanded"])) and metrics["max_torque_ratio"] < 1.0
 

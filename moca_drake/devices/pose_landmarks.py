@@ -298,9 +298,10 @@ class Drop(enum.IntEnum):
 #: more than SCALE_RANGE (someone else detected, a collapsed or exploded estimate), or one limb
 #: beyond LIMB_RANGE of its calibrated length. The lifting keeps every length rigid at its
 #: calibrated value, so within these bounds a limb's apparent length changes nothing but its
-#: direction. Measured on the real people of tests/data (docs/operators.md): limbs within
-#: 0.62-1.45 of the calibration, their median within 0.84-1.15 (a T-pose, one-leg stance, tai
-#: chi, walking toward the camera); a frame of half size (the fault matrix) is refused.
+#: direction. Measured on the real people of tests/data (docs/operators.md: one-leg stance,
+#: walking toward the camera, seated at a desk, signing, dancing): single limbs within 0.43-1.38
+#: of the calibration (a foreshortened shank or forearm), their median within 0.89-1.10; a frame
+#: of half size (the fault matrix) is refused.
 SCALE_RANGE = (0.6, 1.6)
 LIMB_RANGE = (0.35, 2.5)
 
