@@ -3,7 +3,8 @@ with the live camera's estimator in its own process.
 
 1. Per frame, over the clip tests/data/person_squats.mp4 (a real person, 720x1280; every frame read
    first, so decoding is not counted): MediaPipe Pose alone, Pose and Hands (what the operator
-   runs), and the landmark → 23-segment mapping (devices/pose_landmarks.py); median and 95th
+   runs), and the landmarks → 23 segments in the loop's process (camera_operator.LandmarkPipeline:
+   the limb check, the One Euro filter, the mapping of devices/pose_landmarks.py); median and 95th
    percentile, ms.
 2. Live: ``moca-drake run navigation --operator webcam:CLIP``, the clip played as a camera at
    ``--fps`` (30: a webcam's; frames that come due while the estimator is busy are dropped, as a
@@ -14,7 +15,7 @@ with the live camera's estimator in its own process.
    CameraOperator's 80 Hz tick), the loop's largest lag behind the wall clock (metric
    ``realtime_lag_max_s``) and that lag after the first 50 ms chunk (the loop's first steps,
    whatever the operator, are its slowest).
-3. In the loop, in simulated time: from a frame (the standing woman, then her squat) to the
+3. In the loop, in simulated time: from a frame (a person upright, then leaning) to the
    operator's output, the CoP estimator's ΔCP, the virtual torque and the admittance's command.
    Frame to command = the latency of 2 plus this.
 
@@ -36,7 +37,7 @@ import cv2
 import numpy as np
 
 from moca_drake.app.scenarios import BuildScenario, RunScenario
-from moca_drake.devices.camera_operator import CalibrateLandmarks, poses_from_landmarks
+from moca_drake.devices.camera_operator import CalibrateLandmarks, LandmarkPipeline
 from moca_drake.devices.mediapipe_pose import MediaPipeDetector
 from moca_drake.devices.operator_source import OperatorSource
 from moca_drake.devices.landmark_frames import LandmarkFrames, SaveLandmarks
@@ -77,9 +78,10 @@ def per_frame(frames: int) -> dict:
                                np.array([d.visibility for d in detections]))
     mapping = CalibrateLandmarks(landmarks, 60.0)
     times = []
-    for world in landmarks.world:
+    pipeline = LandmarkPipeline(mapping)
+    for t, world, visibility in zip(landmarks.times_s, landmarks.world, landmarks.visibility):
         start = time.perf_counter()
-        poses_from_landmarks(world, mapping)
+        pipeline(t, world, visibility, float("nan"), float("nan"))
         times.append(time.perf_counter() - start)
     out["mapping"] = _stats(times)
     return out
@@ -105,20 +107,22 @@ def live(duration: float, fps: float) -> dict:
 
 def in_loop() -> dict:
     """The loop's own delay from a frame to the base's command, in simulated time: a camera
-    recording that shows the standing woman of tests/data for 1 s, then her squat (the CoP out of
-    the dead-zone); the times from the squat frame to the operator's output, the CoP estimator's
-    ΔCP, the virtual torque and the admittance's velocity command changing (1 ms steps)."""
-    import cv2
+    recording that shows a person standing upright for 1 s, then leaning forward 0.19 rad from the
+    ankles with the feet in place (the CoP out of the dead-zone); the times from the leaning frame
+    to the operator's output, the CoP estimator's ΔCP, the virtual torque and the admittance's
+    velocity command changing (1 ms steps). The person is the synthetic operator's body as a
+    camera's landmarks (moca_drake.app.input_faults.WriteLandmarkRecording: its first and last
+    frames): the squat photograph of tests/data reads one foot 5 cm or more above the other,
+    on which the CoP estimator rightly commands nothing (one foot is no lean)."""
+    from moca_drake.app.input_faults import WriteLandmarkRecording
+    from moca_drake.devices.landmark_frames import LoadLandmarks
 
-    with MediaPipeDetector(video=False) as detector:
-        photos = [detector.Detect(cv2.cvtColor(cv2.imread(str(CLIP.parent / f"person_{n}.jpg")), cv2.COLOR_BGR2RGB))
-                  for n in ("standing", "squat")]
-    n, switch = 60, 30  # 30 fps, the squat from 1.0 s
-    world = np.array([photos[0].world] * switch + [photos[1].world] * (n - switch))
-    visibility = np.array([photos[0].visibility] * switch + [photos[1].visibility] * (n - switch))
+    n, switch = 60, 30  # 30 fps, the lean from 1.0 s
     with tempfile.TemporaryDirectory() as folder:
+        lean = LoadLandmarks(WriteLandmarkRecording(Path(folder)))
+        idx = np.array([0] * switch + [lean.num_frames - 1] * (n - switch))
         path = Path(folder) / "step.npz"
-        SaveLandmarks(path, LandmarkFrames("step", np.arange(n) / 30.0, world, visibility))
+        SaveLandmarks(path, LandmarkFrames("step", np.arange(n) / 30.0, lean.world[idx], lean.visibility[idx]))
         run = BuildScenario("navigation", operator=OperatorSource.Parse(f"landmarks:{path}"))
     t_frame = switch / 30.0
     stages = {"operator": ("operator", "segment_poses"), "cop_displacement": ("cop_estimator", "cop_displacement"),

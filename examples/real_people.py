@@ -16,7 +16,6 @@ the webcam extra's MediaPipe)
 """
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -53,12 +52,46 @@ def _landmarks(name: str, directory: Path) -> Path:
         return WriteLandmarkRecording(directory)
     if name.endswith(".mp4"):
         from moca_drake.devices.landmark_frames import SaveLandmarks
-        from moca_drake.devices.mediapipe_pose import ReadVideo
+        from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress
 
         path = directory / (Path(name).stem + ".npz")
-        SaveLandmarks(path, ReadVideo(DATA / name))
+        SaveLandmarks(path, ReadVideoWithProgress(DATA / name, quiet=True))
         return path
     return DATA / name
+
+
+def HumanSideOnOwnFrames(path: Path) -> dict:
+    """A clip the calibration refuses, calibrated on all its frames that show the person instead:
+    the camera operator feeding the CoP estimator at 80 Hz; the largest |ΔCP| and the share of
+    the ticks seen on one foot."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from moca_drake.devices.camera_operator import CameraOperator, RecordedCameraFrames
+    from moca_drake.devices.landmark_frames import LoadLandmarks
+    from moca_drake.devices.pose_landmarks import MakeLandmarkMapping
+    from moca_drake.human.cop_estimator import CopEstimator
+    from moca_drake.human.sesc import SescModel, sesc_from_body
+
+    frames = LoadLandmarks(path)
+    recorded = RecordedCameraFrames(frames, MakeLandmarkMapping(frames, 75.0, frames.seen()))
+    builder = DiagramBuilder()
+    camera = builder.AddSystem(CameraOperator(recorded))
+    body = recorded.mapping.body
+    sesc = SescModel(d=sesc_from_body(body), calibration_rms_m=float("nan"), num_postures=0)
+    cop = builder.AddSystem(CopEstimator(sesc, body, period=1.0 / 80.0))
+    builder.Connect(camera.GetOutputPort("segment_poses"), cop.get_segment_poses_input_port())
+    simulator = Simulator(builder.Build())
+    dcp, one_foot = [], []
+    for t in np.arange(1, int(recorded.duration * 80.0) + 1) / 80.0:
+        simulator.AdvanceTo(t)
+        c = cop.GetMyContextFromRoot(simulator.get_context())
+        k = camera.GetMyContextFromRoot(simulator.get_context())
+        if camera.GetOutputPort("camera_status").Eval(k)[0] > 0.5:
+            dcp.append(np.linalg.norm(cop.GetOutputPort("cop_displacement").Eval(c)))
+            one_foot.append(cop.GetOutputPort("feet_in_contact").Eval(c).sum() < 1.5)
+    return {"on_own_frames": {"dcp_max_m": round(float(np.max(dcp)), 4) + 0.0,
+                              "one_foot_share": round(float(np.mean(one_foot)), 3)}}
 
 
 def RunClip(name: str, does: str, must: str, intended, directory: Path) -> dict:
@@ -68,7 +101,8 @@ def RunClip(name: str, does: str, must: str, intended, directory: Path) -> dict:
         m = RunScenario("navigation", operator=OperatorSource.Parse(f"landmarks:{_landmarks(name, directory)}"),
                         log_path=log_path, warn=lambda _: None)
     except InputError as e:
-        row["calibration"] = f"refused: {e}"
+        row["calibration"] = "refused: " + str(e).replace(str(DATA), "tests/data")
+        row.update(HumanSideOnOwnFrames(DATA / name))
         return row
     log = np.load(log_path)
     nq = log["plant_state"].shape[1] // 2
@@ -78,9 +112,9 @@ def RunClip(name: str, does: str, must: str, intended, directory: Path) -> dict:
     during = log["t"] <= m["recording_duration_s"]  # not the ramp-down after the last frame
     row.update(calibration="taken", seen_share=round(float(np.mean(log["operator_watchdog"][during, 0] < 0.5)), 3),
                rejected=m["operator_rejected_frames"], mode_switches=m["mode_switches"],
-               base_path_m=round(path, 3), base_displacement_m=[round(float(c), 3) for c in moved],
+               base_path_m=round(path, 3), base_displacement_m=[round(float(c), 3) + 0.0 for c in moved],
                base_speed_max_m_s=round(float(np.max(np.linalg.norm(v, axis=1))), 3),
-               base_x_min_m=round(float(xy[:, 0].min()), 3), base_speed_at_end_m_s=m["base_speed_at_end_m_s"])
+               base_x_min_m=round(float(xy[:, 0].min()), 3) + 0.0, base_speed_at_end_m_s=m["base_speed_at_end_m_s"])
     if intended is None:
         row["unintended_m"] = row["base_path_m"]
     else:

@@ -145,3 +145,26 @@ def test_the_standing_woman_squatting_is_seen_in_full_view(tmp_path):
     assert rows[:, 6].mean() > 0.98
     assert np.all(rows[-1, 9:] == 0)
     assert math.isfinite(rows[-1, 1])
+
+
+@pytest.mark.parametrize("picture", ["gray", "noise"])
+def test_a_video_of_nobody_is_one_line_and_exit_2(picture, tmp_path, capsys):
+    """A video with no person in it (a uniform gray, or pure noise) gives `moca-drake landmarks`
+    one line naming the video and saying that no person was found in any of its frames, exit 2,
+    and no landmark file."""
+    cv2 = pytest.importorskip("cv2")
+    from moca_drake.app.cli import main
+
+    video = tmp_path / f"{picture}.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (160, 120))
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        frame = (np.full((120, 160, 3), 128, np.uint8) if picture == "gray"
+                 else rng.integers(0, 256, (120, 160, 3), dtype=np.uint8))
+        writer.write(frame)
+    writer.release()
+    out = tmp_path / "out.npz"
+    assert main(["landmarks", str(video), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(video) in err[0] and "no person found in any of its 10 frames" in err[0], err
+    assert not out.exists()
