@@ -12,6 +12,7 @@ from pydrake.lcm import DrakeLcm
 import drake as lcmtypes
 from moca_drake.devices.lcm_robot import CHANNELS
 from moca_drake.app.lcm_sim import DRIVER_DAMPING, ArmModel, RunLcmSim
+from moca_drake.plant.controller_plant import MakeMocaControllerPlant
 
 GRAVITY = ArmModel().gravity
 
@@ -221,9 +222,11 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
 def test_the_external_torque_in_the_status_is_what_the_arms_model_does_not_explain():
     """joint_torque_external, as the robot estimates it from its model (M v̇ + C v - τ_g - τ over
     each cycle, the controllers' model of the same files): held by gravity compensation it is zero
-    to 0.01 N m; falling under zero torque it stays within 0.05 N m while the joints speed up to
-    several rad/s (gravity and the inertial terms, tens of N m, cancel), and it becomes large once
-    the falling arm meets what the model lacks (its joint limits, the floor)."""
+    to 0.01 N m; falling under zero torque it stays within 0.05 N m while the joints speed up as
+    the arm's dynamics have them from rest, q̈ = M(q₀)⁻¹ τ_g(q₀) (the drives' reflected inertia
+    included; over the first 0.1 s within 20 %: M and τ_g change little), gravity and the inertial
+    terms, tens of N m, cancelling; and it becomes large once the falling arm meets what the model
+    lacks (its joint limits, the floor)."""
     lcm = DrakeLcm("memq://")
     held = Client(lcm, _hold)
     _run(held, 0.3)
@@ -234,5 +237,13 @@ def test_the_external_torque_in_the_status_is_what_the_arms_model_does_not_expla
     external = np.abs([s.joint_torque_external for s in falling.statuses])
     speed = np.abs([s.joint_velocity for s in falling.statuses]).max(axis=1)
     free = slice(3, 100)  # the first 0.1 s, before any joint reaches its limit
-    assert external[free].max() < 0.05 and speed[free].max() > 2.0
+    q0 = np.array(falling.statuses[0].joint_position)
+    plant = MakeMocaControllerPlant().plant
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.concatenate([np.zeros(3), q0]))
+    M, tau_g = plant.CalcMassMatrix(context)[3:, 3:], plant.CalcGravityGeneralizedForces(context)[3:]
+    t = 1e-6 * (falling.statuses[free.stop - 1].robot_utime - falling.statuses[0].robot_utime)
+    expected = np.abs(np.linalg.solve(M, tau_g)).max() * t
+    assert external[free].max() < 0.05
+    assert 0.8 * expected < speed[free].max() < 1.2 * expected, (speed[free].max(), expected)
     assert external.max() > 10.0

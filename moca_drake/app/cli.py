@@ -217,6 +217,10 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
     p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this .png, .pdf or .svg (scenarios)")
     p_run.add_argument("--log", default=None, help="write every logged signal to this .npz or .csv (scenarios)")
+    p_run.add_argument("--reflected-inertia", action=argparse.BooleanOptionalAction, default=None,
+                       help="the Panda's drives' reflected inertia in the plant and the controllers' model (Franka's "
+                            "FR3 figures): on unless --no-reflected-inertia, which gives the links alone (the results "
+                            "before the drives were modelled; scenarios; over LCM give lcm-sim the same)")
     p_run.add_argument("--reflex", action=argparse.BooleanOptionalAction, default=None,
                        help="the collision reflex (Franka's joint thresholds on the observer's estimate): on "
                             "unless --no-reflex (scenarios)")
@@ -263,6 +267,9 @@ def make_parser() -> argparse.ArgumentParser:
                        help="simulated seconds at most (default: until the controller's commands stop)")
     p_lcm.add_argument("--door-force", type=float, default=None, metavar="N",
                        help="the door's opening force at the handle in N (default 22.2; 0: frictionless)")
+    p_lcm.add_argument("--reflected-inertia", action=argparse.BooleanOptionalAction, default=True,
+                       help="the Panda's drives' reflected inertia (Franka's FR3 figures, on by default); "
+                            "--no-reflected-inertia: the links alone, as `run --no-reflected-inertia`")
     p_lcm.add_argument("--strict", action="store_true",
                        help="the real arm's timing: a command late by a cycle is lost, more than 20 lost in a row stop "
                             "the arm, an expired one falls back to damping (default: lockstep, the robot waits for "

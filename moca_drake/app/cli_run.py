@@ -173,6 +173,8 @@ def _cmd_run(args) -> int:
         ignored = [f"--{o}" for o in ("controller", "seed", "plot", "log") if getattr(args, o) is not None]
         ignored += ["--nullspace-compensation"] if args.nullspace_compensation else []
         ignored += ["--door-force"] if args.door_force is not None else []
+        ignored += ["--reflected-inertia" if args.reflected_inertia else "--no-reflected-inertia"] \
+            if args.reflected_inertia is not None else []
         ignored += ["--reflex" if args.reflex else "--no-reflex"] if args.reflex is not None else []
         ignored += ["--meshcat"] if args.meshcat else []
         ignored += ["--view"] if args.view != "follow" else []
@@ -289,6 +291,8 @@ def _apply_scenario_options(args, config) -> None:
         config.seed = args.seed
     if args.nullspace_compensation:
         config.nullspace_compensation = True
+    if args.reflected_inertia is not None:
+        config.settings["plant.reflected_inertia"] = bool(args.reflected_inertia)
 
 
 def _run_over_lcm(args, config, source) -> int:
@@ -343,7 +347,7 @@ def _cmd_lcm_sim(args) -> int:
           + ", until the controller's commands stop" + (f" or {args.duration:g} s" if args.duration else ""),
           file=sys.stderr, flush=True)
     result = RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force,
-                       strict=args.strict)
+                       strict=args.strict, reflected_inertia=args.reflected_inertia)
     print(json_out.dumps(result))
     if result["ended"] not in ("duration",):
         # The controller's side stopped (it finished, was stopped, or the link broke), the arm was

@@ -330,8 +330,8 @@ class ArmModel:
     the simulated arm's, the hand lumped): its joint torque limits, the torque that holds it
     against gravity, and the arm's rows of its rigid body dynamics."""
 
-    def __init__(self):
-        self._plant = plant = MakeMocaControllerPlant().plant
+    def __init__(self, reflected_inertia: bool = True):
+        self._plant = plant = MakeMocaControllerPlant(reflected_inertia=reflected_inertia).plant
         self.limits = ArmEffortLimits(plant)
         self._context = plant.CreateDefaultContext()
         self._q = np.zeros(plant.num_positions())
@@ -364,7 +364,7 @@ def MakeLcmSimulatedRobot(scene: str, lcm: DrakeLcm, plant_config=None, config: 
     plant = moca.plant
     s = {}
     link = s["panda_lcm_link"] = builder.AddNamedSystem("panda_lcm_link", ArmLcmLink(
-        lcm, config, ArmModel(), poll=poll, keep_waiting=keep_waiting))
+        lcm, config, ArmModel(moca.reflected_inertia), poll=poll, keep_waiting=keep_waiting))
     builder.Connect(plant.get_state_output_port(moca.panda), link.GetInputPort("arm_state"))
     builder.Connect(plant.get_state_output_port(moca.summit_xl), link.GetInputPort("base_state"))
     builder.Connect(link.GetOutputPort("arm_torque"), moca.get_arm_actuation_input_port())
@@ -381,13 +381,14 @@ def MakeLcmSimulatedRobot(scene: str, lcm: DrakeLcm, plant_config=None, config: 
 
 def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=None, wait_for_controller=None,
               door_force: float | None = None, strict: bool = False, lcm: DrakeLcm | None = None,
-              poll=None) -> dict:
+              poll=None, reflected_inertia: bool = True) -> dict:
     """``moca-drake lcm-sim SCENE``: the simulated MOCA behind the LCM channels (module docstring),
     in lockstep with its controller (``strict``: the real arm's timing), its grasp and sleeping
     bodies managed as in a scenario run. It waits for the controller's first arm command
     (``wait_for_controller()`` returning False gives up) and ends when the commands stop, the arm
     stops (a refused command, strict's timing), Ctrl-C, or after ``duration``. ``lcm`` and ``poll``:
-    an LCM already open (``lcm_url`` is then only reported) and ArmLcmLink's poll. Returns the
+    an LCM already open (``lcm_url`` is then only reported) and ArmLcmLink's poll;
+    ``reflected_inertia``: MocaPlantConfig.reflected_inertia (the arm's drives). Returns the
     scene's joint angles at the end, why it ended and what the link measured."""
     from pydrake.systems.analysis import Simulator
 
@@ -395,7 +396,7 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
     lcm = lcm or OpenLcm(lcm_url)
     # The robot's own kernels loaded before the first status (the controller waits 0.5 s at most).
     kernels.Warm(("moca_drake.plant.proximity", "moca_drake.plant.base_velocity_interface", "moca_drake.plant.softhand_driver"))
-    plant_config = MocaPlantConfig()
+    plant_config = MocaPlantConfig(reflected_inertia=reflected_inertia)
     if door_force is not None:
         plant_config.door_opening_force = float(door_force)
     config = LcmSimConfig(mode=STRICT if strict else LOCKSTEP)

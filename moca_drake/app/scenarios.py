@@ -327,6 +327,8 @@ def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, t
                "nullspace_compensation": bool(config.nullspace_compensation),
                "door_opening_force_N": (MocaPlantConfig.door_opening_force if config.door_opening_force is None
                                         else float(config.door_opening_force)),
+               "reflected_inertia": bool(config.settings.get("plant.reflected_inertia",
+                                                             MocaPlantConfig.reflected_inertia)),
                "settings": dict(config.settings)}
     metrics.update(CommonMetrics(log, effort_limits))
     metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}

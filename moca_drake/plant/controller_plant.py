@@ -12,7 +12,7 @@ from pydrake.multibody.tree import FixedOffsetFrame, Frame, Joint, SpatialInerti
 
 from moca_drake.plant.models import (ARM_JOINTS, BASE_JOINTS, EE_FRAME, FLANGE_FRAME, SYNERGY_JOINT, ConfigureParser,
                                      LoadDirectives, ProcessDirectives, robot_directives_path)
-from moca_drake.plant.servos import ActuatorOf, HandGains
+from moca_drake.plant.servos import ActuatorOf, HandGains, SetReflectedInertia
 
 
 @dataclass
@@ -49,12 +49,13 @@ def HandLumpedInertia(gains: HandGains | None = None) -> tuple[SpatialInertia, R
     return M, X_PG
 
 
-def MakeMocaControllerPlant(time_step: float = 0.0) -> MocaControllerPlant:
+def MakeMocaControllerPlant(time_step: float = 0.0, reflected_inertia: bool = True) -> MocaControllerPlant:
     """Builds the controllers' model of MOCA: the same base and arm files as the simulation, the
     hand replaced by one rigid body with its composite inertia, and no scene.
 
     Its generalized coordinates are q = (q_v, q_r) = (base_x, base_y, base_yaw, panda_joint1..7),
-    as in Eq. (13)-(15) of the paper.
+    as in Eq. (13)-(15) of the paper. ``reflected_inertia``: the arm's drives' reflected inertia
+    as the simulation's (MocaPlantConfig.reflected_inertia), so that M is the plant's.
     """
     directives = LoadDirectives(robot_directives_path())
     hand_weld = None
@@ -80,6 +81,7 @@ def MakeMocaControllerPlant(time_step: float = 0.0) -> MocaControllerPlant:
     X_FP = hand_weld.X_PC.GetDeterministicValue()
     plant.WeldFrames(flange, hand_body.body_frame(), X_FP)
     ee_frame = plant.AddFrame(FixedOffsetFrame(EE_FRAME, hand_body.body_frame(), X_PG))
+    SetReflectedInertia(plant, [plant.GetJointByName(n, panda) for n in ARM_JOINTS], reflected_inertia)
     plant.Finalize()
     base_joints = [plant.GetJointByName(n, summit_xl) for n in BASE_JOINTS]
     arm_joints = [plant.GetJointByName(n, panda) for n in ARM_JOINTS]

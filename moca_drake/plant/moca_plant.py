@@ -23,7 +23,7 @@ from moca_drake.plant.base_velocity_interface import BaseVelocityInterface, Base
 from moca_drake.plant.grasp import GRASPABLE_SUFFIX, GraspConfig, GraspManager
 from moca_drake.plant.models import (ARM_JOINTS, BASE_JOINTS, EE_FRAME, FLANGE_FRAME, ROBOT_INSTANCES, SYNERGY_JOINT,
                                      ConfigureParser, LoadDirectives, ProcessDirectives, scene_directives_path)
-from moca_drake.plant.servos import ActuatorOf, AddBaseServo, AddHandServo, BaseGains, HandGains
+from moca_drake.plant.servos import ActuatorOf, AddBaseServo, SetReflectedInertia, AddHandServo, BaseGains, HandGains
 from moca_drake.plant.sleep import SleepConfig, SleepManager
 from moca_drake.plant.softhand_driver import SoftHandDriver
 
@@ -53,6 +53,9 @@ class MocaPlantConfig:
     # Optional joint PD gains on the arm's actuators (Kp, Kd per joint), for examples that hold a
     # posture with the plant's implicit PD. None leaves the arm purely torque-controlled.
     arm_pd_gains: tuple[list[float], list[float]] | None = None
+    # The Panda's drives' reflected inertia (servos.PANDA_REFLECTED_INERTIA, on the mass matrix's
+    # diagonal) in the plant and in the controllers' model alike; False leaves the links alone.
+    reflected_inertia: bool = True
     grasp: GraspConfig = field(default_factory=GraspConfig)
     # Scene bodies at rest are taken out of the dynamics until something comes near (moca_drake.plant.sleep).
     sleep: SleepConfig = field(default_factory=SleepConfig)
@@ -82,6 +85,9 @@ class MocaPlant:
     #: System "robot_state": the measured (q_v, q_r, v_v, v_r) of base and arm (20), the state of
     #: the controller plant.
     robot_state: MatrixGain
+    #: Whether the arm has its drives' reflected inertia (MocaPlantConfig.reflected_inertia): the
+    #: controllers' model is built the same (MakeMocaControllerPlant).
+    reflected_inertia: bool = True
 
     def get_robot_state_output_port(self):
         return self.robot_state.get_output_port()
@@ -205,6 +211,7 @@ def AddMocaPlant(
     ee_frame = plant.GetFrameByName(EE_FRAME, softhand)
     flange_frame = plant.GetFrameByName(FLANGE_FRAME, panda)
 
+    SetReflectedInertia(plant, arm_joints, config.reflected_inertia)
     if config.arm_pd_gains is not None:
         kp, kd = config.arm_pd_gains
         for joint, p, d in zip(arm_joints, kp, kd, strict=True):
@@ -289,6 +296,7 @@ def AddMocaPlant(
         base_interface=base_interface,
         hand_driver=hand_driver,
         robot_state=robot_state,
+        reflected_inertia=config.reflected_inertia,
     )
 
 

@@ -57,6 +57,24 @@ class HandGains:
     joint_margin: float = 0.02  # rad
 
 
+#: Each Panda joint's reflected drive inertia, rotor_inertia × gear_ratio² (kg m²): Franka's figures
+#: for the FR3's axes, which Drake's franka_description panda_arm.urdf carries as gear ratio 100 and
+#: rotor inertia ρ/10⁴ (RobotLocomotion/models @2d626c34, franka_description/README.md, "Rotor
+#: Inertia and Gear Ratio"); models/moca/panda_arm.urdf carries the same. The Panda's own are not
+#: published; the FR3's are the best public figures for this arm (docs/design.md).
+PANDA_REFLECTED_INERTIA = (0.605721456, 0.605721456, 0.462474144, 0.462474144, 0.205544064, 0.205544064, 0.205544064)
+
+
+def SetReflectedInertia(plant: MultibodyPlant, arm_joints, enabled: bool) -> None:
+    """Before Finalize: the arm actuators' reflected inertia as the model file gives it
+    (``enabled``), or none (rotor inertia 0: the arm's links alone, the results before the drives
+    were modelled). Drake adds ρ = rotor_inertia × gear_ratio² to the mass matrix's diagonal."""
+    if enabled:
+        return
+    for joint in arm_joints:
+        ActuatorOf(plant, joint).set_default_rotor_inertia(0.0)
+
+
 def ActuatorOf(plant: MultibodyPlant, joint: Joint):
     # (GetJointActuatorIndices() is empty before Finalize(), so look through all actuators.)
     for i in range(plant.num_actuators()):

@@ -15,9 +15,10 @@ from moca_drake.rotations import quaternion_into
 
 _REVOLUTE, _PRISMATIC = 0, 1
 # Per joint, a row of _P: R_PF (9, row-major), p_PF (3), axis in F (3), R_MB (9), p_MB (3), mass (1),
-# centre of mass in B (3), rotational inertia about the centre of mass in B (9).
-_R_PF, _P_PF, _AXIS, _R_MB, _P_MB, _MASS, _COM, _IC = 0, 9, 12, 15, 24, 27, 28, 31
-_ROW = 40
+# centre of mass in B (3), rotational inertia about the centre of mass in B (9), the joint's
+# reflected drive inertia (1: rotor_inertia × gear_ratio², 0 without a drive; on M's diagonal).
+_R_PF, _P_PF, _AXIS, _R_MB, _P_MB, _MASS, _COM, _IC, _ARMATURE = 0, 9, 12, 15, 24, 27, 28, 31, 40
+_ROW = 41
 
 
 @njit(cache=True, inline="always")
@@ -261,7 +262,10 @@ def _terms(P, parent, kind, frames, frame_body, a0, x, out):
     out[:n] = q
     out[n:2 * n] = v
     i = 2 * n
-    _mass_matrix(parent, S, I_O, out[i:i + n * n].reshape(n, n), scratch)
+    M = out[i:i + n * n].reshape(n, n)
+    _mass_matrix(parent, S, I_O, M, scratch)
+    for k in range(n):  # the drives' reflected inertia, as MultibodyPlant.CalcMassMatrix adds it
+        M[k, k] += P[k, _ARMATURE]
     i += n * n
     _rnea(parent, S, I_O, np.zeros(n), a0, out[i:i + n], V, A, F)
     i += n

@@ -29,7 +29,7 @@ from pydrake.multibody.tree import BodyIndex, PrismaticJoint, RevoluteJoint
 
 from moca_drake.plant.controller_plant import MocaControllerPlant
 
-from moca_drake.robot.chain_kernels import (_AXIS, _COM, _IC, _MASS, _PRISMATIC, _P_MB, _P_PF, _REVOLUTE, _ROW, _R_MB, _R_PF, _cartesian_coriolis_feedforward, _coriolis_times, _jacobian_dot_times, _terms)
+from moca_drake.robot.chain_kernels import (_ARMATURE, _AXIS, _COM, _IC, _MASS, _PRISMATIC, _P_MB, _P_PF, _REVOLUTE, _ROW, _R_MB, _R_PF, _cartesian_coriolis_feedforward, _coriolis_times, _jacobian_dot_times, _terms)
 
 
 class CompiledChain:
@@ -70,6 +70,8 @@ class CompiledChain:
             k = cluster(body)
             if k >= 0:
                 members[k].append(body.index())
+        reflected = {int(a.joint().index()): a.calc_reflected_inertia(context)
+                     for a in (plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices())}
         self._P = np.zeros((n, _ROW))
         self._parent = np.zeros(n, dtype=np.int64)
         self._kind = np.zeros(n, dtype=np.int64)
@@ -101,6 +103,7 @@ class CompiledChain:
             row[_MASS] = m
             row[_COM:_COM + 3] = com if m > 0 else 0.0
             row[_IC:_IC + 9] = Ic.ravel()
+            row[_ARMATURE] = reflected.get(int(joint.index()), 0.0)
         self._frames = np.zeros((2, 12))
         self._frame_body = np.zeros(2, dtype=np.int64)
         for f, frame in enumerate((controller_plant.ee_frame, plant.GetFrameByName("panda_link0"))):

@@ -14,6 +14,7 @@ from pydrake.systems.framework import DiagramBuilder, InputPort, InputPortIndex,
 from pydrake.systems.primitives import Adder, Demultiplexer, PortSwitch
 
 from moca_drake.primitives import ConstantVector
+from moca_drake.plant.controller_plant import MakeMocaControllerPlant
 from moca_drake.plant.models import Q_READY
 from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFrame
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
@@ -207,7 +208,7 @@ class RobotSide:
 def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_effort_limits,
                  operator_lost=None, link_lost=None) -> RobotSide:
     """Adds the robot side of Fig. 2 to ``builder``, configured by ``config`` (a
-    TeleoperationConfig: its controller, admittance, whole_body, arm and reflex; not modified), and returns its ports and
+    TeleoperationConfig: its controller, admittance, whole_body, arm, reflex and plant.reflected_inertia (the controllers' model as the plant); not modified), and returns its ports and
     systems: the ControllerModel, the arm (Locomotion) and whole-body (Manipulation) impedance
     controllers with their references, the mode's switches, the final torque-rate limiter, the
     external-torque observer, the admittance (and the collision reflex if ``config.reflex``).
@@ -233,7 +234,7 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
     wb_config = copy.deepcopy(config.whole_body)
     wb_config.coupled = config.controller == "coupled"
     wb_config.admittance = adm_config
-    model = RobotModel()
+    model = RobotModel(MakeMocaControllerPlant(reflected_inertia=config.plant.reflected_inertia))
     whole_body = WholeBodyImpedanceController(wb_config, model=model)
     arm = ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant))
     core = AddControlCore(builder, robot_state, base_state, {"whole_body_impedance": whole_body, "arm_impedance": arm},
@@ -380,7 +381,7 @@ def AddRobotControl(
     the caller to connect or fix.
     """
     admittance_config = admittance_config or AdmittanceConfig()
-    model = RobotModel()
+    model = RobotModel(MakeMocaControllerPlant(reflected_inertia=getattr(moca, "reflected_inertia", True)))
     if arm_controller is ArmController.kArm:
         controller = ArmImpedanceController(arm_config, model=model)
     else:

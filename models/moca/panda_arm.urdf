@@ -4,6 +4,9 @@
   Inertials: Gaz et al., RA-L 2019 (identified; as in franka_description inertial.yaml), except the
   link-1 parameters a fixed-base identification cannot see (c_z, Ixx, Iyy, Ixz, Iyz): see README.
   Limits: Franka control-parameters table (position, velocity, effort).
+  Drives: gear ratio and rotor inertia as Drake's franka_description panda_arm.urdf, chosen so that
+  rotor_inertia x gear_ratio^2 is Franka's reflected inertia of each FR3 axis (its README): 0.6057,
+  0.6057, 0.4625, 0.4625, 0.2055, 0.2055, 0.2055 kg m^2 (MocaPlantConfig.reflected_inertia).
   Geometry: capsules sized like the real links. -->
 <robot name="panda">
   <material name="panda_white"><color rgba="0.93 0.93 0.93 1"/></material>
@@ -97,11 +100,11 @@
   </link>
   <link name="panda_link8"/>
   <joint name="panda_joint8" type="fixed"><parent link="panda_link7"/><child link="panda_link8"/><origin xyz="0 0 0.107" rpy="0 0 0"/></joint>
-  <transmission name="panda_tran1"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint1"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor1"/></transmission>
-  <transmission name="panda_tran2"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint2"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor2"/></transmission>
-  <transmission name="panda_tran3"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint3"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor3"/></transmission>
-  <transmission name="panda_tran4"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint4"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor4"/></transmission>
-  <transmission name="panda_tran5"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint5"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor5"/></transmission>
-  <transmission name="panda_tran6"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint6"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor6"/></transmission>
-  <transmission name="panda_tran7"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint7"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor7"/></transmission>
+  <transmission name="panda_tran1"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint1"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor1"><drake:gear_ratio value="100.0"/><drake:rotor_inertia value="0.0000605721456"/></actuator></transmission>
+  <transmission name="panda_tran2"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint2"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor2"><drake:gear_ratio value="100.0"/><drake:rotor_inertia value="0.0000605721456"/></actuator></transmission>
+  <transmission name="panda_tran3"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint3"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor3"><drake:gear_ratio value="100.0"/><drake:rotor_inertia value="0.0000462474144"/></actuator></transmission>
+  <transmission name="panda_tran4"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint4"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor4"><drake:gear_ratio value="100.0"/><drake:rotor_inertia value="0.0000462474144"/></actuator></transmission>
+  <transmission name="panda_tran5"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint5"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor5"><drake:gear_ratio value="100.0"/><drake:rotor_inertia value="0.0000205544064"/></actuator></transmission>
+  <transmission name="panda_tran6"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint6"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor6"><drake:gear_ratio value="100.0"/><drake:rotor_inertia value="0.0000205544064"/></actuator></transmission>
+  <transmission name="panda_tran7"><type>transmission_interface/SimpleTransmission</type><joint name="panda_joint7"><hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="panda_motor7"><drake:gear_ratio value="100.0"/><drake:rotor_inertia value="0.0000205544064"/></actuator></transmission>
 </robot>
