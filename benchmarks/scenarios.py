@@ -12,6 +12,11 @@ plant-only real-time factor and µs per step, the loop's µs per step and the ra
 (how many plant steps' worth of time one loop step costs), and the scenario's success.
 
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
+                                   [--reflected-inertia on|off|both]
+
+``--reflected-inertia both`` runs each scenario without the Panda's drives' reflected inertia
+(MocaPlantConfig.reflected_inertia False), then with it, and reports the ratio of their
+loop / plant-only costs (on over off): what the drives cost, free of the machine's speed.
 
 The simulated robot in a process of its own (moca_drake/robot_process.py, ``--processes 2``) was
 removed on 2026-12-20: on the 2-core machines this runs on (the CI's kind) it bought 0.84-1.59x
@@ -62,9 +67,10 @@ class Interleaved:
         self._resumed = end
 
 
-def measure(name: str, duration: float | None) -> tuple[dict, dict]:
+def measure(name: str, duration: float | None, reflected_inertia: bool = True) -> tuple[dict, dict]:
     """One run of the scenario, interleaved with its plant alone: (figures, the run's metrics)."""
     config = LoadScenario(ScenarioPath(name))
+    config.settings["plant.reflected_inertia"] = reflected_inertia
     probe = Interleaved(config.scene)
     start = time.perf_counter()
     metrics = RunScenario(config, duration=duration, progress=probe)
@@ -88,11 +94,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenarios", nargs="*", default=None, help="default: all")
     parser.add_argument("--duration", type=float, default=None, help="simulated time per scenario (default: its own)")
+    parser.add_argument("--reflected-inertia", choices=("on", "off", "both"), default="on",
+                        help="the Panda's drives' reflected inertia (both: each scenario without, then with it)")
     args = parser.parse_args()
     results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
                "python": platform.python_version(), "machine": platform.machine()}
     for name in args.scenarios or ScenarioNames():
-        results[name] = measure(name, args.duration)[0]
+        if args.reflected_inertia != "both":
+            results[name] = measure(name, args.duration, args.reflected_inertia == "on")[0]
+            continue
+        off, on = (measure(name, args.duration, flag)[0] for flag in (False, True))
+        results[name] = {**on, "without_reflected_inertia": off,
+                         "cost_ratio_on_over_off": round(on["loop_over_plant_only"] / off["loop_over_plant_only"], 3)}
     factors = [v["realtime_factor"] for v in results.values() if isinstance(v, dict)]
     results["goal"] = f"every scenario at least {GOAL_REALTIME_FACTOR}x real time"
     results["goal_met"] = bool(factors) and min(factors) >= GOAL_REALTIME_FACTOR

@@ -40,6 +40,10 @@ CLIPS = [
     ("cmu_02_06_landmarks.npz", "bends over and scoops with the right arm (CMU mocap as landmarks)",
      "a bend is not a lean: ideally hold (docs/operators.md)", None),
     ("person_squats.mp4", "squats in full view", "a squat is not a lean: ideally hold", None),
+    ("cmu_15_06", "leans forward and reaches for things, feet in place (CMU mocap as landmarks)",
+     "reaching is not a lean command: hold", None),
+    ("cmu_15_07", "leans forward, rises on tiptoe and reaches (CMU mocap as landmarks)",
+     "reaching is not a lean command: hold", None),
     ("synthetic_lean", "the synthetic operator leans forward 0.19 rad from the ankles", "drive forward",
      np.array([1.0, 0.0])),
 ]
@@ -50,6 +54,15 @@ def _landmarks(name: str, directory: Path) -> Path:
         from moca_drake.app.input_faults import WriteLandmarkRecording
 
         return WriteLandmarkRecording(directory)
+    if name.startswith("cmu_15_"):
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location("make_cmu_sampled_landmarks", DATA / "make_cmu_sampled_landmarks.py")
+        maker = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(maker)
+        path = directory / f"{name}.npz"
+        maker.main(DATA / f"{name}_header.bvh", DATA / f"{name}_samples.txt", path, maker.TOTAL_CHARS[name])
+        return path
     if name.endswith(".mp4"):
         from moca_drake.devices.landmark_frames import SaveLandmarks
         from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress

@@ -10,10 +10,14 @@ of the person (metric, camera axes, origin at the hips' midpoint), as make_cmu_l
 them (its docstring), with what this skeleton lacks made from what it has: the pinky knuckle 4 cm
 from the index knuckle, away from the thumb; the eyes 8 cm in front of the head's axis, 55 % of the
 way from the head joint to its top, 3 cm to each side; the nose, mouth and ears from the eyes as in
-make_cmu_landmarks.py. The samples (0.3-0.5 s apart) are interpolated linearly to ``rate`` Hz: a
-slow motion's landmarks, not its fast parts. Visibility 1; no hand landmarks (closures unseen).
+make_cmu_landmarks.py. The samples (0.43-0.45 s apart) are interpolated to ``rate`` Hz in the
+BVH's own channels (the root's position and every joint's Euler angles, linearly, the angles
+unwrapped), so every limb keeps its length: a slow motion's landmarks, not its fast parts. A line's
+offset may be off by its line ending (read through a viewer that drops carriage returns): less than
+a frame. Visibility 1; no hand landmarks (closures unseen).
 
-    python tests/data/make_cmu_sampled_landmarks.py 15_06_header.bvh 15_06_samples.txt OUT.npz TOTAL_CHARS [RATE]
+    python tests/data/make_cmu_sampled_landmarks.py tests/data/cmu_15_06_header.bvh tests/data/cmu_15_06_samples.txt \
+        OUT.npz 2718191 [RATE]
 """
 
 import sys
@@ -26,6 +30,8 @@ from make_cmu_landmarks import joint_positions, parse_bvh  # noqa: E402
 from moca_drake.devices.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, SaveLandmarks  # noqa: E402
 
 CMU_UNIT_M = 0.056444  # (1 / 0.45) inch: CMU's FAQ, "what units are the data in"
+#: The BVH files' lengths in characters (tests/data/README.md: the samples of each).
+TOTAL_CHARS = {"cmu_15_06": 2718191, "cmu_15_07": 4149336}
 
 
 def _unit(v):
@@ -45,6 +51,14 @@ def main(header, samples, dst, total_chars, rate=30.0):
     times = index * dt
     joints, _, _ = parse_bvh_header(text)
     names = {name: k for k, (name, *_) in enumerate(joints) if name}
+    # The channels at the camera's rate, from the first sample's time.
+    t = np.arange(times[0], times[-1] + 1e-9, 1.0 / rate)
+    kinds = [c for _, _, _, channels in joints for c in channels]
+    dense = np.empty((len(t), data.shape[1]))
+    for k, kind in enumerate(kinds):
+        column = data[:, k] if kind.endswith("position") else np.degrees(np.unwrap(np.radians(data[:, k])))
+        dense[:, k] = np.interp(t, times, column)
+    data = dense
     P = joint_positions(joints, data, CMU_UNIT_M)
     P = P @ np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]).T  # BVH (y up) → z up, right-handed
     J = lambda name: P[:, names[name]]  # noqa: E731
@@ -86,19 +100,15 @@ def main(header, samples, dst, total_chars, rate=30.0):
     L[:, LM["right_ear"]] = eyes - 0.09 * forward - 0.075 * lateral
     L[:, LM["mouth_left"]] = L[:, LM["nose"]] - 0.04 * up + 0.025 * lateral
     L[:, LM["mouth_right"]] = L[:, LM["nose"]] - 0.04 * up - 0.025 * lateral
-    # Interpolated to the camera's rate, from the first sample's time.
-    t = np.arange(times[0], times[-1] + 1e-9, 1.0 / rate)
-    flat = L.reshape(len(times), -1)
-    L = np.stack([np.interp(t, times, flat[:, k]) for k in range(flat.shape[1])], axis=1).reshape(len(t), NUM_LANDMARKS, 3)
     L -= 0.5 * (L[:, [LM["left_hip"]]] + L[:, [LM["right_hip"]]])  # MediaPipe's origin: the hips' midpoint
     camera = L @ CAMERA_TO_WORLD
     n = camera.shape[0]
-    SaveLandmarks(dst, LandmarkFrames(source=samples, times_s=t - t[0], world=camera,
+    SaveLandmarks(dst, LandmarkFrames(source=str(samples), times_s=t - t[0], world=camera,
                                       visibility=np.ones((n, NUM_LANDMARKS)), right_hand=np.full(n, np.nan),
                                       left_hand=np.full(n, np.nan)))
     gaps = np.diff(times)
-    print(f"{dst}: {n} frames at {rate:.0f} Hz over {t[-1] - t[0]:.2f} s from {len(times)} samples "
-          f"{gaps.min():.3f}-{gaps.max():.3f} s apart")
+    return (f"{dst}: {n} frames at {rate:.0f} Hz over {t[-1] - t[0]:.2f} s from {len(times)} samples "
+            f"{gaps.min():.3f}-{gaps.max():.3f} s apart")
 
 
 def parse_bvh_header(text):
@@ -111,4 +121,4 @@ def parse_bvh_header(text):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), *(float(a) for a in sys.argv[5:6]))
+    print(main(sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), *(float(a) for a in sys.argv[5:6])))
