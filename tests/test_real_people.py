@@ -51,12 +51,16 @@ def _human_side(frames: RecordedCameraFrames):
 
 
 def _run(tmp_path, name, scenario="navigation"):
+    return _run_path(tmp_path, DATA / name, scenario)
+
+
+def _run_path(tmp_path, path, scenario="navigation"):
     from moca_drake.app.scenarios import RunScenario
     from moca_drake.devices.operator_source import OperatorSource
 
     log, metrics = tmp_path / "log.npz", tmp_path / "metrics.json"
-    m = RunScenario(scenario, operator=OperatorSource.Parse(f"landmarks:{DATA / name}"), log_path=log,
-                    metrics_path=metrics)
+    m = RunScenario(scenario, operator=OperatorSource.Parse(f"landmarks:{path}"), log_path=log,
+                    metrics_path=metrics, warn=lambda _: None)
     # Strict JSON: no NaN or Infinity a strict parser would reject.
     strict = json.loads(metrics.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     assert strict["scenario"] == scenario
@@ -168,3 +172,33 @@ def test_a_video_of_nobody_is_one_line_and_exit_2(picture, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(video) in err[0] and "no person found in any of its 10 frames" in err[0], err
     assert not out.exists()
+
+
+def _cmu_sampled(name, tmp_path):
+    """CMU capture ``name`` (tests/data: its header and sampled frames) as camera landmarks."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_cmu_sampled_landmarks", DATA / "make_cmu_sampled_landmarks.py")
+    maker = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(maker)
+    path = tmp_path / f"{name}.npz"
+    maker.main(DATA / f"{name}_header.bvh", DATA / f"{name}_samples.txt", path, maker.TOTAL_CHARS[name])
+    return path
+
+
+@pytest.mark.parametrize("name", ["cmu_15_06", "cmu_15_07"])
+def test_a_person_leaning_forward_to_reach_keeps_balance_and_the_base_holds(name, tmp_path):
+    """CMU 15_06 "lean forward, reach for" and 15_07 "lean forward, tiptoe, reach for" (a person
+    reaching forward, up and to the sides, feet in place, rising on tiptoe in 15_07; motion
+    capture as a camera's landmarks): to reach, the trunk leans, but a person who reaches keeps
+    the CoM over the feet, and so the CoP stays in the dead-zone but for moments (the dead-zone's
+    edge is 9 cm ahead of the feet's centre; the CoM stays within 5 cm of it fore and aft). The
+    person means to reach, not to drive: the base holds (at most 0.05 m/s, the bound for a person
+    balancing; displaced under 5 cm), no frame is dropped, no mode switch."""
+    m, log = _run_path(tmp_path, _cmu_sampled(name, tmp_path))
+    assert not any(m["operator_rejected_frames"].values()), m["operator_rejected_frames"]
+    assert m["operator_losses"] == 0 and m["mode_switches"] == 0
+    assert _base_speed(log).max() <= 0.05
+    assert np.max(np.linalg.norm(log["plant_state"][:, :2], axis=1)) < 0.05
+    leaning = np.any(log["cop_displacement"] != 0.0, axis=1)
+    assert leaning.mean() < 0.05, "a person reaching is outside the dead-zone for moments only"
