@@ -211,6 +211,8 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None
                 # A device's operator (the gamepad) has no CoP estimator: the default dead-zone drawn.
                 dead_zone_fraction=(systems["cop_estimator"].dead_zone_fraction if "cop_estimator" in systems
                                     else DEFAULT_DEAD_ZONE_FRACTION))
+    # A loop paced to a live operator sets it when it falls behind (OperatorWatchdog).
+    builder.ExportInput(watchdog.get_loop_behind_input_port(), "loop_behind")
     diagram = builder.Build()
     diagram.set_name("moca_teleoperation")
     return Teleoperation(diagram=diagram, moca=moca, systems=systems, loggers=loggers, notes=operator.notes,

@@ -110,15 +110,13 @@ def test_joystick(axes, expected):
     np.testing.assert_allclose(pad.GetOutputPort("virtual_torque").Eval(ctx), expected, atol=1e-9)
 
 
-def test_a_live_stream_paces_the_loop_to_the_wall_clock():
-    """The whole loop with the MVN stream as its operator (a sender on loopback streaming a standing
-    person at 60 Hz) runs paced to the wall clock: 1.5 s of simulated time take at least 1.5 s,
-    the reported largest lag is at least the lag at the end of the run, and the lag warning is
-    given exactly when that lag exceeds its threshold."""
+def _run_with_a_live_stream(duration, progress=None, log_path=None):
+    """The navigation scenario with the MVN stream as its operator: a sender on loopback streaming
+    a standing person at 60 Hz. Returns (metrics, warnings, the run's wall time)."""
     import threading
 
     from moca_drake.human.synthetic_operator import SyntheticOperator
-    from moca_drake.app.scenarios import LIVE_LAG_WARNING_S, RunScenario
+    from moca_drake.app.scenarios import RunScenario
     from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
     from moca_drake.devices.operator_source import OperatorSource
 
@@ -149,21 +147,66 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock():
     warnings = []
     try:
         start = time.perf_counter()
-        metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), duration=1.5,
-                              operator=OperatorSource(kind="stream", port=port), warn=warnings.append)
+        metrics = RunScenario(LoadScenario(ScenarioPath("navigation")), duration=duration, progress=progress,
+                              operator=OperatorSource(kind="stream", port=port), warn=warnings.append,
+                              log_path=log_path)
         wall = time.perf_counter() - start
     finally:
         stop.set()
         thread.join(timeout=1.0)
+    return metrics, warnings, wall
+
+
+def test_a_live_stream_paces_the_loop_to_the_wall_clock():
+    """The whole loop with the MVN stream as its operator runs paced to the wall clock: 1.5 s of
+    simulated time take at least 1.5 s; the reported largest lag is at most the run's wall time;
+    the lag warning is given once, exactly when the loop fell LIVE_LAG_STOP_S behind (on a busy
+    machine it may), and without such a stop the largest lag is at least the lag at the end."""
+    from moca_drake.app.scenarios import LIVE_LAG_STOP_S
+
+    metrics, warnings, wall = _run_with_a_live_stream(1.5)
     assert metrics["sim_time_s"] == pytest.approx(1.5, abs=1e-6)
     assert metrics["wall_time_s"] >= 1.5 - 0.01  # never ahead of the wall clock
     assert metrics["realtime_factor"] <= 1.0 + 0.01
     lag = metrics["realtime_lag_max_s"]
-    assert lag >= metrics["wall_time_s"] - metrics["sim_time_s"] - 0.01
     assert lag <= wall
     lag_warnings = [w for w in warnings if "behind the live operator" in w]
-    assert bool(lag_warnings) == (lag > LIVE_LAG_WARNING_S)
+    assert len(lag_warnings) == (1 if metrics["pacing_stops"] else 0)
+    if metrics["pacing_stops"] == 0:
+        assert lag >= metrics["wall_time_s"] - metrics["sim_time_s"] - 0.01
+        assert lag <= LIVE_LAG_STOP_S
     assert any("calibrating" in w for w in warnings) and any("calibrated to the operator" in w for w in warnings)
+
+
+def test_a_loop_that_falls_behind_its_live_operator_says_so_once_and_stops_the_base(tmp_path):
+    """The loop stalled for 0.6 s of wall time at t = 1.5 s (a progress callback that sleeps: on any
+    machine the loop is then more than LIVE_LAG_STOP_S behind the wall clock): it says so once, with
+    how fast it ran and the load it sees; the operator counts as lost at the next watchdog frame
+    (the base's stop, the lost-operator ramp) and is back after the watchdog's three good frames;
+    the loop is paced again from there."""
+    from moca_drake.app.scenarios import LIVE_LAG_STOP_S
+
+    stalled = []
+
+    def stall(t, T):
+        if t >= 1.5 and not stalled:
+            stalled.append(t)
+            time.sleep(LIVE_LAG_STOP_S + 0.35)
+
+    log_path = tmp_path / "log.npz"
+    metrics, warnings, _ = _run_with_a_live_stream(2.5, progress=stall, log_path=log_path)
+    assert stalled and metrics["pacing_stops"] >= 1
+    lag_warnings = [w for w in warnings if "behind the live operator" in w]
+    assert len(lag_warnings) == 1, warnings
+    assert "real time over the last" in lag_warnings[0] and "the operator counts as lost" in lag_warnings[0]
+    assert metrics["realtime_lag_max_s"] >= LIVE_LAG_STOP_S + 0.35 - 0.05
+    log = np.load(log_path)
+    t, lost = log["t"], log["operator_watchdog"][:, 0]
+    after = (t > stalled[0]) & (t <= stalled[0] + 0.1)
+    if metrics["pacing_stops"] == 1:  # no other stop (a busy machine may add its own)
+        assert np.all(lost[(t > 1.0) & (t < stalled[0])] == 0.0)  # the operator was there before the stall
+    assert lost[after].max() == 1.0  # the frames after the stall were not acted on
+    assert lost[-1] == 0.0 or metrics["pacing_stops"] > 1  # back, unless the machine stalled it again
 
 
 def test_a_restarted_or_jumping_counter_is_a_new_run_not_a_blackout():

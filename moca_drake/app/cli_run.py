@@ -25,7 +25,11 @@ def _summary(metrics: dict, outputs: dict) -> str:
                  f"(real-time factor {metrics['realtime_factor']:.2f}); mode switches {metrics['mode_switches']}; "
                  f"max |tau|/tau_limit {metrics['max_torque_ratio']:.2f}")
     if "realtime_lag_max_s" in metrics:
-        lines.append(f"  paced to the live operator: largest lag behind the wall clock {metrics['realtime_lag_max_s']:.2f} s")
+        from moca_drake.app.scenarios import LIVE_LAG_STOP_S
+
+        lines.append(f"  paced to the live operator: largest lag behind the wall clock {metrics['realtime_lag_max_s']:.2f} s"
+                     + (f"; fell {LIVE_LAG_STOP_S} s behind {metrics['pacing_stops']} times (the base stopped each time)"
+                        if metrics.get("pacing_stops") else ""))
     done = sum(1 for task in metrics["tasks"] if task["completed"])
     total = metrics.get("tasks_total", len(metrics["tasks"]))
     lines.append((f"  operator tasks completed {done}/{total}; " if total else "  ")

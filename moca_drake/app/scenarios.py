@@ -4,6 +4,7 @@ simulated in chunks, its outputs written, and the outcome measured on the plant 
 
 from dataclasses import dataclass, field
 from pathlib import Path
+import os
 import sys
 import time
 
@@ -30,8 +31,15 @@ from moca_drake.app.scenario_config import ResolveTasks, ScenarioConfig, Scenari
 
 #: With a live MVN stream, the time without any datagram (s) after which a warning is printed.
 NO_SENDER_WARNING_S = 2.0
-#: With a live operator, the lag of the simulation behind the wall clock (s) that draws a warning.
-LIVE_LAG_WARNING_S = 0.1
+#: With a live operator, the lag of the simulation behind the wall clock (s) at which the loop
+#: stops acting on the operator's frames (they are that much older than the person's motion): the
+#: operator counts as lost for a moment (the base ramps to rest, the arm holds), the loop is paced
+#: again from where it is, and the first time it says so, with the cause it can see. The camera's
+#: own frame-to-command latency is 0.1-0.2 s (docs/operators.md); a quarter second more is a robot
+#: visibly behind its operator.
+LIVE_LAG_STOP_S = 0.25
+#: The wall-clock window (s) over which the loop's own speed is reported when it falls behind.
+LIVE_RATE_WINDOW_S = 2.0
 
 
 #: The metrics that depend on the wall clock, not on the simulation (they differ from run to run).
@@ -153,6 +161,24 @@ def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSou
                        teleop=teleop, simulator=simulator, duration=T)
 
 
+def _LagWarning(lag: float, t: float, paced: list) -> str:
+    """What a loop that fell behind its live operator says, once: how far, how fast it ran over the
+    last LIVE_RATE_WINDOW_S of wall time, and the load it can see on the machine's cores."""
+    (w0, t0), (w1, t1) = paced[0], paced[-1]
+    rate = f"{(t1 - t0) / (w1 - w0):.2f}x real time over the last {w1 - w0:.1f} s" if w1 > w0 else "slower than real time"
+    cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+        seen = (f"; the machine's load is {load:.1f} on {cores} cores" +
+                (": other processes share them" if load > cores else ""))
+    except OSError:
+        seen = ""
+    return (f"moca-drake: warning: the loop is {lag:.2f} s behind the live operator at t = {t:.1f} s (it ran at "
+            f"{rate}{seen}); the operator's frames are too old to act on: the operator counts as lost for a "
+            f"moment (the base ramps to rest, the arm holds) and the loop is paced again from here, each time it "
+            f"falls {LIVE_LAG_STOP_S} s behind (metric pacing_stops; said once).")
+
+
 def _warn(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
@@ -169,9 +195,11 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
     ``operator`` chooses the operator (default: the synthetic one doing the scenario's tasks). A
     recorded operator plays until the recording ends (or ``duration``); live operators run in real
     time until ``duration``: the Simulator is paced to the wall clock, the largest lag of the
-    simulation behind it is reported (metric ``realtime_lag_max_s``) and ``warn(message)`` (default:
-    print on stderr) is called when the lag first exceeds LIVE_LAG_WARNING_S and each time it has
-    doubled since, since a live operator's motion is then no longer replayed in real time.
+    simulation behind it is reported (metric ``realtime_lag_max_s``); whenever the lag exceeds
+    LIVE_LAG_STOP_S the operator counts as lost for a moment (the diagram's ``loop_behind`` input,
+    OperatorWatchdog: the base ramps to rest) and the loop is paced again from there (metric
+    ``pacing_stops``), and ``warn(message)`` (default: print on stderr) says so the first time, with
+    the loop's speed and the machine's load: a person never drives a robot that lags silently.
     ``reflex=False`` leaves the collision reflex out (TeleoperationConfig.reflex, on by default).
     ``view``: the playback's view: "follow" (the robot kept in view), "robot" (from its camera_link,
     what the paper's operator saw) or "scene" (the scene's fixed view). ``overlay``: what is drawn
@@ -196,7 +224,8 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
     trigno = teleop.live.get("trigno")
     camera = teleop.live.get("camera")
     silence_warned, emg_warned, camera_warned = False, False, False
-    lag_max, lag_warned = 0.0, LIVE_LAG_WARNING_S / 2.0
+    lag_max, pacing_stops, behind_set, paced = 0.0, 0, False, []
+    behind = run.diagram.GetInputPort("loop_behind")
     start, t = time.perf_counter(), 0.0
     interrupted = None  # Ctrl-C: the run so far is written, then the interrupt goes on
     try:
@@ -231,13 +260,23 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
                 elif not gone:
                     camera_warned = False
             if operator_source.live:
-                lag = (time.perf_counter() - start) - t  # wall clock minus simulated time since the start
+                now = time.perf_counter()
+                lag = (now - start) - t  # wall clock minus simulated time since the (last) pacing start
                 lag_max = max(lag_max, lag)
-                if lag > 2.0 * lag_warned:
-                    lag_warned = lag
-                    warn(f"moca-drake: warning: the simulation is {lag:.2f} s behind the live operator at "
-                         f"t = {t:.1f} s (the loop runs slower than real time; the operator's motion is "
-                         "compressed in simulated time).")
+                paced.append((now, t))
+                while now - paced[0][0] > LIVE_RATE_WINDOW_S:
+                    paced.pop(0)
+                if behind_set:  # the chunk after a stop: the frames are fresh again
+                    behind.FixValue(context, [0.0])
+                    behind_set = False
+                if lag > LIVE_LAG_STOP_S:
+                    pacing_stops += 1
+                    behind.FixValue(context, [1.0])
+                    behind_set = True
+                    if pacing_stops == 1:
+                        warn(_LagWarning(lag, t, paced))
+                    run.simulator.ResetStatistics()  # Drake's pacing, and ours, from here
+                    start = now - t
             if progress is not None:
                 progress(t, T)
             if t > 1.0 and run.TasksDone():
@@ -296,6 +335,7 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
         metrics["end_to_end_realtime_factor"] = round(float(context.get_time()) / (wall + float(prepass)), 3)
     if operator_source.live:
         metrics["realtime_lag_max_s"] = round(lag_max, 3)
+        metrics["pacing_stops"] = pacing_stops
     if interrupted is not None:
         metrics["interrupted_at_s"] = round(interrupted, 3)
         metrics["success"] = False

@@ -57,12 +57,18 @@ class OperatorWatchdog(LeafSystem):
         name: OperatorWatchdog
         input_ports:
         - segment_poses
+        - loop_behind (optional)
         output_ports:
         - operator_lost
         - watchdog_status
 
     ``watchdog_status`` is (lost, invalid frames, losses, current run of valid frames, time of the
     last loss in s, NaN before the first).
+
+    ``loop_behind`` (1, optional: unconnected or unset is 0): set by a loop paced to a live
+    operator when it has fallen behind the wall clock (moca_drake.app.scenarios.LIVE_LAG_STOP_S):
+    the frames it reads are then older than the person's motion, so while it is set each frame
+    counts as invalid, as a stalled stream's: the base ramps to rest and the arm holds.
     """
 
     def __init__(self, config: OperatorWatchdogConfig | None = None):
@@ -72,6 +78,8 @@ class OperatorWatchdog(LeafSystem):
             raise ValueError("OperatorWatchdogConfig: period must be positive and resume_frames at least 1.")
         self._resume = float(config.resume_frames)
         self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
+        self._behind = self.DeclareVectorInputPort("loop_behind", 1)
+        self._nobody = np.full(POSE_SIZE, np.nan)
         self._lost_index = self.DeclareDiscreteState(np.ones(1))
         initial = np.zeros(5)
         initial[_LOST], initial[_LOSS_TIME] = 1.0, math.nan
@@ -83,7 +91,12 @@ class OperatorWatchdog(LeafSystem):
     def get_segment_poses_input_port(self):
         return self._poses
 
+    def get_loop_behind_input_port(self):
+        return self._behind
+
     def _update(self, context, discrete_state):
-        _watch(np.ascontiguousarray(self._poses.Eval(context), dtype=float), context.get_time(), self._resume,
+        behind = self._behind.HasValue(context) and self._behind.Eval(context)[0] > 0.5
+        x = self._nobody if behind else np.ascontiguousarray(self._poses.Eval(context), dtype=float)
+        _watch(x, context.get_time(), self._resume,
                discrete_state.get_mutable_value(self._status_index),
                discrete_state.get_mutable_value(self._lost_index))

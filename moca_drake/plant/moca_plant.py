@@ -34,6 +34,9 @@ class MocaPlantConfig:
 
     # Discrete step of the plant (s); the SAP solver is used.
     time_step: float = 1e-3
+    # MultibodyPlant's discrete contact approximation: "sap" (the default), or "lagged" or
+    # "similar" (SAP's solver on a cheaper model of the contact; docs/speed.md).
+    contact_approximation: str = "sap"
     base_gains: BaseGains = field(default_factory=BaseGains)
     base_interface: BaseVelocityInterfaceConfig = field(default_factory=BaseVelocityInterfaceConfig)
     hand_gains: HandGains = field(default_factory=HandGains)
@@ -197,7 +200,7 @@ def AddMocaPlant(
     # are live (not sampled): the step is then a plain discrete update, and nothing in the loop
     # reads the plant's force outputs at the step rate (the observer takes the commanded torque).
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation="sap",
+        MultibodyPlantConfig(time_step=config.time_step, discrete_contact_approximation=config.contact_approximation,
                              contact_model="point", use_sampled_output_ports=False), builder
     )
     plant.set_name("plant")
