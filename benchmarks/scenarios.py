@@ -12,11 +12,14 @@ plant-only real-time factor and µs per step, the loop's µs per step and the ra
 (how many plant steps' worth of time one loop step costs), and the scenario's success.
 
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
-                                   [--reflected-inertia on|off|both]
+                                   [--reflected-inertia on|off|both] [--contact-approximation sap|lagged|both]
 
 ``--reflected-inertia both`` runs each scenario without the Panda's drives' reflected inertia
 (MocaPlantConfig.reflected_inertia False), then with it, and reports the ratio of their
 loop / plant-only costs (on over off): what the drives cost, free of the machine's speed.
+``--contact-approximation both`` does the same for MultibodyPlant's discrete contact approximation:
+each scenario with "sap", then "lagged" (MocaPlantConfig.contact_approximation), the ratio of their
+loop costs (lagged over sap) against the plant alone with SAP's in both.
 
 The simulated robot in a process of its own (moca_drake/robot_process.py, ``--processes 2``) was
 removed on 2026-12-20: on the 2-core machines this runs on (the CI's kind) it bought 0.84-1.59x
@@ -35,6 +38,9 @@ from moca_drake.app.scenarios import RunScenario
 from moca_drake.app.scenario_config import LoadScenario, ScenarioNames, ScenarioPath
 from plant_only import HeldPlant
 
+#: The metrics compared between two settings of one run (what a change of the model moves).
+COMPARED = ("success", "goal_distance_m", "door_angle_deg", "holes", "valve_angle_deg", "max_torque_ratio",
+            "peak_force_N", "tool_weight_N", "door_platform_clearance_min_m", "sim_time_s")
 PLANT_CHUNK_S = 0.01  # plant-only simulated time per 50 ms of the loop
 GOAL_REALTIME_FACTOR = 2.0
 
@@ -67,10 +73,12 @@ class Interleaved:
         self._resumed = end
 
 
-def measure(name: str, duration: float | None, reflected_inertia: bool = True) -> tuple[dict, dict]:
+def measure(name: str, duration: float | None, reflected_inertia: bool = True,
+            contact_approximation: str = "sap") -> tuple[dict, dict]:
     """One run of the scenario, interleaved with its plant alone: (figures, the run's metrics)."""
     config = LoadScenario(ScenarioPath(name))
     config.settings["plant.reflected_inertia"] = reflected_inertia
+    config.settings["plant.contact_approximation"] = contact_approximation
     probe = Interleaved(config.scene)
     start = time.perf_counter()
     metrics = RunScenario(config, duration=duration, progress=probe)
@@ -96,12 +104,24 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=None, help="simulated time per scenario (default: its own)")
     parser.add_argument("--reflected-inertia", choices=("on", "off", "both"), default="on",
                         help="the Panda's drives' reflected inertia (both: each scenario without, then with it)")
+    parser.add_argument("--contact-approximation", choices=("sap", "lagged", "both"), default="sap",
+                        help="the plant's discrete contact approximation (both: each scenario with sap, then lagged)")
     args = parser.parse_args()
+    if "both" in (args.reflected_inertia, args.contact_approximation) and \
+            (args.reflected_inertia, args.contact_approximation).count("both") == 2:
+        parser.error("compare one thing at a time: --reflected-inertia both or --contact-approximation both")
     results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
                "python": platform.python_version(), "machine": platform.machine()}
     for name in args.scenarios or ScenarioNames():
+        on = args.reflected_inertia != "off"
+        if args.contact_approximation == "both":
+            (sap, m_sap), (lagged, m_lagged) = (measure(name, args.duration, on, ca) for ca in ("sap", "lagged"))
+            same = {k: (m_sap.get(k), m_lagged.get(k)) for k in COMPARED if m_sap.get(k) != m_lagged.get(k)}
+            results[name] = {**lagged, "sap": sap, "results_changed": same,
+                             "cost_ratio_lagged_over_sap": round(lagged["loop_over_plant_only"] / sap["loop_over_plant_only"], 3)}
+            continue
         if args.reflected_inertia != "both":
-            results[name] = measure(name, args.duration, args.reflected_inertia == "on")[0]
+            results[name] = measure(name, args.duration, on, args.contact_approximation)[0]
             continue
         off, on = (measure(name, args.duration, flag)[0] for flag in (False, True))
         results[name] = {**on, "without_reflected_inertia": off,
