@@ -34,7 +34,6 @@ _API = {
     "BuildScenario": "moca_drake.app.scenarios",
     "ScenarioRun": "moca_drake.app.scenarios",
     "RunScenario": "moca_drake.app.scenarios",
-    "ComputeMetrics": "moca_drake.app.scenarios",
     "ResolveTasks": "moca_drake.app.scenario_config",
     "ScenarioTeleoperationConfig": "moca_drake.app.scenario_config",
     "run_locomotion": "moca_drake.app.demo_locomotion",

@@ -124,7 +124,15 @@ class Teleoperation:
     live: dict = field(default_factory=dict)
 
     def __getitem__(self, name):
-        return self.systems[name]
+        """The loop's system ``name``; a KeyError naming the valid names otherwise."""
+        try:
+            return self.systems[name]
+        except KeyError:
+            import difflib
+
+            near = difflib.get_close_matches(str(name), list(self.systems), n=3)
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            raise KeyError(f"no system {name!r} in the loop{hint}; its systems are: {', '.join(sorted(self.systems))}") from None
 
 
 def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None, pose_filter=None,

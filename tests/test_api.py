@@ -1,28 +1,50 @@
-"""The Python API of README.md's "In Python": its example, run as written, prints the door turning on
-its hinge under the loop (the base driven up to the closet, the handle grasped and pulled)."""
-
-import contextlib
-import io
-from pathlib import Path
-import re
-
-README = Path(__file__).resolve().parents[1] / "README.md"
+"""The Python API of README.md's "In Python": its example, run exactly as written, builds, runs and
+records a scenario and writes what the CLI writes; a ScenarioRun refuses what it cannot do, saying
+what to do instead."""
 
 
-def _example() -> str:
-    section = README.read_text().split("## In Python", 1)[1]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+def test_the_readmes_python_section_runs_as_written(tmp_path, monkeypatch, capsys):
+    """The README's "In Python" snippet, exactly as written there, runs in a fresh folder: the
+    navigation scenario built and recorded, advanced, run to its end, its metrics, log, playback
+    and figure; what it prints and writes is what it says (the goal reached, the log's columns,
+    the files)."""
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## In Python", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    assert len(code.strip().splitlines()) < 15
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {})
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("t = 2.0 s: the operator's CoP")
+    assert out[1].split()[0] == "True" and float(out[1].split()[1]) <= 0.12  # navigation's own criterion
+    assert "'fx' 'fy' 'tz'" in out[2]  # the columns of virtual_torque
+    html = (tmp_path / "navigation.html").read_text()
+    assert "<html" in html.lower() and len(html) > 10_000
+    assert (tmp_path / "navigation.png").stat().st_size > 10_000
 
 
-def test_the_readme_python_example_runs_and_the_door_turns():
-    out = io.StringIO()
-    namespace = {}
-    with contextlib.redirect_stdout(out):
-        exec(compile(_example(), "README.md (In Python)", "exec"), namespace)
-    rows = [tuple(map(float, re.findall(r"[-+]?\d+\.\d+", line))) for line in out.getvalue().splitlines()]
-    assert [t for t, _, _ in rows] == [2.0, 4.0, 6.0, 8.0, 10.0]
-    assert abs(namespace["run"].time - 10.0) < 1e-9
-    # Leaning, the operator drove the base forward to the closet (DriveTo x 0.12 m, tolerance 0.04).
-    assert rows[0][1] > 0.05
-    # The door stays shut until the hand has the handle (about 6.6 s), then turns under the pull.
-    assert all(abs(door) < 0.5 for _, _, door in rows[:3]) and rows[4][2] > rows[3][2] > 0.5
+def test_a_run_refuses_times_it_cannot_reach_and_names_its_systems():
+    """ScenarioRun.Advance refuses a time before the run's or beyond its duration, and SaveHtml a
+    run that was not recorded, each with what to do; teleop[name] names the systems there are."""
+    import pytest
+
+    from moca_drake import BuildScenario
+
+    run = BuildScenario("navigation", duration=1.0)
+    run.Advance(0.5)
+    with pytest.raises(ValueError, match="cannot go back"):
+        run.Advance(0.2)
+    with pytest.raises(ValueError, match="beyond the run's duration of 1 s"):
+        run.Advance(1.5)
+    with pytest.raises(ValueError, match=r"record=True"):
+        run.SaveHtml("x.html")
+    with pytest.raises(KeyError, match="did you mean cop_estimator") as info:
+        run.teleop["cop_estimater"]
+    assert "admittance" in str(info.value)
+    run.Run()
+    assert run.time == pytest.approx(1.0)
+    m = run.Metrics()
+    assert m["sim_time_s"] == pytest.approx(1.0, abs=1e-3) and m["realtime_factor"] > 0.0

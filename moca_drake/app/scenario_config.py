@@ -9,7 +9,7 @@ Scenario YAML (``examples/scenarios/<name>.yaml``)::
     seed: 0                    # the synthetic operator's seed
     planner_scale: 2.0         # robot motion per hand motion
     rotational_stiffness: 15.0 # N m/rad, beside the tele-impedance's translational stiffness
-    success:                   # every criterion must hold; metric names as in ComputeMetrics
+    success:                   # every criterion must hold; metric names as in ScenarioRun.Metrics()
       min: {door_angle_deg: 70}
       tasks_completed: false
     phases: [approach, door]   # names of the stretches of one mode (optional)

@@ -1,9 +1,10 @@
 """Running a scenario (moca_drake.app.scenario_config): the whole loop (moca_drake.teleoperation)
-simulated in chunks, its outputs written, and the outcome measured on the plant (ComputeMetrics).
+simulated in chunks, its outputs written, and the outcome measured on the plant (ScenarioRun.Metrics).
 """
 
 from dataclasses import dataclass, field
 from pathlib import Path
+import math
 import os
 import sys
 import time
@@ -70,6 +71,17 @@ class ScenarioRun:
     events: list = field(default_factory=list)  # the grasp's (moca_drake.plant.grasp)
     sleep_events: list = field(default_factory=list)  # the sleeping scene bodies' (moca_drake.plant.sleep)
     chunk_end: float = 0.0  # where the last chunk ended (s)
+    meshcat: object = None  # where the robot is drawn (and recorded, with ``recording``)
+    recording: bool = False
+    warn: object = None  # warn(message): what the run says as it goes (default: stderr)
+    # What Run() measured: its wall time, the largest lag behind a live operator, the times it fell
+    # LIVE_LAG_STOP_S behind, where Ctrl-C stopped it, the camera's status at the end.
+    wall_s: float = 0.0
+    lag_max_s: float = 0.0
+    pacing_stops: int = 0
+    interrupted_at: float | None = None
+    camera_status: dict | None = None
+    _metrics: tuple | None = None  # (the time they are of, the metrics)
 
     @property
     def diagram(self):
@@ -93,7 +105,13 @@ class ScenarioRun:
 
     def Advance(self, t: float) -> None:
         """Steps the loop to simulated time ``t`` (s), in CHUNK_S chunks on the grid the grasp's and
-        the sleeping bodies' checks run on (moca_drake.plant.grasp.AdvanceWithGrasp)."""
+        the sleeping bodies' checks run on (moca_drake.plant.grasp.AdvanceWithGrasp). A ValueError
+        for a time before the run's or beyond its ``duration`` (BuildScenario's)."""
+        if not math.isfinite(t) or t < self.time - 1e-9:
+            raise ValueError(f"ScenarioRun.Advance({t!r}): the run is at t = {self.time:g} s and cannot go back.")
+        if t > self.duration + 1e-9:
+            raise ValueError(f"ScenarioRun.Advance({t:g}): beyond the run's duration of {self.duration:g} s "
+                             "(BuildScenario(..., duration=...) sets it; Run() goes to the end).")
         moca = self.teleop.moca
         while self.chunk_end < t - 1e-9:
             # The chunks' ends, not the context's time, make the grid: a grasp drawn in ends a chunk
@@ -113,6 +131,190 @@ class ScenarioRun:
         operator = self.teleop["operator"]
         return operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(self.context))[0] >= len(self.tasks)
 
+    def Run(self, progress=None) -> None:
+        """Runs the loop to its end, as `moca-drake run` does: to ``duration``, or once a synthetic
+        operator has worked through its tasks (after the first second). ``progress(t, T)`` is
+        called every CHUNK_S of simulated time. A live operator's loop is paced to the wall clock
+        (LIVE_LAG_STOP_S); live sources' troubles (no MVN datagram, bad EMG, a camera gone) are
+        said through ``warn``. Ctrl-C stops it where it is (``interrupted_at``; Metrics() says so)
+        and is raised again once the loop's devices are closed."""
+        teleop, operator_source, T, context = self.teleop, self.operator_source, self.duration, self.context
+        warn = self.warn or _warn
+        receiver = teleop.live.get("mvn_stream")
+        trigno = teleop.live.get("trigno")
+        camera = teleop.live.get("camera")
+        silence_warned, emg_warned, camera_warned = False, False, False
+        lag_max, pacing_stops, behind_set, paced = 0.0, 0, False, []
+        behind = self.diagram.GetInputPort("loop_behind")
+        started = time.perf_counter()
+        start, t = started, self.time
+        start -= t  # the lag below: wall clock minus simulated time since this Run began
+        interrupted = None  # Ctrl-C: the run so far is written, then the interrupt goes on
+        try:
+            while t < T - 1e-9:
+                t = min(t + CHUNK_S, T)
+                self.Advance(t)
+                if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
+                    silence_warned = True
+                    warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
+                         f"{NO_SENDER_WARNING_S:.0f} s (is MVN streaming to this address and port?); the base stays "
+                         "stopped until a valid stream arrives.")
+                if trigno is not None:
+                    status = trigno.status()
+                    bad = status["stalled"] or not status["connected"] or status["flat"]
+                    if bad and not emg_warned and t >= 0.5:
+                        emg_warned = True
+                        what = ("a flat channel (a sensor off or unpaired?)" if status["flat"] else
+                                f"no EMG frame for {status['age']:.2f} s" if status["connected"] else "the connection lost")
+                        warn(f"moca-drake: warning: live EMG: {what} at t = {t:.1f} s; the stiffness is at its floor until "
+                             "the EMG is good again.")
+                    elif not bad:
+                        emg_warned = False
+                if camera is not None:
+                    status = camera.status()
+                    gone = status["ended"] or status["age_s"] is None or status["age_s"] > 1.0
+                    if gone and not camera_warned:
+                        camera_warned = True
+                        what = (f"the camera process failed ({status['error']})" if status["error"] else
+                                "the camera stopped" if status["ended"] else "no frame for 1 s")
+                        warn(f"moca-drake: warning: webcam: {what} at t = {t:.1f} s; the operator is lost, the base "
+                             "stopped.")
+                    elif not gone:
+                        camera_warned = False
+                if operator_source.live:
+                    now = time.perf_counter()
+                    lag = (now - start) - t  # wall clock minus simulated time since the (last) pacing start
+                    lag_max = max(lag_max, lag)
+                    paced.append((now, t))
+                    while now - paced[0][0] > LIVE_RATE_WINDOW_S:
+                        paced.pop(0)
+                    if behind_set:  # the chunk after a stop: the frames are fresh again
+                        behind.FixValue(context, [0.0])
+                        behind_set = False
+                    if lag > LIVE_LAG_STOP_S:
+                        pacing_stops += 1
+                        behind.FixValue(context, [1.0])
+                        behind_set = True
+                        if pacing_stops == 1:
+                            warn(_LagWarning(lag, t, paced))
+                        self.simulator.ResetStatistics()  # Drake's pacing, and ours, from here
+                        start = now - t
+                if progress is not None:
+                    progress(t, T)
+                if t > 1.0 and self.TasksDone():
+                    break
+        except KeyboardInterrupt:
+            interrupted = self.time
+        except BaseException:
+            if camera is not None:
+                camera.close()
+            raise
+        self.wall_s += time.perf_counter() - started
+        if trigno is not None:
+            trigno.close()  # STOP, then the sockets
+        self.lag_max_s, self.pacing_stops = max(self.lag_max_s, lag_max), self.pacing_stops + pacing_stops
+        camera = teleop.live.get("camera")
+        if camera is not None:
+            self.camera_status = camera.status()
+            camera.close()
+            if operator_source.record is not None:
+                warn(f"moca-drake: the session's landmarks: {operator_source.record} (--operator "
+                     f"landmarks:{operator_source.record} replays it)")
+        self._metrics = None
+        if interrupted is not None:
+            self.interrupted_at = interrupted
+            raise KeyboardInterrupt
+
+    def Metrics(self) -> dict:
+        """The run's metrics so far (docs/outputs.md; moca_drake.analysis.metrics) and its success
+        by the scenario's criteria, as `moca-drake run --metrics` writes them (strict JSON:
+        moca_drake.json_out.dumps)."""
+        if self._metrics is not None and self._metrics[0] == self.time:
+            return self._metrics[1]
+        config, teleop, operator_source, plant, context = self.config, self.teleop, self.operator_source, self.plant, self.context
+        moca, tasks, events = teleop.moca, self.tasks, self.events
+        operator = teleop["operator"]
+        operator_context = operator.GetMyContextFromRoot(context)
+        synthetic = operator_source.kind == "synthetic"
+        log, _ = ExtractLog(teleop.loggers, context, plant)
+        wall = max(self.wall_s, 1e-9)
+        task_log = operator.task_log(operator_context) if synthetic else []
+        metrics = _ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
+                                 moca.arm_effort_limits())
+        metrics["operator"] = operator_source.kind
+        if teleop.calibration is not None:
+            c = teleop.calibration
+            metrics["calibration"] = {"source": c.source, "stature_m": round(float(c.body.subject.height), 3),
+                                      "tracks_legs": c.tracks_legs, "frames": c.frames, "waited_s": c.waited_s}
+        if self.camera_status is not None:
+            metrics["camera"] = self.camera_status
+        if operator_source.recorded:
+            # The recording's end is its end: the operator's counts and state as they stood at its
+            # last frame (what follows is the recording having ended, not frames rejected).
+            last = float(operator.duration)
+            metrics["recording_duration_s"] = round(last, 3)
+            if context.get_time() > last + float(operator.frame_period):
+                metrics["recording_ended_s"] = round(last + float(operator.frame_period), 3)
+                metrics.update(OperatorMetrics(log, until=last))
+                if "plant_state" in log:
+                    v = plant.num_positions() + np.array([plant.GetJointByName(n).velocity_start() for n in ("base_x", "base_y")])
+                    metrics["base_speed_at_end_m_s"] = round(float(np.hypot(*log["plant_state"][-1, v])), 3) + 0.0
+        prepass = getattr(getattr(operator, "frames", None), "prepass_s", None)
+        if prepass is not None:
+            metrics["camera_prepass_s"] = round(float(prepass), 2)
+        if operator_source.kind in ("mvnx", "stream") and not operator_source.emg and operator_source.trigno is None:
+            metrics["no_emg"] = True  # the stiffness stays at the tele-impedance's floor
+        metrics["sleep_events"] = [(round(t0, 2), e) for t0, e in self.sleep_events]
+        ran = self.wall_s > 0.0  # Run() timed it (a run stepped by Advance alone has no wall time)
+        metrics["wall_time_s"] = round(wall, 2) if ran else None
+        metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3) if ran else None
+        if prepass is not None and ran:  # the video's estimator before the loop, and the loop: the user's wait
+            metrics["end_to_end_realtime_factor"] = round(float(context.get_time()) / (wall + float(prepass)), 3)
+        if operator_source.live:
+            metrics["realtime_lag_max_s"] = round(self.lag_max_s, 3)
+            metrics["pacing_stops"] = self.pacing_stops
+        if self.interrupted_at is not None:
+            metrics["interrupted_at_s"] = round(self.interrupted_at, 3)
+            metrics["success"] = False
+        self._metrics = (self.time, metrics)
+        return metrics
+
+    def Log(self) -> dict:
+        """The signals so far as `--log` writes them (docs/outputs.md): each signal's array (samples
+        × columns) under its name, its column names under ``<name>.columns``, and ``t``."""
+        log, columns = ExtractLog(self.teleop.loggers, self.context, self.plant)
+        out = dict(log)
+        out.update({f"{name}.columns": np.array(cols) for name, cols in columns.items()})
+        return out
+
+    def SaveLog(self, path) -> None:
+        """Writes Log() and the metrics to ``path`` (.npz), as `--log` does."""
+        log, columns = ExtractLog(self.teleop.loggers, self.context, self.plant)
+        SaveLog(path, log, columns, metadata=self.Metrics())
+
+    def SaveHtml(self, path, view: str = "follow") -> None:
+        """Writes the playback of the run so far to ``path`` (one HTML file), as `--html` does: the
+        view ("follow": the robot kept in view, "robot": its camera_link, the paper's operator's,
+        "scene": the scene's fixed view) and the overlay's legend. Needs BuildScenario(...,
+        record=True)."""
+        if not self.recording:
+            raise ValueError("ScenarioRun.SaveHtml: the run is not recorded; build it with "
+                             "BuildScenario(..., record=True).")
+        if view not in ("follow", "robot", "scene"):
+            raise ValueError(f"ScenarioRun.SaveHtml: view {view!r}: the views are follow, robot and scene.")
+        log, _ = ExtractLog(self.teleop.loggers, self.context, self.plant)
+        if view == "follow" and "plant_state" in log:
+            FollowBase(self.meshcat, log["t"], log["plant_state"][:, :2])
+        elif view == "robot" and "plant_state" in log:
+            RobotCameraView(self.meshcat, log["t"], log["plant_state"][:, :3], _camera_at_origin(self.plant))
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        SaveRecordingHtml(self.meshcat, path, legend=Legend(self.teleop_config.overlay))
+
+    def SavePlot(self, path) -> None:
+        """Writes the run's figure (Fig. 4 and 5's signals) to ``path`` (PNG), as `--plot` does."""
+        log, _ = ExtractLog(self.teleop.loggers, self.context, self.plant)
+        PlotRun(log, self.Metrics(), path)
+
 
 def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSource | None = None,
                   duration: float | None = None, meshcat=None, reflex: bool = True, overlay=None, warn=None,
@@ -127,7 +329,7 @@ def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSou
     ``warn(message)``: told what a live calibration waits for (default: stderr); the diagram's
     notes (e.g. a recording without leg tracking) are in ``run.teleop.notes``."""
     if record and meshcat is None:
-        raise ValueError("BuildScenario: record=True needs a meshcat to record in.")
+        meshcat = MakeMeshcat(quiet=True)  # a recording only: no "listening at" line
     config = scenario if isinstance(scenario, ScenarioConfig) else LoadScenario(
         scenario if Path(str(scenario)).suffix in (".yaml", ".yml") else ScenarioPath(str(scenario)))
     operator_source = operator or OperatorSource()
@@ -158,7 +360,7 @@ def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSou
         simulator.set_target_realtime_rate(1.0)
         simulator.ResetStatistics()  # pace from now, not from Initialize()
     return ScenarioRun(config=config, teleop_config=teleop_config, operator_source=operator_source, tasks=tasks,
-                       teleop=teleop, simulator=simulator, duration=T)
+                       teleop=teleop, simulator=simulator, duration=T, meshcat=meshcat, recording=record, warn=warn)
 
 
 def _LagWarning(lag: float, t: float, paced: list) -> str:
@@ -208,145 +410,26 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
     """
     warn = warn or _warn
     live_view = meshcat is not None  # the caller shows it: keep it updating while recording
-    if html is not None and meshcat is None:
-        meshcat = MakeMeshcat(quiet=True)  # a recording only: no "listening at" line
     run = BuildScenario(config, operator, duration=duration, meshcat=meshcat, reflex=reflex, overlay=overlay,
                         warn=warn, record=html is not None, live_view=live_view)
-    config = run.config  # a scenario given by name or path: its ScenarioConfig
-    teleop, operator_source, tasks = run.teleop, run.operator_source, run.tasks
-    moca, plant, context, T = teleop.moca, run.plant, run.context, run.duration
-    operator = teleop["operator"]
-    operator_context = operator.GetMyContextFromRoot(context)
-    synthetic = operator_source.kind == "synthetic"
-    for note in teleop.notes:
+    for note in run.teleop.notes:
         warn(f"moca-drake: note: {note}")
-    receiver = teleop.live.get("mvn_stream")
-    trigno = teleop.live.get("trigno")
-    camera = teleop.live.get("camera")
-    silence_warned, emg_warned, camera_warned = False, False, False
-    lag_max, pacing_stops, behind_set, paced = 0.0, 0, False, []
-    behind = run.diagram.GetInputPort("loop_behind")
-    start, t = time.perf_counter(), 0.0
-    interrupted = None  # Ctrl-C: the run so far is written, then the interrupt goes on
+    interrupted = False
     try:
-        while t < T - 1e-9:
-            t = min(t + CHUNK_S, T)
-            run.Advance(t)
-            if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
-                silence_warned = True
-                warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
-                     f"{NO_SENDER_WARNING_S:.0f} s (is MVN streaming to this address and port?); the base stays "
-                     "stopped until a valid stream arrives.")
-            if trigno is not None:
-                status = trigno.status()
-                bad = status["stalled"] or not status["connected"] or status["flat"]
-                if bad and not emg_warned and t >= 0.5:
-                    emg_warned = True
-                    what = ("a flat channel (a sensor off or unpaired?)" if status["flat"] else
-                            f"no EMG frame for {status['age']:.2f} s" if status["connected"] else "the connection lost")
-                    warn(f"moca-drake: warning: live EMG: {what} at t = {t:.1f} s; the stiffness is at its floor until "
-                         "the EMG is good again.")
-                elif not bad:
-                    emg_warned = False
-            if camera is not None:
-                status = camera.status()
-                gone = status["ended"] or status["age_s"] is None or status["age_s"] > 1.0
-                if gone and not camera_warned:
-                    camera_warned = True
-                    what = (f"the camera process failed ({status['error']})" if status["error"] else
-                            "the camera stopped" if status["ended"] else "no frame for 1 s")
-                    warn(f"moca-drake: warning: webcam: {what} at t = {t:.1f} s; the operator is lost, the base "
-                         "stopped.")
-                elif not gone:
-                    camera_warned = False
-            if operator_source.live:
-                now = time.perf_counter()
-                lag = (now - start) - t  # wall clock minus simulated time since the (last) pacing start
-                lag_max = max(lag_max, lag)
-                paced.append((now, t))
-                while now - paced[0][0] > LIVE_RATE_WINDOW_S:
-                    paced.pop(0)
-                if behind_set:  # the chunk after a stop: the frames are fresh again
-                    behind.FixValue(context, [0.0])
-                    behind_set = False
-                if lag > LIVE_LAG_STOP_S:
-                    pacing_stops += 1
-                    behind.FixValue(context, [1.0])
-                    behind_set = True
-                    if pacing_stops == 1:
-                        warn(_LagWarning(lag, t, paced))
-                    run.simulator.ResetStatistics()  # Drake's pacing, and ours, from here
-                    start = now - t
-            if progress is not None:
-                progress(t, T)
-            if t > 1.0 and run.TasksDone():
-                break
+        run.Run(progress)
     except KeyboardInterrupt:
-        interrupted = run.time
-    except BaseException:
-        if camera is not None:
-            camera.close()
-        raise
-    wall = time.perf_counter() - start
-    if trigno is not None:
-        trigno.close()  # STOP, then the sockets
-    events, sleep_events = run.events, run.sleep_events
-    log, columns = ExtractLog(teleop.loggers, context, plant)
+        interrupted = True  # the run so far is written, then the interrupt goes on
     if html is not None:
-        if view == "follow" and "plant_state" in log:
-            FollowBase(meshcat, log["t"], log["plant_state"][:, :2])
-        elif view == "robot" and "plant_state" in log:
-            RobotCameraView(meshcat, log["t"], log["plant_state"][:, :3], _camera_at_origin(plant))
-        SaveRecordingHtml(meshcat, html, legend=Legend(run.teleop_config.overlay))
-    task_log = operator.task_log(operator_context) if synthetic else []
-    metrics = ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
-                             moca.arm_effort_limits())
-    metrics["operator"] = operator_source.kind
-    if teleop.calibration is not None:
-        c = teleop.calibration
-        metrics["calibration"] = {"source": c.source, "stature_m": round(float(c.body.subject.height), 3),
-                                  "tracks_legs": c.tracks_legs, "frames": c.frames, "waited_s": c.waited_s}
-    if camera is not None:
-        metrics["camera"] = camera.status()
-        camera.close()
-        if operator_source.record is not None:
-            warn(f"moca-drake: the session's landmarks: {operator_source.record} (--operator "
-                 f"landmarks:{operator_source.record} replays it)")
-    if operator_source.recorded:
-        # The recording's end is its end: the operator's counts and state as they stood at its
-        # last frame (what follows is the recording having ended, not frames rejected).
-        last = float(operator.duration)
-        metrics["recording_duration_s"] = round(last, 3)
-        if context.get_time() > last + float(operator.frame_period):
-            metrics["recording_ended_s"] = round(last + float(operator.frame_period), 3)
-            metrics.update(OperatorMetrics(log, until=last))
-            if "plant_state" in log:
-                v = plant.num_positions() + np.array([plant.GetJointByName(n).velocity_start() for n in ("base_x", "base_y")])
-                metrics["base_speed_at_end_m_s"] = round(float(np.hypot(*log["plant_state"][-1, v])), 3) + 0.0
-    prepass = getattr(getattr(operator, "frames", None), "prepass_s", None)
-    if prepass is not None:
-        metrics["camera_prepass_s"] = round(float(prepass), 2)
-    if operator_source.kind in ("mvnx", "stream") and not operator_source.emg and operator_source.trigno is None:
-        metrics["no_emg"] = True  # the stiffness stays at the tele-impedance's floor
-    metrics["sleep_events"] = [(round(t0, 2), e) for t0, e in sleep_events]
-    metrics["wall_time_s"] = round(wall, 2)
-    metrics["realtime_factor"] = round(float(context.get_time()) / wall, 3)
-    if prepass is not None:  # the video's estimator before the loop, and the loop: the user's wait
-        metrics["end_to_end_realtime_factor"] = round(float(context.get_time()) / (wall + float(prepass)), 3)
-    if operator_source.live:
-        metrics["realtime_lag_max_s"] = round(lag_max, 3)
-        metrics["pacing_stops"] = pacing_stops
-    if interrupted is not None:
-        metrics["interrupted_at_s"] = round(interrupted, 3)
-        metrics["success"] = False
+        run.SaveHtml(html, view=view)
+    metrics = run.Metrics()
     if metrics_path is not None:
         Path(metrics_path).parent.mkdir(parents=True, exist_ok=True)
         Path(metrics_path).write_text(json_out.dumps(metrics))
     if log_path is not None:
-        SaveLog(log_path, log, columns, metadata=metrics)
+        run.SaveLog(log_path)
     if plot_path is not None:
-        PlotRun(log, metrics, plot_path)
-    if interrupted is not None:
+        run.SavePlot(plot_path)
+    if interrupted:
         raise KeyboardInterrupt
     return metrics
 
@@ -361,7 +444,7 @@ def _camera_at_origin(plant):
     return plant.GetFrameByName("camera_link").CalcPoseInWorld(context)
 
 
-def ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
+def _ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
     """The metrics of a run (moca_drake.analysis.metrics) and its success by the scenario's criteria."""
     metrics = {"scenario": config.name, "scene": config.scene, "controller": config.controller, "seed": config.seed,
                "nullspace_compensation": bool(config.nullspace_compensation),
