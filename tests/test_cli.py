@@ -1,5 +1,6 @@
 """The moca-drake command: help, list, and bad names."""
 
+from pathlib import Path
 import subprocess
 import sys
 
@@ -213,3 +214,50 @@ def test_ctrl_c_writes_the_run_so_far_and_exits_130(tmp_path, capsys, monkeypatc
     import numpy as np
 
     assert 0.5 - 0.02 - 1e-9 <= np.load(log)["t"][-1] <= 0.5  # within one 50 Hz period of the interrupt
+
+
+def test_one_grammar_for_the_operator_in_the_help_the_error_and_the_readme(capsys):
+    """--operator's grammar is written once (operator_grammar.OPERATOR_GRAMMAR): `run --help`, the
+    error for a malformed operator and the README quote it alike."""
+    from moca_drake.devices.operator_grammar import OPERATOR_GRAMMAR
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert f"`{OPERATOR_GRAMMAR}`" in readme
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    assert "".join(OPERATOR_GRAMMAR.split()) in "".join(capsys.readouterr().out.split())  # argparse wraps it
+    assert main(["run", "navigation", "--operator", "nobody"]) == 2
+    assert f"expected {OPERATOR_GRAMMAR}." in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["rn", "navigation"], "invalid choice: 'rn'"),
+    (["run", "navigation", "--duraton", "1"], "moca-drake run: unrecognized arguments: --duraton 1 (--duraton: did you "
+                                               "mean --duration?) (`moca-drake run --help` lists the options)"),
+    (["run", "navgation"], "unknown name 'navgation' (did you mean navigation?)"),
+    (["run", "navigation", "--operator", "strem:9763"], "--operator 'strem:9763' (did you mean stream?)"),
+    (["lcm-sim", "empty", "--stict"], "moca-drake lcm-sim: unrecognized arguments: --stict (--stict: did you mean --strict?)"),
+])
+def test_a_misspelling_gets_one_line_exit_2_and_the_nearest_name(argv, expected, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and expected in err, err
+    if argv[0] == "rn":
+        assert "(did you mean run?)" in err
+
+
+def test_bare_moca_drake_lists_the_commands_and_version_prints_it(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as info:
+        main([])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and len(err.strip().splitlines()) == 1
+    for command in ("list", "run", "claims", "landmarks", "lcm-sim", "faults", "compile"):
+        assert f"{command}: " in err
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0 and capsys.readouterr().out.strip() == f"moca-drake {version('moca-drake')}"

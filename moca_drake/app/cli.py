@@ -6,14 +6,17 @@ moca_drake.app.cli_run's.
 """
 
 import argparse
+import difflib
 import math
 import os
 from pathlib import Path
+import re
 import sys
 
 from moca_drake.app.cli_run import _cmd_lcm_sim, _cmd_run, _scenario_file
 from moca_drake.app.kernels import CompileMissing
 from moca_drake import json_out
+from moca_drake.devices.operator_grammar import OPERATOR_GRAMMAR
 from moca_drake.errors import InputError
 from moca_drake.plant.models import SCENES
 
@@ -179,20 +182,47 @@ def _cmd_faults(args) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, its errors on one line (exit 2) with where to find the options, not the usage block."""
+    """argparse, its errors on one line (exit 2) with where to find the options, not the usage block;
+    a misspelled choice or option gets the nearest ones (difflib); no command lists the commands."""
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: {message} (`{self.prog} --help` lists the options)\n")
+        hint = ""
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if choice:
+            near = difflib.get_close_matches(choice.group(1), re.findall(r"'([^']*)'", choice.group(2)), n=1)
+            hint = f" (did you mean {near[0]}?)" if near else ""
+        if "required: command" in message:
+            commands = next(a for a in self._actions if isinstance(a, argparse._SubParsersAction))
+            listing = "; ".join(f"{c.dest}: {c.help}" for c in commands._choices_actions)
+            self.exit(2, f"{self.prog}: a command is needed: {listing} (`{self.prog} COMMAND --help` for its "
+                         "options)\n")
+        self.exit(2, f"{self.prog}: {message}{hint} (`{self.prog} --help` lists the options)\n")
+
+    def unrecognized(self, extras) -> None:
+        """Options this (sub)command does not take: named with the nearest it does take."""
+        options = [o for a in self._actions for o in a.option_strings]
+        hints = []
+        for extra in extras:
+            near = difflib.get_close_matches(extra.split("=")[0], options, n=1) if extra.startswith("-") else []
+            if near:
+                hints.append(f"{extra}: did you mean {near[0]}?")
+        hint = f" ({'; '.join(hints)})" if hints else ""
+        self.exit(2, f"{self.prog}: unrecognized arguments: {' '.join(extras)}{hint} (`{self.prog} --help` lists "
+                     "the options)\n")
 
 
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="moca-drake", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"moca-drake {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p_list = sub.add_parser("list", help="list what can be run, and the scenes")
     p_list.set_defaults(func=_cmd_list)
     p_run = sub.add_parser("run", help="run a simulation")
     p_run.add_argument("name", help="what to run: a name from `moca-drake list`, or a scenario's .yaml file")
-    p_run.add_argument("--duration", type=float, default=None, help="simulated time in s")
+    p_run.add_argument("--duration", type=float, default=None,
+                       help="simulated time in s at most (default: the scenario's own duration, 12 s for the "
+                            "locomotion demo; a scenario ends earlier once its operator's tasks are done, a "
+                            "recording 1 s after its last frame)")
     p_run.add_argument("--html", default=None, help="write the Meshcat playback to this HTML file")
     p_run.add_argument("--controller", choices=("coupled", "decoupled"), default=None,
                        help="the Manipulation-mode controller (scenarios)")
@@ -210,10 +240,8 @@ def make_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--door-force", type=float, default=None, metavar="N",
                        help="the force a door needs at its handle to keep opening, in N (default 22.2, the ADA's most "
                             "for an interior door; 0: a frictionless hinge) (scenarios)")
-    p_run.add_argument("--operator", default="synthetic",
-                       help="the operator: synthetic (default), mvnx:FILE[,emg:FILE[,mvc:FILE]], "
-                            "stream:[HOST:]PORT[,emg:trigno:HOST[/B/T],mvc:FILE], gamepad, webcam[:INDEX], "
-                            "video:FILE or landmarks:FILE.npz (docs/operators.md) (scenarios)")
+    p_run.add_argument("--operator", default="synthetic", metavar="OPERATOR",
+                       help=f"who drives MOCA (scenarios; default synthetic; docs/operators.md): {OPERATOR_GRAMMAR}")
     p_run.add_argument("--metrics", default=None, help="write the metrics JSON to this file (scenarios)")
     p_run.add_argument("--plot", default=None, help="write the Fig. 4 / Fig. 5 figure to this .png, .pdf or .svg (scenarios)")
     p_run.add_argument("--log", default=None, help="write every logged signal to this .npz or .csv (scenarios)")
@@ -288,8 +316,21 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("moca-drake")
+    except PackageNotFoundError:  # run from a checkout that is not installed
+        return "(not installed)"
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = make_parser().parse_args(argv)
+    parser = make_parser()
+    args, extras = parser.parse_known_args(argv)
+    if extras:
+        commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        commands.choices[args.command].unrecognized(extras)
     try:
         return args.func(args)
     except InputError as e:

@@ -166,7 +166,11 @@ def _scenario_file(name: str) -> Path:
         if not path.is_file():
             raise InputError(f"{name}: no such scenario file.")
         return path
-    raise InputError(f"unknown name {name!r}; `moca-drake list` shows what can run, or give a scenario's .yaml file.")
+    import difflib
+
+    near = difflib.get_close_matches(name, ["locomotion", *ScenarioNames()], n=2)
+    hint = f" (did you mean {' or '.join(near)}?)" if near else ""
+    raise InputError(f"unknown name {name!r}{hint}; `moca-drake list` shows what can run, or give a scenario's .yaml file.")
 
 
 def _cmd_run(args) -> int:

@@ -28,6 +28,7 @@ from moca_drake.devices.mvn_stream import LiveOperator, MvnStreamReceiver
 from moca_drake.devices.trigno import TrignoClient, TrignoEmg
 from moca_drake.human.body_model import BodyModel
 from moca_drake.devices.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames
+from moca_drake.devices.operator_grammar import OPERATOR_GRAMMAR
 from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress
 from moca_drake.devices.landmark_frames import LoadLandmarks
 from moca_drake.devices.webcam import LiveCameraFrames, WebcamConfig
@@ -95,9 +96,7 @@ class OperatorSource:
 
     @staticmethod
     def Parse(text: str) -> "OperatorSource":
-        """From the CLI's form: synthetic | mvnx:FILE[,emg:FILE[,mvc:FILE]] |
-        stream:[HOST:]PORT[,emg:trigno:HOST[/B/T],mvc:FILE][,calibration:FILE.mvnx] | gamepad |
-        webcam[:INDEX][,record:FILE.npz] | video:FILE | landmarks:FILE.npz."""
+        """From the CLI's form, operator_grammar.OPERATOR_GRAMMAR."""
         if text in ("synthetic", "gamepad"):
             return OperatorSource(kind=text)
         if text == "webcam" or text.startswith(("webcam:", "webcam,")):
@@ -168,9 +167,12 @@ class OperatorSource:
             if source.mvc is not None and source.trigno is None:
                 raise InputError(f"--operator {text!r}: mvc:FILE needs the live EMG emg:trigno:HOST before it.")
             return source
-        raise InputError(f"--operator {text!r}: expected synthetic, mvnx:FILE[,emg:FILE[,mvc:FILE]], "
-                         "stream:[HOST:]PORT[,emg:trigno:HOST,mvc:FILE][,calibration:FILE.mvnx], gamepad, "
-                         "webcam[:INDEX], video:FILE or landmarks:FILE.npz.")
+        import difflib
+
+        kinds = ["synthetic", "mvnx", "stream", "gamepad", "webcam", "video", "landmarks"]
+        near = difflib.get_close_matches(text.split(":")[0].split(",")[0], kinds, n=1)
+        hint = f" (did you mean {near[0]}?)" if near else ""
+        raise InputError(f"--operator {text!r}{hint}: expected {OPERATOR_GRAMMAR}.")
 
     @property
     def live(self) -> bool:
