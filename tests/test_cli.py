@@ -261,3 +261,22 @@ def test_bare_moca_drake_lists_the_commands_and_version_prints_it(capsys):
     with pytest.raises(SystemExit) as info:
         main(["--version"])
     assert info.value.code == 0 and capsys.readouterr().out.strip() == f"moca-drake {version('moca-drake')}"
+
+
+def test_output_hygiene_a_log_file_gets_no_bar_and_no_negative_zero(tmp_path):
+    """With stderr a file (a log, CI), the run writes no progress bar's carriage returns; the
+    locomotion demo cut short by --duration reports only the segments it reached and says so; no
+    number in its text is a negative zero."""
+    from moca_drake.app.cli_run import _no_negative_zero
+
+    assert _no_negative_zero("x -0.000, -0.0, -0 and -0.01, 1-0.0, -0.05") == "x 0.000, 0.0, 0 and -0.01, 1-0.0, -0.05"
+    out = subprocess.run([sys.executable, "-m", "moca_drake.app.cli", "run", "locomotion", "--duration", "1"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "\r" not in out.stderr and "\r" not in out.stdout
+    lines = out.stdout.splitlines()
+    assert sum(line.strip().startswith("segment ") for line in lines) == 1
+    assert any("cut short at 1.0 s: 1 of the script's" in line for line in lines)
+    import re
+
+    assert not re.search(r"(?<![\w.])-0(\.0+)?(?![\d.])", out.stdout), out.stdout

@@ -6,6 +6,7 @@ option answer without loading Drake).
 
 import math
 import os
+import re
 from pathlib import Path
 import sys
 
@@ -90,7 +91,16 @@ def _summary(metrics: dict, outputs: dict) -> str:
     for name, path in outputs.items():
         if path is not None:
             lines.append(f"  {name}: {path}")
-    return "\n".join(lines)
+    return _no_negative_zero("\n".join(lines))
+
+
+#: A number that rounded to zero from below ("-0.00"), to be written as zero.
+_NEGATIVE_ZERO = re.compile(r"(?<![\w.])-(0(?:\.0+)?)(?![\d.])")
+
+
+def _no_negative_zero(text: str) -> str:
+    """``text`` with every "-0.0…" that stands alone written "0.0…" (rounding's sign of nothing)."""
+    return _NEGATIVE_ZERO.sub(r"\1", text)
 
 
 def _locomotion_summary(d: dict, outputs: dict) -> str:
@@ -103,10 +113,13 @@ def _locomotion_summary(d: dict, outputs: dict) -> str:
         measured = ", ".join(f"{v:.3f}" for v in segment["measured"])
         expected = ", ".join(f"{v:.3f}" for v in segment["tau_over_D"])
         lines.append(f"  segment {k}: base-frame speed {measured} (tau_vir/D_adm {expected})")
+    if d.get("segments_reached", len(d["segment_speeds"])) < d.get("segments", len(d["segment_speeds"])):
+        lines.append(f"  cut short at {d['sim_time_s']:.1f} s: {d['segments_reached']} of the script's {d['segments']} "
+                     "segments reached (the others not measured)")
     for name, path in outputs.items():
         if path is not None:
             lines.append(f"  {name}: {path}")
-    return "\n".join(lines)
+    return _no_negative_zero("\n".join(lines))
 
 
 #: The extensions each output option takes.
@@ -258,7 +271,9 @@ def _cmd_run(args) -> int:
 
     def progress(t, total):
         if not bars:
-            bars.append(tqdm(total=round(total, 2), unit="sim s", desc=path.stem, disable=args.quiet, mininterval=0.5,
+            # On a terminal only (disable=None: tqdm's own check of stderr), not as \r updates in a log file.
+            bars.append(tqdm(total=round(total, 2), unit="sim s", desc=path.stem, disable=True if args.quiet else None,
+                             mininterval=0.5,
                              bar_format="{desc}: {n:.1f} sim s (" + until + "at most {total:.1f}) "
                                         "[{elapsed}, {rate_noinv_fmt}]"))
         bar = bars[0]

@@ -48,6 +48,9 @@ class LocomotionResult:
     max_torque_ratio: float
     faults: int
     html: str | None
+    #: The script's segments, and those the run reached (a demo cut short by --duration).
+    segments: int = 0
+    segments_reached: int = 0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -107,6 +110,8 @@ def run_locomotion(duration: float = 12.0, html: str | Path | None = None, scrip
     speeds = []
     ends = times[1:] + [duration]
     for (t0, *tau), t1 in zip(script, ends):
+        if t0 >= duration:  # a demo cut short reports only the segments it reached
+            break
         k = int(np.searchsorted(t, min(t1, duration) - 0.02))
         c, s = np.cos(base_q[2, k]), np.sin(base_q[2, k])
         v_M = [c * base_v[0, k] + s * base_v[1, k], -s * base_v[0, k] + c * base_v[1, k], base_v[2, k]]
@@ -126,6 +131,8 @@ def run_locomotion(duration: float = 12.0, html: str | Path | None = None, scrip
         realtime_factor=float(context.get_time()) / wall,
         base_pose_final=[round(float(v), 4) for v in base_q[:, -1]],
         segment_speeds=speeds,
+        segments=len(script),
+        segments_reached=len(speeds),
         tcp_deviation_in_arm_base_max_m=deviation,
         max_torque_ratio=float(np.max(np.abs(tau) / limits[:, None])),
         faults=int(np.sum(fault_log.FindLog(context).data() > 0)),

@@ -346,9 +346,14 @@ def CompileMissing(quiet: bool, jobs: int | None = None, command: bool = False) 
         print(f"{who}: compiling {len(missing)} of the {len(listed)} kernels (numba, {jobs} "
               f"process{'es' if jobs > 1 else ''}; once: they are cached for the next runs) ...", file=out, flush=True)
     try:
-        with tqdm(total=len(missing), unit="kernel", desc=who, file=out, disable=quiet,
-                  bar_format="{desc}: {n}/{total} kernels [{elapsed}]") as bar:
-            result = Compile(missing, jobs=jobs, progress=lambda label: bar.update(1))
+        # On a terminal only (disable=None: tqdm's own check of ``out``); each kernel named as it is done.
+        with tqdm(total=len(missing), unit="kernel", desc=who, file=out, disable=True if quiet else None,
+                  bar_format="{desc}: {n}/{total} kernels [{elapsed}] {postfix}") as bar:
+            def done(label):
+                bar.set_postfix_str(f"done: {label}", refresh=False)
+                bar.update(1)
+
+            result = Compile(missing, jobs=jobs, progress=done)
     except Exception as e:  # noqa: BLE001 - the run still compiles each kernel at its first call
         if command:
             raise

@@ -209,7 +209,7 @@ def RunSweep(scenario_path: Path, runs: list[SweepRun], out: Path, address: str 
         # need the project at the same path).
         futures = {client.submit(RunOne, str(Path(scenario_path).resolve()), run.seed, run.settings, pure=False): run
                    for run in runs}
-        bar = tqdm(total=len(runs), unit="run", disable=not progress, desc=f"sweep {scenario_path.stem}")
+        bar = tqdm(total=len(runs), unit="run", disable=None if progress else True, desc=f"sweep {scenario_path.stem}")
         for future in as_completed(futures):
             run = futures[future]
             try:
