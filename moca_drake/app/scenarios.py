@@ -1,5 +1,6 @@
 """Running a scenario (moca_drake.app.scenario_config): the whole loop (moca_drake.teleoperation)
-simulated in chunks, its outputs written, and the outcome measured on the plant (ScenarioRun.Metrics).
+simulated in chunks, its outputs written, and the outcome measured on the plant (ScenarioRun.Metrics,
+moca_drake.app.scenario_metrics).
 """
 
 from dataclasses import dataclass, field
@@ -14,12 +15,8 @@ from pydrake.systems.analysis import Simulator
 
 from moca_drake import json_out
 from moca_drake.plant.grasp import AdvanceWithGrasp
-from moca_drake.human.operator_tasks import DriveTo
-from moca_drake.analysis.metrics import (
-    BaseMotionMetrics, CommonMetrics, DoorMetrics, ForceMetrics, Holes, LeanMetrics,
-    NavigationMetrics, OperatorMetrics, PhaseMetrics, StiffnessMetrics, ToolWeight, ValveMetrics,
-)
-from moca_drake.plant.moca_plant import MocaPlantConfig
+from moca_drake.analysis.metrics import OperatorMetrics
+from moca_drake.app.scenario_metrics import ScenarioMetrics
 from moca_drake.analysis.signal_log import ExtractLog, SaveLog
 from moca_drake.analysis.figures import PlotRun
 from moca_drake.analysis.overlay import Legend
@@ -239,7 +236,7 @@ class ScenarioRun:
         log, _ = ExtractLog(teleop.loggers, context, plant)
         wall = max(self.wall_s, 1e-9)
         task_log = operator.task_log(operator_context) if synthetic else []
-        metrics = _ComputeMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
+        metrics = ScenarioMetrics(config, log, plant, task_log, events, tasks if synthetic else [],
                                  moca.arm_effort_limits())
         metrics["operator"] = operator_source.kind
         if teleop.calibration is not None:
@@ -442,65 +439,3 @@ def _camera_at_origin(plant):
         q[plant.GetJointByName(name).position_start()] = 0.0
     plant.SetPositions(context, q)
     return plant.GetFrameByName("camera_link").CalcPoseInWorld(context)
-
-
-def _ComputeMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
-    """The metrics of a run (moca_drake.analysis.metrics) and its success by the scenario's criteria."""
-    metrics = {"scenario": config.name, "scene": config.scene, "controller": config.controller, "seed": config.seed,
-               "nullspace_compensation": bool(config.nullspace_compensation),
-               "door_opening_force_N": (MocaPlantConfig.door_opening_force if config.door_opening_force is None
-                                        else float(config.door_opening_force)),
-               "reflected_inertia": bool(config.settings.get("plant.reflected_inertia",
-                                                             MocaPlantConfig.reflected_inertia)),
-               "settings": dict(config.settings)}
-    metrics.update(CommonMetrics(log, effort_limits))
-    metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}
-                        for _, name, t0, t1, ok in task_log]
-    metrics["tasks_total"] = len(tasks)
-    metrics["tasks_completed"] = all(entry[4] for entry in task_log) and len(task_log) == len(tasks)
-    metrics["grasp_events"] = [(round(t0, 2), e) for t0, e in events]
-    metrics.update(ForceMetrics(log))
-    metrics.update(StiffnessMetrics(log))
-    metrics.update(BaseMotionMetrics(log, plant))
-    metrics.update(LeanMetrics(log, plant))
-    base = log["plant_state"][:, :3]
-    course = [tuple(base[0, :2])] + [(task.x, task.y) for task in tasks if isinstance(task, DriveTo)]
-    if config.scene == "navigation":
-        metrics.update(NavigationMetrics(log, course, task_log))
-    if config.goal is not None:
-        metrics["goal_distance_m"] = round(float(np.hypot(*(base[-1, :2] - np.asarray(config.goal)))), 3)
-    if plant.HasJointNamed("closet_door_hinge"):
-        metrics.update(DoorMetrics(log, plant))
-    if plant.HasJointNamed("valve_joint"):
-        metrics.update(ValveMetrics(log, plant))
-    if plant.HasModelInstanceNamed("drill"):
-        weight = ToolWeight(log, task_log, events)
-        metrics["tool_weight_N"] = None if weight is None else round(weight, 2)
-        grasps = [t0 for t0, e in events if e.startswith("grasp:drill::")]
-        if grasps:  # the stiffness the operator set while taking the drill (the second before)
-            window = (log["t"] >= grasps[0] - 1.0) & (log["t"] <= grasps[0])
-            diag = np.median(log["stiffness"][window][:, [0, 7, 14]], axis=0)
-            metrics["stiffness_at_drill_grasp_N_per_m"] = {a: round(float(diag[i]), 1) for i, a in enumerate("xyz")}
-        holes = Holes(log, plant, config.drilling)
-        metrics["holes"] = len(holes)
-        metrics["hole_list"] = holes
-        if holes and "stiffness_N_per_m" in holes[0]:
-            metrics["stiffness_while_drilling_N_per_m"] = {
-                a: round(float(np.median([h["stiffness_N_per_m"][a] for h in holes])), 1) for a in "xyz"}
-        if "tool_force" in log:
-            z = plant.GetFrameByName("drill_target").CalcPoseInWorld(plant.CreateDefaultContext()).rotation().col(2)
-            metrics["peak_drill_force_N"] = round(float(np.max(log["tool_force"][:, :3] @ z)), 2)
-    if config.phases:
-        metrics["phases"] = PhaseMetrics(log, plant, config.phases, events, config.drilling)
-    failures = []
-    for key, bound in (config.success.get("min") or {}).items():
-        if metrics.get(key) is None or metrics[key] < bound:
-            failures.append(f"{key} = {metrics.get(key)} < {bound}")
-    for key, bound in (config.success.get("max") or {}).items():
-        if metrics.get(key) is None or metrics[key] > bound:
-            failures.append(f"{key} = {metrics.get(key)} > {bound}")
-    if config.success.get("tasks_completed", False) and not metrics["tasks_completed"]:
-        failures.append("not every task was completed")
-    metrics["success"] = not failures
-    metrics["failures"] = failures
-    return metrics
