@@ -1,4 +1,4 @@
-"""The camera's landmark filter (devices/landmark_filter.py, the One Euro filter): the jitter it
+"""The camera's landmark filter (devices/camera/landmark_filter.py, the One Euro filter): the jitter it
 removes and the lag it adds, on real people (the landmark files of tests/data).
 
 1. Jitter: per landmark group, the RMS of the positions' second difference (m) over the frames that
@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from moca_drake.devices.landmark_filter import GROUPS, LandmarkFilter, LandmarkFilterConfig
-from moca_drake.devices.landmark_frames import LM, LoadLandmarks
+from moca_drake.devices.camera.landmark_filter import GROUPS, LandmarkFilter, LandmarkFilterConfig
+from moca_drake.devices.camera.landmark_frames import LM, LoadLandmarks
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
 CLIPS = ("tfjs_one_leg_landmarks.npz", "intel_walking_toward_landmarks.npz", "mediapipe_seated_desk_landmarks.npz",

@@ -4,7 +4,7 @@ with the live camera's estimator in its own process.
 1. Per frame, over the clip tests/data/person_squats.mp4 (a real person, 720x1280; every frame read
    first, so decoding is not counted): MediaPipe Pose alone, Pose and Hands (what the operator
    runs), and the landmarks → 23 segments in the loop's process (camera_operator.LandmarkPipeline:
-   the limb check, the One Euro filter, the mapping of devices/pose_landmarks.py); median and 95th
+   the limb check, the One Euro filter, the mapping of devices/camera/pose_landmarks.py); median and 95th
    percentile, ms.
 2. Live: ``moca-drake run navigation --operator webcam:CLIP``, the clip played as a camera at
    ``--fps`` (30: a webcam's; frames that come due while the estimator is busy are dropped, as a
@@ -37,11 +37,11 @@ import cv2
 import numpy as np
 
 from moca_drake.app.scenarios import BuildScenario, RunScenario
-from moca_drake.devices.camera_operator import CalibrateLandmarks, LandmarkPipeline
-from moca_drake.devices.mediapipe_pose import MediaPipeDetector
+from moca_drake.devices.camera.camera_operator import CalibrateLandmarks, LandmarkPipeline
+from moca_drake.devices.camera.mediapipe_pose import MediaPipeDetector
 from moca_drake.devices.operator_source import OperatorSource
-from moca_drake.devices.landmark_frames import LandmarkFrames, SaveLandmarks
-from moca_drake.devices.webcam import WebcamConfig
+from moca_drake.devices.camera.landmark_frames import LandmarkFrames, SaveLandmarks
+from moca_drake.devices.camera.webcam import WebcamConfig
 
 CLIP = Path(__file__).resolve().parent.parent / "tests" / "data" / "person_squats.mp4"
 
@@ -115,7 +115,7 @@ def in_loop() -> dict:
     frames): the squat photograph of tests/data reads one foot 5 cm or more above the other,
     on which the CoP estimator rightly commands nothing (one foot is no lean)."""
     from moca_drake.app.input_faults import WriteLandmarkRecording
-    from moca_drake.devices.landmark_frames import LoadLandmarks
+    from moca_drake.devices.camera.landmark_frames import LoadLandmarks
 
     n, switch = 60, 30  # 30 fps, the lean from 1.0 s
     with tempfile.TemporaryDirectory() as folder:

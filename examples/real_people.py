@@ -64,8 +64,8 @@ def _landmarks(name: str, directory: Path) -> Path:
         maker.main(DATA / f"{name}_header.bvh", DATA / f"{name}_samples.txt", path, maker.TOTAL_CHARS[name])
         return path
     if name.endswith(".mp4"):
-        from moca_drake.devices.landmark_frames import SaveLandmarks
-        from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress
+        from moca_drake.devices.camera.landmark_frames import SaveLandmarks
+        from moca_drake.devices.camera.mediapipe_pose import ReadVideoWithProgress
 
         path = directory / (Path(name).stem + ".npz")
         SaveLandmarks(path, ReadVideoWithProgress(DATA / name, quiet=True))
@@ -80,9 +80,9 @@ def HumanSideOnOwnFrames(path: Path) -> dict:
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
-    from moca_drake.devices.camera_operator import CameraOperator, RecordedCameraFrames
-    from moca_drake.devices.landmark_frames import LoadLandmarks
-    from moca_drake.devices.pose_landmarks import MakeLandmarkMapping
+    from moca_drake.devices.camera.camera_operator import CameraOperator, RecordedCameraFrames
+    from moca_drake.devices.camera.landmark_frames import LoadLandmarks
+    from moca_drake.devices.camera.pose_landmarks import MakeLandmarkMapping
     from moca_drake.human.cop_estimator import CopEstimator
     from moca_drake.human.sesc import SescModel, sesc_from_body
 

@@ -11,11 +11,11 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.devices.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames, \
+from moca_drake.devices.camera.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames, \
     poses_from_landmarks
-from moca_drake.devices.landmark_frames import (CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, LoadLandmarks,
+from moca_drake.devices.camera.landmark_frames import (CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, LoadLandmarks,
                                                 SaveLandmarks, hand_closure)
-from moca_drake.devices.pose_landmarks import MakeLandmarkMapping, SegmentPosesFromLandmarks
+from moca_drake.devices.camera.pose_landmarks import MakeLandmarkMapping, SegmentPosesFromLandmarks
 from moca_drake.errors import InputError
 from moca_drake.human.body_model import INDEX, CenterOfMass, FootPoints, ForwardKinematics, MakeBodyModel, Subject
 from moca_drake.human.cop_estimator import CopEstimator
@@ -28,7 +28,7 @@ from conftest import DATA
 
 pytest.importorskip("mediapipe", reason="the webcam extra: pip install -e '.[webcam]'")
 
-from moca_drake.devices.mediapipe_pose import MediaPipeDetector, ReadVideo  # noqa: E402
+from moca_drake.devices.camera.mediapipe_pose import MediaPipeDetector, ReadVideo  # noqa: E402
 
 
 def _detect(name):
@@ -172,7 +172,7 @@ def test_open_hands_and_fists_of_real_people(name, open_):
     import cv2
     from mediapipe.python.solutions import hands
 
-    from moca_drake.devices.landmark_frames import HAND_FIST_RATIO, HAND_OPEN_RATIO, finger_ratio
+    from moca_drake.devices.camera.landmark_frames import HAND_FIST_RATIO, HAND_OPEN_RATIO, finger_ratio
 
     image = cv2.cvtColor(cv2.imread(str(DATA / f"{name}.jpg")), cv2.COLOR_BGR2RGB)
     with hands.Hands(static_image_mode=True, max_num_hands=1, model_complexity=1) as detector:
@@ -190,7 +190,7 @@ def test_open_hands_and_fists_of_real_people(name, open_):
 def test_hand_closure_is_relative_to_the_relaxed_hand():
     """0 at the person's relaxed ratio or more open, 1 at a fist's or more closed, linear between;
     the relaxed ratio kept 0.2 above a fist's; NaN stays NaN."""
-    from moca_drake.devices.landmark_frames import HAND_FIST_RATIO
+    from moca_drake.devices.camera.landmark_frames import HAND_FIST_RATIO
 
     assert hand_closure(1.45, relaxed=1.45) == 0.0
     assert hand_closure(1.8, relaxed=1.45) == 0.0
@@ -328,8 +328,8 @@ def test_the_camera_operator_holds_the_hand_and_stands_in_for_emg():
     as long opens it; the left fist's closure held over the last HAND_HOLD_S is the EMG
     stand-in's activation, relaxed when unseen. Both hands are seen relaxed (a ratio of 1.4) in
     the calibration's first second: that is their closure 0."""
-    from moca_drake.devices.camera_operator import HAND_HOLD_S
-    from moca_drake.devices.landmark_frames import HAND_FIST_RATIO, HAND_OPEN_RATIO
+    from moca_drake.devices.camera.camera_operator import HAND_HOLD_S
+    from moca_drake.devices.camera.landmark_frames import HAND_FIST_RATIO, HAND_OPEN_RATIO
 
     frames = LoadLandmarks(DATA / "cmu_02_06_landmarks.npz")  # 30 Hz
     n = frames.num_frames
@@ -362,8 +362,8 @@ def test_a_hand_never_seen_relaxed_never_closes_the_softhand():
     fist is for this person is unknown, and the SoftHand stays open; the left fist does not
     stiffen the arm. Seen relaxed later with the arms at the sides, a hand is calibrated then:
     a fist after that closes the SoftHand."""
-    from moca_drake.devices.camera_operator import HAND_LATE_CALIBRATION_FRAMES
-    from moca_drake.devices.landmark_frames import HAND_FIST_RATIO
+    from moca_drake.devices.camera.camera_operator import HAND_LATE_CALIBRATION_FRAMES
+    from moca_drake.devices.camera.landmark_frames import HAND_FIST_RATIO
 
     frames = LoadLandmarks(DATA / "cmu_02_06_landmarks.npz")  # 30 Hz: standing frames first, then the bend
     n = frames.num_frames
@@ -406,7 +406,7 @@ def test_a_live_camera_runs_its_estimator_in_another_process(tmp_path):
     frames arrive mapped from the worker process, each stamped with its capture time; the loop
     reads them; when the clip ends the person is lost (no frame for stall_timeout); the session's
     landmarks are saved at the end."""
-    from moca_drake.devices.webcam import LiveCameraFrames, WebcamConfig
+    from moca_drake.devices.camera.webcam import LiveCameraFrames, WebcamConfig
 
     record = tmp_path / "session.npz"
     # The clip played as a 10 fps camera (13 s of it in 6.5 s; the frames due while the estimator

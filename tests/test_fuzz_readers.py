@@ -135,7 +135,7 @@ def test_near_valid_emg_files_are_a_recording_or_an_emg_error(tmp_path_factory, 
 @given(data=st.binary(max_size=3000))
 @SETTINGS
 def test_any_file_is_a_landmark_recording_or_an_input_error(tmp_path_factory, data):
-    from moca_drake.devices.landmark_frames import LoadLandmarks
+    from moca_drake.devices.camera.landmark_frames import LoadLandmarks
     from moca_drake.errors import InputError
 
     path = tmp_path_factory.mktemp("landmarks") / "fuzz.npz"
@@ -153,9 +153,9 @@ def test_any_landmarks_map_to_a_body_or_nobody(seed, spread, coincide):
     never raises, so no camera frame can stop the loop."""
     from pathlib import Path
 
-    from moca_drake.devices.camera_operator import CalibrateLandmarks
-    from moca_drake.devices.landmark_frames import LoadLandmarks
-    from moca_drake.devices.pose_landmarks import SegmentPosesFromLandmarks
+    from moca_drake.devices.camera.camera_operator import CalibrateLandmarks
+    from moca_drake.devices.camera.landmark_frames import LoadLandmarks
+    from moca_drake.devices.camera.pose_landmarks import SegmentPosesFromLandmarks
 
     mapping = CalibrateLandmarks(LoadLandmarks(Path(__file__).parent / "data" / "cmu_02_06_landmarks.npz"), 75.0)
     rng = np.random.default_rng(seed)

@@ -105,3 +105,21 @@ def test_the_walk_sees_what_python_imports():
 def test_no_module_is_much_over_400_lines():
     lines = {name: len(path.read_text().splitlines()) for name, path in MODULES.items()}
     assert {name: n for name, n in lines.items() if n > MAX_LINES} == {}, "split them along their jobs"
+
+
+def test_the_camera_is_a_room_of_its_own():
+    """devices/camera holds the camera's modules (MediaPipe, the landmarks' files, filter and
+    mapping, the webcam, the camera operator), and they import nothing else of devices/: the
+    suit's and the LCM's wires could be rooms the same way. Within devices, only
+    operator_source (the one place sources are picked) reaches into the camera."""
+    camera = {name for name in MODULES if name.startswith("moca_drake.devices.camera.")}
+    assert {n.rsplit(".", 1)[1] for n in camera} == {"mediapipe_pose", "landmark_frames", "landmark_filter",
+                                                     "pose_landmarks", "webcam", "camera_operator"}
+    for name in camera:
+        for imported, _ in _imports(MODULES[name]):
+            if imported.startswith("moca_drake.devices."):
+                assert imported.startswith("moca_drake.devices.camera"), f"{name} imports {imported}"
+    for name, path in MODULES.items():
+        if name.startswith("moca_drake.devices.") and not name.startswith("moca_drake.devices.camera"):
+            reaches = [i for i, _ in _imports(path) if i.startswith("moca_drake.devices.camera")]
+            assert not reaches or name == "moca_drake.devices.operator_source", f"{name} imports {reaches}"

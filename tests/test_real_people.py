@@ -12,9 +12,9 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from moca_drake.devices.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames
-from moca_drake.devices.landmark_frames import LoadLandmarks
-from moca_drake.devices.pose_landmarks import MakeLandmarkMapping
+from moca_drake.devices.camera.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames
+from moca_drake.devices.camera.landmark_frames import LoadLandmarks
+from moca_drake.devices.camera.pose_landmarks import MakeLandmarkMapping
 from moca_drake.errors import InputError
 from moca_drake.human.cop_estimator import CopEstimator
 from moca_drake.human.mode_switch import ModeSwitch, Phase
@@ -139,8 +139,8 @@ def test_the_standing_woman_squatting_is_seen_in_full_view(tmp_path):
     """The woman of the squat clip (tests/data/person_squats.mp4's landmarks), standing and
     squatting in full view: no frame dropped, no loss (item 5 of the camera's checks: the limb
     check refuses only what no person of her body shows)."""
-    from moca_drake.devices.landmark_frames import SaveLandmarks
-    from moca_drake.devices.mediapipe_pose import ReadVideo
+    from moca_drake.devices.camera.landmark_frames import SaveLandmarks
+    from moca_drake.devices.camera.mediapipe_pose import ReadVideo
 
     path = tmp_path / "squats.npz"
     SaveLandmarks(path, ReadVideo(DATA / "person_squats.mp4"))
@@ -187,18 +187,20 @@ def _cmu_sampled(name, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["cmu_15_06", "cmu_15_07"])
-def test_a_person_leaning_forward_to_reach_keeps_balance_and_the_base_holds(name, tmp_path):
+def test_a_person_leaning_forward_to_reach_keeps_balance_and_commands_nothing(name, tmp_path):
     """CMU 15_06 "lean forward, reach for" and 15_07 "lean forward, tiptoe, reach for" (a person
     reaching forward, up and to the sides, feet in place, rising on tiptoe in 15_07; motion
     capture as a camera's landmarks): to reach, the trunk leans, but a person who reaches keeps
-    the CoM over the feet, and so the CoP stays in the dead-zone but for moments (the dead-zone's
-    edge is 9 cm ahead of the feet's centre; the CoM stays within 5 cm of it fore and aft). The
-    person means to reach, not to drive: the base holds (at most 0.05 m/s, the bound for a person
-    balancing; displaced under 5 cm), no frame is dropped, no mode switch."""
-    m, log = _run_path(tmp_path, _cmu_sampled(name, tmp_path))
-    assert not any(m["operator_rejected_frames"].values()), m["operator_rejected_frames"]
-    assert m["operator_losses"] == 0 and m["mode_switches"] == 0
-    assert _base_speed(log).max() <= 0.05
-    assert np.max(np.linalg.norm(log["plant_state"][:, :2], axis=1)) < 0.05
-    leaning = np.any(log["cop_displacement"] != 0.0, axis=1)
-    assert leaning.mean() < 0.05, "a person reaching is outside the dead-zone for moments only"
+    the CoM over the feet, and so the CoP stays in the dead-zone (its edge 9 cm ahead of the feet's
+    centre; the CoM stays within 5 cm of it fore and aft) but for moments, by at most a centimetre.
+    The person means to reach, not to drive: ΔCP is 0 on at least 95 % of the 80 Hz ticks and never
+    beyond 1 cm (Eq. 16's τ_vir = K_S ΔCP at most 3 N, against the 60 N it saturates at; through the
+    whole loop the base moves 2 cm, docs/operators.md), no frame is dropped, no mode switch."""
+    frames = LoadLandmarks(_cmu_sampled(name, tmp_path))
+    rows = _human_side(RecordedCameraFrames(frames, CalibrateLandmarks(frames, 75.0)))
+    dcp, phase, status = rows[:, 1:3], rows[:, 5], rows[:, 6:]
+    assert status[:, 0].mean() > 0.98 and np.all(status[-1, 3:] == 0)  # seen, no frame dropped
+    moving = np.any(dcp != 0.0, axis=1)
+    assert moving.mean() < 0.05, "a person reaching is outside the dead-zone for moments only"
+    assert np.max(np.linalg.norm(dcp, axis=1)) < 0.01
+    assert set(phase) == {Phase.kLocomotion}

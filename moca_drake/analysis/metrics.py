@@ -116,7 +116,7 @@ def OperatorMetrics(log: dict, until: float | None = None) -> dict:
         out["operator_rejected_frames"] = {name: int(v) for name, v in zip(
             ("bad_values", "bad_lengths", "too_fast", "out_of_workspace"), counts)}
     if "camera_status" in log and len(log["t"]):
-        # The camera's frames that gave no body, before the gate sees them (devices/pose_landmarks.Drop).
+        # The camera's frames that gave no body, before the gate sees them (devices/camera/pose_landmarks.Drop).
         counts = log["camera_status"][last, 3:6]
         out.setdefault("operator_rejected_frames", {}).update({f"camera_{name}": int(v) for name, v in zip(
             ("not_seen", "impossible", "degenerate"), counts)})

@@ -118,11 +118,11 @@ def _cmd_trigno_record(args) -> int:
 
 def _cmd_landmarks(args) -> int:
     """`landmarks`: a video's MediaPipe landmarks into an NPZ that `--operator landmarks:FILE`
-    replays without MediaPipe (moca_drake.devices.landmark_frames.SaveLandmarks)."""
+    replays without MediaPipe (moca_drake.devices.camera.landmark_frames.SaveLandmarks)."""
     import numpy as np
 
-    from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress, RequireMediaPipe
-    from moca_drake.devices.landmark_frames import SaveLandmarks
+    from moca_drake.devices.camera.mediapipe_pose import ReadVideoWithProgress, RequireMediaPipe
+    from moca_drake.devices.camera.landmark_frames import SaveLandmarks
 
     out = Path(args.out)
     if out.suffix != ".npz":

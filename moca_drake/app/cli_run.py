@@ -230,7 +230,7 @@ def _cmd_run(args) -> int:
     if source.record is not None and not Path(source.record).resolve().parent.is_dir():
         raise InputError(f"record:{source.record}: no such folder {Path(source.record).parent}.")
     if source.kind in ("video", "webcam"):
-        from moca_drake.devices.mediapipe_pose import RequireMediaPipe
+        from moca_drake.devices.camera.mediapipe_pose import RequireMediaPipe
 
         RequireMediaPipe()  # the optional extra, named before anything runs
     config = LoadScenario(path)

@@ -15,7 +15,7 @@ import numpy as np
 
 from moca_drake.app.faults import AdvanceLoop, Evaluate, NewSimulator, Violations
 from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
-from moca_drake.devices.landmark_frames import (CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, LoadLandmarks,
+from moca_drake.devices.camera.landmark_frames import (CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, LoadLandmarks,
                                                 SaveLandmarks)
 from moca_drake.devices.mvnx import WriteMvnx
 from moca_drake.devices.operator_source import OperatorSource
@@ -34,7 +34,7 @@ _RECORDING_S, _RECORDING_RATE, _EMG_RATE = 3.0, 60.0, 1000.0
 @dataclass
 class InputFaultCase:
     name: str
-    file: str  # "mvnx", "emg" or "landmarks" (a camera's, moca_drake.devices.landmark_frames): the file damaged
+    file: str  # "mvnx", "emg" or "landmarks" (a camera's, moca_drake.devices.camera.landmark_frames): the file damaged
     damage: str  # see _Damage
     # Refused with an error naming the file (else the loop runs and the gate rejects the frames).
     error_due: bool
@@ -95,7 +95,7 @@ def WriteRecording(directory: Path, seed: int = 0):
 
 
 def WriteLandmarkRecording(directory: Path) -> Path:
-    """The same leaning recording as a camera would give it (moca_drake.devices.landmark_frames):
+    """The same leaning recording as a camera would give it (moca_drake.devices.camera.landmark_frames):
     MediaPipe's landmarks placed on the synthetic operator's joints (shoulders to ankles at the
     segments' origins, heels and foot indexes at the body's heel and toe points, the hand's
     knuckles 8 cm down the hand, the head's points on the head), in the camera's axes with the

@@ -27,11 +27,11 @@ from moca_drake.devices.gamepad import GamepadManipulationConfig, GamepadTeleop,
 from moca_drake.devices.mvn_stream import LiveOperator, MvnStreamReceiver
 from moca_drake.devices.trigno import TrignoClient, TrignoEmg
 from moca_drake.human.body_model import BodyModel
-from moca_drake.devices.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames
+from moca_drake.devices.camera.camera_operator import CalibrateLandmarks, CameraOperator, RecordedCameraFrames
 from moca_drake.devices.operator_grammar import OPERATOR_GRAMMAR
-from moca_drake.devices.mediapipe_pose import ReadVideoWithProgress
-from moca_drake.devices.landmark_frames import LoadLandmarks
-from moca_drake.devices.webcam import LiveCameraFrames, WebcamConfig
+from moca_drake.devices.camera.mediapipe_pose import ReadVideoWithProgress
+from moca_drake.devices.camera.landmark_frames import LoadLandmarks
+from moca_drake.devices.camera.webcam import LiveCameraFrames, WebcamConfig
 
 
 @dataclass
@@ -61,12 +61,12 @@ class OperatorSource:
       standing synthetic operator supplies the body signals the plausibility gate and the
       operator watchdog watch (and the overlay draws).
     - ``video``: a video file of a person (``video``), its MediaPipe landmarks computed before the
-      run (devices/mediapipe_pose.py, the ``webcam`` extra) and played in simulated time;
+      run (devices/camera/mediapipe_pose.py, the ``webcam`` extra) and played in simulated time;
       ``webcam``: a live camera (OpenCV index ``camera``), its estimator in a process of its own
-      (devices/webcam.py). The 23-segment body from the landmarks (devices/pose_landmarks.py),
+      (devices/camera/webcam.py). The 23-segment body from the landmarks (devices/camera/pose_landmarks.py),
       calibrated on the first second the person stands in view (``subject_mass`` for the masses),
       the SESC that body's; the SoftHand from the right hand's closure, the co-contraction from
-      the left fist's, a stand-in for the EMG (devices/camera_operator.py). ``landmarks``: such
+      the left fist's, a stand-in for the EMG (devices/camera/camera_operator.py). ``landmarks``: such
       landmarks saved before (landmark_frames.SaveLandmarks: a video's, a webcam session's, a
       converted motion capture's), played as a video's without MediaPipe.
     """
@@ -90,7 +90,7 @@ class OperatorSource:
     camera: "int | str" = 0
     video: str | None = None  # the video file (kind "video"), or the landmark file (kind "landmarks")
     record: str | None = None  # where a webcam session's landmarks are saved (.npz), at its end
-    webcam: "WebcamConfig | None" = None  # the live camera's settings (moca_drake.devices.webcam)
+    webcam: "WebcamConfig | None" = None  # the live camera's settings (moca_drake.devices.camera.webcam)
     # A scripted gamepad for kind "gamepad": read(t) -> GamepadInput | None (default: Meshcat's).
     gamepad: object = None
 
@@ -355,7 +355,7 @@ def AddOperatorSource(builder: DiagramBuilder, config, tasks, meshcat=None, noti
 
 def _AddCameraOperator(builder: DiagramBuilder, config, source: OperatorSource, emg_config: EmgConfig,
                        notify=None) -> Operator:
-    """A video's or a webcam's operator (devices/camera_operator.py), calibrated on the first
+    """A video's or a webcam's operator (devices/camera/camera_operator.py), calibrated on the first
     second the person stands in view; the EMG stand-in's MVC from its unit-activation trial."""
     if source.kind in ("video", "landmarks"):
         prepass = None

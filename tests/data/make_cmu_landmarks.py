@@ -17,7 +17,7 @@ import sys
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from moca_drake.devices.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, SaveLandmarks
+from moca_drake.devices.camera.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, SaveLandmarks
 
 
 def parse_bvh(path):

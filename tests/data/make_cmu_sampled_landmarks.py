@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from make_cmu_landmarks import joint_positions, parse_bvh  # noqa: E402
 
-from moca_drake.devices.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, SaveLandmarks  # noqa: E402
+from moca_drake.devices.camera.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames, SaveLandmarks  # noqa: E402
 
 CMU_UNIT_M = 0.056444  # (1 / 0.45) inch: CMU's FAQ, "what units are the data in"
 #: The BVH files' lengths in characters (tests/data/README.md: the samples of each).

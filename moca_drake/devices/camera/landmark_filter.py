@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from moca_drake.devices.landmark_frames import LANDMARKS, NUM_LANDMARKS
+from moca_drake.devices.camera.landmark_frames import LANDMARKS, NUM_LANDMARKS
 
 
 @dataclass

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from moca_drake.devices.landmark_frames import NUM_LANDMARKS, LM, LandmarkFrames, finger_ratio
+from moca_drake.devices.camera.landmark_frames import NUM_LANDMARKS, LM, LandmarkFrames, finger_ratio
 from moca_drake.errors import InputError
 
 WEBCAM_EXTRA = "pip install -e '.[webcam]'"

@@ -1,8 +1,8 @@
-"""A camera as the operator: the 23-segment body from MediaPipe's landmarks (devices/pose_landmarks.py),
+"""A camera as the operator: the 23-segment body from MediaPipe's landmarks (devices/camera/pose_landmarks.py),
 the SoftHand command from the right hand's closure, and a stand-in for the EMG a camera cannot see.
 
 The frames come from a CameraFrames source: RecordedCameraFrames (a video file, its landmarks
-computed before the run and played in simulated time) or devices/webcam.py's LiveCameraFrames (a
+computed before the run and played in simulated time) or devices/camera/webcam.py's LiveCameraFrames (a
 camera, its estimator in a process of its own). CameraOperator outputs what every operator source
 does (human/human_signal.py), so the pose gate, the watchdog, the CoP estimator, the mode switch,
 the planner and the tele-impedance take it unchanged.
@@ -32,9 +32,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.devices.landmark_filter import LandmarkFilter, LandmarkFilterConfig
-from moca_drake.devices.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames
-from moca_drake.devices.pose_landmarks import Drop, ImpossibleLimbs, LandmarkMapping, LevelingFromAxis, \
+from moca_drake.devices.camera.landmark_filter import LandmarkFilter, LandmarkFilterConfig
+from moca_drake.devices.camera.landmark_frames import CAMERA_TO_WORLD, LM, NUM_LANDMARKS, LandmarkFrames
+from moca_drake.devices.camera.pose_landmarks import Drop, ImpossibleLimbs, LandmarkMapping, LevelingFromAxis, \
     MakeLandmarkMapping, MapLandmarks, SegmentPosesFromLandmarks, StandingAxis
 from moca_drake.human.cop_estimator import STANCE_SETTLE_S, STEP_M
 from moca_drake.errors import InputError
@@ -107,7 +107,7 @@ HAND_LATE_CALIBRATION_FRAMES = 10
 
 class LandmarkPipeline:
     """One person's frames, in their order, from the estimator's landmarks to what the operator
-    system takes: the One Euro filter (devices/landmark_filter.py), the mapping onto the
+    system takes: the One Euro filter (devices/camera/landmark_filter.py), the mapping onto the
     calibrated body (pose_landmarks.MapLandmarks, each drop with its reason), and the hands'
     closures. A hand the calibration did not see is calibrated on HAND_LATE_CALIBRATION_FRAMES
     frames that show it with the arms at the sides; until then its closure is unknown (NaN: the

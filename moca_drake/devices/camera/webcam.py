@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 
-from moca_drake.devices.mediapipe_pose import MediaPipeDetector
-from moca_drake.devices.camera_operator import CALIBRATION_S, CameraFrame, LandmarkPipeline
-from moca_drake.devices.landmark_frames import LandmarkFrames, SaveLandmarks
-from moca_drake.devices.pose_landmarks import LandmarkMapping, MakeLandmarkMapping
+from moca_drake.devices.camera.mediapipe_pose import MediaPipeDetector
+from moca_drake.devices.camera.camera_operator import CALIBRATION_S, CameraFrame, LandmarkPipeline
+from moca_drake.devices.camera.landmark_frames import LandmarkFrames, SaveLandmarks
+from moca_drake.devices.camera.pose_landmarks import LandmarkMapping, MakeLandmarkMapping
 from moca_drake.errors import InputError
 
 

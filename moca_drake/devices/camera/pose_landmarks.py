@@ -1,4 +1,4 @@
-"""A camera's human pose (MediaPipe Pose's 33 metric world landmarks, devices/landmark_frames.py) as
+"""A camera's human pose (MediaPipe Pose's 33 metric world landmarks, devices/camera/landmark_frames.py) as
 the 23-segment MVN body the human side takes.
 
 MediaPipe's pose world landmarks are metric, in the camera's axes (x to the image's right, y down,
@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from moca_drake.devices.landmark_frames import (CAMERA_TO_WORLD, LM, MIN_LIMB_VISIBILITY,
+from moca_drake.devices.camera.landmark_frames import (CAMERA_TO_WORLD, LM, MIN_LIMB_VISIBILITY,
                                                 MIN_VISIBILITY, NUM_LANDMARKS, REQUIRED, UPPER_REQUIRED,
                                                 LandmarkFrames, hand_closure)
 from moca_drake.errors import InputError
