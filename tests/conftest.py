@@ -16,6 +16,7 @@ from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
 from moca_drake.plant.moca_plant import AddMocaPlant, MocaPlantConfig
 from moca_drake.plant.controller_plant import MakeMocaControllerPlant
+import hypothesis_profiles  # noqa: F401  (Hypothesis's ci / dev profile, loaded before any property)
 
 #: Real people's photographs, a clip and a motion capture (tests/data/README.md says whose).
 DATA = Path(__file__).parent / "data"

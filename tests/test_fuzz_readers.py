@@ -3,6 +3,7 @@ frame (or recording) or the reader's typed error, never another exception."""
 
 
 from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis_profiles import Examples
 import numpy as np
 import pytest
 
@@ -11,7 +12,7 @@ from moca_drake.devices.emg_csv import EmgCsvError, read_emg_csv
 from moca_drake.devices.mvn_stream import HEADER, ITEM, MvnStreamReceiver
 from moca_drake.devices.mvnx import MvnxError, read_mvnx
 
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+SETTINGS = settings(max_examples=Examples(150), suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
 @pytest.fixture(scope="module")
@@ -168,3 +169,15 @@ def test_any_landmarks_map_to_a_body_or_nobody(seed, spread, coincide):
         assert np.all(np.isfinite(p)) and np.all(np.isfinite(R))
         np.testing.assert_allclose(R @ np.transpose(R, (0, 2, 1)), np.tile(np.eye(3), (23, 1, 1)), atol=1e-6)
         np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-6)
+
+
+def test_properties_run_derandomized_in_ci():
+    """The ci profile (tests/hypothesis_profiles.py, .ci/run's) draws the same examples on every
+    run: a failure found once is found again; dev draws random ones, ten times as many."""
+    import hypothesis_profiles
+
+    if hypothesis_profiles.PROFILE == "ci":
+        assert settings.default.derandomize and settings.default.deadline is None
+        assert hypothesis_profiles.Examples(150) == 150
+    else:
+        assert not settings.default.derandomize and hypothesis_profiles.Examples(150) == 1500

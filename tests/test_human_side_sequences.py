@@ -12,6 +12,7 @@ loop are pinned as explicit examples.
 import math
 
 from hypothesis import HealthCheck, example, given, settings
+from hypothesis_profiles import Examples
 from hypothesis import strategies as st
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -195,7 +196,7 @@ SWITCHED_AFTER = _drive(_frames([("raised", 2 * ModeSwitchConfig().hold_frames, 
 CRASH = [("raised", SWITCHED_AFTER + 1, 0.0, 0.0), ("jump", 1, 0.0, 0.0), ("raised", 10, 0.0, 0.0)]
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=Examples(40), suppress_health_check=[HealthCheck.too_slow])
 @given(plan=segments, seed=st.integers(0, 2 ** 16), stamps=time_stamps)
 @example(plan=CRASH, seed=0, stamps="exact")
 @example(plan=[("raised", 40, 0.0, 0.0), ("nan", 1, 0.0, 0.0), ("raised", 20, 0.0, 0.0)], seed=1, stamps="repeated")

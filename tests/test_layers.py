@@ -1,6 +1,8 @@
 """The package's layers (docs/architecture.md): walking every module's imports with ast, no module
 imports one of a layer above its own, the modules' top-level imports form no cycle, imports are at
-module top but where a module states why not, and no module is much over 400 lines."""
+module top but where a module states why not, and no module is over MAX_LINES (470) lines. The walk
+sees absolute and relative imports alike (``from . import x``, ``from ..app import cli``), which a
+planted module checks."""
 
 import ast
 from pathlib import Path
@@ -43,14 +45,33 @@ def _layer(name: str) -> int:
     raise AssertionError(f"{name}: in no layer of tests/test_layers.py")
 
 
-def _imports(path: Path):
-    """(module imported, at module top) for each import of a moca_drake module in ``path``."""
-    tree = ast.parse(path.read_text())
+def _absolute(node: ast.ImportFrom, importer: str, is_package: bool) -> str | None:
+    """The absolute module an ImportFrom names (``from ..app import cli`` in moca_drake.human.emg:
+    moca_drake.app), or None for an import from outside the package."""
+    if node.level == 0:
+        return node.module if node.module and node.module.startswith("moca_drake") else None
+    package = importer.split(".") if is_package else importer.split(".")[:-1]
+    keep = len(package) - (node.level - 1)
+    base = package[:keep] if keep >= 1 else []
+    if not base or base[0] != "moca_drake":
+        raise AssertionError(f"{importer}: a relative import past the package's top")
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def _imports(path: Path, text: str | None = None, name: str | None = None):
+    """(module imported, at module top) for each import of a moca_drake module in ``path`` (or in
+    ``text``, as the module ``name``), relative imports made absolute."""
+    if name is None:
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+    is_package = path.name == "__init__.py"
+    tree = ast.parse(path.read_text() if text is None else text)
     top = {id(node) for node in tree.body}
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("moca_drake"):
-            names = [f"{node.module}.{a.name}" for a in node.names]
-            yield from ((n if (PACKAGE.parent / (n.replace(".", "/") + ".py")).exists() else node.module,
+        module = _absolute(node, name, is_package) if isinstance(node, ast.ImportFrom) else None
+        if module is not None:
+            names = [f"{module}.{a.name}" for a in node.names]
+            yield from ((n if (PACKAGE.parent / (n.replace(".", "/") + ".py")).exists() else module,
                          id(node) in top) for n in names)
         elif isinstance(node, ast.Import):
             yield from ((a.name, id(node) in top) for a in node.names if a.name.startswith("moca_drake."))
@@ -102,7 +123,26 @@ def test_the_walk_sees_what_python_imports():
     assert ("moca_drake.robot.whole_body_impedance", True) in set(_imports(MODULES["moca_drake.robot.robot_side"]))
 
 
-def test_no_module_is_much_over_400_lines():
+def test_the_walk_sees_relative_imports():
+    """A module planted with relative imports (as moca_drake/human/emg.py): each is found and made
+    absolute, the one inside a function too, the upward one is from a layer above, and one past
+    the package's top is refused."""
+    planted = ("from ..app import cli\nfrom . import body_model\nfrom .human_signal import POSE_SIZE\n"
+               "def f():\n    from .. import errors\n")
+    path = PACKAGE / "human" / "emg.py"
+    found = set(_imports(path, planted, "moca_drake.human.emg"))
+    assert {("moca_drake.app.cli", True), ("moca_drake.human.body_model", True),
+            ("moca_drake.human.human_signal", True), ("moca_drake.errors", False)} <= found
+    assert _layer("moca_drake.app.cli") > _layer("moca_drake.human.emg")
+    try:
+        set(_imports(path, "from .... import x\n", "moca_drake.human.emg"))
+    except AssertionError as e:
+        assert "past the package's top" in str(e)
+    else:
+        raise AssertionError("a relative import past the package's top was not refused")
+
+
+def test_no_module_is_over_max_lines():
     lines = {name: len(path.read_text().splitlines()) for name, path in MODULES.items()}
     assert {name: n for name, n in lines.items() if n > MAX_LINES} == {}, "split them along their jobs"
 
