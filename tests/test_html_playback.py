@@ -90,7 +90,10 @@ def test_playback_renders_offline(tmp_path):
     config = LoadScenario(ScenarioPath("navigation"))
     RunScenario(config, html=html, duration=2.0, overlay=OverlayConfig.Parse("none"))  # the robot and the scene alone
     png = tmp_path / "navigation.png"
-    failed = _screenshot(html.as_uri(), png, tmp_path)
+    # Opened at #t= the playback starts paused there: the screenshot does not wait for the
+    # autoplaying animation's frames (software WebGL draws each in real time: minutes on a busy
+    # 2-core machine, seconds paused).
+    failed = _screenshot(html.as_uri() + "#t=1.0", png, tmp_path)
     assert not failed, failed
     assert not _blank(png)
     # The robot itself is drawn (not only the viewer's background or the scene): its base's orange.
