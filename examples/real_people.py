@@ -60,9 +60,7 @@ def _landmarks(name: str, directory: Path) -> Path:
         spec = importlib.util.spec_from_file_location("make_cmu_sampled_landmarks", DATA / "make_cmu_sampled_landmarks.py")
         maker = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(maker)
-        path = directory / f"{name}.npz"
-        maker.main(DATA / f"{name}_header.bvh", DATA / f"{name}_samples.txt", path, maker.TOTAL_CHARS[name])
-        return path
+        return maker.LandmarksOfSampledCapture(name, directory)
     if name.endswith(".mp4"):
         from moca_drake.devices.camera.landmark_frames import SaveLandmarks
         from moca_drake.devices.camera.mediapipe_pose import ReadVideoWithProgress

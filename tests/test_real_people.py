@@ -181,9 +181,7 @@ def _cmu_sampled(name, tmp_path):
     spec = importlib.util.spec_from_file_location("make_cmu_sampled_landmarks", DATA / "make_cmu_sampled_landmarks.py")
     maker = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(maker)
-    path = tmp_path / f"{name}.npz"
-    maker.main(DATA / f"{name}_header.bvh", DATA / f"{name}_samples.txt", path, maker.TOTAL_CHARS[name])
-    return path
+    return maker.LandmarksOfSampledCapture(name, tmp_path)
 
 
 @pytest.mark.parametrize("name", ["cmu_15_06", "cmu_15_07"])
