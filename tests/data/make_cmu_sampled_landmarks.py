@@ -20,6 +20,7 @@ a frame. Visibility 1; no hand landmarks (closures unseen).
         OUT.npz 2718191 [RATE]
 """
 
+from pathlib import Path
 import sys
 
 import numpy as np
@@ -111,10 +112,8 @@ def main(header, samples, dst, total_chars, rate=30.0):
             f"{gaps.min():.3f}-{gaps.max():.3f} s apart")
 
 
-def LandmarksOfSampledCapture(name: str, directory) -> "Path":
+def LandmarksOfSampledCapture(name: str, directory) -> Path:
     """tests/data's sampled capture ``name`` (TOTAL_CHARS's keys) as a landmark file in ``directory``."""
-    from pathlib import Path
-
     here = Path(__file__).resolve().parent
     path = Path(directory) / f"{name}.npz"
     main(here / f"{name}_header.bvh", here / f"{name}_samples.txt", path, TOTAL_CHARS[name])
