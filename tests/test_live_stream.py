@@ -181,10 +181,10 @@ def test_a_live_stream_paces_the_loop_to_the_wall_clock():
 def test_a_loop_that_falls_behind_its_live_operator_says_so_once_and_stops_the_base(tmp_path):
     """The loop stalled for 0.6 s of wall time at t = 1.5 s (a progress callback that sleeps: on any
     machine the loop is then more than LIVE_LAG_STOP_S behind the wall clock): it says so once, with
-    how fast it ran and the load it sees; the operator counts as lost at the next watchdog frame
-    (the base's stop, the lost-operator ramp) and is back after the watchdog's three good frames;
-    the loop is paced again from there."""
-    from moca_drake.app.scenarios import LIVE_LAG_STOP_S
+    how fast it ran and the load it sees; the operator counts as lost from the next watchdog frame
+    for LIVE_STOP_HOLD_S (the lost-operator ramp from the speed limit to rest) and is back after the
+    watchdog's three good frames; the loop is paced again from there."""
+    from moca_drake.app.scenarios import LIVE_LAG_STOP_S, LIVE_STOP_HOLD_S
 
     stalled = []
 
@@ -206,6 +206,10 @@ def test_a_loop_that_falls_behind_its_live_operator_says_so_once_and_stops_the_b
     if metrics["pacing_stops"] == 1:  # no other stop (a busy machine may add its own)
         assert np.all(lost[(t > 1.0) & (t < stalled[0])] == 0.0)  # the operator was there before the stall
     assert lost[after].max() == 1.0  # the frames after the stall were not acted on
+    # ... until the base has had the admittance's stop from its speed limit to rest (one chunk to
+    # see the lag, then LIVE_STOP_HOLD_S), whatever its speed was.
+    held = (t > stalled[0] + 0.1) & (t < stalled[0] + 0.05 + LIVE_STOP_HOLD_S - 0.02)
+    assert held.any() and np.all(lost[held] == 1.0)
     assert lost[-1] == 0.0 or metrics["pacing_stops"] > 1  # back, unless the machine stalled it again
 
 

@@ -16,6 +16,7 @@ from pydrake.systems.analysis import Simulator
 from moca_drake import json_out
 from moca_drake.plant.grasp import AdvanceWithGrasp
 from moca_drake.analysis.metrics import OperatorMetrics
+from moca_drake.robot.admittance import AdmittanceConfig
 from moca_drake.app.scenario_metrics import ScenarioMetrics
 from moca_drake.analysis.signal_log import ExtractLog, SaveLog
 from moca_drake.analysis.figures import PlotRun
@@ -38,11 +39,15 @@ NO_SENDER_WARNING_S = 2.0
 LIVE_LAG_STOP_S = 0.25
 #: The wall-clock window (s) over which the loop's own speed is reported when it falls behind.
 LIVE_RATE_WINDOW_S = 2.0
+#: How long (simulated s) a pacing stop holds the operator lost: the admittance's stop from its
+#: speed limit to rest (AdmittanceConfig: 0.6 m/s at 2 m/s², 0.8 rad/s at 3 rad/s²), so that each
+#: stop brings the base to rest before the operator's frames are acted on again.
+LIVE_STOP_HOLD_S = max(v / a for v, a in zip(AdmittanceConfig().max_velocity, AdmittanceConfig().stop_deceleration))
 
 
 #: The metrics that depend on the wall clock, not on the simulation (they differ from run to run).
 TIMING_METRICS = ("realtime_factor", "wall_time_s", "realtime_lag_max_s", "camera_prepass_s",
-                  "end_to_end_realtime_factor")
+                  "end_to_end_realtime_factor", "pacing_stops")
 #: After a recording's last frame the operator is gone and the base's desired velocity ramps to
 #: zero (AdmittanceConfig: 0.6 m/s at 2 m/s², 0.3 s); the run goes on this long (s) so that it
 #: ends with the robot at rest, not at the last frame's speed.
@@ -79,6 +84,7 @@ class ScenarioRun:
     interrupted_at: float | None = None
     camera_status: dict | None = None
     _metrics: tuple | None = None  # (the time they are of, the metrics)
+    _closed: bool = False  # a Run() closed the live devices (camera, Trigno) at its end
 
     @property
     def diagram(self):
@@ -137,11 +143,17 @@ class ScenarioRun:
         and is raised again once the loop's devices are closed."""
         teleop, operator_source, T, context = self.teleop, self.operator_source, self.duration, self.context
         warn = self.warn or _warn
+        if self._closed:
+            raise ValueError("ScenarioRun.Run: this run's live devices were closed when its last Run() ended; "
+                             "build a new run (BuildScenario) to run again.")
+        self.interrupted_at = None
+        if operator_source.live:
+            self.simulator.ResetStatistics()  # paced from this Run's start
         receiver = teleop.live.get("mvn_stream")
         trigno = teleop.live.get("trigno")
         camera = teleop.live.get("camera")
         silence_warned, emg_warned, camera_warned = False, False, False
-        lag_max, pacing_stops, behind_set, paced = 0.0, 0, False, []
+        lag_max, pacing_stops, behind_until, paced = 0.0, 0, None, []
         behind = self.diagram.GetInputPort("loop_behind")
         started = time.perf_counter()
         start, t = started, self.time
@@ -185,13 +197,13 @@ class ScenarioRun:
                     paced.append((now, t))
                     while now - paced[0][0] > LIVE_RATE_WINDOW_S:
                         paced.pop(0)
-                    if behind_set:  # the chunk after a stop: the frames are fresh again
+                    if behind_until is not None and t >= behind_until - 1e-9:  # the base at rest: act again
                         behind.FixValue(context, [0.0])
-                        behind_set = False
+                        behind_until = None
                     if lag > LIVE_LAG_STOP_S:
                         pacing_stops += 1
                         behind.FixValue(context, [1.0])
-                        behind_set = True
+                        behind_until = t + LIVE_STOP_HOLD_S
                         if pacing_stops == 1:
                             warn(_LagWarning(lag, t, paced))
                         self.simulator.ResetStatistics()  # Drake's pacing, and ours, from here
@@ -203,14 +215,20 @@ class ScenarioRun:
         except KeyboardInterrupt:
             interrupted = self.time
         except BaseException:
-            if camera is not None:
-                camera.close()
+            self._closed = True
+            for device in (camera, trigno):
+                if device is not None:
+                    device.close()
             raise
+        finally:
+            if behind_until is not None:  # a stop not over when the loop ended: no stale hold
+                behind.FixValue(context, [0.0])
         self.wall_s += time.perf_counter() - started
         if trigno is not None:
             trigno.close()  # STOP, then the sockets
         self.lag_max_s, self.pacing_stops = max(self.lag_max_s, lag_max), self.pacing_stops + pacing_stops
-        camera = teleop.live.get("camera")
+        if trigno is not None or camera is not None:
+            self._closed = True
         if camera is not None:
             self.camera_status = camera.status()
             camera.close()
@@ -406,6 +424,8 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
     everything).
     """
     warn = warn or _warn
+    if view not in ("follow", "robot", "scene"):
+        raise ValueError(f"RunScenario: view {view!r}: the views are follow, robot and scene.")
     live_view = meshcat is not None  # the caller shows it: keep it updating while recording
     run = BuildScenario(config, operator, duration=duration, meshcat=meshcat, reflex=reflex, overlay=overlay,
                         warn=warn, record=html is not None, live_view=live_view)
