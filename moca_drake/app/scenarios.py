@@ -6,7 +6,6 @@ moca_drake.app.scenario_metrics).
 from dataclasses import dataclass, field
 from pathlib import Path
 import math
-import os
 import sys
 import time
 
@@ -17,6 +16,7 @@ from moca_drake import json_out
 from moca_drake.plant.grasp import AdvanceWithGrasp
 from moca_drake.analysis.metrics import OperatorMetrics
 from moca_drake.robot.admittance import AdmittanceConfig
+from moca_drake.app.live_sources import NO_SENDER_WARNING_S, LagWarning, LiveSourceHealth  # noqa: F401
 from moca_drake.app.scenario_metrics import ScenarioMetrics
 from moca_drake.analysis.signal_log import ExtractLog, SaveLog
 from moca_drake.analysis.figures import PlotRun
@@ -28,8 +28,6 @@ from moca_drake.devices.operator_source import OperatorSource
 from moca_drake.teleoperation import MakeTeleoperationDiagram, Teleoperation, TeleoperationConfig
 from moca_drake.app.scenario_config import ResolveTasks, ScenarioConfig, ScenarioTeleoperationConfig
 
-#: With a live MVN stream, the time without any datagram (s) after which a warning is printed.
-NO_SENDER_WARNING_S = 2.0
 #: With a live operator, the lag of the simulation behind the wall clock (s) at which the loop
 #: stops acting on the operator's frames (they are that much older than the person's motion): the
 #: operator counts as lost for a moment (the base ramps to rest, the arm holds), the loop is paced
@@ -149,10 +147,8 @@ class ScenarioRun:
         self.interrupted_at = None
         if operator_source.live:
             self.simulator.ResetStatistics()  # paced from this Run's start
-        receiver = teleop.live.get("mvn_stream")
-        trigno = teleop.live.get("trigno")
-        camera = teleop.live.get("camera")
-        silence_warned, emg_warned, camera_warned = False, False, False
+        trigno, camera = teleop.live.get("trigno"), teleop.live.get("camera")
+        health = LiveSourceHealth(teleop.live)
         lag_max, pacing_stops, behind_until, paced = 0.0, 0, None, []
         behind = self.diagram.GetInputPort("loop_behind")
         started = time.perf_counter()
@@ -163,33 +159,7 @@ class ScenarioRun:
             while t < T - 1e-9:
                 t = min(t + CHUNK_S, T)
                 self.Advance(t)
-                if receiver is not None and not silence_warned and t >= NO_SENDER_WARNING_S and receiver.received == 0:
-                    silence_warned = True
-                    warn(f"moca-drake: warning: no MVN datagram on {receiver.host}:{receiver.port} in the first "
-                         f"{NO_SENDER_WARNING_S:.0f} s (is MVN streaming to this address and port?); the base stays "
-                         "stopped until a valid stream arrives.")
-                if trigno is not None:
-                    status = trigno.status()
-                    bad = status["stalled"] or not status["connected"] or status["flat"]
-                    if bad and not emg_warned and t >= 0.5:
-                        emg_warned = True
-                        what = ("a flat channel (a sensor off or unpaired?)" if status["flat"] else
-                                f"no EMG frame for {status['age']:.2f} s" if status["connected"] else "the connection lost")
-                        warn(f"moca-drake: warning: live EMG: {what} at t = {t:.1f} s; the stiffness is at its floor until "
-                             "the EMG is good again.")
-                    elif not bad:
-                        emg_warned = False
-                if camera is not None:
-                    status = camera.status()
-                    gone = status["ended"] or status["age_s"] is None or status["age_s"] > 1.0
-                    if gone and not camera_warned:
-                        camera_warned = True
-                        what = (f"the camera process failed ({status['error']})" if status["error"] else
-                                "the camera stopped" if status["ended"] else "no frame for 1 s")
-                        warn(f"moca-drake: warning: webcam: {what} at t = {t:.1f} s; the operator is lost, the base "
-                             "stopped.")
-                    elif not gone:
-                        camera_warned = False
+                health.Check(t, warn)
                 if operator_source.live:
                     now = time.perf_counter()
                     lag = (now - start) - t  # wall clock minus simulated time since the (last) pacing start
@@ -205,7 +175,7 @@ class ScenarioRun:
                         behind.FixValue(context, [1.0])
                         behind_until = t + LIVE_STOP_HOLD_S
                         if pacing_stops == 1:
-                            warn(_LagWarning(lag, t, paced))
+                            warn(LagWarning(lag, t, paced, LIVE_LAG_STOP_S))
                         self.simulator.ResetStatistics()  # Drake's pacing, and ours, from here
                         start = now - t
                 if progress is not None:
@@ -376,24 +346,6 @@ def BuildScenario(scenario: "ScenarioConfig | str | Path", operator: OperatorSou
         simulator.ResetStatistics()  # pace from now, not from Initialize()
     return ScenarioRun(config=config, teleop_config=teleop_config, operator_source=operator_source, tasks=tasks,
                        teleop=teleop, simulator=simulator, duration=T, meshcat=meshcat, recording=record, warn=warn)
-
-
-def _LagWarning(lag: float, t: float, paced: list) -> str:
-    """What a loop that fell behind its live operator says, once: how far, how fast it ran over the
-    last LIVE_RATE_WINDOW_S of wall time, and the load it can see on the machine's cores."""
-    (w0, t0), (w1, t1) = paced[0], paced[-1]
-    rate = f"{(t1 - t0) / (w1 - w0):.2f}x real time over the last {w1 - w0:.1f} s" if w1 > w0 else "slower than real time"
-    cores = os.cpu_count() or 1
-    try:
-        load = os.getloadavg()[0]
-        seen = (f"; the machine's load is {load:.1f} on {cores} cores" +
-                (": other processes share them" if load > cores else ""))
-    except OSError:
-        seen = ""
-    return (f"moca-drake: warning: the loop is {lag:.2f} s behind the live operator at t = {t:.1f} s (it ran at "
-            f"{rate}{seen}); the operator's frames are too old to act on: the operator counts as lost for a "
-            f"moment (the base ramps to rest, the arm holds) and the loop is paced again from here, each time it "
-            f"falls {LIVE_LAG_STOP_S} s behind (metric pacing_stops; said once).")
 
 
 def _warn(message: str) -> None:
