@@ -47,6 +47,22 @@ class Client:
         self.lcm.HandleSubscriptions(0)
 
 
+def _answer_until_it_exits(sim, lcm, client, deadline, timeout=30.0):
+    """The client answering ``sim``'s statuses (a lcm-sim process) until it exits or ``deadline``
+    (time.monotonic()) passes; its (stdout, stderr); the process killed if it is still there."""
+    import time
+
+    try:
+        while sim.poll() is None and time.monotonic() < deadline:
+            lcm.HandleSubscriptions(2)
+            client.poll(0.0)
+        return sim.communicate(timeout=timeout)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+        sim.wait()
+
+
 def _hold(status):
     q, v = np.array(status.joint_position), np.array(status.joint_velocity)
     return GRAVITY(q) - 5.0 * v
@@ -194,10 +210,7 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
             lcm.HandleSubscriptions(20)
         client.torque = lambda status: _hold(status) if status.robot_utime < 1_000_000 else (
             np.r_[150.0, _hold(status)[1:]])
-        while sim.poll() is None and time.monotonic() < deadline:
-            lcm.HandleSubscriptions(2)
-            client.poll(0.0)
-        out, err = sim.communicate(timeout=30.0)
+        out, err = _answer_until_it_exits(sim, lcm, client, deadline)
     finally:
         if sim.poll() is None:
             sim.kill()

@@ -126,7 +126,7 @@ def test_libfrankas_joint_impedance_gains_hold_the_arm_over_udpm():
 
     from pydrake.lcm import DrakeLcm
     from test_lcm_robot import _free_udp_port
-    from test_lcm_sim import Client
+    from test_lcm_sim import Client, _answer_until_it_exits
 
     pin, model, data = _pinocchio_arm(REFLECTED)
     K = np.array([600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
@@ -144,16 +144,8 @@ def test_libfrankas_joint_impedance_gains_hold_the_arm_over_udpm():
         return pin.computeGeneralizedGravity(model, data, q) + K * (q0[0] - q) - D * v
 
     client = Client(lcm, joint_impedance)
-    try:
-        deadline = time.monotonic() + 600.0  # a hung process only: lockstep waits for each command
-        while sim.poll() is None and time.monotonic() < deadline:
-            lcm.HandleSubscriptions(2)
-            client.poll(0.0)
-        out, err = sim.communicate(timeout=60.0)
-    finally:
-        if sim.poll() is None:
-            sim.kill()
-        sim.wait()
+    # The deadline is for a hung process only: lockstep waits for each command.
+    out, err = _answer_until_it_exits(sim, lcm, client, time.monotonic() + 600.0, timeout=60.0)
     assert sim.returncode == 0 and "Traceback" not in err, err
     t = 1e-6 * np.array([s.robot_utime for s in client.statuses])
     assert t[-1] > 5.9
