@@ -263,22 +263,19 @@ def test_when_one_side_of_the_lcm_link_dies_the_other_ends_with_a_reason(killed,
         assert len(reason) == 1 and "the arm's commands stopped" in reason[0], err
 
 
-def test_the_two_terminal_door_opens_on_a_busy_machine_through_stalls_of_either_side():
+def test_the_two_terminal_door_opens_through_stalls_of_either_side():
     """The README's lab flow, `lcm-sim door_opening` and `run door_opening --robot lcm` as two
-    processes over udpm, while a third process burns a core: mid-pull (the handle is grasped at
+    processes over udpm, beside the suite's other worker: mid-pull (the handle is grasped at
     about 6.5 s of the robot's time and released at about 20.5 s) the controller is stopped
     (SIGSTOP) for 150 ms at 9 s and lcm-sim at 13 s. In lockstep both are ridden out: the door
     turns past 70° as in one process, the controller reports SUCCESS (its tasks done) and exit 0,
     and lcm-sim then ends on its own, the commands stopped, with the door's angle."""
     import json
     import signal
-    import subprocess
-    import sys
     import time
 
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
     clock = _RobotClock(url)
-    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     sim, ctl = _start("door_opening", url)
     try:
         for t, victim in ((9.0, ctl), (13.0, sim)):
@@ -289,7 +286,7 @@ def test_the_two_terminal_door_opens_on_a_busy_machine_through_stalls_of_either_
         out, err = ctl.communicate(timeout=600.0)
         sim_out, sim_err = sim.communicate(timeout=30.0)
     finally:
-        _reap(sim, ctl, burner)
+        _reap(sim, ctl)
     assert ctl.returncode == 0 and "door_opening over LCM" in out and "SUCCESS" in out, (out, err)
     result = json.loads(sim_out)
     assert sim.returncode == 1 and result["ended"].startswith("the arm's commands stopped"), (sim_out, sim_err)

@@ -184,12 +184,14 @@ def test_strict_drops_an_expired_command_for_the_drivers_damping():
 
 
 def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_over_limit_torque_stops_it():
-    """`lcm-sim empty --strict` in its own process, the client in this one over udpm (the message
+    """`lcm-sim empty` in its own process, the client in this one over udpm (the message
     definitions alone, and the arm's gravity torque from the controllers' model): the status is
     stamped as drake-franka-driver's (utime the wall clock, robot_utime the robot's 1 ms clock,
-    torque mode, Idle then Move); 1 s of gravity compensation holds the arm within 1 mrad at the
-    real arm's timing; then a torque of 150 N m on joint 1 is refused: lcm-sim ends with exit
-    code 1 and the reason on one line, no traceback, and the torque was never applied."""
+    torque mode, Idle then Move); 1 s of gravity compensation holds the arm within 1 mrad; then a
+    torque of 150 N m on joint 1 is refused: lcm-sim ends with exit code 1 and the reason on one
+    line, no traceback, and the torque was never applied. In lockstep, so that a busy machine
+    cannot change the outcome; the real arm's timing (--strict) is tested in-process above, where
+    the client answers within the cycle."""
     import json
     import subprocess
     import sys
@@ -198,7 +200,7 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
     from test_lcm_robot import _free_udp_port
 
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
-    sim = subprocess.Popen([sys.executable, "-m", "moca_drake.app.cli", "lcm-sim", "empty", "--strict", "--lcm-url", url],
+    sim = subprocess.Popen([sys.executable, "-m", "moca_drake.app.cli", "lcm-sim", "empty", "--lcm-url", url],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lcm = DrakeLcm(url)
     client = Client(lcm, lambda status: None)
@@ -221,7 +223,8 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
     assert abs(first.utime * 1e-6 - wall_start) < 240.0  # the wall clock in µs, as the driver stamps it
     held = [s for s in statuses if 0 < s.robot_utime <= 1_000_000]
     assert held and all(s.robot_mode == lcmtypes.lcmt_panda_status.kMove for s in held)
-    assert np.diff([s.robot_utime for s in held]).min() == 1000  # one status a cycle
+    cycles = sorted({s.robot_utime for s in held})  # a status unanswered in time is sent again
+    assert np.all(np.diff(cycles) == 1000) and cycles[-1] - cycles[0] >= 998_000  # every cycle, 1 ms apart
     q0, q1 = np.array(held[0].joint_position), np.array(held[-1].joint_position)
     assert np.max(np.abs(q1 - q0)) < 1e-3
     assert max(abs(s.joint_torque[0]) for s in statuses) < 87.0  # the 150 N m never applied

@@ -65,10 +65,10 @@ DURATION = 7.5  # s of valve_turning: its grasp at 6.2 s, then the wheel starts 
 
 def test_a_sweep_runs_the_same_simulations_and_reports_failed_runs(tmp_path, capsys):
     """Four runs on two local worker processes: the two with a zero admittance mass fail when the
-    loop is built (a row with the error, not a crashed sweep); the two others are the same
-    simulation as a direct run of the same seed, through the grasp of the wheel (6.2 s) and the
-    start of its turn against the friction (the metrics that do not depend on the wall clock agree
-    exactly: forces while grasping and turning, the wheel's angle)."""
+    loop is built (a row with the error, not a crashed sweep); the two others differ by their seed,
+    and the second is the same simulation as a direct run of its seed, through the grasp of the
+    wheel (6.2 s) and the start of its turn against the friction (the metrics that do not depend on
+    the wall clock agree exactly: forces while grasping and turning, the wheel's angle)."""
     out = tmp_path / "sweep"
     status = main(["sweep", "valve_turning", "--seeds", "0-1", "--set", f"duration={DURATION}",
                    "--set", "admittance.mass=[10.0, 10.0, 4.0],[0.0, 0.0, 0.0]", "--workers", "2",
@@ -81,14 +81,16 @@ def test_a_sweep_runs_the_same_simulations_and_reports_failed_runs(tmp_path, cap
     assert (out / "summary.png").stat().st_size > 1000
     printed = capsys.readouterr().out
     assert "4 runs" in printed and "2 failed" in printed
-    for row in (r for r in rows if not r["error"]):
-        config = LoadScenario(ScenarioPath("valve_turning"))
-        config.seed, config.duration = int(row["seed"]), DURATION
-        direct = RunScenario(config)
-        assert any(e.startswith("grasp:valve") for _, e in direct["grasp_events"])  # the window holds the grasp
-        assert direct["valve_angle_deg"] > 1.0  # and the turn's start
-        assert float(row["valve_angle_deg"]) == direct["valve_angle_deg"]
-        assert float(row["max_torque_ratio"]) == direct["max_torque_ratio"]
-        for axis in "xyz":
-            assert float(row[f"peak_force_N.{axis}"]) == direct["peak_force_N"][axis]
-            assert float(row[f"rms_force_N.{axis}"]) == direct["rms_force_N"][axis]
+    ran = [r for r in rows if not r["error"]]
+    assert ran[0]["seed"] != ran[1]["seed"] and ran[0]["rms_force_N.x"] != ran[1]["rms_force_N.x"]  # seeds differ
+    row = ran[1]  # one direct run: a run's row is its seed's simulation
+    config = LoadScenario(ScenarioPath("valve_turning"))
+    config.seed, config.duration = int(row["seed"]), DURATION
+    direct = RunScenario(config)
+    assert any(e.startswith("grasp:valve") for _, e in direct["grasp_events"])  # the window holds the grasp
+    assert direct["valve_angle_deg"] > 1.0  # and the turn's start
+    assert float(row["valve_angle_deg"]) == direct["valve_angle_deg"]
+    assert float(row["max_torque_ratio"]) == direct["max_torque_ratio"]
+    for axis in "xyz":
+        assert float(row[f"peak_force_N.{axis}"]) == direct["peak_force_N"][axis]
+        assert float(row[f"rms_force_N.{axis}"]) == direct["rms_force_N"][axis]

@@ -1,6 +1,11 @@
 """The fault matrix's stream cases (StreamFaultCases): the MVN stream from a sender on loopback with a
 counter that restarts or jumps, garbage, bursts or no sender, the loop paced to the wall clock as
 with a live operator, held to the bounds of moca_drake.app.faults.
+
+The sender times its faults by the loop's simulated time (reported after each 50 ms chunk), not by
+its own clock: paced, the loop never runs ahead of the wall clock, so a fault window of 0.3 s of the
+loop's time is at least 0.3 s of the receiver's, however busy the machine. A window timed by the
+sender's clock could fall between two ticks of a starved loop and never be seen.
 """
 
 
@@ -9,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from moca_drake.app.faults import AdvanceLoop, Evaluate, NewSimulator, Violations
+from moca_drake.app.faults import Evaluate, NewSimulator, Violations
 from moca_drake.app.input_faults import WriteRecording
 from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
 from moca_drake.devices.mvn_stream import pack_mxtp02
@@ -17,6 +22,7 @@ from moca_drake.devices.mvnx import MVN_TO_MODEL
 from moca_drake.devices.operator_source import OperatorSource
 from moca_drake.human.operator_tasks import Q_ARM_DOWN
 from moca_drake.human.synthetic_operator import SyntheticOperator
+from moca_drake.plant.grasp import AdvanceWithGrasp
 from moca_drake.rotations import rotations_to_quaternions
 from moca_drake.teleoperation import MakeTeleoperationDiagram, TeleoperationConfig
 
@@ -47,10 +53,11 @@ def StreamFaultCases() -> list[StreamFaultCase]:
 _STREAM_RUN_S = 3.0
 
 
-def _Stream(case: StreamFaultCase, port: int, stop, started, gaps: list | None = None) -> None:
+def _Stream(case: StreamFaultCase, port: int, stop, loop_time: list, gaps: list | None = None) -> None:
     """Sends the operator as MXTP02 at 60 Hz to 127.0.0.1:port until ``stop`` is set: standing
-    still (the calibration) until ``started`` is set (the loop runs), then leaning forward as in
-    the recording (WriteRecording's posture) with the case's fault, its times from the start.
+    still (the calibration) while ``loop_time[0]`` is None (the loop not started), then leaning
+    forward as in the recording (WriteRecording's posture) with the case's fault, its times the
+    loop's simulated time ``loop_time[0]``.
     ``gaps`` receives the largest interval between two sends once started (s): on a busy machine
     the sender itself can fall silent past the stall timeout, and a loss is then the right answer."""
     import socket
@@ -61,20 +68,18 @@ def _Stream(case: StreamFaultCase, port: int, stop, started, gaps: list | None =
     operator = SyntheticOperator([])
     rng = np.random.default_rng(5)
     clock = time.perf_counter()
-    start = None
     counter, restarted, jumped = 1, False, False
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
         last_send = None
         while not stop.is_set():
-            if start is None and started.is_set():
-                start = time.perf_counter()
-            if start is not None and gaps is not None:
+            started = loop_time[0] is not None
+            if started and gaps is not None:
                 now = time.perf_counter()
                 if last_send is not None:
                     gaps[0] = max(gaps[0], now - last_send)
                 last_send = now
-            t = -1.0 if start is None else time.perf_counter() - start
+            t = -1.0 if not started else loop_time[0]
             stamp = int(1000 * (time.perf_counter() - clock))
             p, R = operator._pose(np.array([0.19 * min(max((t - 0.5) / 0.5, 0.0), 1.0), 0.0]), Q_ARM_DOWN, 0.0)
             R = R @ np.transpose(MVN_TO_MODEL, (0, 2, 1))  # MXTP02 carries MVN's segment frames
@@ -113,8 +118,8 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1]
-        stop, started, gaps = threading.Event(), threading.Event(), [0.0]
-        sender = threading.Thread(target=_Stream, args=(case, port, stop, started, gaps), daemon=True)
+        stop, loop_time, gaps = threading.Event(), [None], [0.0]
+        sender = threading.Thread(target=_Stream, args=(case, port, stop, loop_time, gaps), daemon=True)
         with tempfile.TemporaryDirectory(prefix="moca_stream_") as directory:
             source = OperatorSource(kind="stream", port=port)
             if case.fault == "silent":  # nobody to calibrate on: the subject's own file
@@ -127,10 +132,13 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
                 simulator, context = NewSimulator(teleop)
                 simulator.set_target_realtime_rate(1.0)
                 receiver = teleop.live["mvn_stream"]
-                started.set()
                 simulator.ResetStatistics()
                 wall = time.perf_counter()
-                AdvanceLoop(simulator, teleop, _STREAM_RUN_S)
+                t = loop_time[0] = context.get_time()
+                while t < _STREAM_RUN_S - 1e-9:  # AdvanceLoop's chunks, each end told to the sender
+                    t = min(t + 0.05, _STREAM_RUN_S)
+                    AdvanceWithGrasp(simulator, t, teleop.moca.plant, teleop.moca.grasp, teleop.moca.sleep)
+                    loop_time[0] = t
                 wall = time.perf_counter() - wall
             finally:
                 stop.set()
