@@ -9,7 +9,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from moca_drake.robot.controller_model import NUM_TERMS, CalcModelTerms, ModelTerms
 from moca_drake.robot.robot_model import NUM_BASE, NUM_DOF, RobotModel
 
-import impedance_reference as reference  # tests/impedance_reference.py: the oracle
+import compiled_tick_mirror as mirror  # tests/compiled_tick_mirror.py: the tick step by step in Python
 
 RNG = np.random.default_rng(7)
 STATES = [RNG.uniform(-2.5, 2.5, 2 * NUM_DOF) for _ in range(8)]
@@ -96,7 +96,7 @@ def test_controllers_compute_the_same_torque_on_both_paths(x, kind):
     K = stiffness_matrix([600.0, 900.0, 400.0], [25.0, 30.0, 20.0])
     posture = q + 0.1 if kind != "arm" else q[NUM_BASE:] + 0.1
     g_r = view.Gravity()[NUM_BASE:]
-    tau = [reference.law(controller, q, v, m, p_D, q_D, V_d, A_d, K, posture, g_r) for m in (view, model)]
+    tau = [mirror.law(controller, q, v, m, p_D, q_D, V_d, A_d, K, posture, g_r) for m in (view, model)]
     np.testing.assert_allclose(tau[0][0], tau[1][0], rtol=0.0, atol=1e-5)
     np.testing.assert_allclose(tau[0][1], tau[1][1], rtol=0.0, atol=1e-5)
     assert np.abs(tau[0][0] - g_r).max() > 0.1  # the law did something
@@ -104,7 +104,7 @@ def test_controllers_compute_the_same_torque_on_both_paths(x, kind):
 
 def _tick_runs(controller, x0, case, ticks=6):
     """The controller's state after each tick, from its compiled tick (model_terms connected) and
-    from the reference (tests/impedance_reference.py: its own RobotModel, step by step in Python),
+    from the mirror (tests/compiled_tick_mirror.py: its own RobotModel, step by step in Python),
     same inputs."""
     from moca_drake.robot.cartesian_impedance_base import pose_vector
     from moca_drake.robot.impedance import stiffness_matrix
@@ -138,7 +138,7 @@ def _tick_runs(controller, x0, case, ticks=6):
                 controller.get_model_terms_input_port().FixValue(context, terms)
                 context.SetDiscreteState(controller.EvalUniquePeriodicDiscreteUpdate(context))
             else:
-                context.SetDiscreteState(reference.reference_update(controller, context))
+                context.SetDiscreteState(mirror.reference_update(controller, context))
             states.append(context.get_discrete_state_vector().CopyToVector())
         runs.append(np.array(states))
     return runs

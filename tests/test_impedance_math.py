@@ -22,7 +22,7 @@ from moca_drake.robot.impedance import (
 )
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
 
-import impedance_reference as reference  # tests/impedance_reference.py: the oracle
+import compiled_tick_mirror as mirror  # tests/compiled_tick_mirror.py: the tick step by step in Python
 
 RNG = np.random.default_rng(11)
 STATES = [
@@ -127,7 +127,7 @@ def test_cartesian_coriolis_feedforward(controller, q, v):
     V_d = np.array([0.1, -0.05, 0.08, 0.2, -0.1, 0.3])
     controller.model.SetState(q, v)
     controller._J_w = controller.model.WholeBodyJacobian()
-    got = reference.cartesian_coriolis_feedforward(controller, J, V_d, Lambda, M_inv @ J.T)
+    got = mirror.cartesian_coriolis_feedforward(controller, J, V_d, Lambda, M_inv @ J.T)
     np.testing.assert_allclose(got, mu @ V_d, rtol=1e-4, atol=1e-6)
     # The Coriolis matrix itself: Christoffel-consistent, so Ṁ_r - 2 C_r is skew-symmetric.
     C_r = controller.model.ArmCoriolisMatrix()
@@ -226,7 +226,7 @@ def test_impedance_law_eq_10_and_11(controller, q, v):
     K = stiffness_matrix([600.0, 900.0, 400.0], [25.0, 30.0, 20.0])
     posture = q + 0.1
     g = -model.plant.CalcGravityGeneralizedForces(model._context)
-    tau_r, tau_base = reference.law(controller, q, v, model, X_WD.translation(), tuple(pose_vector(X_WD)[3:]),
+    tau_r, tau_base = mirror.law(controller, q, v, model, X_WD.translation(), tuple(pose_vector(X_WD)[3:]),
                                           V_d, A_d, K, posture, g[3:])
     # Independent assembly.
     M_inv, J, _, _, Lambda, _, mu, D, x_err = independent_terms(controller, q, v, X_WE, X_WD, K)
@@ -282,7 +282,7 @@ def test_eq_7_closed_loop_with_and_without_the_nullspace_compensation(q, v):
         A_d = np.array([0.3, -0.2, 0.1, 0.0, 0.5, 0.2])
         K = stiffness_matrix([600.0, 900.0, 400.0], [25.0, 30.0, 20.0])
         g = -model.plant.CalcGravityGeneralizedForces(model._context)
-        tau_r, tau_base = reference.law(controller, q, v, model, X_WD.translation(), tuple(pose_vector(X_WD)[3:]),
+        tau_r, tau_base = mirror.law(controller, q, v, model, X_WD.translation(), tuple(pose_vector(X_WD)[3:]),
                                               V_d, A_d, K, q + 0.1, g[3:])
         # The plant side, independently of the controller's code.
         M_inv, J, J_dot, C, Lambda, J_bar, mu, D, x_err = independent_terms(controller, q, v, X_WE, X_WD, K)

@@ -269,8 +269,8 @@ class CartesianImpedanceBase(LeafSystem):
 
     def _calc_tick_compiled(self, context, s, out, terms):
         """The tick from the model terms in one compiled call (moca_drake.robot.impedance_law: the
-        subclass's law is ``_law_id``; tests/impedance_reference.py is the step-by-step Python
-        reference the tests hold it to)."""
+        subclass's law is ``_law_id``; tests/compiled_tick_mirror.py is the step-by-step Python
+        mirror the tests hold it to, tests/impedance_reference.py the oracle from the equations)."""
         stop = self._stop_port.HasValue(context) and not self._stop_port.Eval(context)[0] < 0.5
         refs = self._stopped_refs if stop else self._refs.Eval(context)
         if self._chain_arrays is None:
