@@ -23,11 +23,13 @@ from moca_drake.analysis.visualization import MakeMeshcat
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # Chromium's own background services (time sync, updates, accounts), not the page.
 BROWSER_HOSTS = ("google.com/", "googleapis.com/", "gstatic.com/", "gvt1.com/")
-# Under --virtual-time-budget the screenshot comes after every animation frame of the budget has
-# been drawn, and with software WebGL (SwiftShader) each 60 Hz frame of the playing recording
-# costs real time: 8 s of virtual time at 800x600 took 3-16 s here and over 180 s on a slower
-# 2-core machine. One virtual second is enough for the page's scripts to build the scene and draw.
-VIRTUAL_TIME_MS = 1000
+# Under --virtual-time-budget the screenshot comes once the budget has passed. A playing
+# recording drew every 60 Hz frame of it in software WebGL (SwiftShader), which cost real time;
+# the pages here are opened paused (#t=) or static and draw on demand, so the budget costs little
+# (a static page: 2.6 s at 0.3 s of virtual time, 2.3 s at 10 s). Too short a budget hangs
+# Chromium instead (0.1 s: no screenshot after 240 s), as the page's scripts and first frame take
+# longer on a busy machine: 10 s leaves them that room.
+VIRTUAL_TIME_MS = 10000
 WINDOW = "640,480"
 TIMEOUT_S = 240
 

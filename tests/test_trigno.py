@@ -266,10 +266,11 @@ def test_live_emg_sets_the_stiffness_and_a_stall_drops_it_to_the_floor(tmp_path)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    stop, started = threading.Event(), threading.Event()
-    started.set()  # the operator leans at once and holds it: the calibration takes the held lean
+    # The sender's time held at 2 s, past its lean's ramp: the operator leans at once and holds it
+    # (the calibration takes the held lean).
+    stop, lean_held = threading.Event(), [2.0]
     sender = threading.Thread(target=faults._Stream,
-                              args=(faults.StreamFaultCase("intact", "none"), port, stop, started), daemon=True)
+                              args=(faults.StreamFaultCase("intact", "none"), port, stop, lean_held), daemon=True)
     stall_at = None
 
     def progress(t, T):

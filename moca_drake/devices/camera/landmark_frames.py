@@ -201,7 +201,8 @@ def LoadLandmarks(path) -> LandmarkFrames:
         hands = {k: np.asarray(data[k], float) if k in data.files else None for k in ("right_hand", "left_hand")}
     except InputError:
         raise
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as e:
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError, NotImplementedError, RuntimeError) as e:
+        # NotImplementedError: a compression method zipfile lacks; RuntimeError: an encrypted member.
         raise InputError(f"{path}: not a landmark file (NPZ): {e}.") from None
     t, world, visibility = arrays["times_s"], arrays["world"], arrays["visibility"]
     n = t.shape[0] if t.ndim == 1 else -1
