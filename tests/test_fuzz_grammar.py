@@ -9,6 +9,8 @@ lines and branches (`.ci/run` runs it after the suite)."""
 
 import io
 import math
+import re
+import struct
 import zipfile
 
 import numpy as np
@@ -84,8 +86,6 @@ def _mutate_text(text: str, how: str, rng) -> str:
     if how == "truncate":
         return text[: int(rng.integers(0, max(1, len(text))))]
     if how == "bad_number":  # a numeric field (an attribute or a list element) replaced
-        import re
-
         numbers = list(re.finditer(r"-?\d+(\.\d+)?(e-?\d+)?", text))
         if not numbers:
             return text
@@ -117,8 +117,6 @@ def _mutate_text(text: str, how: str, rng) -> str:
                 return text[:a] + text[b:]
         return text
     if how == "non_finite":  # one element of a list NaN or Inf
-        import re
-
         lists = list(re.finditer(r"<(orientation|position|pos_b|footContacts)>([^<]*)<", text))
         if not lists:
             return text
@@ -371,8 +369,6 @@ def landmark_archives(draw):
 def _zip_of_unknown_compression() -> bytes:
     """A landmark NPZ whose members claim a compression method zipfile does not know (found by
     this property: zipfile raised NotImplementedError, which reached the user as a traceback)."""
-    import struct
-
     buffer = io.BytesIO()
     np.savez(buffer, times_s=np.zeros(1), world=np.zeros((1, 33, 3)), visibility=np.zeros((1, 33)))
     data = bytearray(buffer.getvalue())
@@ -421,8 +417,6 @@ def mxtp02_datagrams(draw):
     sample counter, datagram counter, number of items, time code, character ID, body segments,
     props, fingers, reserved, payload size) then per segment its ID and position and quaternion as
     big-endian float32, each field here mutable."""
-    import struct
-
     rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
     fields = {"ident": b"MXTP02", "counter": draw(st.integers(0, 2**32 - 1)), "datagram": 0x80, "items": 23,
               "time": draw(st.integers(0, 2**32 - 1)), "character": 0, "segments": 23, "props": 0, "fingers": 0,
