@@ -189,8 +189,9 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
     stamped as drake-franka-driver's (utime the wall clock, robot_utime the robot's 1 ms clock,
     torque mode, Idle then Move); 1 s of gravity compensation holds the arm within 1 mrad; then a
     torque of 150 N m on joint 1 is refused: lcm-sim ends with exit code 1 and the reason on one
-    line, no traceback, and the torque was never applied. In lockstep, so that a busy machine
-    cannot change the outcome; the real arm's timing (--strict) is tested in-process above, where
+    line, no traceback, and the torque was never applied. In lockstep, lcm-sim told to wait up to
+    60 s for a command (--commands-timeout), so that a busy machine cannot change the outcome; the
+    real arm's timing (--strict) is tested in-process above, where
     the client answers within the cycle."""
     import json
     import subprocess
@@ -200,7 +201,8 @@ def test_over_udpm_a_client_of_the_message_definitions_holds_the_arm_then_an_ove
     from test_lcm_robot import _free_udp_port
 
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
-    sim = subprocess.Popen([sys.executable, "-m", "moca_drake.app.cli", "lcm-sim", "empty", "--lcm-url", url],
+    sim = subprocess.Popen([sys.executable, "-m", "moca_drake.app.cli", "lcm-sim", "empty", "--lcm-url", url,
+                            "--commands-timeout", "60"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lcm = DrakeLcm(url)
     client = Client(lcm, lambda status: None)
@@ -263,3 +265,13 @@ def test_the_external_torque_in_the_status_is_what_the_arms_model_does_not_expla
     assert external[free].max() < 0.05
     assert 0.8 * expected < speed[free].max() < 1.2 * expected, (speed[free].max(), expected)
     assert external.max() > 10.0
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_a_commands_timeout_that_is_no_time_is_refused(value, capsys):
+    """lcm-sim --commands-timeout: one line naming the option, exit code 2, before anything runs."""
+    from moca_drake.app.cli import main
+
+    assert main(["lcm-sim", "empty", "--commands-timeout", value]) == 2
+    err = capsys.readouterr().err
+    assert "--commands-timeout" in err and err.count("\n") == 1 and "Traceback" not in err

@@ -133,7 +133,7 @@ def test_libfrankas_joint_impedance_gains_hold_the_arm_over_udpm():
     D = np.array([50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0])
     url = f"udpm://239.255.76.67:{_free_udp_port()}?ttl=0"
     sim = subprocess.Popen([sys.executable, "-m", "moca_drake.app.cli", "lcm-sim", "empty", "--duration", "6",
-                            "--lcm-url", url], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            "--lcm-url", url, "--commands-timeout", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lcm = DrakeLcm(url)
     q0 = []
 

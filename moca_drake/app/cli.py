@@ -302,6 +302,10 @@ def make_parser() -> argparse.ArgumentParser:
                        help="the real arm's timing: a command late by a cycle is lost, more than 20 lost in a row stop "
                             "the arm, an expired one falls back to damping (default: lockstep, the robot waits for "
                             "each command)")
+    p_lcm.add_argument("--commands-timeout", type=float, default=None, metavar="S",
+                       help="lockstep: the controller counts as gone, and the run ends, after S s of wall clock "
+                            "without a command (default 0.5; more for a controller paused in a debugger or on a "
+                            "busy machine)")
     p_lcm.set_defaults(func=_cmd_lcm_sim)
     p_faults = sub.add_parser("faults", help="bad operator input through the loop: the fault matrix (Markdown)")
     p_faults.add_argument("--mode", choices=("locomotion", "manipulation"), default=None, help="only this mode's cases")

@@ -364,13 +364,16 @@ def _cmd_lcm_sim(args) -> int:
         raise InputError(f"--duration {args.duration}: must be a positive number of seconds.")
     if args.door_force is not None and not (math.isfinite(args.door_force) and args.door_force >= 0.0):
         raise InputError(f"--door-force {args.door_force}: must be a force in N, 0 or more.")
+    if args.commands_timeout is not None and not (math.isfinite(args.commands_timeout) and args.commands_timeout > 0.0):
+        raise InputError(f"--commands-timeout {args.commands_timeout}: must be a positive number of seconds.")
     CompileMissing(quiet=False)
     print(f"moca-drake: the simulated MOCA in {args.scene} behind LCM at {args.lcm_url}, "
           + ("strict (the real arm's timing)" if args.strict else "in lockstep with its controller")
           + ", until the controller's commands stop" + (f" or {args.duration:g} s" if args.duration else ""),
           file=sys.stderr, flush=True)
     result = RunLcmSim(args.scene, args.lcm_url, args.duration or math.inf, door_force=args.door_force,
-                       strict=args.strict, reflected_inertia=args.reflected_inertia)
+                       strict=args.strict, reflected_inertia=args.reflected_inertia,
+                       commands_timeout=args.commands_timeout)
     print(json_out.dumps(result))
     if result["ended"] not in ("duration",):
         # The controller's side stopped (it finished, was stopped, or the link broke), the arm was

@@ -381,14 +381,15 @@ def MakeLcmSimulatedRobot(scene: str, lcm: DrakeLcm, plant_config=None, config: 
 
 def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=None, wait_for_controller=None,
               door_force: float | None = None, strict: bool = False, lcm: DrakeLcm | None = None,
-              poll=None, reflected_inertia: bool = True) -> dict:
+              poll=None, reflected_inertia: bool = True, commands_timeout: float | None = None) -> dict:
     """``moca-drake lcm-sim SCENE``: the simulated MOCA behind the LCM channels (module docstring),
     in lockstep with its controller (``strict``: the real arm's timing), its grasp and sleeping
     bodies managed as in a scenario run. It waits for the controller's first arm command
     (``wait_for_controller()`` returning False gives up) and ends when the commands stop, the arm
     stops (a refused command, strict's timing), Ctrl-C, or after ``duration``. ``lcm`` and ``poll``:
     an LCM already open (``lcm_url`` is then only reported) and ArmLcmLink's poll;
-    ``reflected_inertia``: MocaPlantConfig.reflected_inertia (the arm's drives). Returns the
+    ``reflected_inertia``: MocaPlantConfig.reflected_inertia (the arm's drives);
+    ``commands_timeout``: LcmSimConfig.commands_gone_s (None: its default). Returns the
     scene's joint angles at the end, why it ended and what the link measured."""
     from pydrake.systems.analysis import Simulator
 
@@ -400,6 +401,8 @@ def RunLcmSim(scene: str, lcm_url: str, duration: float = math.inf, progress=Non
     if door_force is not None:
         plant_config.door_opening_force = float(door_force)
     config = LcmSimConfig(mode=STRICT if strict else LOCKSTEP)
+    if commands_timeout is not None:
+        config.commands_gone_s = float(commands_timeout)
     diagram, moca, link, systems = MakeLcmSimulatedRobot(scene, lcm, plant_config, config, poll=poll,
                                                          keep_waiting=wait_for_controller)
     simulator = Simulator(diagram)
