@@ -65,14 +65,14 @@ def test_the_whole_body_controller_is_the_oracles_law(oracle, kind, q, v):
     """Eq. (10)-(12) over base and arm (and the decoupled baseline on the arm alone), the TCP in
     the world frame: the arm torque and the base's virtual torque agree to 1e-6 of their size
     (the oracle's central differences for C_r and J̇ are good to ~1e-9)."""
+    rng = np.random.default_rng(int(1e3 * abs(q[3])))  # this case's draws, whatever ran before it
     config = WholeBodyImpedanceConfig(coupled=kind != "decoupled", nullspace_compensation=kind.endswith("compensated"),
                                       admittance=AdmittanceConfig(mass=[12.0, 9.0, 3.5], damping=[40.0, 35.0, 11.0]),
-                                      damping_ratio=ZETA, nullspace_stiffness=list(RNG.uniform(5, 15, 7)),
-                                      nullspace_damping=list(RNG.uniform(1, 4, 7)),
+                                      damping_ratio=ZETA, nullspace_stiffness=list(rng.uniform(5, 15, 7)),
+                                      nullspace_damping=list(rng.uniform(1, 4, 7)),
                                       base_nullspace_stiffness=[2.0, 3.0, 1.0], base_nullspace_damping=[20.0, 15.0, 8.0],
                                       limits=FREE)
     controller = WholeBodyImpedanceController(config)
-    rng = np.random.default_rng(int(1e3 * abs(q[3])))
     p_E, R_E, _ = oracle.tcp_in_world(q)
     p_D, R_D, pose, V_d, A_d = _references(p_E, R_E, rng)
     K = _stiffness(Rotation.from_rotvec(rng.uniform(-1, 1, 3)).as_matrix())
