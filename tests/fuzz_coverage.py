@@ -1,5 +1,5 @@
-"""How much of each reader of operator data the fuzz tests alone reach: runs
-tests/test_fuzz_grammar.py and tests/test_fuzz_readers.py (one process, Hypothesis's ci profile)
+"""How much of each reader of outside data the fuzz tests alone reach: runs
+tests/test_fuzz_grammar.py, test_fuzz_readers.py and test_fuzz_devices.py (one process, Hypothesis's ci profile)
 under coverage and requires 90% of each reader's lines and branches together (coverage's
 percent_covered of the function). Prints the table as JSON; exit 1 if a reader falls short.
 
@@ -21,6 +21,13 @@ READERS = [
     ("moca_drake/devices/emg_csv.py", "read_emg_csv"),
     ("moca_drake/devices/camera/landmark_frames.py", "LoadLandmarks"),
     ("moca_drake/devices/mvn_stream.py", "MvnStreamReceiver.parse"),
+    ("moca_drake/devices/trigno.py", "FrameAssembler.feed"),
+    ("moca_drake/devices/trigno.py", "CommandLink.read_reply"),
+    ("moca_drake/devices/trigno.py", "CommandLink.ask"),
+    ("moca_drake/devices/trigno.py", "sample_rate_of"),
+    ("moca_drake/devices/lcm_robot.py", "DecodeSignal"),
+    ("moca_drake/devices/lcm_robot.py", "DecodeArmStatus"),
+    ("moca_drake/app/lcm_sim.py", "CheckTorqueCommand"),
 ]
 REQUIRED = 90.0
 
@@ -29,9 +36,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as directory:
         data, report = Path(directory) / ".coverage", Path(directory) / "coverage.json"
         env = dict(os.environ, COVERAGE_FILE=str(data), HYPOTHESIS_PROFILE=os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-        run = subprocess.run([sys.executable, "-m", "coverage", "run", "--branch", "--source=moca_drake.devices",
+        run = subprocess.run([sys.executable, "-m", "coverage", "run", "--branch", "--source=moca_drake.devices,moca_drake.app.lcm_sim",
                               "-m", "pytest", "-q", "-n0", "-p", "no:cacheprovider", "tests/test_fuzz_grammar.py",
-                              "tests/test_fuzz_readers.py"], cwd=ROOT, env=env, capture_output=True, text=True)
+                              "tests/test_fuzz_readers.py", "tests/test_fuzz_devices.py"], cwd=ROOT, env=env, capture_output=True, text=True)
         if run.returncode != 0:
             print(run.stdout[-3000:], run.stderr[-3000:], sep="\n", file=sys.stderr)
             print("fuzz_coverage: the fuzz tests failed", file=sys.stderr)

@@ -275,3 +275,28 @@ def test_a_commands_timeout_that_is_no_time_is_refused(value, capsys):
     assert main(["lcm-sim", "empty", "--commands-timeout", value]) == 2
     err = capsys.readouterr().err
     assert "--commands-timeout" in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("cut", [0, 5, 20, 60])
+def test_a_command_cut_short_stops_the_arm_with_the_reason(cut):
+    """Held for 50 ms, then the bytes of a command cut after ``cut`` bytes (lcmtypes' decode raises
+    struct.error for those, not ValueError): the run ends, no exception, with the reason, and the
+    arm is not given anything of it."""
+    lcm = DrakeLcm("memq://")
+
+    def torque(status):
+        if len(client.statuses) > 50:
+            msg = lcmtypes.lcmt_panda_command()
+            msg.num_joint_torque, msg.joint_torque = 7, [0.0] * 7
+            msg.control_mode_expected = lcmtypes.lcmt_panda_status.CONTROL_MODE_TORQUE
+            lcm.Publish(CHANNELS["command"], msg.encode()[:cut])
+            return None
+        return _hold(status)
+
+    client = Client(lcm, torque)
+    result = _run(client, 0.5)
+    assert result["ended"].startswith(f"a message on {CHANNELS['command']} that is not an lcmt_panda_command"), \
+        result["ended"]
+    lcm.HandleSubscriptions(0)
+    assert all(np.abs(np.array(s.joint_torque) - GRAVITY(np.array(s.joint_position))).max() < 1.0
+               for s in client.statuses[51:])

@@ -46,7 +46,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 import drake as lcmtypes
 
-from moca_drake.devices.lcm_robot import (BASE_COMMAND_NAMES, BASE_STATUS_NAMES, CHANNELS, HAND_COMMAND_NAMES, NUM_ARM, CtrlC, OpenLcm, SignalReceiver, _rejected)
+from moca_drake.devices.lcm_robot import (BASE_COMMAND_NAMES, BASE_STATUS_NAMES, CHANNELS, DECODE_ERRORS, HAND_COMMAND_NAMES, NUM_ARM, CtrlC, OpenLcm, SignalReceiver, _rejected)
 from moca_drake.app import kernels
 from moca_drake.plant.controller_plant import ArmEffortLimits, MakeMocaControllerPlant
 from moca_drake.plant.grasp import AdvanceWithGrasp
@@ -152,7 +152,7 @@ class ArmLcmLink(LeafSystem):
     def _on_command(self, data: bytes) -> None:
         try:
             msg = lcmtypes.lcmt_panda_command.decode(data)
-        except ValueError as e:  # not an lcmt_panda_command (wrong fingerprint) or truncated
+        except DECODE_ERRORS as e:  # not an lcmt_panda_command (wrong fingerprint) or truncated
             self._stop(f"a message on {CHANNELS['command']} that is not an lcmt_panda_command ({e})")
             return
         self.stats["commands"] += 1

@@ -31,6 +31,7 @@ and moca_drake.app.lcm_sim is the simulated MOCA on the other end (``moca-drake 
 """
 
 from dataclasses import dataclass
+import struct
 import time
 
 import numpy as np
@@ -126,12 +127,17 @@ def EncodedUtime(data: bytes) -> int:
     return int.from_bytes(data[8:16], "big", signed=True)
 
 
+#: What lcmtypes' decode() raises for bytes that are not the message: ValueError for another type's
+#: fingerprint, struct.error for a message cut short (its fields read past the end).
+DECODE_ERRORS = (ValueError, struct.error)
+
+
 def DecodeSignal(data: bytes, names) -> tuple | None:
     """(timestamp, values) of an encoded ``lcmt_drake_signal`` with the coordinates ``names`` and
     finite values; None for anything else."""
     try:
         msg = lcmtypes.lcmt_drake_signal.decode(data)
-    except ValueError:  # another type (its fingerprint) or truncated
+    except DECODE_ERRORS:  # another type (its fingerprint) or truncated
         return None
     values = np.asarray(msg.val, float)
     if msg.dim != len(names) or list(msg.coord) != list(names) or values.shape != (len(names),) or not (
@@ -145,7 +151,7 @@ def DecodeArmStatus(data: bytes) -> tuple | None:
     positions and velocities; None for anything else."""
     try:
         msg = lcmtypes.lcmt_panda_status.decode(data)
-    except ValueError:
+    except DECODE_ERRORS:
         return None
     q, v = np.asarray(msg.joint_position, float), np.asarray(msg.joint_velocity, float)
     if msg.num_joints != NUM_ARM or q.shape != (NUM_ARM,) or v.shape != (NUM_ARM,) or not (
