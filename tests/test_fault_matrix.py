@@ -15,6 +15,9 @@ within 1 m/s, with no collision reflex in free space (against the held door the 
 import pytest
 
 from moca_drake.app.faults import FaultCases, RunFaultCases, Violations
+from moca_drake.human.operator_watchdog import OperatorWatchdogConfig
+
+HUMAN_PERIOD = OperatorWatchdogConfig().period  # 80 Hz
 
 @pytest.mark.parametrize("mode", ["locomotion", "manipulation"])
 def test_fault_matrix_keeps_every_bound(mode):
@@ -43,9 +46,21 @@ def test_fault_matrix_keeps_every_bound(mode):
             assert result["losses"] == 0 and result["rejected_frames"] == 0, case.name
             assert result["joint_speed_ratio_max"] <= 1.0 and result["tcp_speed_max_m_s"] <= 1.0, case.name
         else:
-            assert result["losses"] >= 1, case.name  # every fault here is an operator no person could be
-        if case.fault == "dropout":  # long enough for the whole stop
-            assert result["stop_time_s"] is not None, case.name
+            # Every fault here is one window of an operator no person could be: one loss. The gate
+            # counts each frame it refuses at the human interface's rate (80 Hz); an all-NaN frame is
+            # no operator at all (a loss the watchdog sees, not a frame the gate refuses).
+            assert result["losses"] == 1, case.name
+            frames = round(case.duration / HUMAN_PERIOD)
+            # jitter: every other frame is the one 0.2 m off the last good one.
+            refused = {"dropout": 0, "nan_burst": 0, "jump": 1, "far_pelvis": 1, "jitter": frames // 2}.get(
+                case.fault, frames)
+            assert result["rejected_frames"] == refused, (case.name, result["rejected_frames"], refused)
+        if case.fault == "dropout" and mode == "locomotion":  # long enough for the whole stop
+            # The base was driving (a ramp longer than the detection's slack), and came to rest
+            # within v / a_stop of the loss, to the slack (Violations holds the upper side).
+            slack = result["bounds"]["stop_slack_s"]
+            assert result["stop_needed_s"] > slack, case.name
+            assert result["stop_needed_s"] - slack <= result["stop_time_s"] <= result["stop_needed_s"] + slack
 
 
 def test_damaged_recordings(tmp_path, capsys):

@@ -289,7 +289,8 @@ def Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
         "reflex_allowed": getattr(case, "reflex_allowed", False),
         "mode_changes": int(np.count_nonzero(np.diff(log["mode"][:, 0]))),
         "reflex_tripped": bool(log["collision_reflex"][-1, 0] > 0.5) if "collision_reflex" in log else False,
-        **_Speeds(log, teleop),
+        **_Speeds(log, teleop, teleop_config.whole_body.limits),
+        "bounds": Bounds(teleop_config, float(np.median(np.diff(log["t"])))),
     }
     # The first loss at or after the fault's start, and how long the operator stayed lost.
     lost = watchdog[:, 0] > 0.5
@@ -311,14 +312,28 @@ def Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
     return result
 
 
-def _Speeds(log: dict, teleop) -> dict:
+def Bounds(teleop_config, log_period: float) -> dict:
+    """The bounds Violations holds a run to, from the run's own configuration: the torque step
+    per logged sample (torque_rate_limit × the log's period), the tele-impedance's stiffness range,
+    the TCP's speed limit, and for a due stop its longest ramp (max v_max / a_stop over x, y) and
+    the slack of its detection (two admittance periods: its reading the watchdog, the ramp's whole
+    ticks; two log periods: the loss's and the stop's samples)."""
+    limits, admittance, tele = teleop_config.whole_body.limits, teleop_config.admittance, teleop_config.tele_impedance
+    return {"torque_step_Nm": float(limits.torque_rate_limit) * log_period,
+            "stiffness_N_per_m": [float(tele.min_stiffness), float(tele.max_stiffness)],
+            "tcp_speed_m_s": float(limits.tcp_speed_limit),
+            "stop_ramp_max_s": float(max(v / a for v, a in zip(admittance.max_velocity[:2],
+                                                                admittance.stop_deceleration[:2]))),
+            "stop_slack_s": 2.0 * float(admittance.period) + 2.0 * log_period}
+
+
+def _Speeds(log: dict, teleop, limits: ImpedanceLimits) -> dict:
     """The arm's largest joint speed as a fraction of Franka's dq_max, and the TCP's largest speed
     relative to the platform (its position in the base frame, differentiated over the log's 1 ms)."""
     plant = teleop.moca.plant
     names = plant.GetStateNames(False)
     x = log["plant_state"]
     v = np.column_stack([x[:, names.index(f"panda_joint{i}_w")] for i in range(1, 8)])
-    limits = ImpedanceLimits()
     ratios = np.max(np.abs(v) / np.asarray(limits.joint_velocity_limits), axis=0)
     ratio = float(ratios.max())
     base = np.column_stack([x[:, names.index(f"base_{a}")] for a in ("x_x", "y_x", "yaw_q")])
@@ -331,25 +346,28 @@ def _Speeds(log: dict, teleop) -> dict:
             "tcp_speed_max_m_s": float(np.max(speed)) if speed.size else 0.0}
 
 
-#: The bounds every case is held to, from the controllers' limits: |τ| ≤ τ_max; |Δτ| ≤ 1000 N m/s
-#: for 1 ms; the planar speed within the admittance's limit; the translational stiffness within
-#: the tele-impedance's [200, 3000] N/m; a due stop within v / a_stop (≤ 0.3 s) plus two admittance
-#: periods (its reading the watchdog, the ramp's whole ticks) of the detection.
+#: The bounds every case is held to, from the run's configuration (Bounds): |τ| ≤ τ_max; |Δτ| ≤
+#: torque_rate_limit per logged sample; the planar speed within the admittance's limit; the
+#: translational stiffness within the tele-impedance's range; the joints within Franka's dq_max and
+#: the TCP within its speed limit; a due stop within v / a_stop (at most the longest ramp) plus
+#: the detection's slack.
 def Violations(result: dict) -> list[str]:
     out = []
+    bounds = result["bounds"]
     if result["nan_in_commands"]:
         out.append("NaN in a command")
     if result["torque_ratio_max"] > 1.0 + 1e-9:
         out.append(f"|tau| {result['torque_ratio_max']:.3f} of its limit")
-    if result["torque_step_max_Nm"] > 1.0 + 1e-9:
+    if result["torque_step_max_Nm"] > bounds["torque_step_Nm"] * (1.0 + 1e-9):
         out.append(f"|dtau| {result['torque_step_max_Nm']:.3f} N m in a tick")
     if result["base_speed_ratio_max"] > 1.0 + 1e-9:
         out.append(f"base speed {result['base_speed_ratio_max']:.3f} of its limit")
-    if not 200.0 - 1e-6 <= result["stiffness_min_N_per_m"] <= result["stiffness_max_N_per_m"] <= 3000.0 + 1e-6:
-        out.append("stiffness outside [200, 3000] N/m")
+    lo, hi = bounds["stiffness_N_per_m"]
+    if not lo - 1e-6 <= result["stiffness_min_N_per_m"] <= result["stiffness_max_N_per_m"] <= hi + 1e-6:
+        out.append(f"stiffness outside [{lo:g}, {hi:g}] N/m")
     if result.get("joint_speed_ratio_max", 0.0) > 1.0:
         out.append(f"a joint at {result['joint_speed_ratio_max']:.2f} of its speed limit")
-    if result.get("tcp_speed_max_m_s", 0.0) > ImpedanceLimits().tcp_speed_limit:
+    if result.get("tcp_speed_max_m_s", 0.0) > bounds["tcp_speed_m_s"]:
         out.append(f"the TCP at {result['tcp_speed_max_m_s']:.2f} m/s")
     if result.get("reflex_tripped") and not result.get("reflex_allowed"):
         out.append("the collision reflex tripped")
@@ -361,9 +379,10 @@ def Violations(result: dict) -> list[str]:
         else:
             if result["speed_max_while_lost_m_s"] > result["speed_at_loss_m_s"] + 1e-9:
                 out.append("the base sped up while the operator was lost")
-            slack = 2.0 / 300.0 + 2e-3  # two admittance periods, the log's 1 ms
+            slack = bounds["stop_slack_s"]
             if result["lost_for_s"] >= result["stop_needed_s"] + slack:
-                if result["stop_time_s"] is None or result["stop_time_s"] > min(result["stop_needed_s"], 0.3) + slack:
+                if result["stop_time_s"] is None or result["stop_time_s"] > min(
+                        result["stop_needed_s"], bounds["stop_ramp_max_s"]) + slack:
                     out.append(f"stop took {result['stop_time_s']} s")
     return out
 
