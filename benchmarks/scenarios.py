@@ -13,6 +13,11 @@ plant-only real-time factor and µs per step, the loop's µs per step and the ra
 
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
                                    [--reflected-inertia on|off|both] [--contact-approximation sap|lagged|both]
+                                   [--load N]
+
+``--load N`` runs N other processes burning a core each for the whole benchmark (a busy laptop:
+``--load 1`` on two cores leaves the loop one core to share); the plant-only reference sees the
+same load, so the ratio loop / plant-only stays comparable with a quiet run's.
 
 ``--reflected-inertia both`` runs each scenario without the Panda's drives' reflected inertia
 (MocaPlantConfig.reflected_inertia False), then with it, and reports the ratio of their
@@ -32,6 +37,8 @@ import argparse
 import importlib.metadata
 import json
 import platform
+import subprocess
+import sys
 import time
 
 from moca_drake.app.scenarios import RunScenario
@@ -106,12 +113,30 @@ def main() -> None:
                         help="the Panda's drives' reflected inertia (both: each scenario without, then with it)")
     parser.add_argument("--contact-approximation", choices=("sap", "lagged", "both"), default="sap",
                         help="the plant's discrete contact approximation (both: each scenario with sap, then lagged)")
+    parser.add_argument("--load", type=int, default=0, metavar="N",
+                        help="N other processes, each burning a core, for the whole run (default 0: quiet)")
     args = parser.parse_args()
+    if args.load < 0:
+        parser.error("--load: a number of processes, 0 or more")
     if "both" in (args.reflected_inertia, args.contact_approximation) and \
             (args.reflected_inertia, args.contact_approximation).count("both") == 2:
         parser.error("compare one thing at a time: --reflected-inertia both or --contact-approximation both")
     results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
-               "python": platform.python_version(), "machine": platform.machine()}
+               "python": platform.python_version(), "machine": platform.machine(), "load_processes": args.load}
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.load)]
+    try:
+        run_all(args, results)
+    finally:
+        for burner in burners:
+            burner.kill()
+            burner.wait()
+    factors = [v["realtime_factor"] for v in results.values() if isinstance(v, dict)]
+    results["goal"] = f"every scenario at least {GOAL_REALTIME_FACTOR}x real time"
+    results["goal_met"] = bool(factors) and min(factors) >= GOAL_REALTIME_FACTOR
+    print(json.dumps(results, indent=2))
+
+
+def run_all(args, results: dict) -> None:
     for name in args.scenarios or ScenarioNames():
         on = args.reflected_inertia != "off"
         if args.contact_approximation == "both":
@@ -126,10 +151,6 @@ def main() -> None:
         off, on = (measure(name, args.duration, flag)[0] for flag in (False, True))
         results[name] = {**on, "without_reflected_inertia": off,
                          "cost_ratio_on_over_off": round(on["loop_over_plant_only"] / off["loop_over_plant_only"], 3)}
-    factors = [v["realtime_factor"] for v in results.values() if isinstance(v, dict)]
-    results["goal"] = f"every scenario at least {GOAL_REALTIME_FACTOR}x real time"
-    results["goal_met"] = bool(factors) and min(factors) >= GOAL_REALTIME_FACTOR
-    print(json.dumps(results, indent=2))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from moca_drake import json_out
+from moca_drake.app import kernels
 from moca_drake.plant.grasp import AdvanceWithGrasp
 from moca_drake.analysis.metrics import OperatorMetrics
 from moca_drake.robot.admittance import AdmittanceConfig
@@ -146,6 +147,9 @@ class ScenarioRun:
                              "build a new run (BuildScenario) to run again.")
         self.interrupted_at = None
         if operator_source.live:
+            # Every kernel loaded from numba's cache now, not at its first call inside the paced
+            # loop (its first 50 ms chunk lagged 0.12 s behind the wall clock for those loads).
+            kernels.Warm()
             self.simulator.ResetStatistics()  # paced from this Run's start
         trigno, camera = teleop.live.get("trigno"), teleop.live.get("camera")
         health = LiveSourceHealth(teleop.live)
