@@ -98,8 +98,12 @@ segments = st.lists(st.tuples(st.sampled_from(KINDS), st.integers(1, 50),
 time_stamps = st.sampled_from(("exact", "jitter", "repeated", "backwards"))
 
 
+#: The kinds no person could be: the gate must pass none of them on, and the operator is lost.
+IMPOSSIBLE = ("nan", "inf", "huge", "zero_quaternion", "jump", "garbage", "stall")
+
+
 def _frames(plan, seed):
-    """The sequence of (pose, frame time) a plan of segments gives."""
+    """The sequence of (pose, frame time, kind) a plan of segments gives."""
     rng = np.random.default_rng(seed)
     last = _pose(0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0))
     out = []
@@ -133,7 +137,7 @@ def _frames(plan, seed):
                 x = rng.uniform(-1e3, 1e3, POSE_SIZE)
             else:  # repeat: the source did not update
                 x = last
-            out.append((x, t))
+            out.append((x, t, kind))
     return out
 
 
@@ -154,7 +158,7 @@ def _drive(frames, stamps="exact", emg_seed=0):
     ctx = {name: s.GetMyContextFromRoot(context) for name, s in SYSTEMS.items()}
     lo, hi = TELE.min_stiffness, TELE.max_stiffness
     phases = []
-    for k, (x, t) in enumerate(frames):
+    for k, (x, t, kind) in enumerate(frames):
         DIAGRAM.get_input_port(0).FixValue(context, x)
         if DIAGRAM.num_input_ports() == 3:
             DIAGRAM.GetInputPort("frame_time").FixValue(context, [_stamp(t, k, stamps, rng)])
@@ -165,7 +169,10 @@ def _drive(frames, stamps="exact", emg_seed=0):
         simulator.AdvanceTo(context.get_time() + FRAME)
         gated = SYSTEMS["pose_gate"].GetOutputPort("segment_poses").Eval(ctx["pose_gate"])
         assert np.all(np.isfinite(gated)) or np.all(np.isnan(gated))
-        assert SYSTEMS["watchdog"].GetOutputPort("operator_lost").Eval(ctx["watchdog"])[0] in (0.0, 1.0)
+        lost = SYSTEMS["watchdog"].GetOutputPort("operator_lost").Eval(ctx["watchdog"])[0]
+        assert lost in (0.0, 1.0)
+        if kind in IMPOSSIBLE:  # nothing of it reaches the loop, and the operator counts as lost
+            assert np.all(np.isnan(gated)) and lost == 1.0, (k, kind)
         phase = SYSTEMS["mode_switch"].GetOutputPort("phase").Eval(ctx["mode_switch"])[0]
         assert phase in (Phase.kLocomotion, Phase.kManipulation, Phase.kSwitchingBack)
         phases.append(int(phase))
@@ -203,7 +210,8 @@ CRASH = [("raised", SWITCHED_AFTER + 1, 0.0, 0.0), ("jump", 1, 0.0, 0.0), ("rais
 @example(plan=[("raised", 45, 0.1, 0.0), ("both_raised", 30, 0.0, 0.0), ("zero_quaternion", 2, 0.0, 0.0),
                ("valid", 30, 0.0, 0.0), ("raised", 45, 0.0, 0.0)], seed=2, stamps="backwards")
 def test_no_sequence_crashes_the_human_side(plan, seed, stamps):
-    """Every tick's outputs are checked inside _drive (finite, within their bounds); here, that every
+    """Every tick's outputs are checked inside _drive: finite and within their bounds, every frame
+    no person could be refused by the gate with the operator lost on that tick; here, that every
     frame of the sequence was stepped through."""
     frames = _frames(plan, seed)
     assert len(_drive(frames, stamps, seed)) == len(frames) == sum(count for _, count, _, _ in plan)
