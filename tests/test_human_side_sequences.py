@@ -98,8 +98,10 @@ segments = st.lists(st.tuples(st.sampled_from(KINDS), st.integers(1, 50),
 time_stamps = st.sampled_from(("exact", "jitter", "repeated", "backwards"))
 
 
-#: The kinds no person could be: the gate must pass none of them on, and the operator is lost.
-IMPOSSIBLE = ("nan", "inf", "huge", "zero_quaternion", "jump", "garbage", "stall")
+#: The kinds no person could be: the gate must pass none of them on, and the operator is lost. A
+#: jump (the whole body 50 m from the last valid frame) is one only against the frame the gate
+#: passed just before: as a first frame, after a loss, or repeated, it is a person standing there.
+IMPOSSIBLE = ("nan", "inf", "huge", "zero_quaternion", "garbage", "stall")
 
 
 def _frames(plan, seed):
@@ -157,7 +159,7 @@ def _drive(frames, stamps="exact", emg_seed=0):
     rng = np.random.default_rng(emg_seed)
     ctx = {name: s.GetMyContextFromRoot(context) for name, s in SYSTEMS.items()}
     lo, hi = TELE.min_stiffness, TELE.max_stiffness
-    phases = []
+    phases, passed = [], None  # passed: the previous frame, if the gate passed it on
     for k, (x, t, kind) in enumerate(frames):
         DIAGRAM.get_input_port(0).FixValue(context, x)
         if DIAGRAM.num_input_ports() == 3:
@@ -171,8 +173,10 @@ def _drive(frames, stamps="exact", emg_seed=0):
         assert np.all(np.isfinite(gated)) or np.all(np.isnan(gated))
         lost = SYSTEMS["watchdog"].GetOutputPort("operator_lost").Eval(ctx["watchdog"])[0]
         assert lost in (0.0, 1.0)
-        if kind in IMPOSSIBLE:  # nothing of it reaches the loop, and the operator counts as lost
+        jumped = kind == "jump" and passed is not None and np.linalg.norm(x[:3] - passed[:3]) > 40.0
+        if kind in IMPOSSIBLE or jumped:  # nothing of it reaches the loop, and the operator counts as lost
             assert np.all(np.isnan(gated)) and lost == 1.0, (k, kind)
+        passed = x if np.all(np.isfinite(gated)) else None
         phase = SYSTEMS["mode_switch"].GetOutputPort("phase").Eval(ctx["mode_switch"])[0]
         assert phase in (Phase.kLocomotion, Phase.kManipulation, Phase.kSwitchingBack)
         phases.append(int(phase))
