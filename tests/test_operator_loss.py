@@ -130,9 +130,15 @@ def test_an_ended_recording_stops_the_base_within_0_3_s(leaning_recording):
     assert driving > 0.2  # the lean drove the base
     lost_at = samples[-1][2][4]
     assert 3.0 < lost_at <= 3.0 + 2.0 / 60.0 + 1.0 / 80.0  # one recording frame and one capture frame after the end
-    stop_by = lost_at + 0.3 + 2.0 / 300.0 + 1e-6  # + the admittance reading it, + the ramp in whole ticks
+    # The ramp from the speed it had at the loss at the admittance's stop deceleration, + one period
+    # for the admittance reading the watchdog, + one for the ramp's whole ticks.
+    admittance = AdmittanceConfig()
+    v_loss = max(v for t, v, _ in samples if t <= lost_at + 1e-9 and t >= lost_at - admittance.period)
+    stop_by = lost_at + v_loss / min(admittance.stop_deceleration[:2]) + 2.0 * admittance.period + 1e-6
+    assert stop_by <= lost_at + 0.3 + 2.0 * admittance.period + 1e-6  # the 0.3 s of the name
     assert all(v == 0.0 for t, v, _ in samples if t >= stop_by)
-    assert max(v for t, v, _ in samples if t >= lost_at) < driving + 1e-9
+    after = [v for t, v, _ in samples if t >= lost_at]
+    assert all(b <= a + 1e-9 for a, b in zip(after, after[1:]))  # never speeding up once lost
     assert samples[-1][2][0] == 1.0 and samples[-1][2][2] == 1.0  # lost, once
     # Sampled every admittance period to the end, so the checks above are not vacuous: over half a
     # second of samples after stop_by.
