@@ -56,15 +56,19 @@ print(json.dumps({"locomotion": len(locomotion), "called": len(called), "switche
 
 
 def test_a_compile_in_worker_processes_fills_the_cache_other_processes_load(tmp_path):
+    """Three kernels on two workers into a fresh cache: all compiled, found cached afterwards, and
+    each handed out only when a worker is free (started before done, at most two at once)."""
     # A fresh cache: NUMBA_CACHE_DIR must be set before numba is imported, so in a child process.
     script = """
 import json, sys
 from moca_drake.app import kernels
 small = sorted(kernels.Load(), key=lambda k: k.seconds)[:3]
 before = len(kernels.Missing(small))
-result = kernels.Compile(small, jobs=2)
+events = []
+result = kernels.Compile(small, jobs=2, started=lambda k: events.append(("start", k)),
+                         progress=lambda k: events.append(("done", k)))
 print(json.dumps({"before": before, "after": len(kernels.Missing(small)), "jobs": result["jobs"],
-                  "compiled": sorted(result["compile_s"])}))
+                  "compiled": sorted(result["compile_s"]), "events": events}))
 """
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
@@ -73,6 +77,17 @@ print(json.dumps({"before": before, "after": len(kernels.Missing(small)), "jobs"
     assert result["before"] == 3 and result["after"] == 0 and result["jobs"] == 2
     assert len(result["compiled"]) == 3
     assert list(tmp_path.rglob("*.nbi")), "the workers wrote no cache index"
+    # Each kernel is started once before it is done, and never more than the two workers compile
+    # at once: the ones started and not done are the ones the bar names as compiling.
+    compiling, most = set(), 0
+    for event, label in result["events"]:
+        if event == "start":
+            assert label not in compiling
+            compiling.add(label)
+        else:
+            compiling.remove(label)
+        most = max(most, len(compiling))
+    assert not compiling and most == 2 and len(result["events"]) == 6
 
 
 def test_the_compile_command_leaves_nothing_to_compile(capsys):
@@ -95,7 +110,7 @@ def test_a_kernel_that_fails_to_compile_stops_the_workers_and_is_raised():
 
 
 def test_before_a_run_a_failed_compile_warns_and_the_run_goes_on(monkeypatch, capsys):
-    def broken(missing, jobs, progress=None):
+    def broken(missing, jobs, progress=None, started=None):
         raise OSError("no room left")
 
     monkeypatch.setattr(kernels, "Missing", lambda listed: listed[:2])

@@ -28,6 +28,7 @@ import importlib
 import json
 import multiprocessing
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -169,10 +170,12 @@ def _compile_one(kernel: Kernel) -> tuple[str, float]:
     return kernel.label, time.perf_counter() - start
 
 
-def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None, progress=None) -> dict:
+def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None, progress=None, started=None) -> dict:
     """Compiles ``kernels`` (default: the recorded list's missing ones) in ``jobs`` worker
     processes (default: one per core; with one job, in this process), the longest first; each
-    result goes to numba's cache; ``progress(label)``, if given, is called as each is done.
+    result goes to numba's cache; ``started(label)`` and ``progress(label)``, if given, are called
+    as each is handed to a worker and as it is done (a worker is given one kernel at a time, so
+    the ones started and not done are the ones compiling).
     Returns the number of kernels, the jobs, the wall time and the seconds each kernel's compile
     took where it ran.
 
@@ -193,13 +196,37 @@ def Compile(kernels: list[Kernel] | None = None, jobs: int | None = None, progre
 
     if jobs == 1:
         for kernel in order:
+            if started is not None:
+                started(kernel.label)
             finished(_compile_one(kernel))
     else:
         # spawn: a fresh interpreter per worker (no forked LLVM or Drake state).
         pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_ignore_interrupt)
+        results, pending = queue.SimpleQueue(), list(order)
+
+        def hand_out():
+            kernel = pending.pop(0)
+            if started is not None:
+                started(kernel.label)
+            pool.apply_async(_compile_one, (kernel,), callback=results.put, error_callback=results.put)
+
         try:
-            for result in pool.imap_unordered(_compile_one, order):
+            running = 0
+            while pending and running < jobs:
+                hand_out()
+                running += 1
+            while running:
+                try:
+                    result = results.get(timeout=0.5)  # a timeout: Ctrl-C is seen while waiting
+                except queue.Empty:
+                    continue
+                running -= 1
+                if isinstance(result, BaseException):
+                    raise result
                 finished(result)
+                if pending:
+                    hand_out()
+                    running += 1
             pool.close()
         except BaseException:
             pool.terminate()
@@ -346,14 +373,22 @@ def CompileMissing(quiet: bool, jobs: int | None = None, command: bool = False) 
         print(f"{who}: compiling {len(missing)} of the {len(listed)} kernels (numba, {jobs} "
               f"process{'es' if jobs > 1 else ''}; once: they are cached for the next runs) ...", file=out, flush=True)
     try:
-        # On a terminal only (disable=None: tqdm's own check of ``out``); each kernel named as it is done.
+        # On a terminal only (disable=None: tqdm's own check of ``out``), naming the kernels compiling.
         with tqdm(total=len(missing), unit="kernel", desc=who, file=out, disable=True if quiet else None,
                   bar_format="{desc}: {n}/{total} kernels [{elapsed}] {postfix}") as bar:
+            compiling = []
+
+            def begun(label):
+                compiling.append(label)
+                bar.set_postfix_str(f"compiling {', '.join(compiling)}")
+
             def done(label):
-                bar.set_postfix_str(f"done: {label}", refresh=False)
+                compiling.remove(label)
+                bar.set_postfix_str(f"compiling {', '.join(compiling)}" if compiling else f"done: {label}",
+                                    refresh=False)
                 bar.update(1)
 
-            result = Compile(missing, jobs=jobs, progress=done)
+            result = Compile(missing, jobs=jobs, progress=done, started=begun)
     except Exception as e:  # noqa: BLE001 - the run still compiles each kernel at its first call
         if command:
             raise
