@@ -375,7 +375,7 @@ def CompileMissing(quiet: bool, jobs: int | None = None, command: bool = False) 
     try:
         # On a terminal only (disable=None: tqdm's own check of ``out``), naming the kernels compiling.
         with tqdm(total=len(missing), unit="kernel", desc=who, file=out, disable=True if quiet else None,
-                  bar_format="{desc}: {n}/{total} kernels [{elapsed}] {postfix}") as bar:
+                  bar_format="{desc}: {n}/{total} kernels [{elapsed}]{postfix}") as bar:
             compiling = []
 
             def begun(label):
