@@ -82,15 +82,21 @@ def test_claims_table_marks_missing_runs(tmp_path, capsys):
     (["--operator", "stream:notaport"], "stream"), (["--operator", "stream:70000"], "stream:70000"),
     (["--door-force", "-5"], "--door-force"), (["--door-force", "inf"], "--door-force"),
 ])
-def test_bad_options_are_refused_before_anything_runs(argv, named, capsys):
-    """One line naming the option, exit code 2, and no simulation (this returns at once)."""
-    import time
+def test_bad_options_are_refused_before_anything_runs(argv, named, capsys, monkeypatch):
+    """One line naming the option, exit code 2, and no simulation: neither the loop is built nor a
+    kernel compiled (both would fail this test if called)."""
+    from moca_drake.app import cli_run, kernels, scenarios
 
-    start = time.perf_counter()
+    def never(*args, **kwargs):
+        raise AssertionError("a simulation was started for a refused option")
+
+    monkeypatch.setattr(scenarios, "RunScenario", never)
+    monkeypatch.setattr(scenarios, "BuildScenario", never)
+    monkeypatch.setattr(kernels, "CompileMissing", never)
+    monkeypatch.setattr(cli_run, "CompileMissing", never)
     assert main(["run", "valve_turning", *argv]) == 2
     err = capsys.readouterr().err
     assert named in err and "Traceback" not in err and err.count("\n") == 1
-    assert time.perf_counter() - start < 5.0
 
 
 def test_output_in_a_directory_that_cannot_exist_is_refused(tmp_path, capsys, monkeypatch):
