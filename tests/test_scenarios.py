@@ -17,8 +17,16 @@ from moca_drake.app.scenarios import RECORDING_RAMP_DOWN_S, RunScenario
 
 def test_navigation_reaches_the_goal_by_leaning(tmp_path):
     config = LoadScenario(ScenarioPath("navigation"))
-    metrics = RunScenario(config, metrics_path=tmp_path / "m.json", log_path=tmp_path / "log.csv")
+    runs, seen = [], []  # the run as built (before it ran), and its task count at each progress report
+    metrics = RunScenario(config, metrics_path=tmp_path / "m.json", log_path=tmp_path / "log.csv", built=runs.append,
+                          progress=lambda t, T: seen.append(runs[0].TaskProgress()))
     assert metrics["success"], metrics
+    # The CLI's bar counts the operator's tasks: a total known from the start, done one by one, all
+    # of them by the end (the run ends there, before its duration).
+    total = len(runs[0].tasks)
+    assert total >= 2 and seen[0][1] == total and all(n == total for _, n in seen)
+    done = [d for d, _ in seen]
+    assert done == sorted(done) and done[0] < total and done[-1] == total
     assert metrics["goal_distance_m"] <= config.success["max"]["goal_distance_m"]
     assert metrics["mode_switches"] == 0  # Locomotion throughout
     assert metrics["max_torque_ratio"] < 1.0

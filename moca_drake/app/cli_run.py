@@ -260,25 +260,35 @@ def _cmd_run(args) -> int:
     # A recording plays to its end unless --duration says otherwise (RunScenario reads its length).
     T = args.duration if args.duration is not None else config.duration
     run_for = args.duration if source.recorded else T
-    # The run ends when the operator has done its tasks (or at T): no percentage or ETA, the
-    # simulated time and the pace (simulated seconds per second: the real-time factor).
-    until = {"synthetic": "until the operator's tasks are done, ", "mvnx": "until the recording ends, ",
-             "video": "until the video ends, "}.get(
-        source.kind, "")
+    # The synthetic operator's run ends when its tasks are done: its bar counts the tasks (a total
+    # known from the start), the simulated time beside it. Others count simulated seconds towards
+    # the recording's end or the duration; the pace is simulated seconds per second (the real-time
+    # factor).
+    until = {"mvnx": "until the recording ends, ", "video": "until the video ends, "}.get(source.kind, "")
     # The bar opens at the first progress report, once the loop is built: an input refused while
     # building it (a file, a calibration) leaves no bar behind on the terminal.
-    bars = []
+    bars, runs, task_bar = [], [], []
 
     def progress(t, total):
+        tasks = runs[0].TaskProgress() if runs else None
         if not bars:
             # On a terminal only (disable=None: tqdm's own check of stderr), not as \r updates in a log file.
-            bars.append(tqdm(total=round(total, 2), unit="sim s", desc=path.stem, disable=True if args.quiet else None,
-                             mininterval=0.5,
-                             bar_format="{desc}: {n:.1f} sim s (" + until + "at most {total:.1f}) "
-                                        "[{elapsed}, {rate_noinv_fmt}]"))
+            common = dict(desc=path.stem, disable=True if args.quiet else None, mininterval=0.5)
+            if tasks is not None:
+                task_bar.append(True)
+                bars.append(tqdm(total=tasks[1], unit="task", **common,
+                                 bar_format="{desc}, {n}/{total} tasks done |{bar:20}| [{elapsed}]"))
+            else:
+                bars.append(tqdm(total=round(total, 2), unit="sim s", **common,
+                                 bar_format="{desc}: {n:.1f} sim s (" + until + "at most {total:.1f}) "
+                                            "[{elapsed}, {rate_noinv_fmt}]"))
         bar = bars[0]
-        bar.total = round(total, 2)
-        bar.update(round(t - bar.n, 3))
+        if tasks is not None:
+            bar.set_description_str(f"{path.stem}: t = {t:.1f} sim s", refresh=False)
+            bar.update(tasks[0] - bar.n)
+        else:
+            bar.total = round(total, 2)
+            bar.update(round(t - bar.n, 3))
 
     from moca_drake.devices.calibration import CalibrationError
 
@@ -286,7 +296,7 @@ def _cmd_run(args) -> int:
         metrics = RunScenario(config, html=args.html, duration=run_for, metrics_path=args.metrics,
                               log_path=args.log, plot_path=args.plot, meshcat=meshcat, progress=progress,
                               operator=source, reflex=args.reflex is not False, view=args.view, overlay=overlay,
-                              warn=lambda message: tqdm.write(message, file=sys.stderr))
+                              warn=lambda message: tqdm.write(message, file=sys.stderr), built=runs.append)
     except CalibrationError as e:
         # The operator never stood in: nothing ran, the robot never moved; a lost operator.
         print(f"moca-drake: {path.stem}: FAILED: the operator was never calibrated: {e}", file=sys.stderr)
@@ -298,8 +308,9 @@ def _cmd_run(args) -> int:
         return 1
     finally:
         for bar in bars:
-            bar.total = bar.n  # the operator may finish before the scenario's duration
-            bar.refresh()
+            if not task_bar:
+                bar.total = bar.n  # a recording or a live run may end before the duration
+            bar.refresh()  # a task bar keeps its total: tasks not done show as not done
             bar.close()
     print(_summary(metrics, {"HTML playback": args.html, "figures": args.plot, "signal log": args.log,
                              "metrics": args.metrics}))

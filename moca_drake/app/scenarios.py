@@ -133,6 +133,14 @@ class ScenarioRun:
         operator = self.teleop["operator"]
         return operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(self.context))[0] >= len(self.tasks)
 
+    def TaskProgress(self) -> tuple[int, int] | None:
+        """(tasks done, tasks) of a synthetic operator; None for other operators (no tasks)."""
+        if self.operator_source.kind != "synthetic":
+            return None
+        operator = self.teleop["operator"]
+        done = operator.GetOutputPort("task_index").Eval(operator.GetMyContextFromRoot(self.context))[0]
+        return min(int(done), len(self.tasks)), len(self.tasks)
+
     def Run(self, progress=None) -> None:
         """Runs the loop to its end, as `moca-drake run` does: to ``duration``, or once a synthetic
         operator has worked through its tasks (after the first second). ``progress(t, T)`` is
@@ -360,7 +368,7 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
                 metrics_path: str | Path | None = None, log_path: str | Path | None = None,
                 plot_path: str | Path | None = None, meshcat=None, progress=None,
                 operator: OperatorSource | None = None, reflex: bool = True, warn=None,
-                view: str = "follow", overlay=None) -> dict:
+                view: str = "follow", overlay=None, built=None) -> dict:
     """Runs a scenario (a ScenarioConfig, or a scenario's name or YAML path); returns the metrics,
     and writes them, the HTML playback, the signal log and the figures where asked.
     ``progress(t, T)`` is called as the simulation advances.
@@ -377,7 +385,8 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
     ``view``: the playback's view: "follow" (the robot kept in view), "robot" (from its camera_link,
     what the paper's operator saw) or "scene" (the scene's fixed view). ``overlay``: what is drawn
     beside the robot in the playback and the live view (moca_drake.analysis.overlay.OverlayConfig; default:
-    everything).
+    everything). ``built(run)``, if given, is called with the ScenarioRun once it is built, before
+    it runs (the CLI's progress bar reads the operator's tasks from it).
     """
     warn = warn or _warn
     if view not in ("follow", "robot", "scene"):
@@ -387,6 +396,8 @@ def RunScenario(config: "ScenarioConfig | str | Path", html: str | Path | None =
                         warn=warn, record=html is not None, live_view=live_view)
     for note in run.teleop.notes:
         warn(f"moca-drake: note: {note}")
+    if built is not None:
+        built(run)
     interrupted = False
     try:
         run.Run(progress)
