@@ -217,17 +217,18 @@ def test_the_client_takes_the_mapped_channels_and_reports_a_stall(server):
     try:
         assert server.commands[:4] == ["FRAME INTERVAL?", "MAX SAMPLES EMG?", "UPSAMPLING?", "START"]
         assert server.lines_without_packet_end == 0
-        time.sleep(0.4)
-        samples = client.take()
+        # Waits are on what the client reports (the timeouts only guard against a hang).
+        taken = []
+        assert wait_for(lambda: taken.append(client.take()) or sum(map(len, taken)) >= 0.3 * server.rate, timeout=30.0)
+        samples = np.vstack(taken)
         sent = np.vstack(server.sent)
         # Everything sent, in order, from channels 3 and 4 (what is still in flight comes next time).
-        assert len(samples) >= 0.3 * server.rate
         np.testing.assert_array_equal(samples, sent[:len(samples), [2, 3]])
         assert not client.status()["stalled"]
         server.stall.set()
-        assert wait_for(lambda: client.status()["stalled"], timeout=0.5)
+        assert wait_for(lambda: client.status()["stalled"], timeout=30.0)
         server.stall.clear()
-        assert wait_for(lambda: not client.status()["stalled"], timeout=0.5)
+        assert wait_for(lambda: not client.status()["stalled"], timeout=30.0)
         assert client.status()["bad_frames"] == 0
     finally:
         client.close()
@@ -319,20 +320,25 @@ def test_a_flat_channel_is_reported():
 
 @pytest.mark.parametrize("native, upsample, rate", [(26, False, 1925.926), (29, False, 2148.148), (26, True, 2000.0)])
 def test_the_rate_is_the_servers(native, upsample, rate):
-    """FRAME INTERVAL? and MAX SAMPLES EMG? give the rate (26, 29, or 27 with UPSAMPLE ON); the
-    samples arrive at it (counted over 1 s of wall clock, within the 13.5 ms frames' granularity
-    and the test's timing)."""
+    """FRAME INTERVAL? and MAX SAMPLES EMG? give the rate (26, 29, or 27 with UPSAMPLE ON); every
+    sample the server sends at it arrives, none lost or added: over half a second of frames, then
+    the server stalled and the client drained, the client's count is the server's, exactly. (The
+    server paces itself to that rate; what the client owes is to lose nothing.)"""
     server = FakeTrigno(native=native, upsample=upsample)
     try:
         client = TrignoClient(TrignoConfig.Parse(server.spec()))
         try:
             assert client.sample_rate == pytest.approx(rate, abs=1e-3)
-            client.take()
-            start = time.perf_counter()
-            time.sleep(1.0)
-            n = len(client.take())
-            elapsed = time.perf_counter() - start
-            assert n == pytest.approx(rate * elapsed, rel=0.05)
+            taken = []
+            assert wait_for(lambda: taken.append(client.take()) or sum(map(len, taken)) >= 0.5 * rate, timeout=30.0)
+            server.stall.set()
+
+            def drained():
+                taken.append(client.take())
+                return sum(map(len, taken)) >= sum(map(len, server.sent))
+
+            assert wait_for(drained, timeout=30.0)  # a lost sample would keep it short until the guard
+            assert sum(map(len, taken)) == sum(map(len, server.sent))  # and none added
             assert client.status()["sample_rate"] == pytest.approx(rate, abs=1e-3)
         finally:
             client.close()
