@@ -127,20 +127,22 @@ def test_frames_no_person_makes_are_refused():
 
 def _sender(port, body, stop, moving_until=0.0, rate=60.0):
     """Streams the body at ``rate``: walking in place (every segment moving) until ``moving_until``
-    s, then standing still."""
+    s, then standing still. Frame k is due at k / rate s and stamped so; a sender held up by a
+    busy machine sends the frames it owes at once, as a capture's buffer does."""
     P, R = standing_frames(body, 400)
     q = [Rotation.from_matrix(Rk @ np.transpose(MVN_TO_MODEL, (0, 2, 1))).as_quat(scalar_first=True) for Rk in R]
     start = time.perf_counter()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         k = 0
         while not stop.is_set():
-            t = time.perf_counter() - start
-            p = P[k % len(P)].copy()
-            if t < moving_until:
-                p[:, 0] += 0.2 * np.sin(2 * np.pi * t)  # swaying half a metre: not still
-            s.sendto(pack_mxtp02(k, int(1000 * t), p, q[k % len(P)]), ("127.0.0.1", port))
-            k += 1
-            time.sleep(1.0 / rate)
+            while k <= (time.perf_counter() - start) * rate:
+                t = k / rate
+                p = P[k % len(P)].copy()
+                if t < moving_until:
+                    p[:, 0] += 0.2 * np.sin(2 * np.pi * t)  # swaying half a metre: not still
+                s.sendto(pack_mxtp02(k, int(1000 * t), p, q[k % len(P)]), ("127.0.0.1", port))
+                k += 1
+            time.sleep(0.25 / rate)
 
 
 def test_a_stream_calibrates_once_the_operator_stands_still():
@@ -191,7 +193,7 @@ def test_a_second_sender_is_counted_and_ignored():
                 a.sendto(pack_mxtp02(k, 16 * k, P, Q), ("127.0.0.1", rx.port))
                 b.sendto(pack_mxtp02(k + 31, 16 * k, P + 1.0, Q), ("127.0.0.1", rx.port))
                 time.sleep(0.002)
-            deadline = time.monotonic() + 2.0
+            deadline = time.monotonic() + 30.0  # a guard against a hang: the loop waits for the counts
             while rx.received + rx.foreign_datagrams < 118 and time.monotonic() < deadline:
                 time.sleep(0.01)
             first = a.getsockname()[1]
