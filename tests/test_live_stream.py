@@ -62,8 +62,10 @@ def test_stall_is_reported_within_100_ms(link):
     # older than 100 ms. Each poll reads the age before and after asking, so the age stalled()
     # saw lies between the two, whatever the scheduler does in between.
     seen = {False: 0, True: 0}
-    end = time.monotonic() + 0.4
-    while time.monotonic() < end:
+    end, guard = time.monotonic() + 0.4, time.monotonic() + 30.0
+    # 0.4 s of polls, and on until a poll has seen the stall (a poller held up past the window by a
+    # busy machine still polls): the checks hold whenever the polls happen.
+    while (time.monotonic() < end or not seen[True]) and time.monotonic() < guard:
         age_before = rx.latest()[2]
         stalled = rx.stalled()
         age_after = rx.latest()[2]
