@@ -77,10 +77,12 @@ def test_door_coupled_versus_decoupled():
     the handle is pulled and the door opens past 70° (the scenario's success); without it the base
     stays and the door stops where it meets the platform. Neither side is tuned towards this."""
     results = {}
-    for controller in ("coupled", "decoupled"):
+    # The decoupled run to 20 s: its door jams and the reflex trips at about 11 s (the claims
+    # table's full run), and the door stays where it stopped for the 9 s after (the reflex holds).
+    for controller, duration in (("coupled", 35.0), ("decoupled", 20.0)):
         config = LoadScenario(ScenarioPath("door_opening"))
         config.controller = controller
-        results[controller] = RunScenario(config, duration=35.0)
+        results[controller] = RunScenario(config, duration=duration)
     coupled, decoupled = results["coupled"], results["decoupled"]
     start = (0.12, 0.0)
     moved = lambda m: ((m["base_final"][0] - start[0]) ** 2 + (m["base_final"][1] - start[1]) ** 2) ** 0.5  # noqa: E731
@@ -92,7 +94,7 @@ def test_door_coupled_versus_decoupled():
     # The jammed door (README's claims: the reflex trips as it jams): the reflex stops the decoupled
     # arm after Manipulation began, on the external torque of a joint past its threshold.
     assert decoupled["reflex_tripped"] is True and decoupled["reflex_peak_ratio"] >= 1.0
-    assert decoupled["reflex_time_s"] > 3.0
+    assert 3.0 < decoupled["reflex_time_s"] < 20.0 - 5.0  # with at least 5 s of the door held still after it
     # It stops because it meets the platform: the door-platform clearance reaches contact (SAP's
     # penetration is sub-millimetre at these forces), which the coupled run's platform never does
     # (its wrist comes to the door at the handle, so the door-robot clearance alone cannot tell).
