@@ -48,3 +48,23 @@ def test_a_run_refuses_times_it_cannot_reach_and_names_its_systems():
     assert run.time == pytest.approx(1.0)
     m = run.Metrics()
     assert m["sim_time_s"] == pytest.approx(1.0, abs=1e-3) and m["realtime_factor"] > 0.0
+
+
+def test_the_log_holds_what_the_panda_was_given_and_what_the_law_asked():
+    """Log()'s arm_torque_commanded is the port connected to the plant's Panda actuation input (the
+    torque the plant applies: equal, now, to what the plant reads there), and arm_torque_law the
+    mode's law before the last stage, within the Panda's effort limits on its own."""
+    import numpy as np
+
+    from moca_drake import BuildScenario
+
+    run = BuildScenario("navigation", duration=0.3)
+    run.Run()
+    plant = run.plant
+    panda = plant.GetModelInstanceByName("panda")
+    applied = run.Eval(plant.get_actuation_input_port(panda))
+    log = run.Log()
+    assert log["t"][-1] == run.time
+    np.testing.assert_array_equal(log["arm_torque_commanded"][-1], applied)
+    limits = np.asarray(run.teleop.moca.arm_effort_limits())
+    assert np.all(np.abs(log["arm_torque_law"]) <= limits) and np.any(log["arm_torque_law"] != 0.0)

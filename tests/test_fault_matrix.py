@@ -2,7 +2,8 @@
 
 Each case corrupts the synthetic operator's poses in a window while the base drives (navigation)
 or while the door is being pulled (door opening) and holds the run's 1 kHz log to the controllers'
-bounds: no NaN in a command, |τ| ≤ τ_max, |Δτ| ≤ 1 N m per 1 ms tick, the planar desired speed
+bounds: no NaN in a command, |τ| ≤ τ_max (what the Panda's actuation input was given, and the mode's
+law before the last stage, on its own), |Δτ| ≤ 1 N m per 1 ms tick, the planar desired speed
 within the admittance's limit, the stiffness set to the robot within [200, 3000] N/m, and, for a
 loss of the operator, the base never speeding up while lost and at rest within v / a_stop (at most
 0.3 s) plus two admittance periods of the detection when the loss lasts that long. A NaN in the
@@ -26,6 +27,8 @@ def test_fault_matrix_keeps_every_bound(mode):
     results = RunFaultCases(cases)
     broken = {r["case"]: Violations(r) for r in results if Violations(r)}
     assert broken == {}
+    # The law's own output was logged and held (Violations), not only the last stage's.
+    assert all(r["law_torque_ratio_max"] is not None for r in results)
     for case, result in zip(cases, results):
         if case.fault == "none":
             assert result["losses"] == 0 and result["rejected_frames"] == 0, case.name
@@ -97,7 +100,8 @@ def test_stream_faults():
     malformed and stops the base as a loss; a 2 kHz burst is taken without a loss; a second sender
     flooding the port at 2 kHz is ignored (counted, no loss, no counter jump taken as a restart);
     with no sender the base never moves; every bound holds in each. Each run starts with the
-    operator standing still, the stream's calibration."""
+    operator standing still, the stream's calibration. The sender counts what it sends, and the
+    receiver's counts account for every datagram."""
     from moca_drake.app.stream_faults import RunStreamFaultCases, StreamFaultCases
 
     results = {r["fault"]: r for r in RunStreamFaultCases(StreamFaultCases())}
@@ -108,13 +112,27 @@ def test_stream_faults():
         silent longer than the stall timeout: then the loss is the receiver's right answer."""
         return r["losses"] == 0 or r["sender_gap_max_s"] > r["stall_timeout_s"]
 
+    for fault, r in results.items():
+        # Every datagram sent is accounted for, exactly: taken, refused as malformed or out of
+        # order, ignored as another sender's, or dropped by the kernel (counted by the socket).
+        if fault == "silent":
+            continue
+        assert r["drained"], fault
+        sent = r["sent"]
+        counted = r["received"] + r["malformed"] + r["out_of_order"] + r["foreign"] + (r["kernel_dropped"] or 0)
+        assert counted == sum(sent.values()), (fault, sent, r)
+        if r["kernel_dropped"] == 0:  # nothing lost on loopback: each kind where it belongs
+            assert (r["received"] + r["out_of_order"], r["malformed"], r["foreign"]) == (
+                sent["pose"], sent["garbage"], sent["foreign"]), (fault, sent, r)
+        assert r["out_of_order"] == 0, fault  # one sender on loopback: nothing reordered
     assert no_loss(results["none"]) and results["none"]["base_speed_ratio_max"] > 0.05
+    assert results["none"]["restarts"] == 0
     for fault in ("restart", "jump"):
         assert results[fault]["restarts"] == 1 and no_loss(results[fault]), fault
-    assert results["garbage"]["malformed"] > 0 and results["garbage"]["losses"] >= 1
+    assert results["garbage"]["sent"]["garbage"] > 0 and results["garbage"]["losses"] >= 1
     assert results["garbage"]["stop_time_s"] is not None
-    assert no_loss(results["burst"]) and results["burst"]["received"] > results["none"]["received"]
+    assert no_loss(results["burst"]) and results["burst"]["restarts"] == 0
     assert results["silent"]["received"] == 0 and results["silent"]["base_speed_ratio_max"] == 0.0
     flood = results["second_sender"]
-    assert flood["senders"] == 2 and flood["foreign"] >= 500 and flood["restarts"] == 0 and no_loss(flood)
+    assert flood["senders"] == 2 and flood["restarts"] == 0 and no_loss(flood)
     assert flood["base_speed_ratio_max"] > 0.05  # the operator's own lean still drives the base

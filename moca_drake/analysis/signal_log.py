@@ -20,6 +20,8 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer
 
+from moca_drake.plant.models import ROBOT_INSTANCES
+
 _POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
 _WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
 _K = tuple(f"k{r}{c}" for r in range(6) for c in range(6))
@@ -55,7 +57,10 @@ SIGNALS = {
     "external_torque_estimated": Signal("external_torque_observer", "external_torque_estimated",
                                         tuple(f"tau{i}" for i in range(1, 8)), "τ_ext of the arm joints (N m)"),
     "arm_torque_commanded": Signal("torque_rate_limiter", "torque_out", tuple(f"tau{i}" for i in range(1, 8)),
-                                   "joint torques sent to the Panda (N m)"),
+                                   "joint torques sent to the Panda (N m): what the port connected to its "
+                                   "actuation input gives (the last stage's, torque_rate_limiter)"),
+    "arm_torque_law": Signal("arm_torque_switch", "value", tuple(f"tau{i}" for i in range(1, 8)),
+                             "joint torques of the mode's impedance law, before the last stage (N m)"),
     "hand_closure_commanded": Signal(("gamepad", "operator"), "hand_closure_commanded", ("sigma",), "SoftHand closure command ∈ [0, 1]"),
     "task_index": Signal("operator", "task_index", ("task",), "the synthetic operator's current task"),
     "tool_force": Signal("tool_force_monitor", "force_on_target", ("fx", "fy", "fz", "px", "py", "pz"),
@@ -134,6 +139,9 @@ def AddSignalLoggers(builder: DiagramBuilder, systems: dict, plant, period: floa
             ports[name] = system.GetOutputPort(signal.port)
     if plant is not None:
         ports["plant_state"] = plant.get_state_output_port()
+        feed = _ArmActuationFeed(builder, plant)
+        if feed is not None:  # what the plant is given, wherever it comes from
+            ports["arm_torque_commanded"] = feed
     sizes = [port.size() for port in ports.values()]
     mux = builder.AddNamedSystem("signal_log_mux", Multiplexer(sizes))
     for i, port in enumerate(ports.values()):
@@ -142,6 +150,18 @@ def AddSignalLoggers(builder: DiagramBuilder, systems: dict, plant, period: floa
     sink.set_name("signal_log")
     starts = np.concatenate([[0], np.cumsum(sizes)])
     return SignalLoggers(sink, {name: slice(int(a), int(b)) for name, a, b in zip(ports, starts[:-1], starts[1:])})
+
+
+def _ArmActuationFeed(builder: DiagramBuilder, plant):
+    """The output port connected to the plant's Panda actuation input, or None."""
+    arm = ROBOT_INSTANCES[1]  # the Panda's model instance
+    if not plant.HasModelInstanceNamed(arm):
+        return None
+    index = plant.get_actuation_input_port(plant.GetModelInstanceByName(arm)).get_index()
+    for (system, input_index), (source, output_index) in builder.connection_map().items():
+        if system is plant and input_index == index:
+            return source.get_output_port(output_index)
+    return None
 
 
 def ExtractLog(loggers: SignalLoggers | None, root_context, plant) -> tuple[dict, dict]:

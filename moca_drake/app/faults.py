@@ -276,8 +276,11 @@ def Evaluate(case: FaultCase, teleop, teleop_config, context) -> dict:
     result = {
         "case": case.name, "mode": case.mode, "fault": case.fault,
         "nan_in_commands": bool(not np.all(np.isfinite(commands))),
+        # What the Panda's actuation input was given (the port connected to it), and what the mode's
+        # law asked for before the last stage: the law holds its own limits.
         "torque_ratio_max": float(np.max(np.abs(tau) / tau_max)),
         "torque_step_max_Nm": float(np.max(np.abs(np.diff(tau, axis=0)))),
+        "law_torque_ratio_max": float(np.max(np.abs(log["arm_torque_law"]) / tau_max)) if "arm_torque_law" in log else None,
         "base_speed_ratio_max": float(np.max(np.hypot(v[:, 0], v[:, 1])) / limit),
         "stiffness_min_N_per_m": float(eig.min()), "stiffness_max_N_per_m": float(eig.max()),
         "losses": int(watchdog[-1, 2]), "rejected_frames": int(np.sum(log["pose_gate"][-1])),
@@ -358,6 +361,8 @@ def Violations(result: dict) -> list[str]:
         out.append("NaN in a command")
     if result["torque_ratio_max"] > 1.0 + 1e-9:
         out.append(f"|tau| {result['torque_ratio_max']:.3f} of its limit")
+    if (result.get("law_torque_ratio_max") or 0.0) > 1.0 + 1e-9:
+        out.append(f"the law's |tau| {result['law_torque_ratio_max']:.3f} of its limit")
     if result["torque_step_max_Nm"] > bounds["torque_step_Nm"] * (1.0 + 1e-9):
         out.append(f"|dtau| {result['torque_step_max_Nm']:.3f} N m in a tick")
     if result["base_speed_ratio_max"] > 1.0 + 1e-9:

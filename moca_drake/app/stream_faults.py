@@ -53,22 +53,45 @@ def StreamFaultCases() -> list[StreamFaultCase]:
 _STREAM_RUN_S = 3.0
 
 
-def _Stream(case: StreamFaultCase, port: int, stop, loop_time: list, gaps: list | None = None) -> None:
+#: The sender's last datagram, sent once its stream has stopped: when the receiver has taken it,
+#: it has taken (or counted as dropped) every datagram sent before it (loopback keeps their order).
+_SENTINEL_COUNTER = 0x7FFFFFF0
+
+
+def _PortBound(port: int) -> bool:
+    """Whether a UDP socket is bound to ``port`` on this machine (Linux's /proc/net/udp), so that
+    the sender's counts start with the receiver's; True where the table cannot be read."""
+    try:
+        with open("/proc/net/udp") as table:
+            next(table)
+            return any(int(line.split()[1].rsplit(":", 1)[1], 16) == port for line in table)
+    except (OSError, StopIteration, IndexError, ValueError):
+        return True
+
+
+def _Stream(case: StreamFaultCase, port: int, stop, loop_time: list, gaps: list | None = None,
+            sent: dict | None = None) -> None:
     """Sends the operator as MXTP02 at 60 Hz to 127.0.0.1:port until ``stop`` is set: standing
     still (the calibration) while ``loop_time[0]`` is None (the loop not started), then leaning
     forward as in the recording (WriteRecording's posture) with the case's fault, its times the
     loop's simulated time ``loop_time[0]``.
     ``gaps`` receives the largest interval between two sends once started (s): on a busy machine
-    the sender itself can fall silent past the stall timeout, and a loss is then the right answer."""
+    the sender itself can fall silent past the stall timeout, and a loss is then the right answer.
+    ``sent`` receives what was sent, by kind: the operator's datagrams ("pose"), "garbage", and
+    the second sender's ("foreign")."""
     import socket
     import time
 
     if case.fault == "silent":
         return
+    while not _PortBound(port) and not stop.is_set():  # no datagram into a port nobody holds yet
+        time.sleep(0.005)
     operator = SyntheticOperator([])
     rng = np.random.default_rng(5)
     clock = time.perf_counter()
     counter, restarted, jumped = 1, False, False
+    sent = {} if sent is None else sent
+    sent.update(pose=0, garbage=0, foreign=0)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
         last_send = None
@@ -89,18 +112,27 @@ def _Stream(case: StreamFaultCase, port: int, stop, loop_time: list, gaps: list 
             if case.fault == "jump" and t >= case.start and not jumped:
                 sender.sendto(pack_mxtp02(0xFFFFFFF0, stamp, p, rotations_to_quaternions(R)), ("127.0.0.1", port))
                 jumped = True
+                sent["pose"] += 1
             if case.fault == "garbage" and in_window:
                 sender.sendto(rng.bytes(int(rng.integers(1, 900))), ("127.0.0.1", port))
+                sent["garbage"] += 1
             elif case.fault == "second_sender" and in_window:  # another sender on the port, a flood
                 for _ in range(33):  # 2 kHz of plausible datagrams from another address:port
                     other.sendto(pack_mxtp02(counter + 31, stamp, p + 0.3, rotations_to_quaternions(R)),
                                  ("127.0.0.1", port))
+                    sent["foreign"] += 1
                 sender.sendto(pack_mxtp02(counter, stamp, p, rotations_to_quaternions(R)), ("127.0.0.1", port))
                 counter += 1
+                sent["pose"] += 1
             else:
                 sender.sendto(pack_mxtp02(counter, stamp, p, rotations_to_quaternions(R)), ("127.0.0.1", port))
                 counter += 1
+                sent["pose"] += 1
             time.sleep(1.0 / 2000.0 if case.fault == "burst" and in_window else 1.0 / 60.0)
+        p, R = operator._pose(np.zeros(2), Q_ARM_DOWN, 0.0)
+        sender.sendto(pack_mxtp02(_SENTINEL_COUNTER, 0, p, rotations_to_quaternions(R @ np.transpose(
+            MVN_TO_MODEL, (0, 2, 1)))), ("127.0.0.1", port))
+        sent["pose"] += 1
 
 
 def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
@@ -118,8 +150,8 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1]
-        stop, loop_time, gaps = threading.Event(), [None], [0.0]
-        sender = threading.Thread(target=_Stream, args=(case, port, stop, loop_time, gaps), daemon=True)
+        stop, loop_time, gaps, sent = threading.Event(), [None], [0.0], {}
+        sender = threading.Thread(target=_Stream, args=(case, port, stop, loop_time, gaps, sent), daemon=True)
         with tempfile.TemporaryDirectory(prefix="moca_stream_") as directory:
             source = OperatorSource(kind="stream", port=port)
             if case.fault == "silent":  # nobody to calibrate on: the subject's own file
@@ -142,17 +174,35 @@ def RunStreamFaultCases(cases: list[StreamFaultCase]) -> list[dict]:
                 wall = time.perf_counter() - wall
             finally:
                 stop.set()
-                sender.join(timeout=1.0)
+                sender.join(timeout=30.0)
+        drained = _Drain(receiver, case) if case.fault != "silent" else True
         result = Evaluate(case, teleop, teleop_config, context)
         result.update({"received": receiver.received, "malformed": receiver.dropped_malformed,
                        "restarts": receiver.restarts, "out_of_order": receiver.dropped_out_of_order,
                        "foreign": receiver.foreign_datagrams, "senders": 1 + len(receiver.foreign_senders),
                        "realtime_factor": round(_STREAM_RUN_S / wall, 3),
                        "sender_gap_max_s": round(gaps[0], 4), "stall_timeout_s": receiver.stall_timeout,
-                       "calibration_waited_s": teleop.calibration.waited_s})
+                       "calibration_waited_s": teleop.calibration.waited_s,
+                       "sent": dict(sent), "kernel_dropped": receiver.dropped_by_kernel, "drained": drained})
         receiver.close()
         results.append(result)
     return results
+
+
+def _Drain(receiver, case: StreamFaultCase, timeout: float = 30.0) -> bool:
+    """Waits until the receiver has taken the sender's last datagram (_SENTINEL_COUNTER), so that
+    its counts hold every datagram sent; False if it has not within ``timeout`` s (a guard against
+    a hang, not a measurement: the kernel may have dropped the sentinel itself)."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with receiver._lock:
+            latest = receiver._latest
+        if latest is not None and latest[2] == _SENTINEL_COUNTER:
+            return True
+        time.sleep(0.005)
+    return False
 
 
 def StreamFaultTable(results: list[dict]) -> str:
