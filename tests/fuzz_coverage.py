@@ -22,6 +22,7 @@ READERS = [
     ("moca_drake/devices/camera/landmark_frames.py", "LoadLandmarks"),
     ("moca_drake/devices/mvn_stream.py", "MvnStreamReceiver.parse"),
     ("moca_drake/devices/trigno.py", "FrameAssembler.feed"),
+    ("moca_drake/devices/trigno.py", "screen_frames"),
     ("moca_drake/devices/trigno.py", "CommandLink.read_reply"),
     ("moca_drake/devices/trigno.py", "CommandLink.ask"),
     ("moca_drake/devices/trigno.py", "sample_rate_of"),

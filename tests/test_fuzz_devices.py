@@ -17,7 +17,7 @@ from hypothesis_profiles import Examples
 
 from moca_drake.app.lcm_sim import CheckTorqueCommand
 from moca_drake.devices.lcm_robot import BASE_STATUS_NAMES, DECODE_ERRORS, DecodeArmStatus, DecodeSignal
-from moca_drake.devices.trigno import CommandLink, FrameAssembler, sample_rate_of
+from moca_drake.devices.trigno import CommandLink, FrameAssembler, sample_rate_of, screen_frames
 from moca_drake.errors import InputError
 
 SETTINGS = settings(max_examples=Examples(200))
@@ -47,6 +47,36 @@ def test_trigno_frames_split_anyhow_are_the_frames_sent(n, cuts, odd, tail, seed
     got = np.vstack(out) if out else np.zeros((0, 16))
     np.testing.assert_array_equal(got, frames.astype(float))
     assert assembler.pending_bytes == tail
+
+
+@given(bits=st.lists(st.lists(st.one_of(st.integers(0, 2**32 - 1), st.sampled_from(
+           [0x7FC00000, 0x7F800000, 0xFF800000, 0x7F7FFFFF, 0x00000001, 0x3A83126F, 0xBA83126F])),
+           min_size=16, max_size=16), max_size=12),
+       columns=st.lists(st.integers(0, 15), min_size=2, max_size=2, unique=True),
+       max_abs_volts=st.sampled_from([5e-3, 0.011, 1.0]))
+@SETTINGS
+def test_trigno_frames_screened_drop_exactly_what_no_electrode_gives(bits, columns, max_abs_volts):
+    """Any float32 bit patterns as the server's frames (NaN, Inf, the largest float, subnormals,
+    ±1 mV): the two channels are kept where both are finite and within max_abs_volts, else the
+    frame is dropped (NaN in both) and counted, frame by frame, in order."""
+    frames = np.array(bits, dtype="<u4").reshape(-1, 16).view("<f4")
+    block, bad = screen_frames(frames, tuple(columns), max_abs_volts)
+    assert block.shape == (len(frames), 2)
+    expected_bad = 0
+    for row, out in zip(frames, block):
+        pair = [float(row[columns[0]]), float(row[columns[1]])]
+        good = all(math.isfinite(v) and abs(v) <= max_abs_volts for v in pair)
+        expected_bad += not good
+        if good:
+            assert out.tolist() == pair
+        else:
+            assert np.all(np.isnan(out))
+    assert bad == expected_bad
+
+
+def test_trigno_frames_too_narrow_are_refused():
+    with pytest.raises(ValueError, match="16 channels at least"):
+        screen_frames(np.zeros((3, 4)), (0, 15), 1.0)
 
 
 # --- Trigno: the command port's replies ------------------------------------------------------------

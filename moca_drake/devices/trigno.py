@@ -182,6 +182,19 @@ def sample_rate_of(frame_interval: str, samples: str, where: str) -> float:
     return n / interval
 
 
+def screen_frames(frames: np.ndarray, columns: tuple[int, int], max_abs_volts: float) -> tuple[np.ndarray, int]:
+    """The two channels (biceps, triceps: ``columns`` of the server's 16) of each frame, as (n, 2),
+    and how many frames were dropped: a frame with either channel NaN, infinite or beyond
+    ``max_abs_volts`` is dropped (NaN in both columns), as no electrode gives it."""
+    frames = np.asarray(frames)
+    if frames.ndim != 2 or frames.shape[1] <= max(columns):
+        raise ValueError(f"EMG frames of shape {frames.shape}: {max(columns) + 1} channels at least are needed.")
+    pair = frames[:, list(columns)].astype(float)
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(pair), axis=1) & np.all(np.abs(pair) <= max_abs_volts, axis=1)
+    return np.where(ok[:, None], pair, np.nan), int(np.count_nonzero(~ok))
+
+
 class TrignoClient:
     """The SDK server's client (module docstring): connects, sends START, reads the EMG in a thread."""
 
@@ -260,13 +273,11 @@ class TrignoClient:
             frames = self._assembler.feed(chunk)
             if not len(frames):
                 continue
-            pair = frames[:, [b, t]]
-            ok = np.all(np.isfinite(pair), axis=1) & np.all(np.abs(pair) <= c.max_abs_volts, axis=1)
+            block, bad = screen_frames(frames, (b, t), c.max_abs_volts)
             with self._lock:
                 self._frames += len(frames)
-                self._bad_frames += int(np.sum(~ok))
+                self._bad_frames += bad
                 self._last_frame = time.monotonic()
-                block = np.where(ok[:, None], pair, np.nan)
                 self._blocks.append(block)
                 self._recent.extend(map(tuple, block))
 
