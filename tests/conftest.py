@@ -40,8 +40,9 @@ def pytest_configure(config):
               "each compiles at its first call.")
 
 
-def wait_for(predicate, timeout=1.0, poll=0.002):
-    """Polls ``predicate`` until it holds or ``timeout`` (s) has passed; returns whether it held."""
+def wait_for(predicate, timeout=30.0, poll=0.002):
+    """Polls ``predicate`` until it holds or ``timeout`` (s) has passed; returns whether it held.
+    The timeout is a guard against a hang (a busy machine may take long), not a measurement."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():

@@ -24,7 +24,7 @@ from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, ForwardKinematics, 
 from moca_drake.human.cop_estimator import CopEstimator
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig, Phase
-from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig
+from moca_drake.human.motion_planner import _LATCHED, MotionPlanner, MotionPlannerConfig
 from moca_drake.human.operator_watchdog import OperatorWatchdog
 from moca_drake.human.pose_gate import PoseGate
 from moca_drake.human.postures import StandingPose
@@ -153,7 +153,10 @@ def _stamp(t, k, mode, rng):
     return t
 
 
-def _drive(frames, stamps="exact", emg_seed=0):
+def _drive(frames, stamps="exact", emg_seed=0, record=None):
+    """Steps the human side frame by frame, checking every tick's outputs; returns the mode
+    switch's phase after each frame. ``record`` (a dict) receives per frame the planner's entry
+    latch ("latched") and its target ("target")."""
     context = DIAGRAM.CreateDefaultContext()
     simulator = Simulator(DIAGRAM, context)
     rng = np.random.default_rng(emg_seed)
@@ -181,6 +184,9 @@ def _drive(frames, stamps="exact", emg_seed=0):
         assert phase in (Phase.kLocomotion, Phase.kManipulation, Phase.kSwitchingBack)
         phases.append(int(phase))
         target = SYSTEMS["planner"].GetOutputPort("ee_pose_desired").Eval(ctx["planner"])
+        if record is not None:
+            record.setdefault("latched", []).append(ctx["planner"].get_discrete_state(0).value()[_LATCHED])
+            record.setdefault("target", []).append(target.copy())
         twist = SYSTEMS["planner"].GetOutputPort("ee_twist_desired").Eval(ctx["planner"])
         assert np.all(np.isfinite(target)) and np.all(np.isfinite(twist))
         assert abs(np.linalg.norm(target[3:]) - 1.0) < 1e-6
@@ -223,10 +229,20 @@ def test_no_sequence_crashes_the_human_side(plan, seed, stamps):
 
 def test_an_implausible_frame_at_the_switch_delays_the_latch():
     """The crash sequence: Manipulation is entered, the planner latches its entry on the first
-    valid frame after the rejected one, and the target starts at the measured TCP."""
-    phases = _drive(_frames(CRASH, 0))
+    valid frame after the rejected one (one frame later than with no rejected frame, and not
+    before), and the target starts at the measured TCP, where it had been following the robot."""
+    clean, crashed = {}, {}
+    _drive(_frames([("raised", SWITCHED_AFTER + 12, 0.0, 0.0)], 0), record=clean)
+    phases = _drive(_frames(CRASH, 0), record=crashed)
     assert phases.index(Phase.kManipulation) == SWITCHED_AFTER
     assert phases[-1] == Phase.kManipulation
+    first_clean = clean["latched"].index(1.0)
+    first = crashed["latched"].index(1.0)
+    jump = SWITCHED_AFTER + 1  # the rejected frame's index in CRASH
+    assert first_clean == jump and first == jump + 1
+    assert all(v == 1.0 for v in crashed["latched"][first:])  # latched once, and held
+    for target in crashed["target"][:first + 1]:
+        np.testing.assert_allclose(target, EE, atol=1e-12)
 
 
 def test_invalid_frames_restart_the_gesture_hold():

@@ -244,6 +244,17 @@ def test_a_restarted_or_jumping_counter_is_a_new_run_not_a_blackout():
         rx.close()
 
 
+def _queued(sock) -> int:
+    """The size of the datagram waiting in ``sock``'s receive queue (0: none)."""
+    import array
+    import fcntl
+    import termios
+
+    size = array.array("i", [0])
+    fcntl.ioctl(sock.fileno(), termios.FIONREAD, size, True)
+    return size[0]
+
+
 def test_the_receive_buffer_holds_a_burst_and_kernel_drops_are_counted(monkeypatch):
     """The default buffer holds a burst of 500 datagrams (a 240 Hz stream for 2 s) arriving while
     the reader is held up, and none is lost; with a tiny buffer the kernel drops datagrams, and the
@@ -266,11 +277,11 @@ def test_the_receive_buffer_holds_a_burst_and_kernel_drops_are_counted(monkeypat
             sender.sendto(pack_mxtp02(k + 1, k, P, Q), ("127.0.0.1", receiver.port))
         release.set()
         # The kernel's count rides on the datagrams received after the drops: one more, once the
-        # reader has drained the buffer.
-        wait_for(lambda: False, timeout=0.3)
+        # reader has drained the buffer (the socket's queue empty: FIONREAD, the next datagram's size).
+        assert wait_for(lambda: _queued(receiver._sock) == 0)
         sender.sendto(pack_mxtp02(n + 1, n, P, Q), ("127.0.0.1", receiver.port))
         sender.close()
-        return wait_for(lambda: receiver.received + (receiver.dropped_by_kernel or 0) >= n + 1, timeout=5.0)
+        return wait_for(lambda: receiver.received + (receiver.dropped_by_kernel or 0) >= n + 1)
 
     with MvnStreamReceiver(port=0) as rx:
         assert rx.receive_buffer_bytes >= 500 * 760

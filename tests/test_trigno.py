@@ -311,8 +311,9 @@ def test_a_flat_channel_is_reported():
     server = FakeTrigno(amplitude=lambda t: (1e-3, 0.0))
     client = TrignoClient(TrignoConfig.Parse(server.spec("/3/4")))
     try:
-        assert wait_for(lambda: client.status()["flat"], timeout=1.5)
-        assert not client.status()["stalled"]
+        # Flat while frames come (not a stall): the window counts samples, not the wall clock; the
+        # 30 s guard only stops a hang.
+        assert wait_for(lambda: (lambda s: s["flat"] and not s["stalled"])(client.status()), timeout=30.0)
     finally:
         client.close()
         server.close()
