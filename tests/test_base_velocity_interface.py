@@ -57,9 +57,14 @@ def test_push_barely_moves_the_base(make_rig, axis):
 
 
 def test_blocked_base_does_not_wind_up(make_rig):
-    """Driving into the closet: the reference waits within the following-error bound, so the base
-    pushes with at most Kp times that bound."""
-    rig = make_rig("door_opening", twist=(0.3, 0.0, 0.0), arm_posture=np.array(
+    """Driving into the closet, the protective field off (it would stop the base 3 cm short:
+    tests/test_protective_field.py): the reference waits within the following-error bound, so the
+    base pushes with at most Kp times that bound."""
+    from moca_drake.plant.moca_plant import MocaPlantConfig
+
+    config = MocaPlantConfig()
+    config.protective_field.enabled = False
+    rig = make_rig("door_opening", twist=(0.3, 0.0, 0.0), config=config, arm_posture=np.array(
         [0.0, -1.2, 0.0, -2.8, 0.0, 1.7, 0.785]))
     rig.simulator.Initialize()
     rig.simulator.AdvanceTo(3.0)

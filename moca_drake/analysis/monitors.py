@@ -15,6 +15,9 @@ from pydrake.systems.framework import LeafSystem
 
 from pydrake.systems.framework import DiagramBuilder
 
+from pydrake.multibody.tree import BodyIndex
+
+from moca_drake.plant.models import ROBOT_INSTANCES
 from moca_drake.plant.moca_plant import MocaPlant
 from moca_drake.plant.proximity import GeometryBounds
 
@@ -129,9 +132,77 @@ class ClearanceMonitor(LeafSystem):
             output.SetAtIndex(1, d_subset)
 
 
+class PlatformContactMonitor(LeafSystem):
+    """The contact force the mobile platform exerts on the scene (its furniture, walls and objects;
+    not the floor it stands on, not the robot's own arm and hand), summed over contact points, in
+    the world frame: (fx, fy, fz, |f|) in N, zero without contact.
+
+    The plant's contact results are asked for only when a pair of the platform's and the scene's
+    geometries may touch: the pairs are taken in the order of a lower bound of their distance
+    (moca_drake.plant.proximity, the scene's boxes bounded by themselves) and, while a bound is not
+    above zero, SceneGraph's signed distance tells whether the pair penetrates. A platform clear of
+    everything costs one compiled call.
+
+    .. pydrake_system::
+
+        name: PlatformContactMonitor
+        input_ports:
+        - query_object
+        - body_poses
+        - contact_results
+        output_ports:
+        - platform_contact (4: f_W, |f|)
+    """
+
+    def __init__(self, plant: MultibodyPlant, scene_graph, platform_bodies, scene_bodies):
+        super().__init__()
+        self._platform = {b.index() for b in platform_bodies}
+        self._scene = {b.index() for b in scene_bodies}
+        # Tags: 0 the scene (first: a box is bounded by itself), 1 the platform.
+        self._bounds = GeometryBounds(plant, scene_graph.model_inspector(), [(b, 0) for b in scene_bodies] + [
+            (b, 1) for b in platform_bodies])
+        tag = self._bounds.tag
+        if not (tag == 0).any() or not (tag == 1).any():
+            raise ValueError("PlatformContactMonitor: the platform or the scene has no collision geometry.")
+        self._in_scene, self._in_platform = tag == 0, tag == 1
+        self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
+        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
+        self.DeclareVectorOutputPort("platform_contact", 4, self._calc)
+
+    def get_query_object_input_port(self):
+        return self._query
+
+    def get_body_poses_input_port(self):
+        return self._poses
+
+    def get_contact_results_input_port(self):
+        return self._contacts
+
+    def _calc(self, context, output):
+        bounds = self._bounds
+        pairs = bounds.Pairs(bounds.Frames(self._poses.Eval(context)), self._in_scene, self._in_platform, below=1e-9)
+        query = self._query.Eval(context) if pairs else None
+        ids = bounds.geometry_ids
+        if not any(query.ComputeSignedDistancePairClosestPoints(ids[a], ids[b]).distance <= 0.0 for a, b, _ in pairs):
+            output.SetFromVector(np.zeros(4))
+            return
+        results = self._contacts.Eval(context)
+        f = np.zeros(3)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = info.bodyA_index(), info.bodyB_index()
+            if a in self._platform and b in self._scene:  # contact_force() acts on body B
+                f += info.contact_force()
+            elif b in self._platform and a in self._scene:
+                f -= info.contact_force()
+        output.SetFromVector(np.r_[f, np.linalg.norm(f)])
+
+
 def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
-    """The measurements of the scenarios (not part of the loop): the drill's force on the wall and
-    the door's clearance to the platform and the arm (the hand touches the handle by design)."""
+    """The measurements of the scenarios (not part of the loop): the drill's force on the wall, the
+    door's clearance to the platform and the arm (the hand touches the handle by design), and the
+    platform's contact force on the scene."""
     add = add or builder.AddNamedSystem
     plant = moca.plant
     systems = {}
@@ -147,4 +218,16 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
             plant, moca.scene_graph, [plant.GetBodyByName("closet_door")], robot_bodies, subset=platform))
         builder.Connect(moca.scene_graph.get_query_output_port(), clearance.get_query_object_input_port())
         builder.Connect(plant.get_body_poses_output_port(), clearance.get_body_poses_input_port())
+    own = {plant.GetModelInstanceByName(n) for n in ROBOT_INSTANCES}
+    ground = {plant.GetModelInstanceByName("floor")} if plant.HasModelInstanceNamed("floor") else set()
+    platform = [plant.get_body(i) for i in plant.GetBodyIndices(plant.GetModelInstanceByName(ROBOT_INSTANCES[0]))]
+    scene = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())
+             if plant.get_body(BodyIndex(i)).model_instance() not in own | ground
+             and plant.GetCollisionGeometriesForBody(plant.get_body(BodyIndex(i)))]
+    if scene:
+        monitor = systems["platform_contact_monitor"] = add("platform_contact_monitor", PlatformContactMonitor(
+            plant, moca.scene_graph, platform, scene))
+        builder.Connect(moca.scene_graph.get_query_output_port(), monitor.get_query_object_input_port())
+        builder.Connect(plant.get_body_poses_output_port(), monitor.get_body_poses_input_port())
+        builder.Connect(plant.get_contact_results_output_port(), monitor.get_contact_results_input_port())
     return systems

@@ -100,6 +100,9 @@ SIGNALS = {
                       "held its target back"),
     "lcm_link": Signal("lcm_robot_status", "link_status", ("lost", "losses"),
                        "the robot over LCM: its status stale (0/1), the losses so far (moca_drake.devices.lcm_robot)"),
+    "platform_contact": Signal("platform_contact_monitor", "platform_contact", ("fx", "fy", "fz", "f"),
+                               "the contact force the mobile platform exerts on the scene (not the floor), world "
+                               "frame, and its magnitude (N); 0 without contact"),
     "door_clearance": Signal("door_clearance_monitor", "clearance", ("d", "d_platform"),
                              "smallest distance between the door and the robot's platform and arm (not the hand, which "
                              "holds the handle), and between the door and the platform alone (m)"),

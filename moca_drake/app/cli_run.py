@@ -55,6 +55,10 @@ def _summary(metrics: dict, outputs: dict) -> str:
                        ("holes", "holes"), ("valve_angle_deg", "valve angle (deg)")):
         if metrics.get(key) is not None:
             lines.append(f"  {label}: {metrics[key]}")
+    if "platform_contact_s" in metrics:
+        lines.append("  the platform against the scene: " + (
+            f"{metrics['platform_contact_s']} s in contact, up to {metrics['platform_contact_force_max_N']} N"
+            if metrics["platform_contact_s"] > 0.0 else "never in contact"))
     if "reflex_tripped" in metrics:
         lines.append("  collision reflex: " + (f"TRIPPED at {metrics['reflex_time_s']} s on joint {metrics['reflex_joint']}"
                                               if metrics["reflex_tripped"] else "not tripped")

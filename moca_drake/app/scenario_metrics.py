@@ -38,6 +38,12 @@ def ScenarioMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, 
         metrics.update(NavigationMetrics(log, course, task_log))
     if config.goal is not None:
         metrics["goal_distance_m"] = round(float(np.hypot(*(base[-1, :2] - np.asarray(config.goal)))), 3)
+    if "platform_contact" in log:
+        # The platform pressing on the scene (furniture, walls): how long, and how hard at most.
+        f = log["platform_contact"][:, 3]
+        period = float(np.median(np.diff(log["t"]))) if len(log["t"]) > 1 else 0.0
+        metrics["platform_contact_s"] = round(float(np.count_nonzero(f > 0.0)) * period, 2)
+        metrics["platform_contact_force_max_N"] = round(float(np.max(f)), 1) if len(f) else 0.0
     if plant.HasJointNamed("closet_door_hinge"):
         metrics.update(DoorMetrics(log, plant))
     if plant.HasJointNamed("valve_joint"):

@@ -33,10 +33,45 @@ class BaseVelocityInterfaceConfig:
 
 
 @njit(cache=True)
-def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, out, fault_out):
+def _excess(field, tx, ty, wz):
+    """The largest excess of an approach speed over its limit, (v + ω × r) · n − v_n,max, and its row."""
+    worst, row = 0.0, -1
+    for k in range(field.shape[0]):
+        nx, ny, rx, ry, limit = field[k, 0], field[k, 1], field[k, 2], field[k, 3], field[k, 4]
+        if nx == 0.0 and ny == 0.0:
+            continue
+        excess = (tx - wz * ry) * nx + (ty + wz * rx) * ny - limit
+        if excess > worst:
+            worst, row = excess, k
+    return worst, row
+
+
+@njit(cache=True)
+def _hold_field(field, tx, ty, wz):
+    """The world-frame twist (tx, ty, ω) with each constrained point's approach speed within its
+    limit (moca_drake.plant.protective_field): the excess taken out of the translation along n, the
+    most violated first; if that cannot meet all, the yaw rate stopped and the same again; if even
+    that cannot, the translation stopped too."""
+    for attempt in range(2):
+        for _ in range(2 * field.shape[0]):
+            excess, k = _excess(field, tx, ty, wz)
+            if k < 0:
+                return tx, ty, wz
+            tx -= excess * field[k, 0]
+            ty -= excess * field[k, 1]
+        if _excess(field, tx, ty, wz)[1] < 0:
+            return tx, ty, wz
+        wz = 0.0
+    if _excess(field, tx, ty, wz)[1] < 0:
+        return tx, ty, wz
+    return 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
+def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, field, out, fault_out):
     """One tick: out = (q_ref, q̇_ref), fault_out = (fault,) from the last (s), the commanded twist
-    in ΣM and the measured base pose (see BaseVelocityInterface). ``out`` may be ``s`` (each entry
-    of s is read before its own is written)."""
+    in ΣM, the measured base pose and the protective field's constraints (rows n, r, v_n,max; see
+    BaseVelocityInterface). ``out`` may be ``s`` (each entry of s is read before its own is written)."""
     vx, vy, wz = cmd[0], cmd[1], cmd[2]
     fault = 0.0
     if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
@@ -47,7 +82,9 @@ def _step(s, cmd, q_meas, v_max, dv_max, e_max, h, out, fault_out):
         vx, vy = vx * v_max[0] / speed, vy * v_max[0] / speed
     wz = min(max(wz, -v_max[2]), v_max[2])
     cos_psi, sin_psi = math.cos(s[2]), math.sin(s[2])
-    target = (cos_psi * vx - sin_psi * vy, sin_psi * vx + cos_psi * vy, wz)
+    tx, ty = cos_psi * vx - sin_psi * vy, sin_psi * vx + cos_psi * vy
+    tx, ty, wz = _hold_field(field, tx, ty, wz)
+    target = (tx, ty, wz)
     for i in range(3):
         v = s[3 + i] + min(max(target[i] - s[3 + i], -dv_max[i]), dv_max[i])
         out[i] = min(max(s[i] + h * v, q_meas[i] - e_max[i]), q_meas[i] + e_max[i])
@@ -85,7 +122,7 @@ class BaseVelocityInterface(LeafSystem):
     ``base_desired_state`` are (x, y, ψ, ẋ, ẏ, ψ̇) in the world frame.
     """
 
-    def __init__(self, config: BaseVelocityInterfaceConfig | None = None):
+    def __init__(self, config: BaseVelocityInterfaceConfig | None = None, field_constraints: int = 0):
         super().__init__()
         self._config = config or BaseVelocityInterfaceConfig()
         c = self._config
@@ -99,6 +136,10 @@ class BaseVelocityInterface(LeafSystem):
 
         self._command_port = self.DeclareVectorInputPort("base_velocity_commanded", 3)
         self._state_port = self.DeclareVectorInputPort("base_state_measured", 6)
+        # The protective field's constraints (moca_drake.plant.protective_field), when it has one.
+        self._field_port = (self.DeclareVectorInputPort("protective_field", field_constraints * 5)
+                            if field_constraints > 0 else None)
+        self._no_field = np.zeros((0, 5))
         # State: (q_ref, q̇_ref) (6) and the fault flag (1), two groups, so that both outputs are
         # the state itself (Drake's state output ports, no Python call per tick).
         self._state_index = self.DeclareDiscreteState(6)
@@ -113,6 +154,10 @@ class BaseVelocityInterface(LeafSystem):
 
     def get_base_state_measured_input_port(self):
         return self._state_port
+
+    def get_protective_field_input_port(self):
+        """The protective field's constraints (None without a field)."""
+        return self._field_port
 
     def get_base_desired_state_output_port(self):
         return self._desired_port
@@ -130,5 +175,6 @@ class BaseVelocityInterface(LeafSystem):
     def _update(self, context, discrete_state):
         # Drake hands the update the current state to modify: stepped in place.
         s = discrete_state.get_mutable_value(self._state_index)
+        field = self._no_field if self._field_port is None else self._field_port.Eval(context).reshape(-1, 5)
         _step(s, self._command_port.Eval(context), self._state_port.Eval(context), self._v_max, self._dv_max,
-              self._e_max, self._h, s, discrete_state.get_mutable_value(self._fault_index))
+              self._e_max, self._h, field, s, discrete_state.get_mutable_value(self._fault_index))

@@ -14,7 +14,7 @@ import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import Frame, Joint, JointActuatorIndex, ModelInstanceIndex, PdControllerGains, RevoluteJoint
+from pydrake.multibody.tree import BodyIndex, Frame, Joint, JointActuatorIndex, ModelInstanceIndex, PdControllerGains, RevoluteJoint
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
@@ -23,6 +23,7 @@ from moca_drake.plant.base_velocity_interface import BaseVelocityInterface, Base
 from moca_drake.plant.grasp import GRASPABLE_SUFFIX, GraspConfig, GraspManager
 from moca_drake.plant.models import (ARM_JOINTS, BASE_JOINTS, EE_FRAME, FLANGE_FRAME, ROBOT_INSTANCES, SYNERGY_JOINT,
                                      ConfigureParser, LoadDirectives, ProcessDirectives, scene_directives_path)
+from moca_drake.plant.protective_field import BaseProtectiveField, ProtectiveFieldConfig
 from moca_drake.plant.servos import ActuatorOf, AddBaseServo, SetReflectedInertia, AddHandServo, BaseGains, HandGains
 from moca_drake.plant.sleep import SleepConfig, SleepManager
 from moca_drake.plant.softhand_driver import SoftHandDriver
@@ -60,6 +61,9 @@ class MocaPlantConfig:
     # diagonal) in the plant and in the controllers' model alike; False leaves the links alone.
     reflected_inertia: bool = True
     grasp: GraspConfig = field(default_factory=GraspConfig)
+    # The base's protective field: the platform slows and stops before it meets the scene
+    # (moca_drake.plant.protective_field); enabled False drives it into what its command meets.
+    protective_field: ProtectiveFieldConfig = field(default_factory=ProtectiveFieldConfig)
     # Scene bodies at rest are taken out of the dynamics until something comes near (moca_drake.plant.sleep).
     sleep: SleepConfig = field(default_factory=SleepConfig)
 
@@ -84,6 +88,7 @@ class MocaPlant:
     grasp: GraspManager
     sleep: SleepManager
     base_interface: BaseVelocityInterface
+    protective_field: BaseProtectiveField | None  # "protective_field"; None when disabled
     hand_driver: SoftHandDriver
     #: System "robot_state": the measured (q_v, q_r, v_v, v_r) of base and arm (20), the state of
     #: the controller plant.
@@ -261,8 +266,21 @@ def AddMocaPlant(
     _exclude_hand_point_grasp_collisions(plant, scene_graph, softhand, graspable_frames, grasp.config)
     sleep = SleepManager(plant, scene_graph, robot, grasp, config.sleep)
 
-    base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(config.base_interface))
+    field_config = config.protective_field
+    base_interface = builder.AddNamedSystem("base_velocity_interface", BaseVelocityInterface(
+        config.base_interface, field_constraints=field_config.max_constraints if field_config.enabled else 0))
     builder.Connect(plant.get_state_output_port(summit_xl), base_interface.get_base_state_measured_input_port())
+    protective_field = None
+    if field_config.enabled:
+        platform = [plant.get_body(i) for i in plant.GetBodyIndices(summit_xl)]
+        ground = {plant.GetModelInstanceByName("floor")} if plant.HasModelInstanceNamed("floor") else set()
+        obstacles = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())
+                     if plant.get_body(BodyIndex(i)).model_instance() not in set(robot) | ground]
+        protective_field = builder.AddNamedSystem("protective_field", BaseProtectiveField(
+            plant, scene_graph, plant.GetBodyByName("base_link", summit_xl), platform, obstacles, field_config))
+        builder.Connect(scene_graph.get_query_output_port(), protective_field.get_query_object_input_port())
+        builder.Connect(plant.get_body_poses_output_port(), protective_field.get_body_poses_input_port())
+        builder.Connect(protective_field.get_constraints_output_port(), base_interface.get_protective_field_input_port())
     hand_driver = builder.AddNamedSystem("softhand_driver", MakeSoftHandDriver(synergy_joint, config))
     base_desired = base_interface.get_base_desired_state_output_port()
     hand_desired = hand_driver.get_hand_desired_state_output_port()
@@ -297,6 +315,7 @@ def AddMocaPlant(
         grasp=grasp,
         sleep=sleep,
         base_interface=base_interface,
+        protective_field=protective_field,
         hand_driver=hand_driver,
         robot_state=robot_state,
         reflected_inertia=config.reflected_inertia,

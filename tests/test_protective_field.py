@@ -1,0 +1,108 @@
+"""The base's protective field (moca_drake.plant.protective_field): the platform commanded at a wall
+stops at the field's stop distance and never touches it, slides along it as commanded, and without
+the field drives into it; the velocity interface's constraint holds for any twist and field."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from conftest import Rig
+from hypothesis_profiles import Examples
+from moca_drake.plant.base_velocity_interface import _hold_field
+from moca_drake.plant.moca_plant import MocaPlantConfig
+from moca_drake.plant.protective_field import ProtectiveFieldConfig
+
+
+def _platform_to(rig, instance: str):
+    """The smallest signed distance between the platform's and ``instance``'s collision geometries
+    (SceneGraph, not the field's code), and the platform's contact force on it (N)."""
+    plant = rig.plant
+    context = plant.GetMyContextFromRoot(rig.context)
+    query = plant.get_geometry_query_input_port().Eval(context)
+    platform = {g for i in plant.GetBodyIndices(rig.moca.summit_xl)
+                for g in plant.GetCollisionGeometriesForBody(plant.get_body(i))}
+    other = {g for i in plant.GetBodyIndices(plant.GetModelInstanceByName(instance))
+             for g in plant.GetCollisionGeometriesForBody(plant.get_body(i))}
+    d = min(query.ComputeSignedDistancePairClosestPoints(a, b).distance for a in platform for b in other)
+    results = plant.get_contact_results_output_port().Eval(context)
+    bodies = set(plant.GetBodyIndices(plant.GetModelInstanceByName(instance)))
+    f = sum(np.linalg.norm(results.point_pair_contact_info(i).contact_force())
+            for i in range(results.num_point_pair_contacts())
+            if {results.point_pair_contact_info(i).bodyA_index(), results.point_pair_contact_info(i).bodyB_index()} & bodies)
+    return d, float(f)
+
+
+def _drive_at_the_wall(twist, enabled=True, duration=3.0):
+    """MOCA in the drilling scene (the wall's face 0.25 m to the platform's left) under a constant
+    twist; per 20 ms: time, platform-wall clearance, contact force, base (x, y)."""
+    config = MocaPlantConfig()
+    config.protective_field.enabled = enabled
+    rig = Rig("wall_drilling", twist=twist, config=config)
+    rig.simulator.Initialize()
+    rows = []
+    for t in np.arange(0.02, duration + 1e-9, 0.02):
+        rig.simulator.AdvanceTo(t)
+        d, f = _platform_to(rig, "wall")
+        q = rig.plant.GetPositions(rig.plant.GetMyContextFromRoot(rig.context), rig.moca.summit_xl)
+        rows.append((t, d, f, q[0], q[1]))
+    return np.array(rows)
+
+
+FIELD = ProtectiveFieldConfig()
+#: How far the base may lag behind its reference (the velocity interface's max_following_error):
+#: the bound of the base's overshoot past the reference's stop.
+FOLLOWING = MocaPlantConfig().base_interface.max_following_error[0]
+
+
+def test_commanded_at_a_wall_the_platform_stops_at_the_field_and_never_touches_it():
+    """0.3 m/s straight at the wall for 3 s: clearance never below stop_distance less the base's
+    following error, no contact force ever, and at rest at the stop distance (the approach's time
+    constant, (slow − stop) / approach_speed = 0.4 s, leaves well under a millimetre after 3 s)."""
+    rows = _drive_at_the_wall((0.0, 0.3, 0.0))
+    t, d, f = rows[:, 0], rows[:, 1], rows[:, 2]
+    assert d[0] > FIELD.slow_distance  # the field had something to do
+    assert d.min() >= FIELD.stop_distance - FOLLOWING and f.max() == 0.0
+    assert abs(d[-1] - FIELD.stop_distance) <= 1e-3
+    y = rows[:, 4]
+    assert abs(y[-1] - y[-10]) <= 1e-3  # at rest over the last 0.2 s
+
+
+def test_along_a_wall_the_platform_slides_as_commanded():
+    """(−0.15, 0.3) m/s: the component at the wall is held by the field, the one along it is not:
+    the base moves along x at the commanded speed (within the 0.1 s the interface's acceleration
+    limit takes to reach it) while its clearance settles at the stop distance."""
+    rows = _drive_at_the_wall((-0.15, 0.3, 0.0), duration=2.5)
+    t, d, f, x = rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3]
+    assert d.min() >= FIELD.stop_distance - FOLLOWING and f.max() == 0.0
+    late = t >= 1.0
+    speed = np.polyfit(t[late], x[late], 1)[0]
+    assert speed == pytest.approx(-0.15, abs=0.005)
+
+
+def test_without_the_field_the_platform_drives_into_the_wall():
+    """The same command, the field disabled: the platform meets the wall and pushes on it (the
+    measurement of the tests above sees a contact when there is one)."""
+    rows = _drive_at_the_wall((0.0, 0.3, 0.0), enabled=False, duration=1.5)
+    assert rows[:, 1].min() < 0.0 and rows[:, 2].max() > 100.0
+
+
+constraint = st.tuples(st.floats(0.0, 2 * math.pi), st.floats(-0.6, 0.6), st.floats(-0.6, 0.6), st.floats(0.0, 0.3))
+
+
+@given(twist=st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-1.5, 1.5)),
+       rows=st.lists(constraint, min_size=0, max_size=4))
+@settings(max_examples=Examples(300), deadline=None)
+def test_the_interface_holds_every_constraint_and_leaves_what_none_limits(twist, rows):
+    """Any twist and up to four constraints (direction, closest point, limit): every constrained
+    point's approach speed within its limit; a twist that meets them all is unchanged."""
+    field = np.array([(math.cos(a), math.sin(a), rx, ry, limit) for a, rx, ry, limit in rows]).reshape(-1, 5)
+
+    def approach(tx, ty, wz):
+        return [(tx - wz * ry) * nx + (ty + wz * rx) * ny - limit for nx, ny, rx, ry, limit in field]
+
+    out = _hold_field(field, *twist)
+    assert all(e <= 1e-9 for e in approach(*out))
+    if all(e <= 0.0 for e in approach(*twist)):
+        assert out == twist
