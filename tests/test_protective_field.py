@@ -61,7 +61,7 @@ def test_commanded_at_a_wall_the_platform_stops_at_the_field_and_never_touches_i
     following error, no contact force ever, and at rest at the stop distance (the approach's time
     constant, (slow − stop) / approach_speed = 0.4 s, leaves well under a millimetre after 3 s)."""
     rows = _drive_at_the_wall((0.0, 0.3, 0.0))
-    t, d, f = rows[:, 0], rows[:, 1], rows[:, 2]
+    d, f = rows[:, 1], rows[:, 2]
     assert d[0] > FIELD.slow_distance  # the field had something to do
     assert d.min() >= FIELD.stop_distance - FOLLOWING and f.max() == 0.0
     assert abs(d[-1] - FIELD.stop_distance) <= 1e-3
