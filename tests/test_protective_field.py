@@ -106,3 +106,28 @@ def test_the_interface_holds_every_constraint_and_leaves_what_none_limits(twist,
     assert all(e <= 1e-9 for e in approach(*out))
     if all(e <= 0.0 for e in approach(*twist)):
         assert out == twist
+    if out[2] == twist[2]:  # the nearest translation: no point of a 5 mm/s grid that meets them is nearer
+        assert math.dist(out[:2], twist[:2]) <= _nearest_on_grid(field, twist) + 0.005
+
+
+def _nearest_on_grid(field, twist, step=0.005):
+    """The distance from the command's translation to the nearest point of a grid over ±1.5 m/s
+    that meets every constraint at the command's yaw rate."""
+    g = np.arange(-1.5, 1.5 + step / 2, step)
+    x, y = np.meshgrid(g, g)
+    ok = np.ones_like(x, dtype=bool)
+    wz = twist[2]
+    for nx, ny, rx, ry, limit in field:
+        ok &= (x - wz * ry) * nx + (y + wz * rx) * ny <= limit
+    return float(np.min(np.hypot(x[ok] - twist[0], y[ok] - twist[1]))) if ok.any() else math.inf
+
+
+def test_backing_out_of_a_funnel_the_interface_finds_the_slow_way_out():
+    """The platform nosed between the closet's side and its open door (the mission, at the drill):
+    obstacles at its front-left and rear-right corners with nearly opposite normals, the command
+    straight back. The way out the constraints leave (about 5 cm/s back) is taken, not a stop."""
+    field = np.array([[-0.271, -0.963, -0.396, -0.291, 0.004],
+                      [1.0, 0.0, 0.363, 0.142, 0.008],
+                      [0.022, 1.0, 0.396, 0.291, 0.009]])
+    out = _hold_field(field, -0.544, 0.09, 0.0)
+    assert out[0] < -0.04 and math.dist(out[:2], (-0.544, 0.09)) <= _nearest_on_grid(field, (-0.544, 0.09, 0.0)) + 0.005

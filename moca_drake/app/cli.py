@@ -249,6 +249,10 @@ def make_parser() -> argparse.ArgumentParser:
                        help="the Panda's drives' reflected inertia in the plant and the controllers' model (Franka's "
                             "FR3 figures): on unless --no-reflected-inertia, which gives the links alone (the results "
                             "before the drives were modelled; scenarios; over LCM give lcm-sim the same)")
+    p_run.add_argument("--protective-field", action=argparse.BooleanOptionalAction, default=None,
+                       help="the base's protective field, which stops the platform 3 cm before the scene "
+                            "(docs/design.md): on unless --no-protective-field, which lets the commands drive it "
+                            "into what they meet (the results before the field was modelled; scenarios)")
     p_run.add_argument("--reflex", action=argparse.BooleanOptionalAction, default=None,
                        help="the collision reflex (Franka's joint thresholds on the observer's estimate): on "
                             "unless --no-reflex (scenarios)")

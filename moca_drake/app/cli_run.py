@@ -200,6 +200,8 @@ def _cmd_run(args) -> int:
         ignored += ["--door-force"] if args.door_force is not None else []
         ignored += ["--reflected-inertia" if args.reflected_inertia else "--no-reflected-inertia"] \
             if args.reflected_inertia is not None else []
+        ignored += ["--protective-field" if args.protective_field else "--no-protective-field"] \
+            if args.protective_field is not None else []
         ignored += ["--reflex" if args.reflex else "--no-reflex"] if args.reflex is not None else []
         ignored += ["--meshcat"] if args.meshcat else []
         ignored += ["--view"] if args.view != "follow" else []
@@ -331,6 +333,8 @@ def _apply_scenario_options(args, config) -> None:
         config.nullspace_compensation = True
     if args.reflected_inertia is not None:
         config.settings["plant.reflected_inertia"] = bool(args.reflected_inertia)
+    if args.protective_field is not None:
+        config.settings["plant.protective_field.enabled"] = bool(args.protective_field)
 
 
 def _run_over_lcm(args, config, source) -> int:

@@ -11,6 +11,7 @@ from moca_drake.analysis.metrics import (
 from moca_drake.app.scenario_config import ScenarioConfig
 from moca_drake.human.operator_tasks import DriveTo
 from moca_drake.plant.moca_plant import MocaPlantConfig
+from moca_drake.plant.protective_field import ProtectiveFieldConfig
 
 
 def ScenarioMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, tasks, effort_limits) -> dict:
@@ -21,6 +22,8 @@ def ScenarioMetrics(config: ScenarioConfig, log: dict, plant, task_log, events, 
                                         else float(config.door_opening_force)),
                "reflected_inertia": bool(config.settings.get("plant.reflected_inertia",
                                                              MocaPlantConfig.reflected_inertia)),
+               "protective_field": bool(config.settings.get("plant.protective_field.enabled",
+                                                            ProtectiveFieldConfig.enabled)),
                "settings": dict(config.settings)}
     metrics.update(CommonMetrics(log, effort_limits))
     metrics["tasks"] = [{"task": name, "start_s": round(t0, 2), "end_s": round(t1, 2), "completed": ok}

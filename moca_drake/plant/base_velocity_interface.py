@@ -33,37 +33,62 @@ class BaseVelocityInterfaceConfig:
 
 
 @njit(cache=True)
-def _excess(field, tx, ty, wz):
-    """The largest excess of an approach speed over its limit, (v + ω × r) · n − v_n,max, and its row."""
-    worst, row = 0.0, -1
+def _feasible(field, tx, ty, wz):
+    """Whether every constrained point's approach speed, (v + ω × r) · n, is within its limit."""
     for k in range(field.shape[0]):
-        nx, ny, rx, ry, limit = field[k, 0], field[k, 1], field[k, 2], field[k, 3], field[k, 4]
+        nx, ny = field[k, 0], field[k, 1]
+        if (nx != 0.0 or ny != 0.0) and (tx - wz * field[k, 3]) * nx + (ty + wz * field[k, 2]) * ny > field[k, 4] + 1e-12:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _nearest_translation(field, tx, ty, wz):
+    """The translation nearest (tx, ty) with every constraint met at yaw rate wz, exactly: a
+    quadratic programme in the plane, its optimum either the command itself, its projection on one
+    constraint's line or the vertex of two (each candidate checked against all the constraints).
+    Returns (found, x, y)."""
+    if _feasible(field, tx, ty, wz):
+        return True, tx, ty
+    best, bx, by = math.inf, 0.0, 0.0
+    n = field.shape[0]
+    for k in range(n):  # on one constraint's line: n·t = b with b = limit − ω (n × r) terms
+        nx, ny = field[k, 0], field[k, 1]
         if nx == 0.0 and ny == 0.0:
             continue
-        excess = (tx - wz * ry) * nx + (ty + wz * rx) * ny - limit
-        if excess > worst:
-            worst, row = excess, k
-    return worst, row
+        b = field[k, 4] + wz * (field[k, 3] * nx - field[k, 2] * ny)
+        excess = tx * nx + ty * ny - b
+        x, y = tx - excess * nx, ty - excess * ny
+        d = (x - tx) ** 2 + (y - ty) ** 2
+        if d < best and _feasible(field, x, y, wz):
+            best, bx, by = d, x, y
+    for k in range(n):  # at the vertex of two
+        for j in range(k + 1, n):
+            ax, ay, cx, cy = field[k, 0], field[k, 1], field[j, 0], field[j, 1]
+            det = ax * cy - ay * cx
+            if abs(det) < 1e-9:
+                continue
+            bk = field[k, 4] + wz * (field[k, 3] * ax - field[k, 2] * ay)
+            bj = field[j, 4] + wz * (field[j, 3] * cx - field[j, 2] * cy)
+            x, y = (bk * cy - ay * bj) / det, (ax * bj - bk * cx) / det
+            d = (x - tx) ** 2 + (y - ty) ** 2
+            if d < best and _feasible(field, x, y, wz):
+                best, bx, by = d, x, y
+    return best < math.inf, bx, by
 
 
 @njit(cache=True)
 def _hold_field(field, tx, ty, wz):
     """The world-frame twist (tx, ty, ω) with each constrained point's approach speed within its
-    limit (moca_drake.plant.protective_field): the excess taken out of the translation along n, the
-    most violated first; if that cannot meet all, the yaw rate stopped and the same again; if even
-    that cannot, the translation stopped too."""
-    for attempt in range(2):
-        for _ in range(2 * field.shape[0]):
-            excess, k = _excess(field, tx, ty, wz)
-            if k < 0:
-                return tx, ty, wz
-            tx -= excess * field[k, 0]
-            ty -= excess * field[k, 1]
-        if _excess(field, tx, ty, wz)[1] < 0:
-            return tx, ty, wz
-        wz = 0.0
-    if _excess(field, tx, ty, wz)[1] < 0:
-        return tx, ty, wz
+    limit (moca_drake.plant.protective_field): the nearest translation that meets them all at the
+    commanded yaw rate; if none does, the yaw rate stopped and the nearest translation then (the
+    limits are not negative, so standing still always meets them)."""
+    found, x, y = _nearest_translation(field, tx, ty, wz)
+    if found:
+        return x, y, wz
+    found, x, y = _nearest_translation(field, tx, ty, 0.0)
+    if found:
+        return x, y, 0.0
     return 0.0, 0.0, 0.0
 
 
