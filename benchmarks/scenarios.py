@@ -13,7 +13,7 @@ plant-only real-time factor and µs per step, the loop's µs per step and the ra
 
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
                                    [--reflected-inertia on|off|both] [--contact-approximation sap|lagged|both]
-                                   [--load N]
+                                   [--protective-field on|off|both] [--load N]
 
 ``--load N`` runs N other processes burning a core each for the whole benchmark (a busy laptop:
 ``--load 1`` on two cores leaves the loop one core to share); the plant-only reference sees the
@@ -25,6 +25,10 @@ loop / plant-only costs (on over off): what the drives cost, free of the machine
 ``--contact-approximation both`` does the same for MultibodyPlant's discrete contact approximation:
 each scenario with "sap", then "lagged" (MocaPlantConfig.contact_approximation), the ratio of their
 loop costs (lagged over sap) against the plant alone with SAP's in both.
+``--protective-field both`` does the same for the base's protective field
+(MocaPlantConfig.protective_field, moca_drake/plant/protective_field.py): each scenario without it,
+then with it, the ratio of their loop costs (on over off); the plant-only reference keeps its
+default, the field on, in both.
 
 The simulated robot in a process of its own (moca_drake/robot_process.py, ``--processes 2``) was
 removed on 2026-12-20: on the 2-core machines this runs on (the CI's kind) it bought 0.84-1.59x
@@ -81,11 +85,12 @@ class Interleaved:
 
 
 def measure(name: str, duration: float | None, reflected_inertia: bool = True,
-            contact_approximation: str = "sap") -> tuple[dict, dict]:
+            contact_approximation: str = "sap", protective_field: bool = True) -> tuple[dict, dict]:
     """One run of the scenario, interleaved with its plant alone: (figures, the run's metrics)."""
     config = LoadScenario(ScenarioPath(name))
     config.settings["plant.reflected_inertia"] = reflected_inertia
     config.settings["plant.contact_approximation"] = contact_approximation
+    config.settings["plant.protective_field.enabled"] = protective_field
     probe = Interleaved(config.scene)
     start = time.perf_counter()
     metrics = RunScenario(config, duration=duration, progress=probe)
@@ -113,14 +118,16 @@ def main() -> None:
                         help="the Panda's drives' reflected inertia (both: each scenario without, then with it)")
     parser.add_argument("--contact-approximation", choices=("sap", "lagged", "both"), default="sap",
                         help="the plant's discrete contact approximation (both: each scenario with sap, then lagged)")
+    parser.add_argument("--protective-field", choices=("on", "off", "both"), default="on",
+                        help="the base's protective field (both: each scenario without, then with it)")
     parser.add_argument("--load", type=int, default=0, metavar="N",
                         help="N other processes, each burning a core, for the whole run (default 0: quiet)")
     args = parser.parse_args()
     if args.load < 0:
         parser.error("--load: a number of processes, 0 or more")
-    if "both" in (args.reflected_inertia, args.contact_approximation) and \
-            (args.reflected_inertia, args.contact_approximation).count("both") == 2:
-        parser.error("compare one thing at a time: --reflected-inertia both or --contact-approximation both")
+    if (args.reflected_inertia, args.contact_approximation, args.protective_field).count("both") > 1:
+        parser.error("compare one thing at a time: --reflected-inertia both, --contact-approximation both or "
+                     "--protective-field both")
     results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
                "python": platform.python_version(), "machine": platform.machine(), "load_processes": args.load}
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.load)]
@@ -137,8 +144,18 @@ def main() -> None:
 
 
 def run_all(args, results: dict) -> None:
+    field = args.protective_field != "off"
     for name in args.scenarios or ScenarioNames():
         on = args.reflected_inertia != "off"
+        if args.protective_field == "both":
+            (off_, m_off), (on_, m_on) = (measure(name, args.duration, on, args.contact_approximation, flag)
+                                          for flag in (False, True))
+            changed = {k: (m_off.get(k), m_on.get(k)) for k in COMPARED + ("platform_contact_s",
+                                                                           "platform_contact_force_max_N")
+                       if m_off.get(k) != m_on.get(k)}
+            results[name] = {**on_, "without_protective_field": off_, "results_changed": changed,
+                             "cost_ratio_on_over_off": round(on_["loop_over_plant_only"] / off_["loop_over_plant_only"], 3)}
+            continue
         if args.contact_approximation == "both":
             (sap, m_sap), (lagged, m_lagged) = (measure(name, args.duration, on, ca) for ca in ("sap", "lagged"))
             same = {k: (m_sap.get(k), m_lagged.get(k)) for k in COMPARED if m_sap.get(k) != m_lagged.get(k)}
@@ -146,9 +163,9 @@ def run_all(args, results: dict) -> None:
                              "cost_ratio_lagged_over_sap": round(lagged["loop_over_plant_only"] / sap["loop_over_plant_only"], 3)}
             continue
         if args.reflected_inertia != "both":
-            results[name] = measure(name, args.duration, on, args.contact_approximation)[0]
+            results[name] = measure(name, args.duration, on, args.contact_approximation, field)[0]
             continue
-        off, on = (measure(name, args.duration, flag)[0] for flag in (False, True))
+        off, on = (measure(name, args.duration, flag, args.contact_approximation, field)[0] for flag in (False, True))
         results[name] = {**on, "without_reflected_inertia": off,
                          "cost_ratio_on_over_off": round(on["loop_over_plant_only"] / off["loop_over_plant_only"], 3)}
 

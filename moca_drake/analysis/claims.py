@@ -51,6 +51,15 @@ def _status(m: dict) -> str:
     return "not run" if not m else ("success" if m.get("success") else "FAILED")
 
 
+def _platform(m: dict) -> str:
+    """The platform against the scene (the base's protective field keeps it off)."""
+    if m.get("platform_contact_s") is None:
+        return "the platform's contact with the scene not measured"
+    if m["platform_contact_s"] == 0.0:
+        return "the platform never touched the scene"
+    return f"the platform against the scene {m['platform_contact_s']} s, up to {m['platform_contact_force_max_N']} N"
+
+
 def _percent(value) -> str:
     return f"{100.0 * value:.1f}%" if isinstance(value, (int, float)) else str(value)
 
@@ -168,7 +177,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"{_xyz(drill.get('stiffness_while_drilling_N_per_m'), 'N/m')}; holes {_get(drill, 'holes')} "
          f"(thrust {', '.join(str(h['force_N']) for h in drill['hole_list']) + ' N' if drill.get('hole_list') else 'n/a'}"
          ", along the wall's normal, y); "
-         f"F_ext peak {_xyz(drill.get('peak_force_N'), 'N')} (z carries the tool's weight)",
+         f"F_ext peak {_xyz(drill.get('peak_force_N'), 'N')} (z carries the tool's weight); "
+         f"{_platform(drill)}",
          drill_note),
         ("Valve turning (Sec. V, video only)", "done by a second subject; results similar",
          f"valve turned {_get(valve, 'valve_angle_deg')}° against 2 N m of friction "
@@ -181,7 +191,8 @@ def ClaimsRows(runs: dict) -> list[tuple[str, str, str, str]]:
          f"{_get(mission, 'mode_switches')}; door {_get(phases, 'door_opening', 'door_angle_deg')}°, holes "
          f"{_get(phases, 'drilling', 'holes')}; {_get(mission, 'sim_time_s')} s simulated; max torque ratio "
          f"{_get(mission, 'max_torque_ratio')}; collision reflex on, "
-         f"{_reflex(mission)} (largest ratio of τ̂_ext to its threshold {_get(mission, 'reflex_peak_ratio')})",
+         f"{_reflex(mission)} (largest ratio of τ̂_ext to its threshold {_get(mission, 'reflex_peak_ratio')}); "
+         f"{_platform(mission)}",
          "Our operator approaches the door 10 cm to the left of the handle, so that the pull does not draw "
          "the platform into the door's way."),
         ("Rates (Sec. V): impedance controllers at 1 kHz, admittance at 300 Hz, human interface at 80 Hz",
