@@ -34,19 +34,34 @@ def _platform_to(rig, instance: str):
     return d, float(f)
 
 
+def _add_monitor(builder, rig):
+    """The scenarios' PlatformContactMonitor (the platform against the wall), on the Rig."""
+    from moca_drake.analysis.monitors import PlatformContactMonitor
+
+    plant, moca = rig.plant, rig.moca
+    platform = [plant.get_body(i) for i in plant.GetBodyIndices(moca.summit_xl)]
+    wall = [plant.get_body(i) for i in plant.GetBodyIndices(plant.GetModelInstanceByName("wall"))]
+    rig.monitor = builder.AddSystem(PlatformContactMonitor(plant, moca.scene_graph, platform, wall))
+    builder.Connect(moca.scene_graph.get_query_output_port(), rig.monitor.get_query_object_input_port())
+    builder.Connect(plant.get_body_poses_output_port(), rig.monitor.get_body_poses_input_port())
+    builder.Connect(plant.get_contact_results_output_port(), rig.monitor.get_contact_results_input_port())
+
+
 def _drive_at_the_wall(twist, enabled=True, duration=3.0):
     """MOCA in the drilling scene (the wall's face 0.25 m to the platform's left) under a constant
-    twist; per 20 ms: time, platform-wall clearance, contact force, base (x, y)."""
+    twist; per 20 ms: time, platform-wall clearance, contact force, base (x, y), and the
+    PlatformContactMonitor's |f|."""
     config = MocaPlantConfig()
     config.protective_field.enabled = enabled
-    rig = Rig("wall_drilling", twist=twist, config=config)
+    rig = Rig("wall_drilling", twist=twist, config=config, extra=_add_monitor)
     rig.simulator.Initialize()
     rows = []
     for t in np.arange(0.02, duration + 1e-9, 0.02):
         rig.simulator.AdvanceTo(t)
         d, f = _platform_to(rig, "wall")
         q = rig.plant.GetPositions(rig.plant.GetMyContextFromRoot(rig.context), rig.moca.summit_xl)
-        rows.append((t, d, f, q[0], q[1]))
+        monitor = rig.monitor.GetOutputPort("platform_contact").Eval(rig.monitor.GetMyContextFromRoot(rig.context))
+        rows.append((t, d, f, q[0], q[1], monitor[3]))
     return np.array(rows)
 
 
@@ -63,7 +78,7 @@ def test_commanded_at_a_wall_the_platform_stops_at_the_field_and_never_touches_i
     rows = _drive_at_the_wall((0.0, 0.3, 0.0))
     d, f = rows[:, 1], rows[:, 2]
     assert d[0] > FIELD.slow_distance  # the field had something to do
-    assert d.min() >= FIELD.stop_distance - FOLLOWING and f.max() == 0.0
+    assert d.min() >= FIELD.stop_distance - FOLLOWING and f.max() == 0.0 and rows[:, 5].max() == 0.0
     assert abs(d[-1] - FIELD.stop_distance) <= 1e-3
     y = rows[:, 4]
     assert abs(y[-1] - y[-10]) <= 1e-3  # at rest over the last 0.2 s
@@ -86,6 +101,9 @@ def test_without_the_field_the_platform_drives_into_the_wall():
     measurement of the tests above sees a contact when there is one)."""
     rows = _drive_at_the_wall((0.0, 0.3, 0.0), enabled=False, duration=1.5)
     assert rows[:, 1].min() < 0.0 and rows[:, 2].max() > 100.0
+    # The scenarios' monitor reads the same force: the magnitude of the sum over the contact points
+    # (one face on one face: the points' forces are parallel, so it is their magnitudes' sum).
+    np.testing.assert_allclose(rows[:, 5], rows[:, 2], rtol=1e-6, atol=1e-9)
 
 
 constraint = st.tuples(st.floats(0.0, 2 * math.pi), st.floats(-0.6, 0.6), st.floats(-0.6, 0.6), st.floats(0.0, 0.3))
