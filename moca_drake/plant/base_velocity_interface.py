@@ -131,7 +131,10 @@ class BaseVelocityInterface(LeafSystem):
     and (q_ref, q̇_ref) drives the plant's PD actuators, a PI velocity loop in effect. q_ref starts
     at the measured base pose and is kept within ``max_following_error`` of it, so a blocked chassis
     does not wind the reference up. A command with NaN or Inf is treated as a stop and reported on
-    ``fault``.
+    ``fault``. With a protective field (``field_constraints`` > 0, its ``protective_field`` input
+    from moca_drake.plant.protective_field.BaseProtectiveField) the world-frame translation is the
+    nearest to the command that keeps every constrained point's approach speed within its limit,
+    (v + ω × r) · n ≤ v_n,max, before the acceleration limits.
 
     .. pydrake_system::
 
@@ -139,6 +142,7 @@ class BaseVelocityInterface(LeafSystem):
         input_ports:
         - base_velocity_commanded
         - base_state_measured
+        - protective_field (with a field)
         output_ports:
         - base_desired_state
         - fault

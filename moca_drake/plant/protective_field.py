@@ -27,7 +27,9 @@ too). A pair whose closest points lie one above the other (a shelf over the deck
 direction and is left out: no horizontal motion brings them closer.
 
 What a real scanner does not see (glass, objects below or above its plane) the ideal one sees; what
-it adds (a safety-rated stop, muting) is left out.
+it adds (a safety-rated stop, muting) is left out. An object the hand carries is an obstacle like
+any other (the field does not know the grasp): carried at the hand's height it is far above the
+deck, and only the camera pole could come within the field's reach of it.
 """
 
 from dataclasses import dataclass
