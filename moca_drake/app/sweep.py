@@ -48,7 +48,7 @@ PRIMARY_METRIC = {
 #: Metrics written to results.csv beside the primary one, when a run has them.
 COLUMNS = ("success", "tasks_completed", "sim_time_s", "realtime_factor", "max_torque_ratio", "reflex_tripped",
            "goal_distance_m", "path_error_rms_m", "door_angle_deg", "door_pull_force_N", "holes", "tool_weight_N",
-           "valve_angle_deg", "base_travel_m", "mode_switches")
+           "valve_angle_deg", "base_travel_m", "mode_switches", "platform_contact_s", "platform_contact_force_max_N")
 AXES = ("x", "y", "z")
 
 
