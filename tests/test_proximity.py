@@ -66,3 +66,27 @@ def test_box_bound_of_a_shape_deep_inside():
         [(a, b, bound)] = _pairs(X, body, centre, radius, rotation, box_half, np.array([True, False]),
                                  np.array([False, True]), np.inf)
         assert (a, b) == (0, 1) and abs(bound - expected) < 1e-12
+
+
+def test_two_boxes_are_bounded_by_their_gap_along_a_face_normal():
+    """Two unit cubes (half size 0.5) 0.3 m apart along x: the bound is the gap exactly, with the
+    faces parallel or the second turned 45° about z (its edge then points at the first's face,
+    which is the separating face axis); overlapping by 0.1 m it is minus the overlap. The door
+    test above holds the bound below the exact distance for boxes at any pose."""
+    from moca_drake.plant.proximity import _pairs
+
+    body = np.array([0, 1])
+    radius = np.array([np.sqrt(0.75), np.sqrt(0.75)])
+    rotation = np.array([np.eye(3), np.eye(3)])
+    box_half = np.full((2, 3), 0.5)
+    centre = np.zeros((2, 3))
+    for x, yaw, expected in ((1.3, 0.0, 0.3), (0.9, 0.0, -0.1), (1.3 + 0.5 * (np.sqrt(2.0) - 1.0), np.pi / 4, 0.3)):
+        X = np.zeros((2, 3, 4))
+        X[0, :, :3] = np.eye(3)
+        c, s = np.cos(yaw), np.sin(yaw)
+        X[1, :, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        X[1, 0, 3] = x
+        [(a, b, bound)] = _pairs(X, body, centre, radius, rotation, box_half, np.array([True, False]),
+                                 np.array([False, True]), np.inf)
+        # Turned by 45°, the second cube's corner reaches 0.5 √2 towards the first: the gap 0.3.
+        assert bound <= expected + 1e-12 and bound >= expected - 1e-12, (x, yaw, bound)

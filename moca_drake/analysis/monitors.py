@@ -33,23 +33,44 @@ class ContactForceMonitor(LeafSystem):
         name: ContactForceMonitor
         input_ports:
         - contact_results
+        - query_object (with a scene graph)
+        - body_poses (with a scene graph)
         output_ports:
         - force_on_target (6: f_W, p_W)
     """
 
-    def __init__(self, plant: MultibodyPlant, tool_bodies, target_bodies):
+    def __init__(self, plant: MultibodyPlant, tool_bodies, target_bodies, scene_graph=None):
         super().__init__()
         self._tool = {b.index() for b in tool_bodies}
         self._target = {b.index() for b in target_bodies}
         if not self._tool or not self._target:
             raise ValueError("ContactForceMonitor needs at least one tool body and one target body.")
         self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
+        # With ``scene_graph``: the contact results (a contact solve of the plant's step) are asked
+        # for only when a tool-target pair of geometries may touch (PlatformContactMonitor's test).
+        self._bounds = None
+        if scene_graph is not None:
+            self._bounds = GeometryBounds(plant, scene_graph.model_inspector(), [(b, 0) for b in target_bodies] + [
+                (b, 1) for b in tool_bodies])
+            self._in_target, self._in_tool = self._bounds.tag == 0, self._bounds.tag == 1
+            self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
+            self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self.DeclareVectorOutputPort("force_on_target", 6, self._calc)
 
     def get_contact_results_input_port(self):
         return self._contacts
 
+    def get_query_object_input_port(self):
+        return self._query
+
+    def get_body_poses_input_port(self):
+        return self._poses
+
     def _calc(self, context, output):
+        if self._bounds is not None and not _MayTouch(self._bounds, self._in_target, self._in_tool,
+                                                      self._query, self._poses, context):
+            output.SetFromVector(np.r_[np.zeros(3), np.full(3, math.nan)])
+            return
         results = self._contacts.Eval(context)
         f = np.zeros(3)
         p = np.zeros(3)
@@ -132,6 +153,17 @@ class ClearanceMonitor(LeafSystem):
             output.SetAtIndex(1, d_subset)
 
 
+def _MayTouch(bounds: GeometryBounds, in_a, in_b, query_port, poses_port, context) -> bool:
+    """Whether a pair of geometries of the two sets penetrates or touches (signed distance ≤ 0),
+    SceneGraph asked only for the pairs whose lower bound is not above zero: a point contact needs
+    one, so without one the plant's contact results hold none between the sets."""
+    pairs = bounds.Pairs(bounds.Frames(poses_port.Eval(context)), in_a, in_b, below=1e-9)
+    if not pairs:
+        return False
+    query, ids = query_port.Eval(context), bounds.geometry_ids
+    return any(query.ComputeSignedDistancePairClosestPoints(ids[a], ids[b]).distance <= 0.0 for a, b, _ in pairs)
+
+
 class PlatformContactMonitor(LeafSystem):
     """The contact force the mobile platform exerts on the scene (its furniture, walls and objects;
     not the floor it stands on, not the robot's own arm and hand), summed over contact points, in
@@ -180,11 +212,7 @@ class PlatformContactMonitor(LeafSystem):
         return self._contacts
 
     def _calc(self, context, output):
-        bounds = self._bounds
-        pairs = bounds.Pairs(bounds.Frames(self._poses.Eval(context)), self._in_scene, self._in_platform, below=1e-9)
-        query = self._query.Eval(context) if pairs else None
-        ids = bounds.geometry_ids
-        if not any(query.ComputeSignedDistancePairClosestPoints(ids[a], ids[b]).distance <= 0.0 for a, b, _ in pairs):
+        if not _MayTouch(self._bounds, self._in_scene, self._in_platform, self._query, self._poses, context):
             output.SetFromVector(np.zeros(4))
             return
         results = self._contacts.Eval(context)
@@ -210,8 +238,10 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
                     for i in plant.GetBodyIndices(plant.GetModelInstanceByName(name))]
     if plant.HasModelInstanceNamed("drill") and plant.HasModelInstanceNamed("wall"):
         tool = systems["tool_force_monitor"] = add("tool_force_monitor", ContactForceMonitor(
-            plant, [plant.GetBodyByName("drill_body")], [plant.GetBodyByName("wall_body")]))
+            plant, [plant.GetBodyByName("drill_body")], [plant.GetBodyByName("wall_body")], moca.scene_graph))
         builder.Connect(plant.get_contact_results_output_port(), tool.get_contact_results_input_port())
+        builder.Connect(moca.scene_graph.get_query_output_port(), tool.get_query_object_input_port())
+        builder.Connect(plant.get_body_poses_output_port(), tool.get_body_poses_input_port())
     if plant.HasBodyNamed("closet_door"):
         platform = [plant.get_body(i) for i in plant.GetBodyIndices(plant.GetModelInstanceByName("summit_xl"))]
         clearance = systems["door_clearance_monitor"] = add("door_clearance_monitor", ClearanceMonitor(

@@ -4,7 +4,8 @@ for the pairs that may matter.
 Each geometry gets a bounding sphere about its own origin, carried by its body; a box also keeps
 its own extent. The distance of a pair is at least the gap between their spheres, or, when the
 first geometry is a box, the distance from that box to the second's sphere (a door leaf or a shelf
-is far tighter bounded by itself than by its sphere). Both are lower bounds of the signed distance,
+is far tighter bounded by itself than by its sphere), and when both are boxes, their largest
+separation along one of their six face normals (a platform's deck beside a wall). Both are lower bounds of the signed distance,
 penetration included: a shape lies inside its sphere, and the signed distance of two sets is at
 least that of sets that contain them. Bounds for all pairs of two sets come from
 the bodies' poses (MultibodyPlant's ``body_poses`` output) in one compiled call; the callers
@@ -69,6 +70,30 @@ class GeometryBounds:
 
 
 @njit(cache=True)
+def _box_box_gap(Ra, ha, Tb, rotation_b, hb, d0, d1, d2):
+    """A lower bound of two boxes' signed distance: their largest separation along one of the six
+    face normals (the separating axis test's face axes; the signed distance of convex sets is the
+    largest separation over all directions). Ra: box a's axes in the world; Tb, rotation_b: box
+    b's body pose and its axes in the body; d: from a's centre to b's."""
+    Rb = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Rb[i, j] = Tb[i, 0] * rotation_b[0, j] + Tb[i, 1] * rotation_b[1, j] + Tb[i, 2] * rotation_b[2, j]
+    gap = -math.inf
+    for k in range(3):
+        # Along a's axis k: b's half extent there is Σ_j hb_j |Rb_j · Ra_k|.
+        ua0, ua1, ua2 = Ra[0, k], Ra[1, k], Ra[2, k]
+        ub0, ub1, ub2 = Rb[0, k], Rb[1, k], Rb[2, k]
+        extent_b, extent_a = 0.0, 0.0
+        for j in range(3):
+            extent_b += hb[j] * abs(Rb[0, j] * ua0 + Rb[1, j] * ua1 + Rb[2, j] * ua2)
+            extent_a += ha[j] * abs(Ra[0, j] * ub0 + Ra[1, j] * ub1 + Ra[2, j] * ub2)
+        gap = max(gap, abs(d0 * ua0 + d1 * ua1 + d2 * ua2) - ha[k] - extent_b,
+                  abs(d0 * ub0 + d1 * ub1 + d2 * ub2) - hb[k] - extent_a)
+    return gap
+
+
+@njit(cache=True)
 def _pairs(X, body, centre, radius, rotation, box_half, in_a, in_b, below):
     n = body.shape[0]
     world = np.empty((n, 3))
@@ -103,6 +128,8 @@ def _pairs(X, body, centre, radius, rotation, box_half, in_a, in_b, below):
                         acc += outside * outside
                     depth = min(depth, -outside)
                 bound = (math.sqrt(acc) if acc > 0.0 else -depth) - radius[b]
+                if box_half[b, 0] > 0.0:
+                    bound = max(bound, _box_box_gap(R, box_half[a], X[body[b]], rotation[b], box_half[b], d0, d1, d2))
             else:
                 bound = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - radius[a] - radius[b]
             if bound < below:
