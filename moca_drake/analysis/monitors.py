@@ -15,10 +15,8 @@ from pydrake.systems.framework import LeafSystem
 
 from pydrake.systems.framework import DiagramBuilder
 
-from pydrake.multibody.tree import BodyIndex
-
-from moca_drake.plant.models import ROBOT_INSTANCES
 from moca_drake.plant.moca_plant import MocaPlant
+from moca_drake.plant.protective_field import SceneObstacles
 from moca_drake.plant.proximity import GeometryBounds
 
 
@@ -248,12 +246,8 @@ def AddMonitors(builder: DiagramBuilder, moca: MocaPlant, add=None) -> dict:
             plant, moca.scene_graph, [plant.GetBodyByName("closet_door")], robot_bodies, subset=platform))
         builder.Connect(moca.scene_graph.get_query_output_port(), clearance.get_query_object_input_port())
         builder.Connect(plant.get_body_poses_output_port(), clearance.get_body_poses_input_port())
-    own = {plant.GetModelInstanceByName(n) for n in ROBOT_INSTANCES}
-    ground = {plant.GetModelInstanceByName("floor")} if plant.HasModelInstanceNamed("floor") else set()
-    platform = [plant.get_body(i) for i in plant.GetBodyIndices(plant.GetModelInstanceByName(ROBOT_INSTANCES[0]))]
-    scene = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())
-             if plant.get_body(BodyIndex(i)).model_instance() not in own | ground
-             and plant.GetCollisionGeometriesForBody(plant.get_body(BodyIndex(i)))]
+    platform = [plant.get_body(i) for i in plant.GetBodyIndices(moca.summit_xl)]
+    scene = SceneObstacles(plant)
     if scene:
         monitor = systems["platform_contact_monitor"] = add("platform_contact_monitor", PlatformContactMonitor(
             plant, moca.scene_graph, platform, scene))

@@ -14,7 +14,7 @@ import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import BodyIndex, Frame, Joint, JointActuatorIndex, ModelInstanceIndex, PdControllerGains, RevoluteJoint
+from pydrake.multibody.tree import Frame, Joint, JointActuatorIndex, ModelInstanceIndex, PdControllerGains, RevoluteJoint
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain
 
@@ -23,7 +23,7 @@ from moca_drake.plant.base_velocity_interface import BaseVelocityInterface, Base
 from moca_drake.plant.grasp import GRASPABLE_SUFFIX, GraspConfig, GraspManager
 from moca_drake.plant.models import (ARM_JOINTS, BASE_JOINTS, EE_FRAME, FLANGE_FRAME, ROBOT_INSTANCES, SYNERGY_JOINT,
                                      ConfigureParser, LoadDirectives, ProcessDirectives, scene_directives_path)
-from moca_drake.plant.protective_field import BaseProtectiveField, ProtectiveFieldConfig
+from moca_drake.plant.protective_field import BaseProtectiveField, ProtectiveFieldConfig, SceneObstacles
 from moca_drake.plant.servos import ActuatorOf, AddBaseServo, SetReflectedInertia, AddHandServo, BaseGains, HandGains
 from moca_drake.plant.sleep import SleepConfig, SleepManager
 from moca_drake.plant.softhand_driver import SoftHandDriver
@@ -273,11 +273,9 @@ def AddMocaPlant(
     protective_field = None
     if field_config.enabled:
         platform = [plant.get_body(i) for i in plant.GetBodyIndices(summit_xl)]
-        ground = {plant.GetModelInstanceByName("floor")} if plant.HasModelInstanceNamed("floor") else set()
-        obstacles = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())
-                     if plant.get_body(BodyIndex(i)).model_instance() not in set(robot) | ground]
         protective_field = builder.AddNamedSystem("protective_field", BaseProtectiveField(
-            plant, scene_graph, plant.GetBodyByName("base_link", summit_xl), platform, obstacles, field_config))
+            plant, scene_graph, plant.GetBodyByName("base_link", summit_xl), platform, SceneObstacles(plant),
+            field_config))
         builder.Connect(scene_graph.get_query_output_port(), protective_field.get_query_object_input_port())
         builder.Connect(plant.get_body_poses_output_port(), protective_field.get_body_poses_input_port())
         builder.Connect(protective_field.get_constraints_output_port(), base_interface.get_protective_field_input_port())

@@ -41,12 +41,26 @@ from pydrake.geometry import QueryObject
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
+from pydrake.multibody.tree import BodyIndex
+
 from moca_drake.errors import CheckPositive
+from moca_drake.plant.models import ROBOT_INSTANCES
 from moca_drake.plant.proximity import GeometryBounds
 
 #: Columns of a constraint row: n (2, world, unit), r (2, world, m), v_n,max (m/s). A row with
 #: n = 0 constrains nothing.
 CONSTRAINT_SIZE = 5
+
+
+def SceneObstacles(plant) -> list:
+    """The scene's bodies with collision geometry that the platform can meet: every body that is
+    neither the robot's nor the floor's (the field's obstacles, and what the platform contact
+    monitor measures against)."""
+    own = {plant.GetModelInstanceByName(name) for name in ROBOT_INSTANCES}
+    if plant.HasModelInstanceNamed("floor"):
+        own.add(plant.GetModelInstanceByName("floor"))
+    bodies = (plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies()))
+    return [b for b in bodies if b.model_instance() not in own and plant.GetCollisionGeometriesForBody(b)]
 
 
 @dataclass
