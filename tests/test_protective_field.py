@@ -149,3 +149,16 @@ def test_backing_out_of_a_funnel_the_interface_finds_the_slow_way_out():
                       [0.022, 1.0, 0.396, 0.291, 0.009]])
     out = _hold_field(field, -0.544, 0.09, 0.0)
     assert out[0] < -0.04 and math.dist(out[:2], (-0.544, 0.09)) <= _nearest_on_grid(field, (-0.544, 0.09, 0.0)) + 0.005
+
+
+def test_an_impossible_field_in_a_scenario_is_refused_in_one_line(tmp_path, capsys):
+    """plant.protective_field settings are checked when the scenario loads (ProtectiveFieldConfig.
+    Validate): a stop distance beyond the slow-down distance is one line naming both, exit 2."""
+    from moca_drake.app.cli import main
+
+    path = tmp_path / "bad.yaml"
+    path.write_text("scene: wall_drilling\ncontroller: coupled\nduration: 1.0\n"
+                    "settings:\n  plant.protective_field.stop_distance: 0.5\ntasks: []\n")
+    assert main(["run", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "slow_distance" in err[0] and "stop_distance" in err[0] and "Traceback" not in err[0]

@@ -81,7 +81,7 @@ class ProtectiveFieldConfig:
     # The nearest platform-obstacle pairs held at each scan.
     max_constraints: int = 4
 
-    def Check(self) -> None:
+    def Validate(self) -> None:
         CheckPositive(self, ("period", "stop_distance", "slow_distance", "approach_speed"))
         if not self.slow_distance > self.stop_distance:
             raise ValueError(f"ProtectiveFieldConfig: slow_distance ({self.slow_distance}) must exceed "
@@ -108,7 +108,7 @@ class BaseProtectiveField(LeafSystem):
                  config: ProtectiveFieldConfig | None = None):
         super().__init__()
         self._config = config = config or ProtectiveFieldConfig()
-        config.Check()
+        config.Validate()
         # Tags: 0 the scene (first: a box is bounded by itself), 1 the platform.
         self._bounds = GeometryBounds(plant, scene_graph.model_inspector(), [(b, 0) for b in scene_bodies] + [
             (b, 1) for b in platform_bodies])
