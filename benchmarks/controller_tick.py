@@ -1,10 +1,12 @@
 """Per-tick wall time of the robot side, and of a Drake C++ controller on the same plant.
 
 ``robot_side_*``: everything robot-side that runs per 1 ms tick, as one figure: ``AddRobotSide``
-exactly as the loop (moca_drake.teleoperation.MakeTeleoperationDiagram) adds it (the
-ControllerModel, both impedance controllers, the one of the mode active and the other idle, the
-mode's switches, the final torque-rate limiter, the observer, the admittance at 300 Hz, the TCP
-pose and the frame changes of the human side's signals) and the base's velocity interface and
+exactly as the loop (moca_drake.teleoperation.MakeTeleoperationDiagram) adds it (the 1 kHz
+systems in one RobotTick: the controller plant's terms, both impedance controllers, the one of the
+mode active and the other idle, the torque-rate limiter, the observer, the reflex, the TCP pose;
+the admittance at 300 Hz, the mode's switches and the frame changes of the human side's signals;
+``robot_side_*_systems``: the same with one system per component, ``*_fused_over_systems`` the
+ratio) and the base's velocity interface and
 servo of AddMocaPlant, stepped by a Simulator; the measured state comes from a C++
 TrajectorySource that moves every tick (so nothing is served from a cache), the human side's
 signals (held between its 80 Hz frames in the loop) are fixed inputs, and C++ zero-order holds
@@ -49,6 +51,8 @@ from moca_drake.plant.models import Q_READY
 from moca_drake.plant.servos import BaseGains
 from moca_drake.plant.controller_plant import MakeMocaControllerPlant
 from moca_drake.robot.robot_model import RobotModel
+from moca_drake.robot import robot_tick
+from moca_drake.robot.impedance_law import _FAULT
 from moca_drake.robot.robot_side import AddRobotSide
 from moca_drake.teleoperation import TeleoperationConfig
 from moca_drake.robot.admittance import Admittance
@@ -174,11 +178,11 @@ def _time_loop(diagram, ticks: int, warmup: int = 500, chunk: int = 50, fixed=No
     return _stats(samples)
 
 
-def robot_side(manipulation: bool, ticks: int) -> dict:
+def robot_side(manipulation: bool, ticks: int, robot_tick: str = "fused") -> dict:
     """The robot side of the loop per 1 ms tick (see the module docstring): AddRobotSide, as
     MakeTeleoperationDiagram adds it, on a moving measured state, with the base's velocity
     interface and servo of AddMocaPlant and the samples the plant's step takes."""
-    diagram, fixed = robot_side_diagram(manipulation)
+    diagram, fixed = robot_side_diagram(manipulation, robot_tick)
     return _time_loop(diagram, ticks, fixed=fixed, check=_check_control_law)
 
 
@@ -186,20 +190,27 @@ def _check_control_law(diagram, context) -> None:
     """Raises unless the timed ticks ran the mode's control law: the reflex never tripped and the
     active controller reports no fault (a stopped or faulted controller computes only its safe
     command, which is cheaper than the law)."""
-    reflex = diagram.GetSubsystemByName("collision_reflex")
+    fused = diagram.HasSubsystemNamed("robot_tick")
+    reflex = diagram.GetSubsystemByName("robot_tick" if fused else "collision_reflex")
     status = reflex.get_status_output_port().Eval(reflex.GetMyContextFromRoot(context))
     if status[0] != 0.0:
         raise RuntimeError(f"controller_tick: the harness's collision reflex tripped at t = {status[2]:.3f} s "
                            f"(joint {status[1]:.0f}); the ticks timed would be the safe command, not the law.")
-    for name in ("arm_impedance", "whole_body_impedance"):
-        controller = diagram.GetSubsystemByName(name)
-        fault = controller.get_fault_output_port().Eval(controller.GetMyContextFromRoot(context))
-        if fault[0] != 0.0:
+    if fused:  # each controller's fault flag in the tick's memory
+        memory = reflex.GetMyContextFromRoot(context).get_discrete_state(0).value()
+        faults = {"whole_body_impedance": memory[robot_tick._WB][_FAULT], "arm_impedance": memory[robot_tick._ARM][_FAULT]}
+    else:
+        faults = {name: diagram.GetSubsystemByName(name).get_fault_output_port().Eval(
+            diagram.GetSubsystemByName(name).GetMyContextFromRoot(context))[0]
+            for name in ("arm_impedance", "whole_body_impedance")}
+    for name, fault in faults.items():
+        if fault != 0.0:
             raise RuntimeError(f"controller_tick: {name} reports a fault; the ticks timed are not its law.")
 
 
-def robot_side_diagram(manipulation: bool):
-    """robot_side's harness: (diagram, {exported input: its fixed value})."""
+def robot_side_diagram(manipulation: bool, robot_tick: str = "fused"):
+    """robot_side's harness: (diagram, {exported input: its fixed value}); ``robot_tick`` as
+    TeleoperationConfig.robot_tick (the fused tick, or one system per component)."""
     builder = DiagramBuilder()
     state = _moving_state_source(builder)
     select_base = np.zeros((6, 20))
@@ -207,17 +218,18 @@ def robot_side_diagram(manipulation: bool):
     select_base[3:, 10:13] = np.eye(3)
     base_state = builder.AddSystem(MatrixGain(select_base))
     builder.Connect(state.get_output_port(), base_state.get_input_port())
-    config = TeleoperationConfig()
+    config = TeleoperationConfig(robot_tick=robot_tick)
     # The measured state is a sweep, not the plant's response to the command, so the observer's
     # residual (τ̂_ext) is the command's difference from the sweep's torques: tens of N m in
     # Manipulation, where libfranka's thresholds trip the reflex and both controllers would command
     # only their safe torque. Thresholds that cannot trip keep the reflex's tick in the timing
     # and the controllers on their laws (_check_control_law holds the run to that).
     config.reflex = CollisionReflexConfig(joint_torque_thresholds=[1e9] * 7)
-    systems = AddRobotSide(builder, config, state.get_output_port(), base_state.get_output_port(),
-                           RobotModel().arm_effort_limits).systems
-    whole_body, to_world = systems["whole_body_impedance"], systems["base_to_world"]
-    model = whole_body.model
+    side = AddRobotSide(builder, config, state.get_output_port(), base_state.get_output_port(),
+                        RobotModel().arm_effort_limits)
+    systems = side.systems
+    to_world = systems["base_to_world"]
+    model = RobotModel()
     model.SetState(Q, V)
     # The human side's signals and the mode, fixed on exported inputs: in the loop they are the
     # 80 Hz human interface's state (the lean's virtual torque, the operator's stiffness, the
@@ -228,10 +240,9 @@ def robot_side_diagram(manipulation: bool):
             ("planar_in_base", to_world.GetInputPort("planar_in_base"), [20.0, 5.0, 0.0]),
             ("stiffness_in_base", to_world.GetInputPort("stiffness_in_base"), stiffness_matrix(800.0, 30.0).ravel()),
             ("stiffness_frame_yaw", to_world.GetInputPort("stiffness_frame_yaw"), [0.0]),
-            ("ee_pose_desired", whole_body.get_ee_pose_desired_input_port(), pose_vector(model.EndEffectorPose())),
-            ("ee_twist_desired", whole_body.get_ee_twist_desired_input_port(),
-             np.full(6, 0.05 if manipulation else 0.0)),
-            ("mode", systems["mode_selector"].GetInputPort("mode"), None)):
+            ("ee_pose_desired", side.ee_pose_desired, pose_vector(model.EndEffectorPose())),
+            ("ee_twist_desired", side.ee_twist_desired, np.full(6, 0.05 if manipulation else 0.0)),
+            ("mode", side.mode, None)):
         builder.ExportInput(port, name)
         if value is not None:
             fixed[name] = np.asarray(value, float)
@@ -249,7 +260,7 @@ def robot_side_diagram(manipulation: bool):
     builder.Connect(base_state.get_output_port(), stack.get_input_port(1))
     builder.Connect(stack.get_output_port(), pd.get_input_port())
     builder.Connect(pd.get_output_port(), effort.get_input_port())
-    for port, n in ((systems["torque_rate_limiter"].GetOutputPort("torque_out"), 7), (effort.get_output_port(), 3)):
+    for port, n in ((side.arm_torque, 7), (effort.get_output_port(), 3)):
         hold = builder.AddSystem(ZeroOrderHold(1e-3, n))
         builder.Connect(port, hold.get_input_port())
     return builder.Build(), fixed
@@ -273,7 +284,7 @@ def compiled_tick(ticks: int) -> dict:
 
     base._compiled_tick_refs = take
     try:
-        diagram, fixed = robot_side_diagram(True)
+        diagram, fixed = robot_side_diagram(True, "systems")  # the kernel called from Python, to take its arguments
         simulator = Simulator(diagram)
         for name, value in fixed.items():
             diagram.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
@@ -317,10 +328,14 @@ def main() -> None:
     n = args.ticks
     result = {"benchmark": "controller_tick", "ticks": n}
     # The whole robot side per tick, and Drake's C++ controller in the same harness, in turns.
-    loops = {"robot_side_locomotion": [], "robot_side_manipulation": [], "drake_idc_loop": []}
+    # robot_side_*: the loop's (the 1 kHz systems fused, moca_drake.robot.robot_tick);
+    # robot_side_*_systems: the same robot side as one system per component.
+    loops = {"robot_side_locomotion": [], "robot_side_manipulation": [], "robot_side_locomotion_systems": [],
+             "robot_side_manipulation_systems": [], "drake_idc_loop": []}
     for _ in range(3):
-        loops["robot_side_locomotion"].append(robot_side(False, n // 3))
-        loops["robot_side_manipulation"].append(robot_side(True, n // 3))
+        for build, suffix in (("fused", ""), ("systems", "_systems")):
+            loops[f"robot_side_locomotion{suffix}"].append(robot_side(False, n // 3, build))
+            loops[f"robot_side_manipulation{suffix}"].append(robot_side(True, n // 3, build))
         loops["drake_idc_loop"].append(drake_idc_loop(n // 3))
     for name, runs in loops.items():
         result[f"{name}_us_median"] = round(float(np.median([r["median_us"] for r in runs])), 1)
@@ -330,6 +345,8 @@ def main() -> None:
     for mode in ("locomotion", "manipulation"):
         result[f"robot_side_{mode}_over_drake_idc"] = round(
             result[f"robot_side_{mode}_us_median"] / result["drake_idc_loop_us_median"], 1)
+        result[f"robot_side_{mode}_fused_over_systems"] = round(
+            result[f"robot_side_{mode}_us_median"] / result[f"robot_side_{mode}_systems_us_median"], 3)
     tick = compiled_tick(4 * n)
     result["compiled_tick_moving_target_held_us"] = tick["held"]
     result["compiled_tick_moving_target_refresh_us"] = tick["refresh"]

@@ -13,7 +13,8 @@ plant-only real-time factor and µs per step, the loop's µs per step and the ra
 
     python benchmarks/scenarios.py [--scenarios navigation door_opening ...] [--duration S]
                                    [--reflected-inertia on|off|both] [--contact-approximation sap|lagged|both]
-                                   [--protective-field on|off|both] [--load N]
+                                   [--protective-field on|off|both] [--robot-tick fused|systems|both]
+                                   [--load N]
 
 ``--load N`` runs N other processes burning a core each for the whole benchmark (a busy laptop:
 ``--load 1`` on two cores leaves the loop one core to share); the plant-only reference sees the
@@ -25,6 +26,10 @@ loop / plant-only costs (on over off): what the drives cost, free of the machine
 ``--contact-approximation both`` does the same for MultibodyPlant's discrete contact approximation:
 each scenario with "sap", then "lagged" (MocaPlantConfig.contact_approximation), the ratio of their
 loop costs (lagged over sap) against the plant alone with SAP's in both.
+``--robot-tick both`` runs each scenario with the robot side's 1 kHz systems one per component
+(TeleoperationConfig.robot_tick "systems"), then fused in one RobotTick (moca_drake/robot/robot_tick.py,
+the default), and reports the ratio of their loop / plant-only costs (fused over systems), the
+ratio of their real-time factors, and any metric that differs (none should: the same tick).
 ``--protective-field both`` does the same for the base's protective field
 (MocaPlantConfig.protective_field, moca_drake/plant/protective_field.py): each scenario without it,
 then with it, the ratio of their loop costs (on over off); the plant-only reference keeps its
@@ -85,9 +90,11 @@ class Interleaved:
 
 
 def measure(name: str, duration: float | None, reflected_inertia: bool = True,
-            contact_approximation: str = "sap", protective_field: bool = True) -> tuple[dict, dict]:
+            contact_approximation: str = "sap", protective_field: bool = True,
+            robot_tick: str = "fused") -> tuple[dict, dict]:
     """One run of the scenario, interleaved with its plant alone: (figures, the run's metrics)."""
     config = LoadScenario(ScenarioPath(name))
+    config.settings["robot_tick"] = robot_tick
     config.settings["plant.reflected_inertia"] = reflected_inertia
     config.settings["plant.contact_approximation"] = contact_approximation
     config.settings["plant.protective_field.enabled"] = protective_field
@@ -120,14 +127,17 @@ def main() -> None:
                         help="the plant's discrete contact approximation (both: each scenario with sap, then lagged)")
     parser.add_argument("--protective-field", choices=("on", "off", "both"), default="on",
                         help="the base's protective field (both: each scenario without, then with it)")
+    parser.add_argument("--robot-tick", choices=("fused", "systems", "both"), default="fused",
+                        help="the robot side's 1 kHz systems fused in one RobotTick or one system per component "
+                             "(both: each scenario with the systems, then fused)")
     parser.add_argument("--load", type=int, default=0, metavar="N",
                         help="N other processes, each burning a core, for the whole run (default 0: quiet)")
     args = parser.parse_args()
     if args.load < 0:
         parser.error("--load: a number of processes, 0 or more")
-    if (args.reflected_inertia, args.contact_approximation, args.protective_field).count("both") > 1:
-        parser.error("compare one thing at a time: --reflected-inertia both, --contact-approximation both or "
-                     "--protective-field both")
+    if (args.reflected_inertia, args.contact_approximation, args.protective_field, args.robot_tick).count("both") > 1:
+        parser.error("compare one thing at a time: --reflected-inertia both, --contact-approximation both, "
+                     "--protective-field both or --robot-tick both")
     results = {"benchmark": "scenarios", "drake": importlib.metadata.version("drake"),
                "python": platform.python_version(), "machine": platform.machine(), "load_processes": args.load}
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.load)]
@@ -147,6 +157,16 @@ def run_all(args, results: dict) -> None:
     field = args.protective_field != "off"
     for name in args.scenarios or ScenarioNames():
         on = args.reflected_inertia != "off"
+        if args.robot_tick == "both":
+            (systems, m_systems), (fused, m_fused) = (
+                measure(name, args.duration, on, args.contact_approximation, field, build)
+                for build in ("systems", "fused"))
+            changed = {k: (m_systems.get(k), m_fused.get(k)) for k in COMPARED if m_systems.get(k) != m_fused.get(k)}
+            results[name] = {**fused, "systems": systems, "results_changed": changed,
+                             "cost_ratio_fused_over_systems": round(
+                                 fused["loop_over_plant_only"] / systems["loop_over_plant_only"], 3),
+                             "speedup_fused_over_systems": round(fused["realtime_factor"] / systems["realtime_factor"], 3)}
+            continue
         if args.protective_field == "both":
             (off_, m_off), (on_, m_on) = (measure(name, args.duration, on, args.contact_approximation, flag)
                                           for flag in (False, True))

@@ -21,7 +21,7 @@ def main() -> None:
     config.seed = args.seed
     run = BuildScenario(config)
     wheel = run.plant.GetJointByName("valve_joint")
-    wrench = run.teleop["external_torque_observer"].GetOutputPort("ee_wrench_estimated")
+    wrench = run.teleop["robot_tick"].GetOutputPort("ee_wrench_estimated")
     print("   t s | wheel deg | F_ext x, y, z N")
     for t in range(1, int(run.duration) + 1):
         run.Advance(float(t))

@@ -61,6 +61,11 @@ class TeleoperationConfig:
     calibration_postures: int = 60
     calibration_noise: float = 0.002
     operator_source: OperatorSource = field(default_factory=OperatorSource)
+    # "fused": the robot side's 1 kHz systems as one LeafSystem, one compiled call a tick
+    # (moca_drake.robot.robot_tick); "systems": one system per component (ControllerModel, the two
+    # impedance controllers, the switch, the torque-rate limiter, the observer, the reflex, the TCP
+    # pose), the same tick to the last digit (tests/test_robot_tick.py), slower.
+    robot_tick: str = "fused"
     # The collision reflex on the observer's τ̂_ext (robot/collision_reflex.py), on by default as on
     # the Panda; None leaves it out. The grasp draws a captured object in over GraspConfig.draw_time,
     # so taking the door handle or the drill does not trip it.
@@ -71,6 +76,13 @@ class TeleoperationConfig:
     # the support polygon with its dead-zone and the CoP, the virtual torque, the stiffness
     # ellipsoid, the mode.
     overlay: OverlayConfig = field(default_factory=OverlayConfig)
+
+    def Validate(self) -> None:
+        """ValueError for a choice that is none of its field's."""
+        if self.controller not in ("coupled", "decoupled"):
+            raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {self.controller!r}.")
+        if self.robot_tick not in ("fused", "systems"):
+            raise ValueError(f"TeleoperationConfig.robot_tick must be 'fused' or 'systems', got {self.robot_tick!r}.")
 
 
 class RobotInterface(Protocol):
@@ -151,8 +163,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None
     LCM: moca_drake.devices.lcm_robot.AddLcmRobotInterface) has no plant here: no monitors, no
     drawing. ``notify(message)``: told what a live calibration waits for.
     """
-    if config.controller not in ("coupled", "decoupled"):
-        raise ValueError(f"TeleoperationConfig.controller must be 'coupled' or 'decoupled', got {config.controller!r}.")
+    config.Validate()
     builder = DiagramBuilder()
     moca = (add_robot or (lambda b: AddMocaPlant(b, config.scene, config.plant)))(builder)
     plant = moca.plant
@@ -203,7 +214,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None
     systems.update(AddMonitors(builder, moca) if plant is not None else moca.systems)
     if stiffness_filter is not None:
         stiffness = systems["base_to_world"].GetOutputPort("stiffness_in_world")
-        reference = systems["whole_body_impedance"].get_stiffness_desired_input_port()
+        reference = robot.stiffness_desired
         builder.Disconnect(stiffness, reference)
         systems["stiffness_filter"] = builder.AddNamedSystem("stiffness_filter", stiffness_filter)
         builder.Connect(stiffness, stiffness_filter.get_input_port(0))

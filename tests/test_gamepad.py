@@ -194,7 +194,7 @@ class DoorDriver:
         if self.run is None:
             return _pad()
         run = self.run
-        tcp_pose = run.teleop["tcp_pose"]
+        tcp_pose = run.teleop["robot_tick"]
         tcp = tcp_pose.GetOutputPort("ee_pose").Eval(tcp_pose.GetMyContextFromRoot(run.context))[:3]
         q, v = run.plant.GetPositions(run.plant_context), run.plant.GetVelocities(run.plant_context)
         door = run.plant.GetJointByName("closet_door_hinge").get_angle(run.plant_context)
@@ -260,7 +260,7 @@ def test_the_door_opens_with_the_gamepad():
     hand = run.teleop["gamepad"].GetOutputPort("hand_closure_commanded").Eval(
         run.teleop["gamepad"].GetMyContextFromRoot(run.context))
     assert hand[0] == 0.0  # released
-    reflex = run.teleop["collision_reflex"]
+    reflex = run.teleop["robot_tick"]
     assert reflex.GetOutputPort("status").Eval(reflex.GetMyContextFromRoot(run.context))[0] == 0.0
 
 

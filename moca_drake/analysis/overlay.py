@@ -353,6 +353,7 @@ def AddTeleoperationOverlay(builder, systems: dict, meshcat: Meshcat, body: Body
               ("virtual_torque_switch", None, "virtual_torque"),
               ("base_state_split", 0, "base_pose"),
               ("tcp_pose", "ee_pose", "ee_pose"),
+              ("robot_tick", "ee_pose", "ee_pose"),  # the fused robot side's, in place of tcp_pose's
               ("base_to_world", "stiffness_in_world", "stiffness"),
               ("mode_switch", "mode", "mode"),
               ("gamepad", "mode", "mode"))  # the gamepad's mode in place of the mode switch's

@@ -30,7 +30,7 @@ _K = tuple(f"k{r}{c}" for r in range(6) for c in range(6))
 @dataclass(frozen=True)
 class Signal:
     system: str | tuple  # the diagram's system name (or names, the first present taken)
-    port: str  # its output port
+    port: str | tuple  # its output port (or names, the first the system has taken)
     columns: tuple
     description: str
 
@@ -44,7 +44,7 @@ SIGNALS = {
                              "τ_vir of Eq. (16), base frame B (N, N m); Fig. 4 row 2"),
     "base_velocity_desired": Signal("admittance", "base_velocity_desired", ("vx", "vy", "wz"),
                                     "q̇_des of Eq. (5), world frame W (m/s, rad/s); Fig. 4 row 3"),
-    "ee_pose": Signal("tcp_pose", "ee_pose", _POSE, "x_EE^W: TCP pose in W (m, unit quaternion); Fig. 4 row 4, Fig. 5 row 2"),
+    "ee_pose": Signal(("robot_tick", "tcp_pose"), "ee_pose", _POSE, "x_EE^W: TCP pose in W (m, unit quaternion); Fig. 4 row 4, Fig. 5 row 2"),
     "ee_pose_desired": Signal(("motion_planner", "gamepad"), "ee_pose_desired", _POSE,
                               "the TCP target in W (the planner's, or the gamepad's)"),
     "hand_in_shoulder": Signal("motion_planner", "hand_position_in_shoulder", ("x", "y", "z"),
@@ -52,23 +52,23 @@ SIGNALS = {
     "stiffness": Signal("base_to_world", "stiffness_in_world", _K,
                         "tele-impedance stiffness K set to the robot, 6x6 row-major in W (N/m, N m/rad); Fig. 5 row 3"),
     "co_contraction": Signal("tele_impedance", "co_contraction", ("a_cc",), "EMG co-contraction index a_cc ∈ [0, 1]"),
-    "ee_wrench_estimated": Signal("external_torque_observer", "ee_wrench_estimated", _WRENCH,
+    "ee_wrench_estimated": Signal(("robot_tick", "external_torque_observer"), "ee_wrench_estimated", _WRENCH,
                                   "F_ext: external wrench at the TCP from the momentum observer, W (N, N m); Fig. 5 row 4"),
-    "external_torque_estimated": Signal("external_torque_observer", "external_torque_estimated",
+    "external_torque_estimated": Signal(("robot_tick", "external_torque_observer"), "external_torque_estimated",
                                         tuple(f"tau{i}" for i in range(1, 8)), "τ_ext of the arm joints (N m)"),
-    "arm_torque_commanded": Signal("torque_rate_limiter", "torque_out", tuple(f"tau{i}" for i in range(1, 8)),
+    "arm_torque_commanded": Signal(("robot_tick", "torque_rate_limiter"), ("arm_torque_commanded", "torque_out"), tuple(f"tau{i}" for i in range(1, 8)),
                                    "joint torques sent to the Panda (N m): what the port connected to its "
-                                   "actuation input gives (the last stage's, torque_rate_limiter)"),
-    "arm_torque_law": Signal("arm_torque_switch", "value", tuple(f"tau{i}" for i in range(1, 8)),
+                                   "actuation input gives (the last stage's, robot_tick's)"),
+    "arm_torque_law": Signal(("robot_tick", "arm_torque_switch"), ("arm_torque_law", "value"), tuple(f"tau{i}" for i in range(1, 8)),
                              "joint torques of the mode's impedance law, before the last stage (N m)"),
     "hand_closure_commanded": Signal(("gamepad", "operator"), "hand_closure_commanded", ("sigma",), "SoftHand closure command ∈ [0, 1]"),
     "task_index": Signal("operator", "task_index", ("task",), "the synthetic operator's current task"),
     "tool_force": Signal("tool_force_monitor", "force_on_target", ("fx", "fy", "fz", "px", "py", "pz"),
                          "contact force of the drill on the wall, W (N), and its contact point (m; NaN without contact)"),
-    "impedance_fault": Signal("whole_body_impedance", "fault", ("fault",),
+    "impedance_fault": Signal(("robot_tick", "whole_body_impedance"), ("impedance_fault", "fault"), ("fault",),
                               "the whole-body controller's fault flag: a reference or the measurement NaN or Inf, "
                               "the safe command sent (0/1)"),
-    "collision_reflex": Signal("collision_reflex", "status", ("tripped", "joint", "time", "peak_ratio"),
+    "collision_reflex": Signal(("robot_tick", "collision_reflex"), "status", ("tripped", "joint", "time", "peak_ratio"),
                                "collision reflex: tripped (0/1), joint that tripped it, time of the trip (s), "
                                "largest |τ_ext,i|/threshold_i so far (at 1 kHz)"),
     "operator_watchdog": Signal("operator_watchdog", "watchdog_status", ("lost", "invalid_frames", "losses",
@@ -138,8 +138,10 @@ def AddSignalLoggers(builder: DiagramBuilder, systems: dict, plant, period: floa
     for name, signal in SIGNALS.items():
         names = (signal.system,) if isinstance(signal.system, str) else signal.system
         system = next((systems[n] for n in names if n in systems), None)
-        if system is not None and system.HasOutputPort(signal.port):
-            ports[name] = system.GetOutputPort(signal.port)
+        port_names = (signal.port,) if isinstance(signal.port, str) else signal.port
+        port = next((p for p in port_names if system is not None and system.HasOutputPort(p)), None)
+        if port is not None:
+            ports[name] = system.GetOutputPort(port)
     if plant is not None:
         ports["plant_state"] = plant.get_state_output_port()
         feed = _ArmActuationFeed(builder, plant)

@@ -139,9 +139,7 @@ class CartesianImpedanceBase(LeafSystem):
         self._stopped_refs = np.zeros(self._refs_size)  # what a stopped tick is given (not read)
         self._chain_arrays = None  # the model's CompiledChain arrays, fetched on the first compiled tick
 
-        initial = np.zeros(_STATE_SIZE)
-        initial[_K] = self._K0.ravel()
-        self._state_index = self.DeclareDiscreteState(initial)
+        self._state_index = self.DeclareDiscreteState(self.initial_memory())
         # The tick: this tick's command and next memory, from the memory and the inputs.
         self._tick = self.DeclareCacheEntry(
             "tick", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(_STATE_SIZE)), calc=self._calc_tick),
@@ -210,6 +208,44 @@ class CartesianImpedanceBase(LeafSystem):
     def initial_stiffness(self) -> np.ndarray:
         return self._K0.copy()
 
+    # --- the compiled tick's arguments (also what RobotTick, moca_drake.robot.robot_tick, runs) --
+    @property
+    def law_id(self) -> int:
+        """The control law the compiled tick runs (moca_drake.robot.impedance_law LAW_*)."""
+        return self._law_id
+
+    def initial_memory(self) -> np.ndarray:
+        """The controller's state before its first tick (the initial stiffness applied)."""
+        initial = np.zeros(_STATE_SIZE)
+        initial[_K] = self._K0.ravel()
+        return initial
+
+    def tick_parameters(self) -> tuple:
+        """The compiled tick's fixed arguments after ``chain`` (impedance_law._compiled_tick_refs)."""
+        return (self._dK_max, self._dtau_max, self._tau_max, self._safe_damping, self._dynamics_ticks, self._zeta,
+                self._angle_axis, self._max_position_error, self._max_orientation_error, self._Kn, self._Dn,
+                self._m_adm, self._d_adm, MIN_EIGENVALUE, self._speed_limits)
+
+    def FillReferences(self, refs: np.ndarray, idle: bool, pose, K_des, V_d, A_d, posture) -> None:
+        """The references as the compiled tick reads them (the ``references`` cache entry's
+        layout): (idle, valid, pose (7), K_target (36, the clamped desired stiffness), V_d (6),
+        A_d (6), posture); with idle set, the rest is not read."""
+        refs[0] = 1.0 if idle else 0.0
+        refs[1] = 0.0
+        if idle:
+            return
+        if _references_valid(pose, K_des, V_d, A_d, posture):
+            refs[1] = 1.0
+            refs[2:9] = pose
+            refs[9:45] = self._target_stiffness(K_des)
+            refs[45:51] = V_d
+            refs[51:57] = A_d
+            refs[57:] = posture
+
+    @property
+    def references_size(self) -> int:
+        return self._refs_size
+
     # --- update ---------------------------------------------------------------------------------
     def _s(self, context) -> np.ndarray:
         return context.get_discrete_state(self._state_index).value()
@@ -252,20 +288,12 @@ class CartesianImpedanceBase(LeafSystem):
     def _calc_references(self, context, value):
         refs = value.get_mutable_value()
         idle = self._enabled_port.HasValue(context) and not self._enabled_port.Eval(context)[0] >= 0.5
-        refs[0] = 1.0 if idle else 0.0
-        refs[1] = 0.0
         if idle:
+            self.FillReferences(refs, True, None, None, None, None, None)
             return
-        pose, K_des = self._pose_port.Eval(context), self._stiffness_port.Eval(context)
-        V_d, A_d = self._twist_port.Eval(context), self._accel_port.Eval(context)
-        posture = self._posture_port.Eval(context)
-        if _references_valid(pose, K_des, V_d, A_d, posture):
-            refs[1] = 1.0
-            refs[2:9] = pose
-            refs[9:45] = self._target_stiffness(K_des)
-            refs[45:51] = V_d
-            refs[51:57] = A_d
-            refs[57:] = posture
+        self.FillReferences(refs, False, self._pose_port.Eval(context), self._stiffness_port.Eval(context),
+                            self._twist_port.Eval(context), self._accel_port.Eval(context),
+                            self._posture_port.Eval(context))
 
     def _calc_tick_compiled(self, context, s, out, terms):
         """The tick from the model terms in one compiled call (moca_drake.robot.impedance_law: the

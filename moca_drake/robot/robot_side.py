@@ -5,12 +5,9 @@ last torque stage and the frames the operator's quantities are turned into (AddR
 import copy
 from dataclasses import dataclass, field
 import enum
-import math
 
-from numba import njit
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import DiagramBuilder, InputPort, InputPortIndex, LeafSystem, OutputPort
+from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
 from pydrake.systems.primitives import Adder, Demultiplexer, PortSwitch
 
 from moca_drake.primitives import ConstantVector
@@ -20,133 +17,12 @@ from moca_drake.robot.admittance import Admittance, AdmittanceConfig, TorqueFram
 from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
 from moca_drake.robot.cartesian_impedance_base import pose_vector
 from moca_drake.robot.collision_reflex import CollisionReflex, CollisionReflexConfig
-from moca_drake.robot.controller_model import NUM_TERMS, ControllerModel, ModelTerms
+from moca_drake.robot.controller_model import ControllerModel
 from moca_drake.robot.external_torque_observer import ExternalTorqueObserver, ExternalTorqueObserverConfig
 from moca_drake.robot.robot_model import NUM_ARM, RobotModel
+from moca_drake.robot.robot_side_systems import BaseToWorld, ModeToPortIndex, TcpPose, TorqueRateLimiter
+from moca_drake.robot.robot_tick import RobotTick
 from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig, WholeBodyImpedanceController
-
-
-class ModeToPortIndex(LeafSystem):
-    """The mode (0 Locomotion, 1 Manipulation) as a PortSwitch selector: input 1 or 2 (input 0 of a
-    PortSwitch is the selector itself), and as an ``enabled`` flag per mode."""
-
-    def __init__(self):
-        super().__init__()
-        self._mode = self.DeclareVectorInputPort("mode", 1)
-        mode = {self._mode.ticket()}  # recomputed when the mode changes, not every tick
-        self.DeclareAbstractOutputPort("port_index", lambda: AbstractValue.Make(InputPortIndex(1)), self._calc, mode)
-        self.DeclareVectorOutputPort("locomotion_enabled", 1, lambda c, o: o.SetAtIndex(0, 1.0 - self._m(c)), mode)
-        self.DeclareVectorOutputPort("manipulation_enabled", 1, lambda c, o: o.SetAtIndex(0, self._m(c)), mode)
-
-    def _m(self, context) -> float:
-        m = self._mode.Eval(context)[0]
-        return 1.0 if math.isfinite(m) and m >= 0.5 else 0.0
-
-    def _calc(self, context, value):
-        value.set_value(InputPortIndex(2 if self._m(context) else 1))
-
-
-@njit(cache=True)
-def _planar_to_world(f, psi, out):
-    """(F_x, F_y, τ_z) from the base frame into the world: R_z(ψ) on the force."""
-    c, s = math.cos(psi), math.sin(psi)
-    out[0], out[1], out[2] = c * f[0] - s * f[1], s * f[0] + c * f[1], f[2]
-
-
-@njit(cache=True)
-def _stiffness_to_world(K, psi, out):
-    """K_W = R K Rᵀ with R = diag(R_z(ψ), R_z(ψ)), K and K_W 6 x 6 row-major."""
-    c, s = math.cos(psi), math.sin(psi)
-    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    R = np.zeros((6, 6))
-    R[:3, :3] = Rz
-    R[3:, 3:] = Rz
-    out[:] = (R @ K.reshape(6, 6) @ R.T).ravel()
-
-
-class BaseToWorld(LeafSystem):
-    """Operator-side quantities into the world frame: the virtual torque (F_x, F_y, τ_z), given in
-    the base frame, by the measured base yaw; the tele-impedance stiffness, given in the operator's
-    frame, by the yaw at Manipulation entry, the rotation with which the motion planner maps the
-    hand (K_W = R K Rᵀ, R = diag(R_z(ψ0), R_z(ψ0))). The stiffness output thus changes only when
-    the operator's stiffness does, not with every tick of the base's motion."""
-
-    def __init__(self):
-        super().__init__()
-        self._base = self.DeclareVectorInputPort("base_state", 6)
-        self._planar = self.DeclareVectorInputPort("planar_in_base", 3)
-        self._yaw0 = self.DeclareVectorInputPort("stiffness_frame_yaw", 1)
-        self._stiffness = self.DeclareVectorInputPort("stiffness_in_base", 36)
-        self.DeclareVectorOutputPort("planar_in_world", 3, self._calc_planar)
-        self.DeclareVectorOutputPort("stiffness_in_world", 36, self._calc_stiffness,
-                                     {self._yaw0.ticket(), self._stiffness.ticket()})
-
-    def _calc_planar(self, context, output):
-        _planar_to_world(self._planar.Eval(context), self._base.Eval(context)[2], output.get_mutable_value())
-
-    def _calc_stiffness(self, context, output):
-        _stiffness_to_world(self._stiffness.Eval(context), self._yaw0.Eval(context)[0], output.get_mutable_value())
-
-
-class TcpPose(LeafSystem):
-    """The TCP pose (x, y, z, qw, qx, qy, qz) in the world, what the operator's camera view and the
-    motion planner see, read off the ControllerModel's terms (NaN for a broken measurement)."""
-
-    def __init__(self):
-        super().__init__()
-        self._terms = self.DeclareVectorInputPort("model_terms", NUM_TERMS)
-        self.DeclareVectorOutputPort("ee_pose", 7, self._calc, {self._terms.ticket()})
-
-    def _calc(self, context, output):
-        p_WE, q_WE = ModelTerms(self._terms.Eval(context), None).EndEffectorPositionQuaternion()
-        out = output.get_mutable_value()
-        out[:3] = p_WE
-        out[3:] = q_WE if q_WE[0] >= 0.0 else -q_WE  # w ≥ 0
-
-
-@njit(cache=True)
-def _limit_rate(s, u, step, tau_max, out):
-    """TorqueRateLimiter's output from its state s = (last command, has one) and its input u."""
-    n = out.shape[0]
-    if not math.isfinite(u.dot(u)):
-        out[:] = s[:n]
-        return
-    for i in range(n):
-        target = u[i] if s[n] == 0.0 else s[i] + min(max(u[i] - s[i], -step), step)
-        out[i] = min(max(target, -tau_max[i]), tau_max[i])
-
-
-@njit(cache=True)
-def _store_command(tau, s):
-    """TorqueRateLimiter's memory: the command sent, and whether it is one (finite)."""
-    n = tau.shape[0]
-    s[:n] = tau
-    s[n] = 1.0 if math.isfinite(tau.dot(tau)) else 0.0
-
-
-class TorqueRateLimiter(LeafSystem):
-    """The last stage before the Panda: |Δτ| ≤ rate h per tick and |τ| ≤ τ_max; NaN holds the last
-    command. The output is this tick's command, from its input and the last command (the state,
-    which the periodic update sets to what the output computed); the first tick starts from its
-    input (gravity)."""
-
-    def __init__(self, limits, rate: float = 1000.0, period: float = 1e-3):
-        super().__init__()
-        self._tau_max = np.asarray(limits, float)
-        self._step = float(rate) * period
-        self._input = self.DeclareVectorInputPort("torque_in", NUM_ARM)
-        # The last command (7) and whether there is one (1).
-        self._state = self.DeclareDiscreteState(NUM_ARM + 1)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self._output = self.DeclareVectorOutputPort(
-            "torque_out", NUM_ARM, self._calc, {self.discrete_state_ticket(self._state), self._input.ticket()})
-
-    def _calc(self, context, output):
-        _limit_rate(context.get_discrete_state(self._state).value(), self._input.Eval(context), self._step,
-                    self._tau_max, output.get_mutable_value())
-
-    def _update(self, context, discrete_state):
-        _store_command(self._output.Eval(context), discrete_state.get_mutable_value(self._state))
 
 
 @dataclass
@@ -203,6 +79,9 @@ class RobotSide:
     ee_pose: OutputPort  # the TCP pose (7), world
     base_pose: OutputPort  # the base pose (x, y, ψ)
     systems: dict = field(default_factory=dict)  # name -> system
+    # The whole-body controller's stiffness input, which base_to_world's stiffness_in_world feeds (a
+    # filter between the two goes there).
+    stiffness_desired: InputPort | None = None
 
 
 def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_effort_limits,
@@ -237,6 +116,9 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
     model = RobotModel(MakeMocaControllerPlant(reflected_inertia=config.plant.reflected_inertia))
     whole_body = WholeBodyImpedanceController(wb_config, model=model)
     arm = ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant))
+    if getattr(config, "robot_tick", "fused") == "fused":
+        return _AddFusedRobotSide(builder, config, robot_state, base_state, arm_effort_limits, operator_lost,
+                                  link_lost, whole_body, arm, adm_config, wb_config)
     core = AddControlCore(builder, robot_state, base_state, {"whole_body_impedance": whole_body, "arm_impedance": arm},
                           adm_config, add=named)
     controller_model, admittance, observer = core.model, core.admittance, core.observer
@@ -302,12 +184,11 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
         builder.Connect(either("base_stop", base_stops), admittance.get_stop_input_port())
 
     # Locomotion references: hold the TCP where q_ready puts it relative to the arm's base.
-    arm.model.SetState(np.concatenate([np.zeros(3), Q_READY]), np.zeros(10))
-    X_RE = arm.model.EndEffectorPoseInArmBase()
-    for name, port, value in (("arm_pose_reference", arm.get_ee_pose_desired_input_port(), pose_vector(X_RE)),
-                              ("arm_posture_reference", arm.get_posture_desired_input_port(), Q_READY),
+    arm_pose, arm_posture, arm_stiffness = _ArmReferences(arm)
+    for name, port, value in (("arm_pose_reference", arm.get_ee_pose_desired_input_port(), arm_pose),
+                              ("arm_posture_reference", arm.get_posture_desired_input_port(), arm_posture),
                               ("arm_stiffness_reference", arm.get_stiffness_desired_input_port(),
-                               arm.initial_stiffness().ravel()),
+                               arm_stiffness.ravel()),
                               ("whole_body_posture_reference", whole_body.get_posture_desired_input_port(),
                                np.concatenate([np.zeros(3), Q_READY]))):
         source = named(name, ConstantVector(value))
@@ -326,7 +207,84 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
         base_velocity_commanded=admittance.get_base_velocity_commanded_output_port(),
         ee_pose=tcp.GetOutputPort("ee_pose"),
         base_pose=base_demux.get_output_port(0),
-        systems=systems)
+        systems=systems,
+        stiffness_desired=whole_body.get_stiffness_desired_input_port())
+
+
+def _ArmReferences(arm: ArmImpedanceController) -> tuple:
+    """The Locomotion references: hold the TCP where q_ready puts it relative to the arm's base
+    (pose (7) in ΣR, posture (7), stiffness (6 x 6))."""
+    arm.model.SetState(np.concatenate([np.zeros(3), Q_READY]), np.zeros(10))
+    return pose_vector(arm.model.EndEffectorPoseInArmBase()), Q_READY, arm.initial_stiffness()
+
+
+def _AddFusedRobotSide(builder, config, robot_state, base_state, arm_effort_limits, operator_lost, link_lost,
+                       whole_body, arm, adm_config, wb_config) -> RobotSide:
+    """AddRobotSide with its 1 kHz systems as one RobotTick (moca_drake.robot.robot_tick): the same
+    tick, the same outputs; the admittance (300 Hz), the frames' rotation and the switches of
+    the base's torques stay systems of their own."""
+    systems = {}
+
+    def named(name, system):
+        systems[name] = builder.AddNamedSystem(name, system)
+        return systems[name]
+
+    arm_pose, arm_posture, arm_stiffness = _ArmReferences(arm)
+    tick = named("robot_tick", RobotTick(
+        whole_body, arm, arm_pose=arm_pose, arm_posture=arm_posture, arm_stiffness=arm_stiffness,
+        whole_body_posture=np.concatenate([np.zeros(3), Q_READY]), effort_limits=arm_effort_limits,
+        torque_rate=wb_config.limits.torque_rate_limit, reflex=config.reflex, link_lost=link_lost is not None))
+    admittance = named("admittance", Admittance(adm_config))
+    selector = named("mode_selector", ModeToPortIndex())
+    to_world = named("base_to_world", BaseToWorld())
+    zero3 = named("zero3", ConstantVector(np.zeros(3)))
+    base_demux = named("base_state_split", Demultiplexer([3, 3]))
+    builder.Connect(robot_state, tick.get_robot_state_input_port())
+    builder.Connect(base_state, admittance.get_base_state_measured_input_port())
+    builder.Connect(base_state, base_demux.get_input_port())
+    builder.Connect(base_state, to_world.GetInputPort("base_state"))
+    builder.Connect(selector.GetOutputPort("manipulation_enabled"), tick.get_mode_input_port())
+    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), tick.get_stiffness_desired_input_port())
+    vir_switch = named("virtual_torque_switch", PortSwitch(3))
+    ext_switch = named("external_torque_switch", PortSwitch(3))
+    for switch in (vir_switch, ext_switch):
+        switch.DeclareInputPort("locomotion")
+        switch.DeclareInputPort("manipulation")
+        builder.Connect(selector.GetOutputPort("port_index"), switch.get_port_selector_input_port())
+    builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
+    builder.Connect(tick.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
+    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
+    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
+    builder.Connect(tick.get_base_external_torque_estimated_output_port() if wb_config.coupled
+                    else zero3.get_output_port(), ext_switch.GetInputPort("manipulation"))
+    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
+    # What stops the base: the reflex, a lost link (both also stop the controllers, inside the
+    # tick) and a lost operator, summed: at or above 0.5 (NaN too) is a stop.
+    if link_lost is not None:
+        builder.Connect(link_lost, tick.get_link_lost_input_port())
+    base_stops = (([tick.get_reflex_output_port()] if config.reflex is not None else [])
+                  + ([link_lost] if link_lost is not None else [])
+                  + ([operator_lost] if operator_lost is not None else []))
+    if len(base_stops) == 1:
+        builder.Connect(base_stops[0], admittance.get_stop_input_port())
+    elif base_stops:
+        adder = named("base_stop", Adder(len(base_stops), 1))
+        for i, port in enumerate(base_stops):
+            builder.Connect(port, adder.get_input_port(i))
+        builder.Connect(adder.get_output_port(), admittance.get_stop_input_port())
+    return RobotSide(
+        virtual_torque=to_world.GetInputPort("planar_in_base"),
+        mode=selector.GetInputPort("mode"),
+        ee_pose_desired=tick.get_ee_pose_desired_input_port(),
+        ee_twist_desired=tick.get_ee_twist_desired_input_port(),
+        stiffness=to_world.GetInputPort("stiffness_in_base"),
+        stiffness_frame_yaw=to_world.GetInputPort("stiffness_frame_yaw"),
+        arm_torque=tick.get_arm_torque_commanded_output_port(),
+        base_velocity_commanded=admittance.get_base_velocity_commanded_output_port(),
+        ee_pose=tick.get_ee_pose_output_port(),
+        base_pose=base_demux.get_output_port(0),
+        systems=systems,
+        stiffness_desired=tick.get_stiffness_desired_input_port())
 
 
 class ArmController(enum.Enum):

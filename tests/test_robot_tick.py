@@ -1,0 +1,141 @@
+"""RobotTick (the robot side's 1 kHz systems in one LeafSystem) against the same robot side built
+as one system per component: the same tick, so the same numbers to the last digit, in a harness
+that reaches every branch of the tick (both modes and the switch between them, a moving target,
+the reflex tripping, the link lost and back, a non-finite measurement) and in a scenario's loop."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, TrajectorySource, ZeroOrderHold
+from pydrake.trajectories import PiecewisePolynomial
+
+from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from moca_drake.app.scenarios import BuildScenario
+from moca_drake.plant.models import Q_READY
+from moca_drake.robot.collision_reflex import CollisionReflexConfig
+from moca_drake.robot.impedance import stiffness_matrix
+from moca_drake.robot.robot_model import RobotModel
+from moca_drake.robot.robot_side import AddRobotSide
+from moca_drake.robot.robot_tick import RobotTick
+from moca_drake.teleoperation import TeleoperationConfig
+
+#: What the harness compares, by the name the components give it and the name RobotTick gives it.
+COMPARED = {"arm_torque": (("torque_rate_limiter", "torque_out"), ("robot_tick", "arm_torque_commanded")),
+            "law": (("arm_torque_switch", "value"), ("robot_tick", "arm_torque_law")),
+            "fault": (("whole_body_impedance", "fault"), ("robot_tick", "impedance_fault")),
+            "tau_ext": (("external_torque_observer", "external_torque_estimated"),
+                        ("robot_tick", "external_torque_estimated")),
+            "wrench": (("external_torque_observer", "ee_wrench_estimated"), ("robot_tick", "ee_wrench_estimated")),
+            "reflex": (("collision_reflex", "status"), ("robot_tick", "status")),
+            "ee_pose": (("tcp_pose", "ee_pose"), ("robot_tick", "ee_pose"))}
+
+
+def _harness(robot_tick: str, thresholds, nan_at=None):
+    """The robot side alone on a measured state that sweeps about q_ready (the arm moving, the
+    base turning), with a mode that switches to Manipulation at 0.1 s and back at 0.35 s, a TCP
+    target moving in a circle, and a link lost over [0.2, 0.25) s; ``nan_at``: the measurement
+    NaN for one tick from then."""
+    builder = DiagramBuilder()
+    times = np.arange(0.0, 0.6, 0.01)
+    q = np.array([np.concatenate([[0.3 * t, 0.1 * t, 0.2 * np.sin(t)], Q_READY + 0.2 * np.sin(3 * t + np.arange(7))])
+                  for t in times])
+    x = np.hstack([q, np.gradient(q, times, axis=0)])
+    if nan_at is not None:
+        x[np.searchsorted(times, nan_at)] = np.nan
+    sweep = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, x.T)))
+    state = builder.AddSystem(ZeroOrderHold(1e-3, 20))
+    builder.Connect(sweep.get_output_port(), state.get_input_port())
+    select = np.zeros((6, 20))
+    select[:3, :3], select[3:, 10:13] = np.eye(3), np.eye(3)
+    base = builder.AddSystem(MatrixGain(select))
+    builder.Connect(state.get_output_port(), base.get_input_port())
+    link = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        [0.0, 0.2, 0.25, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]]))))
+    config = TeleoperationConfig(robot_tick=robot_tick)
+    config.reflex = CollisionReflexConfig(joint_torque_thresholds=list(thresholds))
+    side = AddRobotSide(builder, config, state.get_output_port(), base.get_output_port(),
+                        RobotModel().arm_effort_limits, link_lost=link.get_output_port())
+    mode = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        [0.0, 0.1, 0.35, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]]))))
+    builder.Connect(mode.get_output_port(), side.mode)
+    ts = np.arange(0.0, 0.61, 0.05)
+    pose = np.array([[0.5 + 0.05 * np.cos(4 * t), 0.05 * np.sin(4 * t), 0.6, 0.0, 1.0, 0.0, 0.0] for t in ts])
+    # The target and its derivative (14), split into the pose (7) and the twist [ṗ; 0].
+    target = builder.AddSystem(TrajectorySource(PiecewisePolynomial.CubicShapePreserving(ts, pose.T), 1))
+    take_pose, take_twist = np.zeros((7, 14)), np.zeros((6, 14))
+    take_pose[:, :7], take_twist[:3, 7:10] = np.eye(7), np.eye(3)
+    pose_port, twist = builder.AddSystem(MatrixGain(take_pose)), builder.AddSystem(MatrixGain(take_twist))
+    for gain in (pose_port, twist):
+        builder.Connect(target.get_output_port(), gain.get_input_port())
+    builder.Connect(pose_port.get_output_port(), side.ee_pose_desired)
+    for port, value in ((side.virtual_torque, [15.0, -5.0, 2.0]), (side.stiffness_frame_yaw, [0.1]),
+                        (side.stiffness, stiffness_matrix(900.0, 40.0).ravel())):
+        builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float))).get_output_port(), port)
+    builder.Connect(twist.get_output_port(), side.ee_twist_desired)
+    return builder.Build(), side
+
+
+def _samples(diagram, side, steps):
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    context = simulator.get_context()
+    ports = {}
+    for key, candidates in COMPARED.items():
+        for name, port in candidates:
+            if name in side.systems and side.systems[name].HasOutputPort(port):
+                ports[key] = side.systems[name].GetOutputPort(port)
+    ports["base_velocity"] = side.base_velocity_commanded
+    out = {key: [] for key in ports}
+    for k in range(1, steps + 1):
+        simulator.AdvanceTo(k * 1e-3)
+        for key, port in ports.items():
+            out[key].append(port.Eval(port.get_system().GetMyContextFromRoot(context)).copy())
+    return {key: np.array(v) for key, v in out.items()}
+
+
+@pytest.mark.parametrize("thresholds, nan_at", [([1e9] * 7, None), ([3.0] * 7, None), ([1e9] * 7, 0.15)],
+                         ids=["no trip", "reflex trips", "a NaN measurement"])
+def test_the_fused_tick_is_the_components_tick_to_the_digit(thresholds, nan_at):
+    a = _samples(*_harness("systems", thresholds, nan_at), 500)
+    b = _samples(*_harness("fused", thresholds, nan_at), 500)
+    assert set(a) == set(b) == set(COMPARED) | {"base_velocity"}
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    # The harness reached what it is for: the law in both modes (a moving command), the stop.
+    torque = b["arm_torque"]
+    assert np.ptp(torque[100:200], axis=0).max() > 0.1  # Manipulation, a moving target
+    if thresholds[0] < 1e3:
+        assert b["reflex"][-1, 0] == 1.0  # tripped, and latched
+    if nan_at is not None:
+        assert b["fault"][int(nan_at * 1e3) + 1, 0] == 1.0  # the whole-body law's safe command, at once
+        assert np.all(np.isfinite(torque))  # NaN never reaches the arm
+
+
+def test_the_loop_logs_the_same_with_either_robot_side():
+    """door_opening through Locomotion, the switch and the reach for the handle (4.5 s): every
+    logged signal and the plant's state equal to the digit with either build."""
+    logs = {}
+    for robot_tick in ("systems", "fused"):
+        config = LoadScenario(ScenarioPath("door_opening"))
+        config.settings = dict(config.settings, robot_tick=robot_tick)
+        run = BuildScenario(config)
+        run.Advance(4.5)
+        logs[robot_tick] = run.Log()
+    a, b = logs["systems"], logs["fused"]
+    assert set(a) == set(b)
+    for key in a:
+        if not key.endswith(".columns"):
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert b["mode"][-1, 0] == 1.0  # it reached Manipulation
+    assert len(b["t"]) > 200
+
+
+def test_robot_tick_refuses_a_period_unlike_its_own():
+    from moca_drake.robot.arm_impedance import ArmImpedanceConfig, ArmImpedanceController
+    from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
+
+    with pytest.raises(ValueError, match="arm's period"):
+        RobotTick(WholeBodyImpedanceController(), ArmImpedanceController(ArmImpedanceConfig(period=2e-3)),
+                  arm_pose=np.zeros(7), arm_posture=Q_READY, arm_stiffness=np.eye(6), whole_body_posture=np.zeros(10),
+                  effort_limits=np.ones(7), torque_rate=1000.0)
