@@ -51,6 +51,9 @@ from moca_drake.app import kernels
 from moca_drake.plant.controller_plant import ArmEffortLimits, MakeMocaControllerPlant
 from moca_drake.plant.grasp import AdvanceWithGrasp
 from moca_drake.plant.moca_plant import AddMocaPlant, MocaPlantConfig
+from moca_drake.robot.chain_kernels import _terms_or_nan
+from moca_drake.robot.controller_model import NUM_TERMS, T_B, T_G, T_M
+from moca_drake.robot.robot_model import NUM_DOF, RobotModel
 
 LOCKSTEP, STRICT = "lockstep", "strict"
 #: drake-franka-driver's damping in its fallback controller (SetGainsForJointStiffnessErrorToTorque).
@@ -87,15 +90,15 @@ def CheckTorqueCommand(msg, effort_limits) -> str | None:
                 "both must be 0 in torque mode")
     if msg.num_joint_torque != NUM_ARM or len(msg.joint_torque) != NUM_ARM:
         return f"num_joint_torque {msg.num_joint_torque}: the Panda has {NUM_ARM} joints"
-    tau = np.asarray(msg.joint_torque, float)
-    bad = np.flatnonzero(~np.isfinite(tau))
-    if bad.size:
-        return f"joint_torque[{int(bad[0])}] = {tau[bad[0]]} is not finite"
-    over = np.flatnonzero(np.abs(tau) > effort_limits * (1.0 + 1e-9))
-    if over.size:
-        i = int(over[0])
-        return (f"joint_torque[{i}] = {tau[i]:.3g} N m beyond the Panda's limit of {effort_limits[i]:g} N m "
-                "(tau_J_range_violation)")
+    # Seven numbers: plain Python is quicker than numpy's array calls here (once a 1 ms cycle).
+    torque = msg.joint_torque
+    for i, tau in enumerate(torque):
+        if not math.isfinite(tau):
+            return f"joint_torque[{i}] = {float(tau)} is not finite"
+    for i, (tau, limit) in enumerate(zip(torque, effort_limits)):
+        if abs(tau) > limit * (1.0 + 1e-9):
+            return (f"joint_torque[{i}] = {tau:.3g} N m beyond the Panda's limit of {limit:g} N m "
+                    "(tau_J_range_violation)")
     return None
 
 
@@ -331,10 +334,15 @@ class ArmModel:
     against gravity, and the arm's rows of its rigid body dynamics."""
 
     def __init__(self, reflected_inertia: bool = True):
-        self._plant = plant = MakeMocaControllerPlant(reflected_inertia=reflected_inertia).plant
+        controller = MakeMocaControllerPlant(reflected_inertia=reflected_inertia)
+        self._plant = plant = controller.plant
         self.limits = ArmEffortLimits(plant)
         self._context = plant.CreateDefaultContext()
         self._q = np.zeros(plant.num_positions())
+        # The dynamics terms from the model's compiled chain (moca_drake.robot.compiled_model: equal
+        # to the plant's to round-off, in one compiled call instead of three of the plant's queries).
+        self._chain = RobotModel(controller).compiled.terms_arguments
+        self._terms = np.empty(NUM_TERMS)
 
     def gravity(self, q_arm) -> np.ndarray:
         """g(q_arm): the joint torque that holds the arm still."""
@@ -345,11 +353,11 @@ class ArmModel:
     def dynamics(self, q, v, v_next, h) -> np.ndarray:
         """[M(q) (v_next - v)/h + C(q, v) v - tau_g(q)] over the arm's joints, for q, v over the base
         and the arm: the joint torque that step took, less what the model applies itself."""
-        plant, context = self._plant, self._context
-        plant.SetPositionsAndVelocities(context, np.concatenate([q, v]))
-        rows = (plant.CalcMassMatrix(context) @ ((v_next - v) / h) + plant.CalcBiasTerm(context)
-                - plant.CalcGravityGeneralizedForces(context))
-        return rows[3:]
+        terms, n = self._terms, NUM_DOF
+        _terms_or_nan(*self._chain, np.concatenate([q, v]), terms)
+        # M (v_next - v)/h + C(q, v) v + g(q), g the torque that holds the model against gravity.
+        rows = terms[T_M:T_M + n * n].reshape(n, n) @ ((v_next - v) / h) + terms[T_B:T_B + n] + terms[T_G:T_G + n]
+        return rows[NUM_DOF - NUM_ARM:]
 
 
 def MakeLcmSimulatedRobot(scene: str, lcm: DrakeLcm, plant_config=None, config: LcmSimConfig | None = None,
