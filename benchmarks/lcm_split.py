@@ -7,7 +7,9 @@ served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one
 
 - ``controller_us_per_tick``: wall time per tick of the controller's side (StatusDrivenStepper.
   step: LCM handling, the tick's AdvanceTo, the command's encoding), the stand-in robot's own
-  time left out; ``realtime_factor_unpaced`` = 1000 / that.
+  time left out, its mean and its p99, p99.9 and largest; ``realtime_factor_unpaced`` = 1000 /
+  the mean; ``mode_at_end`` 1 when the run reached Manipulation (door_opening does after about
+  3.2 s: ``--seconds 8`` times both modes).
 - ``held_status_us_per_tick_one_call`` and ``..._per_tick_calls``: the same diagram with a status
   that does not change, advanced 1 s in one AdvanceTo and in 1000 (one per tick): the
   controllers' own cost, and what calling AdvanceTo once per tick adds (the Simulator
@@ -59,8 +61,9 @@ def _publish(lcm, arm, base, k, moving=True):
     lcm.Publish(CHANNELS["status"], arm.encode())
 
 
-def Measure(scenario_name: str, seconds: float) -> dict:
+def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused") -> dict:
     scenario = LoadScenario(ScenarioPath(scenario_name))
+    scenario.settings = dict(scenario.settings, robot_tick=robot_tick)
     lcm = DrakeLcm("memq://")
     simulator, teleop, stepper, _, _ = MakeLcmController(scenario, lcm)
     arm, base = _status_messages()
@@ -69,13 +72,15 @@ def Measure(scenario_name: str, seconds: float) -> dict:
     for k in range(warm):
         _publish(lcm, arm, base, k)
         stepper.step(0.0)
-    spent = 0.0
+    ticks = np.empty(n)
     for k in range(warm, warm + n):
         _publish(lcm, arm, base, k)
         start = time.perf_counter()
         stepper.step(0.0)
-        spent += time.perf_counter() - start
-    per_tick = 1e6 * spent / n
+        ticks[k - warm] = time.perf_counter() - start
+    per_tick = 1e6 * float(np.mean(ticks))
+    mode = teleop["mode_switch"]
+    manipulation = float(mode.GetOutputPort("mode").Eval(mode.GetMyContextFromRoot(simulator.get_context()))[0])
     # The same diagram, the status held: its own cost, in one call and in one call per tick.
     _publish(lcm, arm, base, warm + n, moving=False)
     lcm.HandleSubscriptions(0)
@@ -100,6 +105,10 @@ def Measure(scenario_name: str, seconds: float) -> dict:
         return round(1e6 * (time.perf_counter() - start) / reps, 1)
 
     return {"scenario": scenario_name, "ticks": n, "controller_us_per_tick": round(per_tick, 1),
+            "controller_us_per_tick_p99": round(1e6 * float(np.percentile(ticks, 99)), 1),
+            "controller_us_per_tick_p99_9": round(1e6 * float(np.percentile(ticks, 99.9)), 1),
+            "controller_us_per_tick_max": round(1e6 * float(np.max(ticks)), 1),
+            "mode_at_end": manipulation,
             "realtime_factor_unpaced": round(1000.0 / per_tick, 2),
             "held_status_us_per_tick_one_call": round(one_call, 1),
             "held_status_us_per_tick_calls": round(per_call, 1),
@@ -112,8 +121,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="door_opening")
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--robot-tick", choices=("fused", "systems", "both"), default="fused",
+                        help="the robot side's 1 kHz systems fused (the default) or one system each; both: "
+                             "each in turns, three rounds, and the ratio of the medians of their mean ticks")
     args = parser.parse_args()
-    print(json.dumps(Measure(args.scenario, args.seconds), indent=2))
+    if args.robot_tick != "both":
+        print(json.dumps(Measure(args.scenario, args.seconds, args.robot_tick), indent=2))
+        return
+    # In turns, three rounds (the machine's speed drifts by tens of percent between minutes): the
+    # ratio of the medians of the mean ticks, and each round's.
+    rounds = [{build: Measure(args.scenario, args.seconds, build) for build in ("systems", "fused")} for _ in range(3)]
+    median = {build: float(np.median([r[build]["controller_us_per_tick"] for r in rounds])) for build in ("systems", "fused")}
+    print(json.dumps({**rounds[-1]["fused"], "systems": rounds[-1]["systems"],
+                      "mean_tick_us_per_round": [{b: r[b]["controller_us_per_tick"] for b in r} for r in rounds],
+                      "tick_ratio_fused_over_systems": round(median["fused"] / median["systems"], 3)}, indent=2))
 
 
 if __name__ == "__main__":
