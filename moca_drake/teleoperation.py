@@ -64,7 +64,9 @@ class TeleoperationConfig:
     # "fused": the robot side's 1 kHz systems as one LeafSystem, one compiled call a tick
     # (moca_drake.robot.robot_tick); "systems": one system per component (ControllerModel, the two
     # impedance controllers, the switch, the torque-rate limiter, the observer, the reflex, the TCP
-    # pose), the same tick to the last digit (tests/test_robot_tick.py), slower.
+    # pose), the same tick to the last digit (tests/test_robot_tick.py), slower. The fused tick
+    # needs the controllers and the reflex at the observer's period (1 ms); other periods build
+    # the systems.
     robot_tick: str = "fused"
     # The collision reflex on the observer's τ̂_ext (robot/collision_reflex.py), on by default as on
     # the Panda; None leaves it out. The grasp draws a captured object in over GraspConfig.draw_time,

@@ -28,14 +28,17 @@ COMPARED = {"arm_torque": (("torque_rate_limiter", "torque_out"), ("robot_tick",
                         ("robot_tick", "external_torque_estimated")),
             "wrench": (("external_torque_observer", "ee_wrench_estimated"), ("robot_tick", "ee_wrench_estimated")),
             "reflex": (("collision_reflex", "status"), ("robot_tick", "status")),
-            "ee_pose": (("tcp_pose", "ee_pose"), ("robot_tick", "ee_pose"))}
+            "ee_pose": (("tcp_pose", "ee_pose"), ("robot_tick", "ee_pose")),
+            "base_torque": (("whole_body_impedance", "base_virtual_torque"), ("robot_tick", "base_virtual_torque")),
+            "base_external": (("external_torque_observer", "base_external_torque_estimated"),
+                              ("robot_tick", "base_external_torque_estimated"))}
 
 
-def _harness(robot_tick: str, thresholds, nan_at=None):
+def _harness(robot_tick: str, thresholds, nan_at=None, controller="coupled"):
     """The robot side alone on a measured state that sweeps about q_ready (the arm moving, the
     base turning), with a mode that switches to Manipulation at 0.1 s and back at 0.35 s, a TCP
-    target moving in a circle, and a link lost over [0.2, 0.25) s; ``nan_at``: the measurement
-    NaN for one tick from then."""
+    target moving in a circle, and a link lost over [0.2, 0.25) s; ``nan_at``: the sweep's knot
+    there NaN, so the measurement is NaN on the 20 ticks of the two segments about it."""
     builder = DiagramBuilder()
     times = np.arange(0.0, 0.6, 0.01)
     q = np.array([np.concatenate([[0.3 * t, 0.1 * t, 0.2 * np.sin(t)], Q_READY + 0.2 * np.sin(3 * t + np.arange(7))])
@@ -52,7 +55,7 @@ def _harness(robot_tick: str, thresholds, nan_at=None):
     builder.Connect(state.get_output_port(), base.get_input_port())
     link = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
         [0.0, 0.2, 0.25, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]]))))
-    config = TeleoperationConfig(robot_tick=robot_tick)
+    config = TeleoperationConfig(robot_tick=robot_tick, controller=controller)
     config.reflex = CollisionReflexConfig(joint_torque_thresholds=list(thresholds))
     side = AddRobotSide(builder, config, state.get_output_port(), base.get_output_port(),
                         RobotModel().arm_effort_limits, link_lost=link.get_output_port())
@@ -94,22 +97,35 @@ def _samples(diagram, side, steps):
     return {key: np.array(v) for key, v in out.items()}
 
 
-@pytest.mark.parametrize("thresholds, nan_at", [([1e9] * 7, None), ([3.0] * 7, None), ([1e9] * 7, 0.15)],
-                         ids=["no trip", "reflex trips", "a NaN measurement"])
-def test_the_fused_tick_is_the_components_tick_to_the_digit(thresholds, nan_at):
-    a = _samples(*_harness("systems", thresholds, nan_at), 500)
-    b = _samples(*_harness("fused", thresholds, nan_at), 500)
+NO_TRIP = [1e9] * 7
+#: The harness's τ̂_ext on joint 5 stays under 5 N m in Locomotion and reaches 11 N m in Manipulation.
+TRIP_IN_MANIPULATION = [1e9] * 4 + [8.0] + [1e9] * 2
+
+
+@pytest.mark.parametrize("thresholds, nan_at, controller", [
+    (NO_TRIP, None, "coupled"), (TRIP_IN_MANIPULATION, None, "coupled"), (NO_TRIP, 0.15, "coupled"),
+    (NO_TRIP, 0.05, "coupled"), (NO_TRIP, None, "decoupled")],
+    ids=["no trip", "reflex trips in Manipulation", "NaN in Manipulation", "NaN in Locomotion", "decoupled"])
+def test_the_fused_tick_is_the_components_tick_to_the_digit(thresholds, nan_at, controller):
+    a = _samples(*_harness("systems", thresholds, nan_at, controller), 500)
+    b = _samples(*_harness("fused", thresholds, nan_at, controller), 500)
     assert set(a) == set(b) == set(COMPARED) | {"base_velocity"}
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    # The harness reached what it is for: the law in both modes (a moving command), the stop.
-    torque = b["arm_torque"]
-    assert np.ptp(torque[100:200], axis=0).max() > 0.1  # Manipulation, a moving target
-    if thresholds[0] < 1e3:
-        assert b["reflex"][-1, 0] == 1.0  # tripped, and latched
+    # The harness reached what it is for: the law in Manipulation on a moving target, the stop.
+    law, torque = b["law"], b["arm_torque"]
+    tripped = b["reflex"][-1, 0] == 1.0
+    if thresholds is TRIP_IN_MANIPULATION:
+        assert tripped and 0.1 < b["reflex"][-1, 2] < 0.35  # tripped in Manipulation, and latched
+    else:
+        assert not tripped
+        assert np.ptp(law[110:190], axis=0).max() > 0.5  # the law follows the moving target
     if nan_at is not None:
-        assert b["fault"][int(nan_at * 1e3) + 1, 0] == 1.0  # the whole-body law's safe command, at once
+        k = int(round(nan_at * 1e3))
+        assert np.all(b["fault"][k - 5:k + 5, 0] == 1.0)  # the whole-body controller's flag, either mode
         assert np.all(np.isfinite(torque))  # NaN never reaches the arm
+    if controller == "decoupled":
+        assert np.all(b["base_torque"] == 0.0)
 
 
 def test_the_loop_logs_the_same_with_either_robot_side():

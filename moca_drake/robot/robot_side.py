@@ -116,7 +116,8 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
     model = RobotModel(MakeMocaControllerPlant(reflected_inertia=config.plant.reflected_inertia))
     whole_body = WholeBodyImpedanceController(wb_config, model=model)
     arm = ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant))
-    if getattr(config, "robot_tick", "fused") == "fused":
+    periods = {wb_config.period, config.arm.period} | ({config.reflex.period} if config.reflex is not None else set())
+    if getattr(config, "robot_tick", "fused") == "fused" and periods == {ExternalTorqueObserverConfig().period}:
         return _AddFusedRobotSide(builder, config, robot_state, base_state, arm_effort_limits, operator_lost,
                                   link_lost, whole_body, arm, adm_config, wb_config)
     core = AddControlCore(builder, robot_state, base_state, {"whole_body_impedance": whole_body, "arm_impedance": arm},

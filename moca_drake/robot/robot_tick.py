@@ -54,24 +54,28 @@ _RESIDUAL = slice(_OBS.start + _OBS_R.start, _OBS.start + _OBS_R.stop)  # τ̂_e
 _TAU = slice(MEMORY_SIZE, MEMORY_SIZE + NUM_ARM)  # the command sent (the last stage's)
 _LAW = slice(_TAU.stop, _TAU.stop + NUM_ARM)  # the mode's law, before the last stage
 _TERMS = slice(_LAW.stop, _LAW.stop + NUM_TERMS)  # the controller plant's terms at the measured state
-TICK_SIZE = _TERMS.stop
+# The whole-body controller's fault as its output gives it: an idle controller at rest is not
+# ticked, but its output still says whether the measurement is broken (CartesianImpedanceBase).
+_WB_FAULT = _TERMS.stop
+TICK_SIZE = _WB_FAULT + 1
 _R0, _TA0 = _OBS_R.start, _TAU_ARM.start
 _I = (_WB.start, _ARM.start, _LIM.start, _OBS.start, _REFLEX, _STATUS.start, _COUNT, _TAU.start, _LAW.start,
-      _TERMS.start)
+      _TERMS.start, _WB_FAULT)
 
 
 @njit(cache=True)
 def _controller_tick(law, chain, params, terms, refs, enabled, stop, s, out):
     """One impedance controller's tick (impedance_law._compiled_tick_refs) from its memory s into
     out; an idle controller at rest is skipped (its tick would change nothing a later tick reads:
-    CartesianImpedanceBase._update)."""
+    CartesianImpedanceBase._update); True if it was ticked."""
     if not enabled and not stop and _at_rest(s):
-        return
+        return False
     (dK_max, dtau_max, tau_max, safe_damping, dynamics_ticks, zeta, angle_axis, max_position_error,
      max_orientation_error, K_n, D_n, m_adm, d_adm, min_eigenvalue, speed_limits) = params
     _compiled_tick_refs(law, terms, s, out, refs, stop, chain, dK_max, dtau_max, tau_max, safe_damping,
                         dynamics_ticks, zeta, angle_axis, max_position_error, max_orientation_error, K_n, D_n,
                         m_adm, d_adm, min_eigenvalue, speed_limits)
+    return True
 
 
 @njit(cache=True)
@@ -80,14 +84,18 @@ def _robot_tick(x, P, parent, kind, frames, frame_body, a0, mode, stop, t, memor
     """One tick of the robot side from the measured state x (the chain's arrays P..a0 give its
     terms), the memory and the references into ``out`` (TICK_SIZE: the next memory, the command,
     the law's torque, the terms); the stages as the module says."""
-    wb0, arm0, lim0, obs0, reflex0, status0, count0, tau0, law0, terms0 = _I
+    wb0, arm0, lim0, obs0, reflex0, status0, count0, tau0, law0, terms0, wb_fault = _I
     n, m = MEMORY_SIZE, _STATE_SIZE
     terms = out[terms0:terms0 + NUM_TERMS]
     _terms_or_nan(P, parent, kind, frames, frame_body, a0, x, terms)
     manipulation = math.isfinite(mode) and mode >= 0.5
     out[:n] = memory
-    _controller_tick(wb_law, wb_chain, wb_params, terms, wb_refs, manipulation, stop, memory[wb0:wb0 + m],
-                     out[wb0:wb0 + m])
+    if _controller_tick(wb_law, wb_chain, wb_params, terms, wb_refs, manipulation, stop, memory[wb0:wb0 + m],
+                        out[wb0:wb0 + m]):
+        out[wb_fault] = out[wb0 + _FAULT]
+    else:  # idle at rest: its output's fault is the measurement's (the tick it was not given says so)
+        q, v = terms[:NUM_DOF], terms[NUM_DOF:2 * NUM_DOF]
+        out[wb_fault] = 0.0 if math.isfinite(q.dot(q) + v.dot(v)) else 1.0
     _controller_tick(arm_law, arm_chain, arm_params, terms, arm_refs, not manipulation, stop, memory[arm0:arm0 + m],
                      out[arm0:arm0 + m])
     active = wb0 if manipulation else arm0
@@ -236,8 +244,10 @@ class RobotTick(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
-        # The terms for the TCP pose, which the operator's side reads, depend on the measured state
-        # alone, not on the operator's references (the tick computes its own, in its kernel).
+        # The terms for the TCP pose and the wrench estimate depend on the measured state alone, not
+        # on the operator's references (as the ControllerModel's and the observer's did): no
+        # feedthrough from those, and no whole tick when the 300 Hz admittance asks for the wrench
+        # between ticks. The tick computes its own, in its kernel.
         self._terms = self.DeclareCacheEntry(
             "model_terms", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(NUM_TERMS)),
                                          calc=self._calc_terms), {self._state_port.ticket()})
@@ -248,12 +258,13 @@ class RobotTick(LeafSystem):
             {p.ticket() for p in (self._pose_port, self._twist_port, self._stiffness_port, self._mode_port)})
         self._tick = self.DeclareCacheEntry(
             "tick", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(TICK_SIZE)), calc=self._calc_tick),
-            {self.all_input_ports_ticket(), memory_ticket, self.cache_entry_ticket(self._wb_refs.cache_index())})
+            {self.all_input_ports_ticket(), memory_ticket, self.time_ticket(),  # the reflex stamps its trip
+             self.cache_entry_ticket(self._wb_refs.cache_index())})
         tick = {self.cache_entry_ticket(self._tick.cache_index())}
         terms = {self.cache_entry_ticket(self._terms.cache_index())}
         self._wrench = self.DeclareCacheEntry(
             "wrench_and_base_torque", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(9)),
-                                                    calc=self._calc_wrench), tick)
+                                                    calc=self._calc_wrench), terms | {memory_ticket})
         wrench = {self.cache_entry_ticket(self._wrench.cache_index())}
 
         def sliced(name, part, prerequisites):
@@ -270,7 +281,7 @@ class RobotTick(LeafSystem):
         self._law_out = sliced("arm_torque_law", ("tick", _LAW), tick)
         self._base_out = sliced("base_virtual_torque",
                                 ("tick", slice(_WB.start + _TAU_BASE.start, _WB.start + _TAU_BASE.stop)), tick)
-        self._fault_out = sliced("impedance_fault", ("tick", slice(_WB.start + _FAULT, _WB.start + _FAULT + 1)), tick)
+        self._fault_out = sliced("impedance_fault", ("tick", slice(_WB_FAULT, _WB_FAULT + 1)), tick)
         self._ee_pose_out = self.DeclareVectorOutputPort(
             "ee_pose", 7, lambda c, o: _tcp_pose(self._terms.Eval(c), o.get_mutable_value()), terms)
         self._tau_ext_out = sliced("external_torque_estimated", ("memory", _RESIDUAL), {memory_ticket})
@@ -383,5 +394,5 @@ class RobotTick(LeafSystem):
     def _calc_wrench(self, context, value):
         out = value.get_mutable_value()
         out[:] = 0.0
-        _wrench_from_terms(self._tick.Eval(context)[_TERMS],
+        _wrench_from_terms(self._terms.Eval(context),
                            context.get_discrete_state(self._memory).value()[_RESIDUAL], self._lambda2, out)
