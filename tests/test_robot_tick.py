@@ -6,7 +6,7 @@ the reflex tripping, the link lost and back, a non-finite measurement) and in a 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, TrajectorySource, ZeroOrderHold
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -34,6 +34,25 @@ COMPARED = {"arm_torque": (("torque_rate_limiter", "torque_out"), ("robot_tick",
                               ("robot_tick", "base_external_torque_estimated"))}
 
 
+class _BetweenTicks(LeafSystem):
+    """Reads its input at every 1 ms + 0.5 ms."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorInputPort("u", 7)
+        self.DeclarePeriodicPublishEvent(1e-3, 5e-4, self._read)
+
+    def _read(self, context):
+        self.get_input_port().Eval(context)
+
+
+def _sampled(builder, source, period, size):
+    """``source`` through a zero-order hold of ``period``."""
+    source, hold = builder.AddSystem(source), builder.AddSystem(ZeroOrderHold(period, size))
+    builder.Connect(source.get_output_port(), hold.get_input_port())
+    return hold
+
+
 def _harness(robot_tick: str, thresholds, nan_at=None, controller="coupled"):
     """The robot side alone on a measured state that sweeps about q_ready (the arm moving, the
     base turning), with a mode that switches to Manipulation at 0.1 s and back at 0.35 s, a TCP
@@ -53,19 +72,21 @@ def _harness(robot_tick: str, thresholds, nan_at=None, controller="coupled"):
     select[:3, :3], select[3:, 10:13] = np.eye(3), np.eye(3)
     base = builder.AddSystem(MatrixGain(select))
     builder.Connect(state.get_output_port(), base.get_input_port())
-    link = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
-        [0.0, 0.2, 0.25, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]]))))
+    # The time-varying sources are sampled, as the loop's human side and link monitor hold their
+    # outputs in discrete state (a source of the time would recompute the tick at every new time).
+    link = _sampled(builder, TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        [0.0, 0.2, 0.25, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]]))), 1e-3, 1)
     config = TeleoperationConfig(robot_tick=robot_tick, controller=controller)
     config.reflex = CollisionReflexConfig(joint_torque_thresholds=list(thresholds))
     side = AddRobotSide(builder, config, state.get_output_port(), base.get_output_port(),
                         RobotModel().arm_effort_limits, link_lost=link.get_output_port())
-    mode = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
-        [0.0, 0.1, 0.35, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]]))))
+    mode = _sampled(builder, TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        [0.0, 0.1, 0.35, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]]))), 1 / 80, 1)
     builder.Connect(mode.get_output_port(), side.mode)
     ts = np.arange(0.0, 0.61, 0.05)
     pose = np.array([[0.5 + 0.05 * np.cos(4 * t), 0.05 * np.sin(4 * t), 0.6, 0.0, 1.0, 0.0, 0.0] for t in ts])
     # The target and its derivative (14), split into the pose (7) and the twist [ṗ; 0].
-    target = builder.AddSystem(TrajectorySource(PiecewisePolynomial.CubicShapePreserving(ts, pose.T), 1))
+    target = _sampled(builder, TrajectorySource(PiecewisePolynomial.CubicShapePreserving(ts, pose.T), 1), 1 / 80, 14)
     take_pose, take_twist = np.zeros((7, 14)), np.zeros((6, 14))
     take_pose[:, :7], take_twist[:3, 7:10] = np.eye(7), np.eye(3)
     pose_port, twist = builder.AddSystem(MatrixGain(take_pose)), builder.AddSystem(MatrixGain(take_twist))
@@ -76,6 +97,9 @@ def _harness(robot_tick: str, thresholds, nan_at=None, controller="coupled"):
                         (side.stiffness, stiffness_matrix(900.0, 40.0).ravel())):
         builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float))).get_output_port(), port)
     builder.Connect(twist.get_output_port(), side.ee_twist_desired)
+    # The command read half-way between the ticks, as the 300 Hz admittance reads the base's torque:
+    # the tick is then computed after an update, and serves the next.
+    builder.Connect(side.arm_torque, builder.AddSystem(_BetweenTicks()).get_input_port())
     return builder.Build(), side
 
 
@@ -117,6 +141,7 @@ def test_the_fused_tick_is_the_components_tick_to_the_digit(thresholds, nan_at, 
     tripped = b["reflex"][-1, 0] == 1.0
     if thresholds is TRIP_IN_MANIPULATION:
         assert tripped and 0.1 < b["reflex"][-1, 2] < 0.35  # tripped in Manipulation, and latched
+        assert b["reflex"][-1, 2] * 1e3 == pytest.approx(round(b["reflex"][-1, 2] * 1e3), abs=1e-9)  # at a tick
     else:
         assert not tripped
         assert np.ptp(law[110:190], axis=0).max() > 0.5  # the law follows the moving target
@@ -155,3 +180,31 @@ def test_robot_tick_refuses_a_period_unlike_its_own():
         RobotTick(WholeBodyImpedanceController(), ArmImpedanceController(ArmImpedanceConfig(period=2e-3)),
                   arm_pose=np.zeros(7), arm_posture=Q_READY, arm_stiffness=np.eye(6), whole_body_posture=np.zeros(10),
                   effort_limits=np.ones(7), torque_rate=1000.0)
+
+
+def test_the_reflex_stamps_its_trip_with_the_updates_time():
+    """A tick computed between two ticks (the 300 Hz admittance reads the base's torque there) and
+    used by the next update: the trip's time is that update's, as CollisionReflex's."""
+    from moca_drake.robot.arm_impedance import ArmImpedanceController
+    from moca_drake.robot.robot_side import _ArmReferences
+    from moca_drake.robot.robot_tick import _RESIDUAL, _STATUS
+    from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceController
+
+    arm = ArmImpedanceController()
+    pose, posture, stiffness = _ArmReferences(arm)
+    tick = RobotTick(WholeBodyImpedanceController(), arm, arm_pose=pose, arm_posture=posture, arm_stiffness=stiffness,
+                     whole_body_posture=np.r_[np.zeros(3), Q_READY], effort_limits=RobotModel().arm_effort_limits,
+                     torque_rate=1000.0, reflex=CollisionReflexConfig())
+    context = tick.CreateDefaultContext()
+    for port, value in ((tick.get_robot_state_input_port(), np.r_[np.zeros(3), Q_READY, np.zeros(10)]),
+                        (tick.get_mode_input_port(), [1.0]),
+                        (tick.get_ee_pose_desired_input_port(), [0.5, 0.0, 0.6, 0.0, 1.0, 0.0, 0.0]),
+                        (tick.get_ee_twist_desired_input_port(), np.zeros(6)),
+                        (tick.get_stiffness_desired_input_port(), stiffness_matrix(500.0, 30.0).ravel())):
+        port.FixValue(context, value)
+    context.get_mutable_discrete_state(0).get_mutable_value()[_RESIDUAL] = 100.0  # beyond every threshold
+    context.SetTime(0.0103333)
+    tick.get_base_virtual_torque_output_port().Eval(context)
+    context.SetTime(0.011)
+    status = tick.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0).value()[_STATUS]
+    assert status[0] == 1.0 and status[2] == 0.011

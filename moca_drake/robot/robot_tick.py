@@ -258,8 +258,7 @@ class RobotTick(LeafSystem):
             {p.ticket() for p in (self._pose_port, self._twist_port, self._stiffness_port, self._mode_port)})
         self._tick = self.DeclareCacheEntry(
             "tick", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(TICK_SIZE)), calc=self._calc_tick),
-            {self.all_input_ports_ticket(), memory_ticket, self.time_ticket(),  # the reflex stamps its trip
-             self.cache_entry_ticket(self._wb_refs.cache_index())})
+            {self.all_input_ports_ticket(), memory_ticket, self.cache_entry_ticket(self._wb_refs.cache_index())})
         tick = {self.cache_entry_ticket(self._tick.cache_index())}
         terms = {self.cache_entry_ticket(self._terms.cache_index())}
         self._wrench = self.DeclareCacheEntry(
@@ -385,7 +384,13 @@ class RobotTick(LeafSystem):
                     self._ticks_needed, value.get_mutable_value())
 
     def _update(self, context, discrete_state):
-        discrete_state.get_mutable_value(self._memory)[:] = self._tick.Eval(context)[:MEMORY_SIZE]
+        memory = discrete_state.get_mutable_value(self._memory)
+        tripped = memory[_REFLEX] == 0.0
+        memory[:] = self._tick.Eval(context)[:MEMORY_SIZE]
+        if tripped and memory[_REFLEX] != 0.0:
+            # The trip's time is the update's, as CollisionReflex's (the tick does not depend on the
+            # time: computed between ticks, for the admittance or the log, it serves the next one).
+            memory[_STATUS.start + 2] = context.get_time()
 
     def _initialize(self, context, discrete_state):
         memory = discrete_state.get_mutable_value(self._memory)
