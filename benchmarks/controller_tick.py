@@ -321,6 +321,9 @@ def drake_idc_loop(ticks: int) -> dict:
     return _time_loop(builder.Build(), ticks)
 
 
+ROUNDS = 5
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ticks", type=int, default=5000)
@@ -332,11 +335,11 @@ def main() -> None:
     # robot_side_*_systems: the same robot side as one system per component.
     loops = {"robot_side_locomotion": [], "robot_side_manipulation": [], "robot_side_locomotion_systems": [],
              "robot_side_manipulation_systems": [], "drake_idc_loop": []}
-    for _ in range(3):
+    for _ in range(ROUNDS):  # in turns: the machine's speed drifts between seconds
         for build, suffix in (("fused", ""), ("systems", "_systems")):
-            loops[f"robot_side_locomotion{suffix}"].append(robot_side(False, n // 3, build))
-            loops[f"robot_side_manipulation{suffix}"].append(robot_side(True, n // 3, build))
-        loops["drake_idc_loop"].append(drake_idc_loop(n // 3))
+            loops[f"robot_side_locomotion{suffix}"].append(robot_side(False, n // ROUNDS, build))
+            loops[f"robot_side_manipulation{suffix}"].append(robot_side(True, n // ROUNDS, build))
+        loops["drake_idc_loop"].append(drake_idc_loop(n // ROUNDS))
     for name, runs in loops.items():
         result[f"{name}_us_median"] = round(float(np.median([r["median_us"] for r in runs])), 1)
     result["robot_side_goal_us"] = ROBOT_SIDE_GOAL_US
