@@ -70,10 +70,10 @@ def test_a_change_to_a_callee_in_another_module_reaches_its_cached_caller(tmp_pa
 
 def test_the_key_covers_the_kernels_callees_and_constants_and_not_the_command_line():
     sources = {str(p.relative_to(numba_cache.PACKAGE_DIR)) for p in numba_cache.KernelSources()}
-    # The whole-body tick (cartesian_impedance_base) calls the laws of impedance.py and the chain of
-    # compiled_model.py, and reads NUM_ARM/NUM_DOF from robot_model.py (no kernel of its own).
-    for name in ("robot/cartesian_impedance_base.py", "robot/impedance.py", "robot/compiled_model.py",
-                 "robot/robot_model.py", "rotations.py", "human/tele_impedance.py"):
+    # The fused robot tick (robot_tick) calls the laws of impedance_law.py and impedance.py and the
+    # chain of chain_kernels.py, and reads NUM_ARM/NUM_DOF from robot_model.py (no kernel of its own).
+    for name in ("robot/robot_tick.py", "robot/impedance_law.py", "robot/impedance.py", "robot/chain_kernels.py",
+                 "robot/compiled_model.py", "robot/robot_model.py", "rotations.py", "human/tele_impedance.py"):
         assert name in sources
     for name in ("cli.py", "scenarios.py", "analysis/figures.py"):
         assert name not in sources
