@@ -15,6 +15,8 @@ served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one
   controllers' own cost, and what calling AdvanceTo once per tick adds (the Simulator
   redetermines the witness functions of every system at the end of each call: about 2 µs per
   Python system).
+- ``plant_only_us_per_step``: the scene's plant alone, timed in the same run (benchmarks/plant_only.py),
+  and ``controller_tick_over_plant_only_step``: the figures of two machines compare as ratios.
 - ``decode_us``: per message, the receivers' decoding and checks (moca_drake.devices.lcm_robot.
   DecodeArmStatus, DecodeSignal: the generated decoder, run once in LCM's callback), against the
   deep copy of a Python message that Drake's LcmSubscriberSystem of a Python type makes at its
@@ -37,6 +39,7 @@ from moca_drake.app.lcm_controller import MakeLcmController
 from moca_drake.devices.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmStatus, DecodeSignal
 from moca_drake.plant.models import Q_READY
 from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from plant_only import HeldPlant
 
 
 def _status_messages():
@@ -104,7 +107,16 @@ def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused") -> di
             f(*args)
         return round(1e6 * (time.perf_counter() - start) / reps, 1)
 
+    # The reference, timed in the same run: the scene's plant alone (benchmarks/plant_only.py), so
+    # that another machine's figures compare as ratios.
+    held = HeldPlant(scenario.scene)
+    held.advance(0.05)
+    start = time.perf_counter()
+    held.advance(0.3)
+    plant_us = 1e6 * (time.perf_counter() - start) / 300
     return {"scenario": scenario_name, "ticks": n, "controller_us_per_tick": round(per_tick, 1),
+            "plant_only_us_per_step": round(plant_us, 1),
+            "controller_tick_over_plant_only_step": round(per_tick / plant_us, 2),
             "controller_us_per_tick_p99": round(1e6 * float(np.percentile(ticks, 99)), 1),
             "controller_us_per_tick_p99_9": round(1e6 * float(np.percentile(ticks, 99.9)), 1),
             "controller_us_per_tick_max": round(1e6 * float(np.max(ticks)), 1),
