@@ -6,7 +6,7 @@ the reflex tripping, the link lost and back, a non-finite measurement) and in a 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, TrajectorySource, ZeroOrderHold
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -32,18 +32,6 @@ COMPARED = {"arm_torque": (("torque_rate_limiter", "torque_out"), ("robot_tick",
             "base_torque": (("whole_body_impedance", "base_virtual_torque"), ("robot_tick", "base_virtual_torque")),
             "base_external": (("external_torque_observer", "base_external_torque_estimated"),
                               ("robot_tick", "base_external_torque_estimated"))}
-
-
-class _BetweenTicks(LeafSystem):
-    """Reads its input at every 1 ms + 0.5 ms."""
-
-    def __init__(self):
-        super().__init__()
-        self.DeclareVectorInputPort("u", 7)
-        self.DeclarePeriodicPublishEvent(1e-3, 5e-4, self._read)
-
-    def _read(self, context):
-        self.get_input_port().Eval(context)
 
 
 def _sampled(builder, source, period, size):
@@ -97,9 +85,6 @@ def _harness(robot_tick: str, thresholds, nan_at=None, controller="coupled"):
                         (side.stiffness, stiffness_matrix(900.0, 40.0).ravel())):
         builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float))).get_output_port(), port)
     builder.Connect(twist.get_output_port(), side.ee_twist_desired)
-    # The command read half-way between the ticks, as the 300 Hz admittance reads the base's torque:
-    # the tick is then computed after an update, and serves the next.
-    builder.Connect(side.arm_torque, builder.AddSystem(_BetweenTicks()).get_input_port())
     return builder.Build(), side
 
 

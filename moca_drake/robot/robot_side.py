@@ -87,10 +87,13 @@ class RobotSide:
 def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_effort_limits,
                  operator_lost=None, link_lost=None) -> RobotSide:
     """Adds the robot side of Fig. 2 to ``builder``, configured by ``config`` (a
-    TeleoperationConfig: its controller, admittance, whole_body, arm, reflex and plant.reflected_inertia (the controllers' model as the plant); not modified), and returns its ports and
-    systems: the ControllerModel, the arm (Locomotion) and whole-body (Manipulation) impedance
-    controllers with their references, the mode's switches, the final torque-rate limiter, the
-    external-torque observer, the admittance (and the collision reflex if ``config.reflex``).
+    TeleoperationConfig: its controller, admittance, whole_body, arm, reflex, robot_tick and
+    plant.reflected_inertia (the controllers' model as the plant); not modified), and returns its
+    ports and systems: the 1 kHz part (the ControllerModel, the arm (Locomotion) and whole-body
+    (Manipulation) impedance controllers with their references, the switch between their torques,
+    the final torque-rate limiter, the external-torque observer, the collision reflex if
+    ``config.reflex``, the TCP pose), as one RobotTick (``robot_tick: fused``, the default) or one
+    system each; the admittance, the frames' rotation and the switches of the base's torques.
 
     ``robot_state`` is an output port of the measured (q, v) of base and arm (20), ``base_state`` of
     the base's (x, y, ψ, ẋ, ẏ, ψ̇); ``arm_effort_limits`` the Panda's torque limits. ``operator_lost``
@@ -116,49 +119,139 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
     model = RobotModel(MakeMocaControllerPlant(reflected_inertia=config.plant.reflected_inertia))
     whole_body = WholeBodyImpedanceController(wb_config, model=model)
     arm = ArmImpedanceController(config.arm, model=RobotModel(model.controller_plant))
-    periods = {wb_config.period, config.arm.period} | ({config.reflex.period} if config.reflex is not None else set())
-    if getattr(config, "robot_tick", "fused") == "fused" and periods == {ExternalTorqueObserverConfig().period}:
-        return _AddFusedRobotSide(builder, config, robot_state, base_state, arm_effort_limits, operator_lost,
-                                  link_lost, whole_body, arm, adm_config, wb_config)
-    core = AddControlCore(builder, robot_state, base_state, {"whole_body_impedance": whole_body, "arm_impedance": arm},
-                          adm_config, add=named)
-    controller_model, admittance, observer = core.model, core.admittance, core.observer
-    limiter = named("torque_rate_limiter", TorqueRateLimiter(arm_effort_limits, wb_config.limits.torque_rate_limit))
     selector = named("mode_selector", ModeToPortIndex())
-    tcp = named("tcp_pose", TcpPose())
     to_world = named("base_to_world", BaseToWorld())
-    zero3 = named("zero3", ConstantVector(np.zeros(3)))
-    zero6 = named("zero6", ConstantVector(np.zeros(6)))
     base_demux = named("base_state_split", Demultiplexer([3, 3]))
-    builder.Connect(controller_model.get_model_terms_output_port(), tcp.GetInputPort("model_terms"))
     builder.Connect(base_state, base_demux.get_input_port())
     builder.Connect(base_state, to_world.GetInputPort("base_state"))
+    # The fused tick runs every system at the observer's period; other periods build the systems.
+    periods = {wb_config.period, config.arm.period} | ({config.reflex.period} if config.reflex is not None else set())
+    add = (_AddRobotTick if getattr(config, "robot_tick", "fused") == "fused"
+           and periods == {ExternalTorqueObserverConfig().period} else _AddRobotSystems)
+    fast = add(builder, named, config, robot_state, base_state, arm_effort_limits, link_lost, whole_body, arm,
+               adm_config, selector)
+    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), fast.stiffness_desired)
 
-    arm_switch = named("arm_torque_switch", PortSwitch(NUM_ARM))
+    # The base's torques by the mode: the operator's lean (Locomotion); the whole-body law's and the
+    # observer's τ_ext,v (Manipulation; zero for the decoupled controller).
+    admittance = fast.admittance
+    zero3 = named("zero3", ConstantVector(np.zeros(3)))
     vir_switch = named("virtual_torque_switch", PortSwitch(3))
     ext_switch = named("external_torque_switch", PortSwitch(3))
-    for switch in (arm_switch, vir_switch, ext_switch):
+    for switch in (vir_switch, ext_switch):
         switch.DeclareInputPort("locomotion")
         switch.DeclareInputPort("manipulation")
         builder.Connect(selector.GetOutputPort("port_index"), switch.get_port_selector_input_port())
+    builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
+    builder.Connect(fast.base_virtual_torque, vir_switch.GetInputPort("manipulation"))
+    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
+    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
+    builder.Connect(fast.base_external_torque if wb_config.coupled else zero3.get_output_port(),
+                    ext_switch.GetInputPort("manipulation"))
+    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
+    # What stops the base: what stops the controllers (the reflex, a lost link) and a lost operator.
+    base_stops = fast.arm_stops + ([operator_lost] if operator_lost is not None else [])
+    if base_stops:
+        builder.Connect(_Summed(builder, named, "base_stop", base_stops), admittance.get_stop_input_port())
+    return RobotSide(
+        virtual_torque=to_world.GetInputPort("planar_in_base"),
+        mode=selector.GetInputPort("mode"),
+        ee_pose_desired=fast.ee_pose_desired,
+        ee_twist_desired=fast.ee_twist_desired,
+        stiffness=to_world.GetInputPort("stiffness_in_base"),
+        stiffness_frame_yaw=to_world.GetInputPort("stiffness_frame_yaw"),
+        arm_torque=fast.arm_torque,
+        base_velocity_commanded=admittance.get_base_velocity_commanded_output_port(),
+        ee_pose=fast.ee_pose,
+        base_pose=base_demux.get_output_port(0),
+        systems=systems,
+        stiffness_desired=fast.stiffness_desired)
+
+
+@dataclass
+class _FastPart:
+    """What the robot side's 1 kHz part gives the rest of AddRobotSide."""
+
+    admittance: Admittance
+    arm_torque: OutputPort  # to the Panda
+    base_virtual_torque: OutputPort  # the whole-body law's (Manipulation)
+    base_external_torque: OutputPort  # the observer's τ_ext,v
+    arm_stops: list  # the output ports that stop the controllers (reflex, link lost): they stop the base too
+    ee_pose: OutputPort
+    ee_pose_desired: InputPort
+    ee_twist_desired: InputPort
+    stiffness_desired: InputPort  # the whole-body controller's, in the world frame
+
+
+def _Summed(builder, named, name, ports) -> OutputPort:
+    """``ports`` summed by an Adder ``name`` (at or above 0.5, NaN too, is a stop), or the one port."""
+    if len(ports) == 1:
+        return ports[0]
+    adder = named(name, Adder(len(ports), 1))
+    for i, port in enumerate(ports):
+        builder.Connect(port, adder.get_input_port(i))
+    return adder.get_output_port()
+
+
+def _ArmReferences(arm: ArmImpedanceController) -> tuple:
+    """The Locomotion references: hold the TCP where q_ready puts it relative to the arm's base
+    (pose (7) in ΣR, posture (7), stiffness (6 x 6))."""
+    arm.model.SetState(np.concatenate([np.zeros(3), Q_READY]), np.zeros(10))
+    return pose_vector(arm.model.EndEffectorPoseInArmBase()), Q_READY, arm.initial_stiffness()
+
+
+def _AddRobotTick(builder, named, config, robot_state, base_state, arm_effort_limits, link_lost, whole_body, arm,
+                  adm_config, selector) -> _FastPart:
+    """The 1 kHz part as one RobotTick (moca_drake.robot.robot_tick): the same tick, the same
+    outputs, the reflex and a lost link stopping the controllers inside it."""
+    arm_pose, arm_posture, arm_stiffness = _ArmReferences(arm)
+    tick = named("robot_tick", RobotTick(
+        whole_body, arm, arm_pose=arm_pose, arm_posture=arm_posture, arm_stiffness=arm_stiffness,
+        whole_body_posture=np.concatenate([np.zeros(3), Q_READY]), effort_limits=arm_effort_limits,
+        torque_rate=whole_body.config.limits.torque_rate_limit, reflex=config.reflex,
+        link_lost=link_lost is not None))
+    admittance = named("admittance", Admittance(adm_config))
+    builder.Connect(robot_state, tick.get_robot_state_input_port())
+    builder.Connect(base_state, admittance.get_base_state_measured_input_port())
+    builder.Connect(selector.GetOutputPort("manipulation_enabled"), tick.get_mode_input_port())
+    if link_lost is not None:
+        builder.Connect(link_lost, tick.get_link_lost_input_port())
+    return _FastPart(
+        admittance=admittance, arm_torque=tick.get_arm_torque_commanded_output_port(),
+        base_virtual_torque=tick.get_base_virtual_torque_output_port(),
+        base_external_torque=tick.get_base_external_torque_estimated_output_port(),
+        arm_stops=(([tick.get_reflex_output_port()] if config.reflex is not None else [])
+                   + ([link_lost] if link_lost is not None else [])),
+        ee_pose=tick.get_ee_pose_output_port(), ee_pose_desired=tick.get_ee_pose_desired_input_port(),
+        ee_twist_desired=tick.get_ee_twist_desired_input_port(),
+        stiffness_desired=tick.get_stiffness_desired_input_port())
+
+
+def _AddRobotSystems(builder, named, config, robot_state, base_state, arm_effort_limits, link_lost, whole_body, arm,
+                     adm_config, selector) -> _FastPart:
+    """The 1 kHz part as one system per component (AddControlCore, the switch between the
+    controllers' torques, the torque-rate limiter, the reflex, the TCP pose, the references)."""
+    core = AddControlCore(builder, robot_state, base_state, {"whole_body_impedance": whole_body, "arm_impedance": arm},
+                          adm_config, add=named)
+    controller_model, observer = core.model, core.observer
+    limiter = named("torque_rate_limiter", TorqueRateLimiter(arm_effort_limits,
+                                                             whole_body.config.limits.torque_rate_limit))
+    tcp = named("tcp_pose", TcpPose())
+    zero6 = named("zero6", ConstantVector(np.zeros(6)))
+    builder.Connect(controller_model.get_model_terms_output_port(), tcp.GetInputPort("model_terms"))
+    arm_switch = named("arm_torque_switch", PortSwitch(NUM_ARM))
+    arm_switch.DeclareInputPort("locomotion")
+    arm_switch.DeclareInputPort("manipulation")
+    builder.Connect(selector.GetOutputPort("port_index"), arm_switch.get_port_selector_input_port())
     builder.Connect(arm.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("locomotion"))
     builder.Connect(whole_body.get_arm_torque_commanded_output_port(), arm_switch.GetInputPort("manipulation"))
     builder.Connect(arm_switch.get_output_port(), limiter.GetInputPort("torque_in"))
     # The Panda's joint-torque sensing: the command within the effort limits is what the arm applies.
     builder.Connect(limiter.GetOutputPort("torque_out"), observer.get_arm_torque_measured_input_port())
-    builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
-    builder.Connect(whole_body.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
-    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
-    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
-    builder.Connect(observer.get_base_external_torque_estimated_output_port() if wb_config.coupled
-                    else zero3.get_output_port(), ext_switch.GetInputPort("manipulation"))
-    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
     builder.Connect(selector.GetOutputPort("locomotion_enabled"), arm.get_enabled_input_port())
     builder.Connect(selector.GetOutputPort("manipulation_enabled"), whole_body.get_enabled_input_port())
-    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), whole_body.get_stiffness_desired_input_port())
     # What stops the controllers (their safe command: gravity plus joint damping, zero base torque):
-    # the collision reflex, and a lost link to the robot (LCM, moca_drake.devices.lcm_robot). What stops the
-    # base: those, and a lost operator. Several are summed: at or above 0.5 (NaN too) is a stop.
+    # the collision reflex, and a lost link to the robot (LCM, moca_drake.devices.lcm_robot).
     arm_stops = []
     if config.reflex is not None:
         reflex = named("collision_reflex", CollisionReflex(config.reflex))
@@ -167,23 +260,10 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
         arm_stops.append(reflex.get_reflex_output_port())
     if link_lost is not None:
         arm_stops.append(link_lost)
-
-    def either(name, ports):
-        if len(ports) == 1:
-            return ports[0]
-        adder = named(name, Adder(len(ports), 1))
-        for i, port in enumerate(ports):
-            builder.Connect(port, adder.get_input_port(i))
-        return adder.get_output_port()
-
     if arm_stops:
-        stop = either("arm_stop", arm_stops)
+        stop = _Summed(builder, named, "arm_stop", arm_stops)
         for port in (whole_body.get_stop_input_port(), arm.get_stop_input_port()):
             builder.Connect(stop, port)
-    base_stops = arm_stops + ([operator_lost] if operator_lost is not None else [])
-    if base_stops:
-        builder.Connect(either("base_stop", base_stops), admittance.get_stop_input_port())
-
     # Locomotion references: hold the TCP where q_ready puts it relative to the arm's base.
     arm_pose, arm_posture, arm_stiffness = _ArmReferences(arm)
     for name, port, value in (("arm_pose_reference", arm.get_ee_pose_desired_input_port(), arm_pose),
@@ -197,95 +277,14 @@ def AddRobotSide(builder: DiagramBuilder, config, robot_state, base_state, arm_e
     for port in (arm.get_ee_twist_desired_input_port(), arm.get_ee_acceleration_desired_input_port(),
                  whole_body.get_ee_acceleration_desired_input_port()):
         builder.Connect(zero6.get_output_port(), port)
-    return RobotSide(
-        virtual_torque=to_world.GetInputPort("planar_in_base"),
-        mode=selector.GetInputPort("mode"),
+    return _FastPart(
+        admittance=core.admittance, arm_torque=limiter.GetOutputPort("torque_out"),
+        base_virtual_torque=whole_body.get_base_virtual_torque_output_port(),
+        base_external_torque=observer.get_base_external_torque_estimated_output_port(),
+        arm_stops=arm_stops, ee_pose=tcp.GetOutputPort("ee_pose"),
         ee_pose_desired=whole_body.get_ee_pose_desired_input_port(),
         ee_twist_desired=whole_body.get_ee_twist_desired_input_port(),
-        stiffness=to_world.GetInputPort("stiffness_in_base"),
-        stiffness_frame_yaw=to_world.GetInputPort("stiffness_frame_yaw"),
-        arm_torque=limiter.GetOutputPort("torque_out"),
-        base_velocity_commanded=admittance.get_base_velocity_commanded_output_port(),
-        ee_pose=tcp.GetOutputPort("ee_pose"),
-        base_pose=base_demux.get_output_port(0),
-        systems=systems,
         stiffness_desired=whole_body.get_stiffness_desired_input_port())
-
-
-def _ArmReferences(arm: ArmImpedanceController) -> tuple:
-    """The Locomotion references: hold the TCP where q_ready puts it relative to the arm's base
-    (pose (7) in ΣR, posture (7), stiffness (6 x 6))."""
-    arm.model.SetState(np.concatenate([np.zeros(3), Q_READY]), np.zeros(10))
-    return pose_vector(arm.model.EndEffectorPoseInArmBase()), Q_READY, arm.initial_stiffness()
-
-
-def _AddFusedRobotSide(builder, config, robot_state, base_state, arm_effort_limits, operator_lost, link_lost,
-                       whole_body, arm, adm_config, wb_config) -> RobotSide:
-    """AddRobotSide with its 1 kHz systems as one RobotTick (moca_drake.robot.robot_tick): the same
-    tick, the same outputs; the admittance (300 Hz), the frames' rotation and the switches of
-    the base's torques stay systems of their own."""
-    systems = {}
-
-    def named(name, system):
-        systems[name] = builder.AddNamedSystem(name, system)
-        return systems[name]
-
-    arm_pose, arm_posture, arm_stiffness = _ArmReferences(arm)
-    tick = named("robot_tick", RobotTick(
-        whole_body, arm, arm_pose=arm_pose, arm_posture=arm_posture, arm_stiffness=arm_stiffness,
-        whole_body_posture=np.concatenate([np.zeros(3), Q_READY]), effort_limits=arm_effort_limits,
-        torque_rate=wb_config.limits.torque_rate_limit, reflex=config.reflex, link_lost=link_lost is not None))
-    admittance = named("admittance", Admittance(adm_config))
-    selector = named("mode_selector", ModeToPortIndex())
-    to_world = named("base_to_world", BaseToWorld())
-    zero3 = named("zero3", ConstantVector(np.zeros(3)))
-    base_demux = named("base_state_split", Demultiplexer([3, 3]))
-    builder.Connect(robot_state, tick.get_robot_state_input_port())
-    builder.Connect(base_state, admittance.get_base_state_measured_input_port())
-    builder.Connect(base_state, base_demux.get_input_port())
-    builder.Connect(base_state, to_world.GetInputPort("base_state"))
-    builder.Connect(selector.GetOutputPort("manipulation_enabled"), tick.get_mode_input_port())
-    builder.Connect(to_world.GetOutputPort("stiffness_in_world"), tick.get_stiffness_desired_input_port())
-    vir_switch = named("virtual_torque_switch", PortSwitch(3))
-    ext_switch = named("external_torque_switch", PortSwitch(3))
-    for switch in (vir_switch, ext_switch):
-        switch.DeclareInputPort("locomotion")
-        switch.DeclareInputPort("manipulation")
-        builder.Connect(selector.GetOutputPort("port_index"), switch.get_port_selector_input_port())
-    builder.Connect(to_world.GetOutputPort("planar_in_world"), vir_switch.GetInputPort("locomotion"))
-    builder.Connect(tick.get_base_virtual_torque_output_port(), vir_switch.GetInputPort("manipulation"))
-    builder.Connect(vir_switch.get_output_port(), admittance.get_virtual_torque_input_port())
-    builder.Connect(zero3.get_output_port(), ext_switch.GetInputPort("locomotion"))
-    builder.Connect(tick.get_base_external_torque_estimated_output_port() if wb_config.coupled
-                    else zero3.get_output_port(), ext_switch.GetInputPort("manipulation"))
-    builder.Connect(ext_switch.get_output_port(), admittance.get_external_torque_input_port())
-    # What stops the base: the reflex, a lost link (both also stop the controllers, inside the
-    # tick) and a lost operator, summed: at or above 0.5 (NaN too) is a stop.
-    if link_lost is not None:
-        builder.Connect(link_lost, tick.get_link_lost_input_port())
-    base_stops = (([tick.get_reflex_output_port()] if config.reflex is not None else [])
-                  + ([link_lost] if link_lost is not None else [])
-                  + ([operator_lost] if operator_lost is not None else []))
-    if len(base_stops) == 1:
-        builder.Connect(base_stops[0], admittance.get_stop_input_port())
-    elif base_stops:
-        adder = named("base_stop", Adder(len(base_stops), 1))
-        for i, port in enumerate(base_stops):
-            builder.Connect(port, adder.get_input_port(i))
-        builder.Connect(adder.get_output_port(), admittance.get_stop_input_port())
-    return RobotSide(
-        virtual_torque=to_world.GetInputPort("planar_in_base"),
-        mode=selector.GetInputPort("mode"),
-        ee_pose_desired=tick.get_ee_pose_desired_input_port(),
-        ee_twist_desired=tick.get_ee_twist_desired_input_port(),
-        stiffness=to_world.GetInputPort("stiffness_in_base"),
-        stiffness_frame_yaw=to_world.GetInputPort("stiffness_frame_yaw"),
-        arm_torque=tick.get_arm_torque_commanded_output_port(),
-        base_velocity_commanded=admittance.get_base_velocity_commanded_output_port(),
-        ee_pose=tick.get_ee_pose_output_port(),
-        base_pose=base_demux.get_output_port(0),
-        systems=systems,
-        stiffness_desired=tick.get_stiffness_desired_input_port())
 
 
 class ArmController(enum.Enum):
