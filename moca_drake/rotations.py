@@ -98,3 +98,42 @@ def rotation_exp(w: np.ndarray) -> np.ndarray:
     k = np.asarray(w, float) / theta
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
+
+
+@njit(cache=True)
+def _quaternion_rotation(q):
+    """quaternion_to_rotation compiled (the same arithmetic), for a quaternion whose norm is not ~0
+    (the caller's to check)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    R[1, 0], R[1, 1], R[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    R[2, 0], R[2, 1], R[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return R
+
+
+@njit(cache=True)
+def _rotation_log(R):
+    """rotation_log compiled (the same arithmetic)."""
+    q = np.empty(4)
+    quaternion_into(R, q)
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out = np.empty(3)
+    n = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 if n < 1e-12 else 2.0 * math.atan2(n, w) / n
+    out[0], out[1], out[2] = k * x, k * y, k * z
+    return out
+
+
+@njit(cache=True)
+def _rotation_exp(w):
+    """rotation_exp compiled (the same arithmetic: the norm as numpy's, √(w·w))."""
+    theta = math.sqrt(np.dot(w, w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = w / theta
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -k[2], k[1], k[2], -k[0], -k[1], k[0]
+    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)

@@ -108,6 +108,24 @@ def ArmJointAngles(R_T8: np.ndarray, R_UA: np.ndarray, R_FA: np.ndarray, R_H: np
     return np.array([-a, -b, c, -e, f, -g, h])
 
 
+@njit(cache=True)
+def _euler_yxz_compiled(R):
+    """_euler_yxz compiled (the same arithmetic), for finite R."""
+    b = math.asin(max(-1.0, min(1.0, -R[1, 2])))
+    return math.atan2(R[0, 2], R[2, 2]), b, math.atan2(R[1, 0], R[1, 1])
+
+
+@njit(cache=True)
+def _arm_joint_angles(R_T8, R_UA, R_FA, R_H):
+    """ArmJointAngles compiled (the same products, BLAS calls as numpy's)."""
+    a, b, c = _euler_yxz_compiled(R_T8.T @ R_UA)
+    e, _, f = _euler_yxz_compiled(R_UA.T @ R_FA)
+    g, h, _ = _euler_yxz_compiled(R_FA.T @ R_H)
+    q = np.empty(7)
+    q[0], q[1], q[2], q[3], q[4], q[5], q[6] = -a, -b, c, -e, f, -g, h
+    return q
+
+
 def ArmSegmentRotations(q: np.ndarray, R_T8: np.ndarray = np.eye(3)):
     """(R_UA, R_FA, R_H) in the world from the joint angles (inverse of ArmJointAngles)."""
     R_UA = R_T8 @ _rot(_AXES[0], q[0]) @ _rot(_AXES[1], q[1]) @ _rot(_AXES[2], q[2])
@@ -226,6 +244,15 @@ class ArmModel:
         first_moved = np.array([1, 1, 1, 2, 2, 3, 3])[:, None]
         self._moves_insert = (self._insert_seg[None, :] >= first_moved).astype(float)
         self._moves_origin = (self._origin_seg[None, :] >= first_moved).astype(float)
+        self._lengths = np.array([geometry.upper_arm, geometry.forearm, geometry.hand_center])
+
+    @property
+    def kernel_arguments(self) -> tuple:
+        """The arm's constant arguments of _endpoint_stiffness after (q, a_cc, R_T8, p_shoulder),
+        rcond last excluded: (lengths, axes, origin_seg, origin, insert_seg, insert, muscle_stiffness,
+        moves_origin, moves_insert)."""
+        return (self._lengths, _AXES, self._origin_seg, self._origin, self._insert_seg, self._insert,
+                self.muscle_stiffness, self._moves_origin, self._moves_insert)
 
     def frames(self, q: np.ndarray, R_T8: np.ndarray = np.eye(3), p_shoulder: np.ndarray = np.zeros(3)):
         """Joint positions (7, 3), world joint axes (7, 3), segment rotations (4) and origins (4),
@@ -279,12 +306,9 @@ class ArmModel:
                            pinv_rcond: float = 1e-6) -> np.ndarray:
         """Eq. (17): K̂_h = J_a⁺ᵀ (J_muscᵀ a_cc K_syn J_musc) J_a⁺, 3 x 3, in the world frame
         (computed by a compiled kernel; ``endpoint_stiffness_reference`` is the same in numpy)."""
-        g = self.geometry
         return _endpoint_stiffness(
             np.asarray(q, float), float(a_cc), np.ascontiguousarray(R_T8, dtype=float),
-            np.asarray(p_shoulder, float), np.array([g.upper_arm, g.forearm, g.hand_center]), _AXES,
-            self._origin_seg, self._origin, self._insert_seg, self._insert, self.muscle_stiffness,
-            self._moves_origin, self._moves_insert, pinv_rcond)
+            np.asarray(p_shoulder, float), *self.kernel_arguments, pinv_rcond)
 
     def endpoint_stiffness_reference(self, q, a_cc: float, R_T8=np.eye(3), p_shoulder=np.zeros(3),
                                      pinv_rcond: float = 1e-6) -> np.ndarray:

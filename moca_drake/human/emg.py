@@ -45,6 +45,18 @@ def _sosfilt_block(sos, x, zi, rectify_input):
     return y
 
 
+@njit(cache=True)
+def _process_block(bp, lp, x, state, mvc, bp_state_size):
+    """EmgProcessor.process in one native call: (normalized activations, the filters' next state)."""
+    channels = x.shape[1]
+    zf_bp = state[:bp_state_size].copy().reshape(-1, 2, channels)
+    zf_lp = state[bp_state_size:].copy().reshape(-1, 2, channels)
+    y = _sosfilt_block(bp, x, zf_bp, False)
+    e = _sosfilt_block(lp, y, zf_lp, True)
+    out = np.minimum(np.maximum(e / mvc, 0.0), 1.0)
+    return out, np.concatenate((zf_bp.ravel(), zf_lp.ravel()))
+
+
 @dataclass
 class EmgConfig:
     sample_rate: float = 1000.0  # Hz
@@ -81,13 +93,8 @@ class EmgProcessor:
         if x.ndim != 2 or x.shape[1] != self.num_channels:
             raise ValueError(f"EMG block: expected (n, {self.num_channels}) samples, got {x.shape}.")
         # State layout: band-pass zi (sections, 2, channels), then low-pass zi, flattened.
-        zi_bp = state[:self._bp_size * self.num_channels].reshape(-1, 2, self.num_channels)
-        zi_lp = state[self._bp_size * self.num_channels:].reshape(-1, 2, self.num_channels)
-        zf_bp, zf_lp = zi_bp.copy(), zi_lp.copy()
-        y = _sosfilt_block(self._bp, np.ascontiguousarray(x), zf_bp, False)
-        e = _sosfilt_block(self._lp, y, zf_lp, True)
-        out = np.clip(e / self._mvc, 0.0, 1.0)
-        return out, np.concatenate([zf_bp.ravel(), zf_lp.ravel()])
+        return _process_block(self._bp, self._lp, np.ascontiguousarray(x), np.ascontiguousarray(state, dtype=float),
+                              self._mvc, self._bp_size * self.num_channels)
 
     def envelope(self, samples: np.ndarray) -> np.ndarray:
         """The un-normalized envelope of a whole recording (for MVC calibration)."""

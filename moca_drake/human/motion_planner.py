@@ -3,18 +3,121 @@
 from dataclasses import dataclass
 import math
 
+from numba import njit
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.human.body_model import INDEX
-from moca_drake.human.human_signal import POSE_SIZE, unpack_poses
+from moca_drake.human.body_model import INDEX, NUM_SEGMENTS
+from moca_drake.human.human_signal import POSE_SIZE, _unpack, unpack_poses
 from moca_drake.human.mode_switch import Phase
 from moca_drake.human.tele_impedance import operator_heading
-from moca_drake.rotations import quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion
+from moca_drake.rotations import (_quaternion_rotation, _rotation_exp, _rotation_log, quaternion_into,
+                                  quaternion_to_rotation, rotation_exp, rotation_log, rotation_to_quaternion)
 
 
 # State entries beyond the poses (see MotionPlanner.__init__).
 _LATCHED, _LEASH = 46, 47
+_LOCOMOTION, _MANIPULATION = int(Phase.kLocomotion), int(Phase.kManipulation)
+_PELVIS, _RIGHT_HAND, _RIGHT_UPPER_ARM = INDEX["Pelvis"], INDEX["RightHand"], INDEX["RightUpperArm"]
+
+
+@njit(cache=True)
+def _heading(R_pelvis):
+    """operator_heading compiled (the same arithmetic)."""
+    x = R_pelvis[:, 0].copy()
+    x[2] = 0.0
+    n = math.sqrt(np.dot(x, x))
+    if n > 1e-6:
+        x = x / n
+    else:
+        x[0], x[1], x[2] = 1.0, 0.0, 0.0
+    R = np.zeros((3, 3))
+    R[0, 0], R[1, 0], R[0, 1], R[1, 1], R[2, 2] = x[0], x[1], -x[1], x[0], 1.0
+    return R
+
+
+@njit(cache=True)
+def _plan(s, phase, poses, ee, base, h, scale, track_orientation, alpha, max_speed, max_angular_speed, max_lead,
+          max_lead_angle):
+    """One frame of MotionPlanner on its state s (48, in place): PlanReference compiled, the same
+    operations in the same order (numpy's products are BLAS calls, and so are these)."""
+    R = np.empty((NUM_SEGMENTS, 3, 3))
+    a = poses.reshape(NUM_SEGMENTS, 7)
+    valid = _unpack(a, R)
+    s[37:43] = 0.0
+    s[0] = phase
+    ee_valid = math.isfinite(ee.sum()) and np.dot(ee[3:], ee[3:]) > 0.25
+    if phase == _LOCOMOTION:
+        s[_LATCHED] = 0.0
+    if phase == _LOCOMOTION or (phase == _MANIPULATION and s[_LATCHED] < 0.5):
+        if ee_valid:
+            s[30:37] = ee
+    if not valid:
+        return
+    R_WO = _heading(R[_PELVIS])
+    p_SH = a[_RIGHT_HAND, :3] - a[_RIGHT_UPPER_ARM, :3]
+    s[43:46] = R_WO.T @ p_SH
+    R_WH = R[_RIGHT_HAND].copy()
+    if phase == _MANIPULATION and s[_LATCHED] < 0.5:
+        if ee_valid and math.isfinite(base.sum()):
+            s[1:8] = ee
+            s[8] = base[2]
+            s[9:18] = R_WO.ravel()
+            s[18:21] = p_SH
+            s[21:30] = R_WH.ravel()
+            s[30:37] = ee
+            s[_LATCHED] = 1.0
+    if phase != _MANIPULATION or s[_LATCHED] < 0.5:
+        return
+    R_WO0 = s[9:18].copy().reshape(3, 3)
+    psi0 = s[8]
+    c, sn = math.cos(psi0), math.sin(psi0)
+    Rz = np.zeros((3, 3))
+    Rz[0, 0], Rz[0, 1], Rz[1, 0], Rz[1, 1], Rz[2, 2] = c, -sn, sn, c, 1.0
+    dp = R_WO0.T @ (p_SH - s[18:21])
+    target = np.empty(7)
+    target[:3] = s[1:4] + scale * (Rz @ dp)
+    R_WE0 = _quaternion_rotation(s[4:8])
+    if track_orientation:
+        dR = R_WO0.T @ R_WH @ s[21:30].copy().reshape(3, 3).T @ R_WO0
+        R_WD = Rz @ dR @ Rz.T @ R_WE0
+    else:
+        R_WD = R_WE0
+    previous = s[30:37].copy()
+    R_prev = _quaternion_rotation(previous[3:])
+    step = alpha * (target[:3] - previous[:3])
+    n = math.sqrt(np.dot(step, step))
+    if n > max_speed * h:
+        step *= max_speed * h / n
+    target[:3] = previous[:3] + step
+    w = alpha * _rotation_log(R_WD @ R_prev.T)
+    n = math.sqrt(np.dot(w, w))
+    if n > max_angular_speed * h:
+        w *= max_angular_speed * h / n
+    R_f = _rotation_exp(w) @ R_prev
+    leashed = False
+    if ee_valid:
+        lead = target[:3] - ee[:3]
+        n = math.sqrt(np.dot(lead, lead))
+        if n > max_lead:
+            target[:3] = ee[:3] + lead * (max_lead / n)
+            leashed = True
+        R_E = _quaternion_rotation(ee[3:])
+        e = _rotation_log(R_f @ R_E.T)
+        n = math.sqrt(np.dot(e, e))
+        if n > max_lead_angle:
+            R_f = _rotation_exp(e * (max_lead_angle / n)) @ R_E
+            leashed = True
+    q = np.empty(4)
+    quaternion_into(R_f, q)
+    target[3:] = q
+    if leashed:
+        s[_LEASH] += 1.0
+        step = target[:3] - previous[:3]
+        w = _rotation_log(R_f @ R_prev.T)
+    s[37:40] = step / h
+    s[40:43] = w / h
+    s[30:37] = target
 
 
 @dataclass
@@ -93,6 +196,7 @@ class MotionPlanner(LeafSystem):
         self._h = float(self._config.period)
         fc = float(self._config.filter_cutoff_hz)
         self._alpha = 1.0 if fc <= 0 else 1.0 - math.exp(-2.0 * math.pi * fc * self._h)
+        self._no_base = np.full(3, math.nan)  # the base pose where it is not read
         self._poses = self.DeclareVectorInputPort("segment_poses", POSE_SIZE)
         self._phase = self.DeclareVectorInputPort("phase", 1)
         self._ee = self.DeclareVectorInputPort("ee_pose_measured", 7)
@@ -130,84 +234,97 @@ class MotionPlanner(LeafSystem):
     def _update(self, context, discrete_state):
         s = discrete_state.get_mutable_value(self._state)
         phase = int(self._phase.Eval(context)[0])
-        unpacked = unpack_poses(self._poses.Eval(context))
-        s[37:43] = 0.0
-        s[0] = phase
-        ee = self._ee.Eval(context)
-        ee_valid = math.isfinite(ee.sum()) and ee[3:].dot(ee[3:]) > 0.25
-        if phase == Phase.kLocomotion:
-            s[_LATCHED] = 0.0
-        if phase == Phase.kLocomotion or (phase == Phase.kManipulation and s[_LATCHED] < 0.5):
-            # The target follows the robot, so that the Manipulation controller, enabled at the
-            # mode switch's tick (the planner latches the entry pose then, or on the first valid
-            # frame after it), starts on a target within one tick's motion of the end-effector.
-            if ee_valid:
-                s[30:37] = ee
-        if unpacked is None:
-            return
-        p, R = unpacked
-        R_WO = operator_heading(R[INDEX["Pelvis"]])
-        p_SH = p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]]
-        s[43:46] = R_WO.T @ p_SH
-        R_WH = R[INDEX["RightHand"]]
-        if phase == Phase.kManipulation and s[_LATCHED] < 0.5:
-            base = self._base.Eval(context)
-            if ee_valid and math.isfinite(base.sum()):
-                s[1:8] = ee
-                s[8] = base[2]
-                s[9:18] = R_WO.ravel()
-                s[18:21] = p_SH
-                s[21:30] = R_WH.ravel()
-                s[30:37] = ee  # the target starts where the robot is: no jump, no twist spike
-                s[_LATCHED] = 1.0
-        if phase != Phase.kManipulation or s[_LATCHED] < 0.5:
-            return
-        R_WO0 = s[9:18].reshape(3, 3)
-        psi0 = s[8]
-        c, sn = math.cos(psi0), math.sin(psi0)
-        Rz = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
-        dp = R_WO0.T @ (p_SH - s[18:21])
-        target = np.empty(7)
-        target[:3] = s[1:4] + self._config.scale * (Rz @ dp)
-        R_WE0 = quaternion_to_rotation(s[4:8])
-        if self._config.track_orientation:
-            dR = R_WO0.T @ R_WH @ s[21:30].reshape(3, 3).T @ R_WO0
-            R_WD = Rz @ dR @ Rz.T @ R_WE0
-        else:
-            R_WD = R_WE0
-        previous = s[30:37].copy()
-        R_prev = quaternion_to_rotation(previous[3:])
-        a = self._alpha
-        step = a * (target[:3] - previous[:3])
-        n = float(np.linalg.norm(step))
-        if n > self._config.max_speed * self._h:
-            step *= self._config.max_speed * self._h / n
-        target[:3] = previous[:3] + step
-        w = a * rotation_log(R_WD @ R_prev.T)
-        n = float(np.linalg.norm(w))
-        if n > self._config.max_angular_speed * self._h:
-            w *= self._config.max_angular_speed * self._h / n
-        R_f = rotation_exp(w) @ R_prev
-        leashed = False
+        # The base pose is read only where the entry latches (as the reference does).
+        latching = phase == Phase.kManipulation and s[_LATCHED] < 0.5
+        c = self._config
+        _plan(s, phase, self._poses.Eval(context), self._ee.Eval(context),
+              self._base.Eval(context) if latching else self._no_base, self._h, c.scale, c.track_orientation,
+              self._alpha, c.max_speed, c.max_angular_speed, c.max_lead, c.max_lead_angle)
+
+
+def PlanReference(s: np.ndarray, phase: int, poses: np.ndarray, ee: np.ndarray, base, config: MotionPlannerConfig,
+                  alpha: float) -> None:
+    """One frame of the planner on its state ``s`` (48) in numpy: what the compiled ``_plan`` computes,
+    operation for operation (tests/test_motion_planner_kernel.py holds the two equal to the bit).
+    ``base`` is called for the base pose (x, y, ψ) where the entry latches."""
+    h = float(config.period)
+    unpacked = unpack_poses(poses)
+    s[37:43] = 0.0
+    s[0] = phase
+    ee_valid = math.isfinite(ee.sum()) and ee[3:].dot(ee[3:]) > 0.25
+    if phase == Phase.kLocomotion:
+        s[_LATCHED] = 0.0
+    if phase == Phase.kLocomotion or (phase == Phase.kManipulation and s[_LATCHED] < 0.5):
+        # The target follows the robot, so that the Manipulation controller, enabled at the
+        # mode switch's tick (the planner latches the entry pose then, or on the first valid
+        # frame after it), starts on a target within one tick's motion of the end-effector.
         if ee_valid:
-            # The leash: the target within max_lead and max_lead_angle of the measured TCP.
-            lead = target[:3] - ee[:3]
-            n = float(np.linalg.norm(lead))
-            if n > self._config.max_lead:
-                target[:3] = ee[:3] + lead * (self._config.max_lead / n)
-                leashed = True
-            R_E = quaternion_to_rotation(ee[3:])
-            e = rotation_log(R_f @ R_E.T)
-            n = float(np.linalg.norm(e))
-            if n > self._config.max_lead_angle:
-                R_f = rotation_exp(e * (self._config.max_lead_angle / n)) @ R_E
-                leashed = True
-        target[3:] = rotation_to_quaternion(R_f)
-        if leashed:
-            s[_LEASH] += 1.0
-            # The twist of the target as it moved, not as the hand asked.
-            step = target[:3] - previous[:3]
-            w = rotation_log(R_f @ R_prev.T)
-        s[37:40] = step / self._h
-        s[40:43] = w / self._h
-        s[30:37] = target
+            s[30:37] = ee
+    if unpacked is None:
+        return
+    p, R = unpacked
+    R_WO = operator_heading(R[INDEX["Pelvis"]])
+    p_SH = p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]]
+    s[43:46] = R_WO.T @ p_SH
+    R_WH = R[INDEX["RightHand"]]
+    if phase == Phase.kManipulation and s[_LATCHED] < 0.5:
+        base = base()
+        if ee_valid and math.isfinite(base.sum()):
+            s[1:8] = ee
+            s[8] = base[2]
+            s[9:18] = R_WO.ravel()
+            s[18:21] = p_SH
+            s[21:30] = R_WH.ravel()
+            s[30:37] = ee  # the target starts where the robot is: no jump, no twist spike
+            s[_LATCHED] = 1.0
+    if phase != Phase.kManipulation or s[_LATCHED] < 0.5:
+        return
+    R_WO0 = s[9:18].reshape(3, 3)
+    psi0 = s[8]
+    c, sn = math.cos(psi0), math.sin(psi0)
+    Rz = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+    dp = R_WO0.T @ (p_SH - s[18:21])
+    target = np.empty(7)
+    target[:3] = s[1:4] + config.scale * (Rz @ dp)
+    R_WE0 = quaternion_to_rotation(s[4:8])
+    if config.track_orientation:
+        dR = R_WO0.T @ R_WH @ s[21:30].reshape(3, 3).T @ R_WO0
+        R_WD = Rz @ dR @ Rz.T @ R_WE0
+    else:
+        R_WD = R_WE0
+    previous = s[30:37].copy()
+    R_prev = quaternion_to_rotation(previous[3:])
+    a = alpha
+    step = a * (target[:3] - previous[:3])
+    n = float(np.linalg.norm(step))
+    if n > config.max_speed * h:
+        step *= config.max_speed * h / n
+    target[:3] = previous[:3] + step
+    w = a * rotation_log(R_WD @ R_prev.T)
+    n = float(np.linalg.norm(w))
+    if n > config.max_angular_speed * h:
+        w *= config.max_angular_speed * h / n
+    R_f = rotation_exp(w) @ R_prev
+    leashed = False
+    if ee_valid:
+        # The leash: the target within max_lead and max_lead_angle of the measured TCP.
+        lead = target[:3] - ee[:3]
+        n = float(np.linalg.norm(lead))
+        if n > config.max_lead:
+            target[:3] = ee[:3] + lead * (config.max_lead / n)
+            leashed = True
+        R_E = quaternion_to_rotation(ee[3:])
+        e = rotation_log(R_f @ R_E.T)
+        n = float(np.linalg.norm(e))
+        if n > config.max_lead_angle:
+            R_f = rotation_exp(e * (config.max_lead_angle / n)) @ R_E
+            leashed = True
+    target[3:] = rotation_to_quaternion(R_f)
+    if leashed:
+        s[_LEASH] += 1.0
+        # The twist of the target as it moved, not as the hand asked.
+        step = target[:3] - previous[:3]
+        w = rotation_log(R_f @ R_prev.T)
+    s[37:40] = step / h
+    s[40:43] = w / h
+    s[30:37] = target

@@ -14,7 +14,7 @@ from moca_drake.human.body_model import (
 )
 from moca_drake.human.postures import _compose
 from moca_drake.rotations import (
-    quaternion_into,
+    _rotation_log,
     quaternion_to_rotation,
     rotation_exp,
     rotation_log,
@@ -89,19 +89,6 @@ def _operator_pose(lean_pitch, lean_roll, q, left, segments, parent, offsets, he
         p[i, 0] -= 0.25 * sx
         p[i, 1] -= 0.25 * sy
         p[i, 2] -= z_min
-
-
-@njit(cache=True)
-def _rotation_log(R):
-    """rotation_log (moca_drake.rotations) for the kernel below."""
-    q = np.empty(4)
-    quaternion_into(R, q)
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out = np.empty(3)
-    n = math.sqrt(x * x + y * y + z * z)
-    k = 2.0 if n < 1e-12 else 2.0 * math.atan2(n, w) / n
-    out[0], out[1], out[2] = k * x, k * y, k * z
-    return out
 
 
 @njit(cache=True)

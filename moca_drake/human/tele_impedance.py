@@ -8,10 +8,14 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from moca_drake.human.arm_model import ArmModel, ArmStateFromPoses, MakeArmGeometry
-from moca_drake.human.body_model import INDEX, BodyModel
+from moca_drake.human.arm_model import ArmModel, MakeArmGeometry, _arm_joint_angles, _endpoint_stiffness
+from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, BodyModel
 from moca_drake.human.emg import EmgConfig, EmgProcessor
-from moca_drake.human.human_signal import EMG_CHANNELS, POSE_SIZE, unpack_poses
+from moca_drake.human.human_signal import EMG_CHANNELS, POSE_SIZE, _unpack
+
+_T8, _UPPER_ARM, _FOREARM, _HAND, _PELVIS = (INDEX[n] for n in ("T8", "RightUpperArm", "RightForeArm", "RightHand", "Pelvis"))
+#: The pseudo-inverse's cut-off of Eq. (17)'s J_a⁺ (ArmModel.endpoint_stiffness's default).
+_PINV_RCOND = 1e-6
 
 
 @dataclass
@@ -88,6 +92,25 @@ def _to_robot(K_W, R_pelvis, k_min, scale, k_max, k_rot, K_h_out, K_out) -> bool
             K_out[6 * i + j] = K_t[i, j]
         K_out[6 * (3 + i) + 3 + i] = k_rot
     return True
+
+
+@njit(cache=True)
+def _stiffness_frame(poses, a_cc, rcond, lengths, axes, origin_seg, origin, insert_seg, insert, muscle_stiffness,
+                     moves_origin, moves_insert, k_min, scale, k_max, k_rot, K_h_out, K_out) -> int:
+    """A frame's pose part in one native call: the poses (unpack_poses), the arm's joint angles
+    (ArmStateFromPoses), K̂_h in the world (ArmModel.endpoint_stiffness) and _to_robot. Returns 0,
+    1 without a valid pose (outputs untouched), 2 for a K_O that is not finite (untouched)."""
+    R = np.empty((NUM_SEGMENTS, 3, 3))
+    a = poses.reshape(NUM_SEGMENTS, 7)
+    if not _unpack(a, R):
+        return 1
+    R_T8 = R[_T8].copy()
+    q = _arm_joint_angles(R_T8, R[_UPPER_ARM].copy(), R[_FOREARM].copy(), R[_HAND].copy())
+    K_W = _endpoint_stiffness(q, a_cc, R_T8, a[_UPPER_ARM, :3].copy(), lengths, axes, origin_seg, origin,
+                              insert_seg, insert, muscle_stiffness, moves_origin, moves_insert, rcond)
+    if not _to_robot(K_W, R[_PELVIS].copy(), k_min, scale, k_max, k_rot, K_h_out, K_out):
+        return 2
+    return 0
 
 
 class TeleImpedance(LeafSystem):
@@ -176,16 +199,14 @@ class TeleImpedance(LeafSystem):
             # EMG's frames beat against the loop's) holds the floor, not the level before the fault.
             s[sl["a_cc"]] = 0.0
             return
-        unpacked = unpack_poses(self._poses.Eval(context))
-        if unpacked is None:  # no operator in this frame (a stall, the end of a recording): hold
+        c = self._config
+        status = _stiffness_frame(self._poses.Eval(context), float(s[sl["a_cc"]][0]), _PINV_RCOND,
+                                  *self._arm.kernel_arguments, c.min_stiffness, c.scale, c.max_stiffness,
+                                  c.rotational_stiffness, s[sl["K_h"]], s[sl["K"]])
+        if status == 1:  # no operator in this frame (a stall, the end of a recording): hold
             s[sl["fault"]] = 1.0
             return
-        p, R = unpacked
-        q, R_T8, p_sh = ArmStateFromPoses(p, R)
-        K_W = self._arm.endpoint_stiffness(q, float(s[sl["a_cc"]][0]), R_T8, p_sh)
-        c = self._config
-        if not _to_robot(K_W, R[INDEX["Pelvis"]], c.min_stiffness, c.scale, c.max_stiffness, c.rotational_stiffness,
-                         s[sl["K_h"]], s[sl["K"]]):
+        if status == 2:
             s[sl["K"]] = self._K_floor
             s[sl["fault"]] = 1.0
             return

@@ -1,0 +1,118 @@
+"""The human side's compiled frames against their numpy references, to the bit.
+
+MotionPlanner's update runs one compiled call (motion_planner._plan); PlanReference is the same
+frame in numpy. TeleImpedance's frame runs two (the EMG filters, the pose to the robot's
+stiffness) where it ran numpy between its kernels; the numpy path is written out here. Both are stepped side by side on the same inputs: postures that wander and jump
+(the speed limit and the leash engage), the three phases in any order, frames and measured poses
+with NaN (the holds), and the state of each must stay equal to the last bit: numpy's 3 x 3
+products are BLAS calls and so are the kernel's, in the same order.
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from moca_drake.human.arm_model import ArmStateFromPoses
+from moca_drake.human.body_model import INDEX, ForwardKinematics, MakeBodyModel
+from moca_drake.human.emg import _sosfilt_block
+from moca_drake.human.human_signal import pack_poses, unpack_poses
+from moca_drake.human.motion_planner import _LATCHED, _LEASH, MotionPlanner, MotionPlannerConfig, PlanReference, _plan
+from moca_drake.human.postures import RandomStaticPosture
+from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig, _to_robot
+
+BODY = MakeBodyModel()
+
+
+def _frames(rng, n):
+    """(phase, poses, ee, base) for n frames: a posture that wanders, with rare jumps and NaN."""
+    p0, R = RandomStaticPosture(rng, BODY, scale=0.5)
+    phase = 0
+    ee = np.array([0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    for _ in range(n):
+        if rng.random() < 0.05:
+            phase = int(rng.integers(0, 3))
+        turn = rng.normal(0.0, 1.0 if rng.random() < 0.05 else 0.05, 3)
+        R = R @ Rotation.from_rotvec(turn).as_matrix()[None]
+        poses = pack_poses(ForwardKinematics(BODY, p0, R), Rotation.from_matrix(R).as_quat(scalar_first=True))
+        if rng.random() < 0.03:
+            poses[rng.integers(0, poses.size)] = np.nan
+        ee = ee.copy()
+        ee[:3] += rng.normal(0.0, 0.01, 3)
+        ee[3:] = (Rotation.from_quat(ee[3:], scalar_first=True)
+                  * Rotation.from_rotvec(rng.normal(0.0, 0.05, 3))).as_quat(scalar_first=True)
+        measured = ee.copy()
+        if rng.random() < 0.03:
+            measured[rng.integers(0, 7)] = np.nan
+        yield phase, poses, measured, rng.normal(0.0, 1.0, 3)
+
+
+@pytest.mark.parametrize("config", [
+    MotionPlannerConfig(),
+    MotionPlannerConfig(scale=2.0, filter_cutoff_hz=0.0, max_lead=0.05, max_lead_angle=0.2),
+    MotionPlannerConfig(track_orientation=False, max_speed=0.1, max_angular_speed=0.5),
+], ids=["default", "scaled_unfiltered_tight_leash", "position_only_slow"])
+def test_planner_kernel_equals_its_numpy_reference_to_the_bit(config):
+    alpha = MotionPlanner(config)._alpha
+    rng = np.random.default_rng(11)
+    latched = leashed = 0
+    for _ in range(12):
+        reference = np.zeros(48)
+        reference[30:37] = [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+        compiled = reference.copy()
+        for phase, poses, ee, base in _frames(rng, 150):
+            PlanReference(reference, phase, poses, ee, lambda base=base: base, config, alpha)
+            _plan(compiled, phase, poses, ee, base, config.period, config.scale, config.track_orientation, alpha,
+                  config.max_speed, config.max_angular_speed, config.max_lead, config.max_lead_angle)
+            np.testing.assert_array_equal(compiled, reference)
+            latched += reference[_LATCHED] > 0.5
+        leashed += reference[_LEASH]
+    # The sequences reach what they are meant to test: latched Manipulation frames, the leash.
+    assert latched > 200 and leashed > 0
+
+
+def _tele_impedance_reference(system, config, state, poses, emg):
+    """TeleImpedance's frame as the numpy path computes it (ArmStateFromPoses, endpoint_stiffness,
+    _to_robot; the EMG filters' blocks with numpy's clip), on a copy of its state."""
+    s = state.copy()
+    sl = system._slices
+    processor = system._emg
+    if emg.size:
+        n = processor._bp_size * processor.num_channels
+        zf_bp = s[sl["filters"]][:n].reshape(-1, 2, 2).copy()
+        zf_lp = s[sl["filters"]][n:].reshape(-1, 2, 2).copy()
+        y = _sosfilt_block(processor._bp, np.ascontiguousarray(emg), zf_bp, False)
+        activations = np.clip(_sosfilt_block(processor._lp, y, zf_lp, True) / processor._mvc, 0.0, 1.0)
+        s[sl["filters"]] = np.concatenate([zf_bp.ravel(), zf_lp.ravel()])
+        s[sl["a_cc"]] = float(np.min(activations[-1]))
+    unpacked = unpack_poses(poses)
+    if unpacked is None:
+        s[sl["fault"]] = 1.0
+        return s
+    p, R = unpacked
+    q, R_T8, p_sh = ArmStateFromPoses(p, R)
+    K_W = system.arm.endpoint_stiffness(q, float(s[sl["a_cc"]][0]), R_T8, p_sh)
+    if not _to_robot(K_W, R[INDEX["Pelvis"]], config.min_stiffness, config.scale, config.max_stiffness,
+                     config.rotational_stiffness, s[sl["K_h"]], s[sl["K"]]):
+        s[sl["K"]] = system._K_floor
+        s[sl["fault"]] = 1.0
+        return s
+    s[sl["fault"]] = 0.0
+    return s
+
+
+def test_tele_impedance_frame_equals_the_numpy_path_to_the_bit():
+    config = TeleImpedanceConfig()
+    system = TeleImpedance(BODY, config)
+    context = system.CreateDefaultContext()
+    rng = np.random.default_rng(5)
+    computed = 0
+    for phase, poses, _, _ in _frames(rng, 600):
+        emg = rng.normal(0.0, 0.3 * (1 + phase), (int(rng.integers(0, 15)), 2))
+        system.get_segment_poses_input_port().FixValue(context, poses)
+        system.get_emg_input_port().FixValue(context, emg)
+        before = context.get_discrete_state_vector().CopyToVector()
+        expected = _tele_impedance_reference(system, config, before, poses, emg)
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context).value())
+        np.testing.assert_array_equal(context.get_discrete_state_vector().CopyToVector(), expected)
+        computed += expected[system._slices["fault"]][0] == 0.0
+    assert computed > 500  # most frames reach the stiffness (a few carry a NaN)
