@@ -1,6 +1,9 @@
 """Per-frame cost of the human interface: the synthetic operator, CoP estimation (SESC +
 dead-zone), virtual torques, tele-impedance (with 13 EMG samples per frame), the mode switch and the
 motion planner.
+``motion_planner_numpy_reference``: the planner's frame in numpy (PlanReference, what the system ran
+before its frame was compiled, equal to the bit), timed on the same frames outside a Context;
+``motion_planner_compiled_over_numpy`` the ratio.
 
 Each interface system is built alone with a moving posture fixed on its input every frame; its
 periodic update is timed. The synthetic operator runs in a Simulator of its own with the robot it
@@ -22,7 +25,7 @@ from moca_drake.human.body_model import ForwardKinematics, MakeBodyModel
 from moca_drake.human.cop_estimator import CopEstimator
 from moca_drake.human.human_signal import pack_poses
 from moca_drake.human.mode_switch import ModeSwitch
-from moca_drake.human.motion_planner import MotionPlanner
+from moca_drake.human.motion_planner import MotionPlanner, MotionPlannerConfig, PlanReference
 from moca_drake.human.postures import RandomStaticPosture
 from moca_drake.human.sesc import SescModel, sesc_from_body
 from moca_drake.human.operator_tasks import DriveTo, EnterManipulation, ReachPose
@@ -67,7 +70,7 @@ def main() -> None:
         "virtual_torques": VirtualTorques(),
         "tele_impedance": TeleImpedance(body),
         "mode_switch": ModeSwitch(),
-        "motion_planner": MotionPlanner(),
+        "motion_planner": MotionPlanner(planner_config := MotionPlannerConfig()),
     }
     contexts = {name: s.CreateDefaultContext() for name, s in systems.items()}
     systems["virtual_torques"].get_cop_displacement_input_port().FixValue(contexts["virtual_torques"], [0.02, 0.01])
@@ -76,6 +79,10 @@ def main() -> None:
     planner.get_ee_pose_measured_input_port().FixValue(pc, [0.5, 0, 1, 1, 0, 0, 0])
     planner.get_base_pose_measured_input_port().FixValue(pc, [0, 0, 0])
     samples = {name: [] for name in systems}
+    # The planner's frame as numpy computes it (PlanReference, equal to the bit to the compiled
+    # frame the system runs), on the same frames: what compiling it bought, in this run.
+    reference_state = contexts["motion_planner"].get_discrete_state_vector().CopyToVector()
+    samples["motion_planner_numpy_reference"] = []
     emg = rng.normal(0, 0.1, (13, 2))
     for k in range(args.frames):
         x = poses[k % len(poses)]
@@ -90,8 +97,12 @@ def main() -> None:
             start = time.perf_counter()
             ctx.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(ctx).value())
             samples[name].append(time.perf_counter() - start)
+        start = time.perf_counter()
+        PlanReference(reference_state, 1, x, np.array([0.5, 0, 1, 1, 0, 0, 0]), lambda: np.zeros(3), planner_config,
+                      planner._alpha)
+        samples["motion_planner_numpy_reference"].append(time.perf_counter() - start)
     result = {"benchmark": "human_interface", "frames": args.frames}
-    interface = np.sum([np.asarray(v) for v in samples.values()], axis=0)
+    interface = np.sum([np.asarray(v) for name, v in samples.items() if name in systems], axis=0)
     samples["operator_leaning"] = operator([DriveTo(x=3.0, y=0.0)], 0.0, args.frames)
     samples["operator_reaching"] = operator([EnterManipulation(), ReachPose(position=(0.9, 0.3, 1.2))], 1.0,
                                             args.frames)
@@ -104,6 +115,8 @@ def main() -> None:
     result["goal_us"] = GOAL_US
     result["goal_met"] = result["total_us_median"] <= GOAL_US
     result["frame_budget_us"] = 12500.0
+    result["motion_planner_compiled_over_numpy"] = round(
+        result["motion_planner_us_median"] / result["motion_planner_numpy_reference_us_median"], 3)
     print(json.dumps(result, indent=2))
 
 

@@ -2,23 +2,31 @@
 
 MotionPlanner's update runs one compiled call (motion_planner._plan); PlanReference is the same
 frame in numpy. TeleImpedance's frame runs two (the EMG filters, the pose to the robot's
-stiffness) where it ran numpy between its kernels; the numpy path is written out here. Both are stepped side by side on the same inputs: postures that wander and jump
-(the speed limit and the leash engage), the three phases in any order, frames and measured poses
-with NaN (the holds), and the state of each must stay equal to the last bit: numpy's 3 x 3
-products are BLAS calls and so are the kernel's, in the same order.
+stiffness) where it ran numpy between its kernels, and the synthetic operator's body one
+(operator_pose._body_step); the numpy paths are written out here. Each pair is stepped side by
+side on the same inputs (postures that wander and jump, so that the speed limit and the leash
+engage; the planner's three phases in any order; frames and measured poses with NaN, the holds;
+wrist goals within and beyond the arm's reach), and their results must stay equal to the last
+bit: numpy's 3 x 3 products are BLAS calls and so are the kernels', in the same order.
 """
+
+import math
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from moca_drake.human.arm_model import ArmStateFromPoses
-from moca_drake.human.body_model import INDEX, ForwardKinematics, MakeBodyModel
+from moca_drake.human.arm_model import _AXES as _ARM_AXES, ArmStateFromPoses
+from moca_drake.human.body_model import INDEX, PARENT_INDEX, ForwardKinematics, MakeBodyModel
 from moca_drake.human.emg import _sosfilt_block
 from moca_drake.human.human_signal import pack_poses, unpack_poses
 from moca_drake.human.motion_planner import _LATCHED, _LEASH, MotionPlanner, MotionPlannerConfig, PlanReference, _plan
+from moca_drake.human.operator_pose import _FOOT_SEGMENTS, _POSE_SEGMENTS, _body_step
+from moca_drake.human.operator_tasks import Q_ARM_DOWN, Wait
 from moca_drake.human.postures import RandomStaticPosture
+from moca_drake.human.synthetic_operator import Q_LIMITS, SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig, _to_robot
+from moca_drake.rotations import rotations_to_quaternions
 
 BODY = MakeBodyModel()
 
@@ -116,3 +124,65 @@ def test_tele_impedance_frame_equals_the_numpy_path_to_the_bit():
         np.testing.assert_array_equal(context.get_discrete_state_vector().CopyToVector(), expected)
         computed += expected[system._slices["fault"]][0] == 0.0
     assert computed > 500  # most frames reach the stiffness (a few carry a NaN)
+
+
+def _body_reference(operator, st_lean, lean_target, q_right, q_target, left, left_target, a_cc, a_cc_target, hand,
+                    noise):
+    """The synthetic operator's body step as numpy computes it (its _pose and _ik between numpy
+    operations): what operator_pose._body_step computes in one call."""
+    c, h = operator._config, operator._h
+    a_lean = 1.0 - math.exp(-h / c.lean_time_constant)
+    a_arm = 1.0 - math.exp(-h / c.arm_time_constant)
+    lean = st_lean + a_lean * (lean_target - st_lean)
+    if hand is not None:
+        p, R = operator._pose(lean, q_right, left)
+        wrist = p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]]
+        goal = hand[0]
+        reach = operator._arm.geometry.upper_arm + operator._arm.geometry.forearm
+        n_goal = float(np.linalg.norm(goal))
+        if n_goal > reach:
+            goal = goal * (reach / n_goal)
+        step = goal - wrist
+        n = np.linalg.norm(step)
+        wrist_goal = wrist + (step * min(1.0, c.hand_speed * h / n) if n > 0 else step) * 1.0
+        q_right = operator._ik(q_right, R[INDEX["T8"]], wrist_goal, hand[1])
+    else:
+        q_right = q_right + a_arm * (q_target - q_right)
+    left += a_arm * (left_target - left)
+    a_cc += a_arm * (a_cc_target - a_cc)
+    p, R = operator._pose(lean + noise[:2], np.clip(q_right + noise[2:], *Q_LIMITS), left)
+    return lean, q_right, left, a_cc, pack_poses(p, rotations_to_quaternions(R))
+
+
+def test_operator_body_step_equals_the_numpy_path_to_the_bit():
+    operator = SyntheticOperator([Wait(duration=1.0)])
+    c, h, g, body = operator._config, operator._h, operator._arm.geometry, operator.body
+    rng = np.random.default_rng(9)
+    lean, q, left, a_cc = np.zeros(2), Q_ARM_DOWN.copy(), 0.0, 0.0
+    reached = 0
+    for k in range(800):
+        lean_target = rng.normal(0.0, 0.1, 2)
+        q_target = np.clip(q + rng.normal(0.0, 0.3, 7), *Q_LIMITS)
+        hand = None
+        if k % 3:  # reaching: a wrist goal near the arm's reach or beyond it, oriented or not
+            goal = rng.normal(0.0, 0.4, 3)
+            R_goal = Rotation.from_rotvec(rng.normal(0.0, 1.0, 3)).as_matrix() if k % 2 else None
+            hand = (goal, R_goal)
+        noise = rng.normal(0.0, c.motor_noise, 9)
+        left_target, a_cc_target = float(rng.uniform(0.0, 1.5)), float(rng.uniform(0.0, 1.0))
+        expected = _body_reference(operator, lean, lean_target, q, q_target, left, left_target, a_cc, a_cc_target,
+                                   hand, noise)
+        poses = np.empty(expected[4].size)
+        got = _body_step(lean, lean_target, 1.0 - math.exp(-h / c.lean_time_constant), q, q_target,
+                         1.0 - math.exp(-h / c.arm_time_constant), left, left_target, a_cc, a_cc_target,
+                         hand is not None, np.array(hand[0] if hand else np.zeros(3)),
+                         np.ascontiguousarray(hand[1] if hand and hand[1] is not None else np.eye(3)),
+                         bool(hand and hand[1] is not None), g.upper_arm + g.forearm, c.hand_speed * h, 0.05, 0.05,
+                         Q_LIMITS[0], Q_LIMITS[1], np.array([g.upper_arm, g.forearm]), _ARM_AXES, noise,
+                         _POSE_SEGMENTS, PARENT_INDEX, np.ascontiguousarray(body.offsets, dtype=float),
+                         np.asarray(body.heel, float), np.asarray(body.toe_tip, float), _FOOT_SEGMENTS, poses)
+        for a, b in zip(got[:4] + (poses,), expected):
+            np.testing.assert_array_equal(a, b)
+        reached += hand is not None
+        lean, q, left, a_cc = expected[:4]
+    assert reached > 500

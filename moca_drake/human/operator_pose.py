@@ -15,6 +15,7 @@ from moca_drake.human.body_model import (
 from moca_drake.human.postures import _compose
 from moca_drake.rotations import (
     _rotation_log,
+    quaternion_into,
     quaternion_to_rotation,
     rotation_exp,
     rotation_log,
@@ -149,3 +150,46 @@ def _slerp_matrix(q0, q1, u: float) -> np.ndarray:
         q1 = -q1
     R0, R1 = quaternion_to_rotation(q0), quaternion_to_rotation(q1)
     return rotation_exp(u * rotation_log(R1 @ R0.T)) @ R0
+
+
+_RIGHT_HAND, _RIGHT_UPPER_ARM, _T8 = INDEX["RightHand"], INDEX["RightUpperArm"], INDEX["T8"]
+
+
+@njit(cache=True)
+def _body_step(lean, lean_target, a_lean, q_right, q_target, a_arm, left, left_target, a_cc, a_cc_target, reaching,
+               hand_goal, R_hand_goal, oriented, reach, max_step, ik_damping, ik_step, lo, hi, arm_lengths, arm_axes,
+               noise, segments, parent, offsets, heel, toe_tip, feet, poses_out):
+    """The synthetic operator's body in one frame (SyntheticOperator._update after the task's aim),
+    the same arithmetic in one native call: the lean's and the arms' first-order approach to their
+    targets, or, ``reaching``, the wrist's step towards the hand's goal (kept within ``reach`` of
+    the shoulder, at most ``max_step``) by three iterations of _arm_ik; then the pose with the
+    motor noise (the right arm within lo..hi), packed into ``poses_out`` (segment positions and
+    quaternions, human_signal.pack_poses). Returns (lean, q_right, left, a_cc)."""
+    lean = lean + a_lean * (lean_target - lean)
+    p = np.empty((parent.shape[0], 3))
+    R = np.empty((parent.shape[0], 3, 3))
+    if reaching:
+        _operator_pose(lean[0], lean[1], q_right, left, segments, parent, offsets, heel, toe_tip, feet, p, R)
+        wrist = p[_RIGHT_HAND] - p[_RIGHT_UPPER_ARM]
+        goal = hand_goal
+        n_goal = math.sqrt(np.dot(goal, goal))
+        if n_goal > reach:
+            goal = goal * (reach / n_goal)
+        step = goal - wrist
+        n = math.sqrt(np.dot(step, step))
+        wrist_goal = wrist + (step * min(1.0, max_step / n) if n > 0 else step) * 1.0
+        q_right = _arm_ik(q_right, R[_T8].copy(), wrist_goal, R_hand_goal, oriented, 3, ik_damping, ik_step, lo, hi,
+                          arm_lengths, arm_axes)
+    else:
+        q_right = q_right + a_arm * (q_target - q_right)
+    left = left + a_arm * (left_target - left)
+    a_cc = a_cc + a_arm * (a_cc_target - a_cc)
+    q_noisy = np.minimum(np.maximum(q_right + noise[2:], lo), hi)
+    _operator_pose(lean[0] + noise[0], lean[1] + noise[1], q_noisy, left, segments, parent, offsets, heel, toe_tip,
+                   feet, p, R)
+    quaternion = np.empty(4)
+    for i in range(parent.shape[0]):
+        poses_out[7 * i:7 * i + 3] = p[i]
+        quaternion_into(R[i], quaternion)
+        poses_out[7 * i + 3:7 * i + 7] = quaternion
+    return lean, q_right, left, a_cc

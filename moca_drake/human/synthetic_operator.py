@@ -51,7 +51,8 @@ from moca_drake.rotations import (
     rotation_log,
     rotations_to_quaternions,
 )
-from moca_drake.human.operator_pose import _FOOT_SEGMENTS, _POSE_SEGMENTS, _arm_ik, _operator_pose, _slerp_matrix
+from moca_drake.human.operator_pose import (_FOOT_SEGMENTS, _POSE_SEGMENTS, _arm_ik, _body_step, _operator_pose,
+                                            _slerp_matrix)
 from moca_drake.human.operator_tasks import (Q_ARM_DOWN, TASKS, Aim, CloseHand, DriveTo, EnterManipulation,
                                            ExitManipulation, FollowPath, OpenHand, OperatorConfig, Push, ReachPose,
                                            Wait)
@@ -252,33 +253,27 @@ class SyntheticOperator(LeafSystem):
             aim.hand = self._hold_target(st)  # all done, still in Manipulation: keep the hand still
         lean_target, q_target, hand_target, left_target, a_cc = aim.lean, aim.q, aim.hand, aim.left, aim.a_cc
 
-        # First-order dynamics of the body towards the targets, plus postural noise.
+        # First-order dynamics of the body towards the targets, plus postural noise, in one
+        # compiled call (operator_pose._body_step). A person does not reach for a point beyond the
+        # arm's length: the wrist goal is kept on the sphere the arm can reach (chasing one beyond
+        # it drove the IK through postures no one takes, the hand flung over the head).
         a_lean = 1.0 - math.exp(-self._h / c.lean_time_constant)
-        st.lean = st.lean + a_lean * (lean_target - st.lean)
         a_arm = 1.0 - math.exp(-self._h / c.arm_time_constant)
-        if hand_target is not None:
-            p, R = self._pose(st.lean, st.q_right, st.left)
-            wrist, R_H = self._wrist_and_hand(p, R)
-            # A person does not reach for a point beyond the arm's length: the wrist goal is kept on
-            # the sphere the arm can reach (chasing one beyond it drove the IK through postures no
-            # one takes, the hand flung over the head).
-            goal = hand_target[0]
-            reach = self._arm.geometry.upper_arm + self._arm.geometry.forearm
-            n_goal = float(np.linalg.norm(goal))
-            if n_goal > reach:
-                goal = goal * (reach / n_goal)
-            step = goal - wrist
-            n = np.linalg.norm(step)
-            max_step = c.hand_speed * self._h
-            wrist_goal = wrist + (step * min(1.0, max_step / n) if n > 0 else step) * 1.0
-            st.q_right = self._ik(st.q_right, R[INDEX["T8"]], wrist_goal, hand_target[1])
-        else:
-            st.q_right = st.q_right + a_arm * (q_target - st.q_right)
-        st.left += a_arm * (left_target - st.left)
-        st.a_cc += a_arm * (a_cc - st.a_cc)
-        noise = rng.normal(0.0, c.motor_noise, 9)
-        p, R = self._pose(st.lean + noise[:2], np.clip(st.q_right + noise[2:], *Q_LIMITS), st.left)
-        st.poses = pack_poses(p, rotations_to_quaternions(R))
+        noise = rng.normal(0.0, c.motor_noise, 9)  # the frame's first draw, as before the IK
+        reaching = hand_target is not None
+        oriented = reaching and hand_target[1] is not None
+        g = self._arm.geometry
+        body = self.body
+        st.poses = np.empty(POSE_SIZE)
+        st.lean, st.q_right, st.left, st.a_cc = _body_step(
+            np.asarray(st.lean, float), np.asarray(lean_target, float), a_lean, np.asarray(st.q_right, float),
+            np.asarray(q_target, float), a_arm, float(st.left), float(left_target), float(st.a_cc), float(a_cc),
+            reaching, np.array(hand_target[0] if reaching else np.zeros(3), float),
+            np.ascontiguousarray(hand_target[1] if oriented else np.eye(3), dtype=float), oriented,
+            g.upper_arm + g.forearm, c.hand_speed * self._h, 0.05, 0.05, Q_LIMITS[0], Q_LIMITS[1],
+            np.array([g.upper_arm, g.forearm]), _ARM_AXES, noise, _POSE_SEGMENTS, PARENT_INDEX,
+            np.ascontiguousarray(body.offsets, dtype=float), np.asarray(body.heel, float),
+            np.asarray(body.toe_tip, float), _FOOT_SEGMENTS, st.poses)
         # EMG of this frame: white noise scaled by the activation (EMG processing band-passes it).
         n_emg = int(round((st.k + 1) * self._h * c.emg_rate)) - int(round(st.k * self._h * c.emg_rate))
         activation = np.clip(np.array(c.tonic_activation) + st.a_cc, 0.0, 1.0)
