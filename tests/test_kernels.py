@@ -30,7 +30,7 @@ def test_the_list_holds_every_signature_the_loop_calls():
     # signature the loop calls from Python, loaded or compiled, must be a listed one: a kernel
     # added, or called with other types, and not recorded would fail here. The loop runs in
     # Locomotion (the mission's start) and into Manipulation through the door's grasp
-    # (kernels.MANIPULATION_WORKLOAD), where kernels are called that Locomotion never calls.
+    # (kernels.MANIPULATION_WORKLOAD): a signature only Manipulation's arguments produce fails too.
     script = """
 import json
 from moca_drake.app import kernels
@@ -50,8 +50,9 @@ print(json.dumps({"locomotion": len(locomotion), "called": len(called), "switche
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["locomotion"] >= 20
-    assert result["switches"] == 1 and result["grasps"] >= 1  # the run reached Manipulation and the grasp
-    assert result["called"] > result["locomotion"]  # kernels Locomotion never calls were checked too
+    # The run reached Manipulation and the grasp, where the kernels are called with what
+    # Locomotion never gives them (the operator reaching, the planner latched, the whole-body law).
+    assert result["switches"] == 1 and result["grasps"] >= 1
     assert result["unlisted"] == [], "not in kernels.json (python -m moca_drake.app.kernels --record)"
 
 
