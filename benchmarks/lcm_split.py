@@ -7,9 +7,12 @@ served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one
 
 - ``controller_us_per_tick``: wall time per tick of the controller's side (StatusDrivenStepper.
   step: LCM handling, the tick's AdvanceTo, the command's encoding), the stand-in robot's own
-  time left out, its mean and its p99, p99.9 and largest; ``realtime_factor_unpaced`` = 1000 /
-  the mean; ``mode_at_end`` 1 when the run reached Manipulation (door_opening does after about
-  3.2 s: ``--seconds 8`` times both modes).
+  time left out, its mean and its p99, p99.9 and largest (``frame_ticks``: the same apart for the
+  ticks that handle an 80 Hz frame of the human interface and those that do not);
+  ``realtime_factor_unpaced`` = 1000 /
+  the mean; ``mode_at_end`` 1 when the run reached Manipulation (the stand-in robot's base does
+  not move, so door_opening's operator, driving to the door, never switches: the run times
+  Locomotion).
 - ``held_status_us_per_tick_one_call`` and ``..._per_tick_calls``: the same diagram with a status
   that does not change, advanced 1 s in one AdvanceTo and in 1000 (one per tick): the
   controllers' own cost, and what calling AdvanceTo once per tick adds (the Simulator
@@ -23,12 +26,13 @@ served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one
   every update and context copy: what the change to the receivers bought (the side cost 1418 µs
   per tick before it on the 2-core machine of 2026-12-20, 446-501 µs after, docs/lcm.md).
 
-    python benchmarks/lcm_split.py [--scenario door_opening] [--seconds 3]
+    python benchmarks/lcm_split.py [--scenario door_opening] [--seconds 3] [--operator SOURCE]
 """
 
 import argparse
 import copy
 import json
+import math
 import time
 
 import numpy as np
@@ -39,7 +43,18 @@ from moca_drake.app.lcm_controller import MakeLcmController
 from moca_drake.devices.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmStatus, DecodeSignal
 from moca_drake.plant.models import Q_READY
 from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
+from moca_drake.devices.operator_source import OperatorSource
 from plant_only import HeldPlant
+
+
+FRAME_S = 1.0 / 80.0  # the human interface's period
+
+
+def _tail(ticks) -> dict:
+    us = 1e6 * np.asarray(ticks)
+    return {"ticks": int(us.size), "median_us": round(float(np.median(us)), 1),
+            "p99_9_us": round(float(np.percentile(us, 99.9)), 1), "max_us": round(float(us.max()), 1),
+            "over_1_ms": int((us > 1000.0).sum())}
 
 
 def _status_messages():
@@ -64,11 +79,12 @@ def _publish(lcm, arm, base, k, moving=True):
     lcm.Publish(CHANNELS["status"], arm.encode())
 
 
-def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused") -> dict:
+def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused", operator: str | None = None) -> dict:
     scenario = LoadScenario(ScenarioPath(scenario_name))
     scenario.settings = dict(scenario.settings, robot_tick=robot_tick)
     lcm = DrakeLcm("memq://")
-    simulator, teleop, stepper, _, _ = MakeLcmController(scenario, lcm)
+    simulator, teleop, stepper, _, _ = MakeLcmController(scenario, lcm,
+                                                        OperatorSource.Parse(operator) if operator else None)
     arm, base = _status_messages()
     n = int(round(seconds * 1000))
     warm = 200
@@ -76,8 +92,13 @@ def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused") -> di
         _publish(lcm, arm, base, k)
         stepper.step(0.0)
     ticks = np.empty(n)
+    # Whether a tick handles an 80 Hz frame of the human interface: it advances [t, t + 1 ms) and
+    # handles the events at t and those before t + 1 ms.
+    frame = np.zeros(n, bool)
     for k in range(warm, warm + n):
         _publish(lcm, arm, base, k)
+        t = simulator.get_context().get_time()
+        frame[k - warm] = math.floor((t + 1e-3 - 1e-9) / FRAME_S) > math.floor((t - 1e-9) / FRAME_S)
         start = time.perf_counter()
         stepper.step(0.0)
         ticks[k - warm] = time.perf_counter() - start
@@ -114,12 +135,13 @@ def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused") -> di
     start = time.perf_counter()
     held.advance(0.3)
     plant_us = 1e6 * (time.perf_counter() - start) / 300
-    return {"scenario": scenario_name, "ticks": n, "controller_us_per_tick": round(per_tick, 1),
+    return {"scenario": scenario_name, "operator": operator or "synthetic", "ticks": n, "controller_us_per_tick": round(per_tick, 1),
             "plant_only_us_per_step": round(plant_us, 1),
             "controller_tick_over_plant_only_step": round(per_tick / plant_us, 2),
             "controller_us_per_tick_p99": round(1e6 * float(np.percentile(ticks, 99)), 1),
             "controller_us_per_tick_p99_9": round(1e6 * float(np.percentile(ticks, 99.9)), 1),
             "controller_us_per_tick_max": round(1e6 * float(np.max(ticks)), 1),
+            "frame_ticks": {part: _tail(ticks[sel]) for part, sel in (("with_a_frame", frame), ("without", ~frame))},
             "mode_at_end": manipulation,
             "realtime_factor_unpaced": round(1000.0 / per_tick, 2),
             "held_status_us_per_tick_one_call": round(one_call, 1),
@@ -133,16 +155,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="door_opening")
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--operator", default=None, help="an --operator source (default: the scenario's synthetic "
+                        "operator), e.g. landmarks:tests/data/cmu_02_06_landmarks.npz")
     parser.add_argument("--robot-tick", choices=("fused", "systems", "both"), default="fused",
                         help="the robot side's 1 kHz systems fused (the default) or one system each; both: "
                              "each in turns, three rounds, and the ratio of the medians of their mean ticks")
     args = parser.parse_args()
     if args.robot_tick != "both":
-        print(json.dumps(Measure(args.scenario, args.seconds, args.robot_tick), indent=2))
+        print(json.dumps(Measure(args.scenario, args.seconds, args.robot_tick, args.operator), indent=2))
         return
     # In turns, three rounds (the machine's speed drifts by tens of percent between minutes): the
     # ratio of the medians of the mean ticks, and each round's.
-    rounds = [{build: Measure(args.scenario, args.seconds, build) for build in ("systems", "fused")} for _ in range(3)]
+    rounds = [{build: Measure(args.scenario, args.seconds, build, args.operator) for build in ("systems", "fused")}
+              for _ in range(3)]
     median = {build: float(np.median([r[build]["controller_us_per_tick"] for r in rounds])) for build in ("systems", "fused")}
     print(json.dumps({**rounds[-1]["fused"], "systems": rounds[-1]["systems"],
                       "mean_tick_us_per_round": [{b: r[b]["controller_us_per_tick"] for b in r} for r in rounds],
