@@ -234,18 +234,21 @@ class MotionPlanner(LeafSystem):
     def _update(self, context, discrete_state):
         s = discrete_state.get_mutable_value(self._state)
         phase = int(self._phase.Eval(context)[0])
-        # The base pose is read only where the entry latches (as the reference does).
+        # The base pose is read on the frames where the entry may latch (PlanReference reads it
+        # there once the frame's poses are valid). The settings as floats: an int from a YAML file
+        # would compile another specialization of the kernel at the first frame.
         latching = phase == Phase.kManipulation and s[_LATCHED] < 0.5
         c = self._config
         _plan(s, phase, self._poses.Eval(context), self._ee.Eval(context),
-              self._base.Eval(context) if latching else self._no_base, self._h, c.scale, c.track_orientation,
-              self._alpha, c.max_speed, c.max_angular_speed, c.max_lead, c.max_lead_angle)
+              self._base.Eval(context) if latching else self._no_base, self._h, float(c.scale),
+              bool(c.track_orientation), self._alpha, float(c.max_speed), float(c.max_angular_speed),
+              float(c.max_lead), float(c.max_lead_angle))
 
 
 def PlanReference(s: np.ndarray, phase: int, poses: np.ndarray, ee: np.ndarray, base, config: MotionPlannerConfig,
                   alpha: float) -> None:
     """One frame of the planner on its state ``s`` (48) in numpy: what the compiled ``_plan`` computes,
-    operation for operation (tests/test_motion_planner_kernel.py holds the two equal to the bit).
+    operation for operation (tests/test_human_frame_kernels.py holds the two equal to the bit).
     ``base`` is called for the base pose (x, y, ψ) where the entry latches."""
     h = float(config.period)
     unpacked = unpack_poses(poses)

@@ -270,7 +270,7 @@ class SyntheticOperator(LeafSystem):
             np.asarray(q_target, float), a_arm, float(st.left), float(left_target), float(st.a_cc), float(a_cc),
             reaching, np.array(hand_target[0] if reaching else np.zeros(3), float),
             np.ascontiguousarray(hand_target[1] if oriented else np.eye(3), dtype=float), oriented,
-            g.upper_arm + g.forearm, c.hand_speed * self._h, 0.05, 0.05, Q_LIMITS[0], Q_LIMITS[1],
+            float(g.upper_arm + g.forearm), float(c.hand_speed * self._h), 0.05, 0.05, Q_LIMITS[0], Q_LIMITS[1],
             np.array([g.upper_arm, g.forearm]), _ARM_AXES, noise, _POSE_SEGMENTS, PARENT_INDEX,
             np.ascontiguousarray(body.offsets, dtype=float), np.asarray(body.heel, float),
             np.asarray(body.toe_tip, float), _FOOT_SEGMENTS, st.poses)

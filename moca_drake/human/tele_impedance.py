@@ -200,9 +200,10 @@ class TeleImpedance(LeafSystem):
             s[sl["a_cc"]] = 0.0
             return
         c = self._config
+        # The settings as floats: an int from a YAML file would compile another specialization.
         status = _stiffness_frame(self._poses.Eval(context), float(s[sl["a_cc"]][0]), _PINV_RCOND,
-                                  *self._arm.kernel_arguments, c.min_stiffness, c.scale, c.max_stiffness,
-                                  c.rotational_stiffness, s[sl["K_h"]], s[sl["K"]])
+                                  *self._arm.kernel_arguments, float(c.min_stiffness), float(c.scale),
+                                  float(c.max_stiffness), float(c.rotational_stiffness), s[sl["K_h"]], s[sl["K"]])
         if status == 1:  # no operator in this frame (a stall, the end of a recording): hold
             s[sl["fault"]] = 1.0
             return
