@@ -22,10 +22,10 @@ from moca_drake.human.body_model import INDEX, PARENT_INDEX, ForwardKinematics, 
 from moca_drake.human.emg import _sosfilt_block
 from moca_drake.human.human_signal import pack_poses, unpack_poses
 from moca_drake.human.motion_planner import _LATCHED, _LEASH, MotionPlanner, MotionPlannerConfig, PlanReference
-from moca_drake.human.operator_pose import _FOOT_SEGMENTS, _POSE_SEGMENTS, _body_step
+from moca_drake.human.operator_pose import _FOOT_SEGMENTS, _POSE_SEGMENTS, _arm_ik, _body_step
 from moca_drake.human.operator_tasks import Q_ARM_DOWN, Wait
 from moca_drake.human.postures import RandomStaticPosture
-from moca_drake.human.synthetic_operator import Q_LIMITS, SyntheticOperator
+from moca_drake.human.synthetic_operator import IK_DAMPING, IK_MAX_JOINT_STEP, Q_LIMITS, SyntheticOperator
 from moca_drake.human.tele_impedance import TeleImpedance, TeleImpedanceConfig, _to_robot
 from moca_drake.rotations import rotations_to_quaternions
 
@@ -146,8 +146,8 @@ def test_tele_impedance_frame_equals_the_numpy_path_to_the_bit():
 
 def _body_reference(operator, st_lean, lean_target, q_right, q_target, left, left_target, a_cc, a_cc_target, hand,
                     noise):
-    """The synthetic operator's body step as numpy computes it (its _pose and _ik between numpy
-    operations): what operator_pose._body_step computes in one call."""
+    """The synthetic operator's body step as numpy computes it (its _pose and the arm's IK between
+    numpy operations, as its update did): what operator_pose._body_step computes in one call."""
     c, h = operator._config, operator._h
     a_lean = 1.0 - math.exp(-h / c.lean_time_constant)
     a_arm = 1.0 - math.exp(-h / c.arm_time_constant)
@@ -166,7 +166,11 @@ def _body_reference(operator, st_lean, lean_target, q_right, q_target, left, lef
         n = np.linalg.norm(step)
         branches.add("step limited" if n > c.hand_speed * h else "step whole")
         wrist_goal = wrist + (step * min(1.0, c.hand_speed * h / n) if n > 0 else step) * 1.0
-        q_right = operator._ik(q_right, R[INDEX["T8"]], wrist_goal, hand[1])
+        oriented = hand[1] is not None
+        q_right = _arm_ik(np.array(q_right, float), np.ascontiguousarray(R[INDEX["T8"]]), np.asarray(wrist_goal, float),
+                          np.ascontiguousarray(hand[1] if oriented else np.eye(3)), oriented, 3, IK_DAMPING,
+                          IK_MAX_JOINT_STEP, *Q_LIMITS, np.array([operator._arm.geometry.upper_arm,
+                                                                  operator._arm.geometry.forearm]), _ARM_AXES)
     else:
         q_right = q_right + a_arm * (q_target - q_right)
     left += a_arm * (left_target - left)
@@ -201,7 +205,8 @@ def test_operator_body_step_equals_the_numpy_path_to_the_bit():
                          1.0 - math.exp(-h / c.arm_time_constant), left, left_target, a_cc, a_cc_target,
                          hand is not None, np.array(hand[0] if hand else np.zeros(3)),
                          np.ascontiguousarray(hand[1] if hand and hand[1] is not None else np.eye(3)),
-                         bool(hand and hand[1] is not None), g.upper_arm + g.forearm, c.hand_speed * h, 0.05, 0.05,
+                         bool(hand and hand[1] is not None), g.upper_arm + g.forearm, c.hand_speed * h, IK_DAMPING,
+                         IK_MAX_JOINT_STEP,
                          Q_LIMITS[0], Q_LIMITS[1], np.array([g.upper_arm, g.forearm]), _ARM_AXES, noise,
                          _POSE_SEGMENTS, PARENT_INDEX, np.ascontiguousarray(body.offsets, dtype=float),
                          np.asarray(body.heel, float), np.asarray(body.toe_tip, float), _FOOT_SEGMENTS, poses)

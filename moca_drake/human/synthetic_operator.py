@@ -51,7 +51,7 @@ from moca_drake.rotations import (
     rotation_log,
     rotations_to_quaternions,
 )
-from moca_drake.human.operator_pose import (_FOOT_SEGMENTS, _POSE_SEGMENTS, _arm_ik, _body_step, _operator_pose,
+from moca_drake.human.operator_pose import (_FOOT_SEGMENTS, _POSE_SEGMENTS, _body_step, _operator_pose,
                                             _slerp_matrix)
 from moca_drake.human.operator_tasks import (Q_ARM_DOWN, TASKS, Aim, CloseHand, DriveTo, EnterManipulation,
                                            ExitManipulation, FollowPath, OpenHand, OperatorConfig, Push, ReachPose,
@@ -61,6 +61,11 @@ from moca_drake.human.operator_tasks import (Q_ARM_DOWN, TASKS, Aim, CloseHand, 
 Q_ARM_READY = np.array([0.9, 0.05, 0.0, 1.5, 0.0, 0.0, 0.0])  # hand in front of the chest
 Q_LIMITS = (np.array([-0.8, -0.5, -1.5, 0.0, -1.5, -1.0, -0.5]), np.array([3.0, 2.5, 1.5, 2.5, 1.5, 1.0, 0.5]))
 LEFT_RAISED = 1.5
+# The arm's damped least-squares IK (operator_pose._arm_ik, three iterations a frame): the damping,
+# and the most a joint moves in one iteration (rad), about 10 rad/s at 80 Hz: near the stretched
+# arm's singularity an unbounded step would flip the arm through a posture no person takes.
+IK_DAMPING = 0.05
+IK_MAX_JOINT_STEP = 0.05
 
 
 @dataclass
@@ -135,6 +140,13 @@ class SyntheticOperator(LeafSystem):
         self.nominal_body = MakeBodyModel(c.subject)
         self.body = IndividualBody(self.nominal_body, rng, c.mass_spread, c.com_spread, c.length_spread)
         self._arm = ArmModel(MakeArmGeometry(self.body))
+        # The constant arguments of the body's kernels (_operator_pose's after the joint values;
+        # _body_step's of the arm and the IK).
+        self._pose_args = (_POSE_SEGMENTS, PARENT_INDEX, np.ascontiguousarray(self.body.offsets, dtype=float),
+                           np.asarray(self.body.heel, float), np.asarray(self.body.toe_tip, float), _FOOT_SEGMENTS)
+        g = self._arm.geometry
+        self._reach = float(g.upper_arm + g.forearm)
+        self._arm_lengths = np.array([g.upper_arm, g.forearm])
         self._h = float(c.period)
         self._n_delay = max(1, int(round(c.reaction_delay / self._h)))
         # Stance geometry (feet fixed at the origin, heading +x): the dead-zone, the upright CoM and
@@ -199,28 +211,13 @@ class SyntheticOperator(LeafSystem):
     def _pose(self, lean, q_right, left):
         """Segment positions (23, 3) and orientations (23, 3, 3), the feet's midpoint under the
         origin and the lowest foot point on the floor, in one compiled call (_operator_pose)."""
-        body = self.body
         p, R = np.empty((NUM_SEGMENTS, 3)), np.empty((NUM_SEGMENTS, 3, 3))
-        _operator_pose(float(lean[0]), float(lean[1]), np.asarray(q_right, float), float(left), _POSE_SEGMENTS,
-                       PARENT_INDEX, np.ascontiguousarray(body.offsets, dtype=float), np.asarray(body.heel, float),
-                       np.asarray(body.toe_tip, float), _FOOT_SEGMENTS, p, R)
+        _operator_pose(float(lean[0]), float(lean[1]), np.asarray(q_right, float), float(left), *self._pose_args, p, R)
         return p, R
 
     def _wrist_and_hand(self, p, R):
         """Wrist position relative to the right shoulder and the hand's orientation (world = Σ_O)."""
         return p[INDEX["RightHand"]] - p[INDEX["RightUpperArm"]], R[INDEX["RightHand"]]
-
-    def _ik(self, q, R_T8, wrist_target, R_hand_target, iterations=3, damping=0.05, max_joint_step=0.05):
-        """Damped least-squares IK of the wrist position (relative to the shoulder) and the hand's
-        orientation, from q. Each iteration moves the joints by at most ``max_joint_step`` (rad),
-        about 10 rad/s at 80 Hz: near the stretched arm's singularity an unbounded step would flip
-        the arm through a posture no person takes."""
-        g = self._arm.geometry
-        oriented = R_hand_target is not None
-        return _arm_ik(np.array(q, float), np.ascontiguousarray(R_T8, dtype=float), np.asarray(wrist_target, float),
-                       np.ascontiguousarray(R_hand_target if oriented else np.eye(3), dtype=float), oriented,
-                       int(iterations), float(damping), float(max_joint_step), Q_LIMITS[0], Q_LIMITS[1],
-                       np.array([g.upper_arm, g.forearm]), _ARM_AXES)
 
     # --- the update -------------------------------------------------------------------------------
     def _update(self, context, state):
@@ -262,18 +259,14 @@ class SyntheticOperator(LeafSystem):
         noise = rng.normal(0.0, c.motor_noise, 9)  # the frame's first draw, as before the IK
         reaching = hand_target is not None
         oriented = reaching and hand_target[1] is not None
-        g = self._arm.geometry
-        body = self.body
         st.poses = np.empty(POSE_SIZE)
         st.lean, st.q_right, st.left, st.a_cc = _body_step(
             np.asarray(st.lean, float), np.asarray(lean_target, float), a_lean, np.asarray(st.q_right, float),
             np.asarray(q_target, float), a_arm, float(st.left), float(left_target), float(st.a_cc), float(a_cc),
             reaching, np.array(hand_target[0] if reaching else np.zeros(3), float),
             np.ascontiguousarray(hand_target[1] if oriented else np.eye(3), dtype=float), oriented,
-            float(g.upper_arm + g.forearm), float(c.hand_speed * self._h), 0.05, 0.05, Q_LIMITS[0], Q_LIMITS[1],
-            np.array([g.upper_arm, g.forearm]), _ARM_AXES, noise, _POSE_SEGMENTS, PARENT_INDEX,
-            np.ascontiguousarray(body.offsets, dtype=float), np.asarray(body.heel, float),
-            np.asarray(body.toe_tip, float), _FOOT_SEGMENTS, st.poses)
+            self._reach, float(c.hand_speed * self._h), IK_DAMPING, IK_MAX_JOINT_STEP, Q_LIMITS[0], Q_LIMITS[1],
+            self._arm_lengths, _ARM_AXES, noise, *self._pose_args, st.poses)
         # EMG of this frame: white noise scaled by the activation (EMG processing band-passes it).
         n_emg = int(round((st.k + 1) * self._h * c.emg_rate)) - int(round(st.k * self._h * c.emg_rate))
         activation = np.clip(np.array(c.tonic_activation) + st.a_cc, 0.0, 1.0)
