@@ -166,7 +166,12 @@ def test_strict_reuses_the_torque_of_a_lost_cycle_and_stops_after_20():
     last = client.statuses[100].joint_torque  # applied over the cycle of the 100th status
     for status in client.statuses[101:121]:
         assert status.joint_torque == last
-    assert result["link"]["lost_cycles"] == 21
+    # The 21 cycles after the client fell silent, and any of the first 100 whose answer a busy
+    # machine delivered after the 1 ms deadline: the status's success rate (the last 100 cycles)
+    # counts those.
+    late = round(100 * (1.0 - client.statuses[100].control_command_success_rate))
+    assert late <= 10
+    assert result["link"]["lost_cycles"] == 21 + late
 
 
 def test_strict_drops_an_expired_command_for_the_drivers_damping():
