@@ -8,7 +8,8 @@ served from a cache), one per 1 ms tick, as lcm-sim in lockstep does. Prints one
 - ``controller_us_per_tick``: wall time per tick of the controller's side (StatusDrivenStepper.
   step: LCM handling, the tick's AdvanceTo, the command's encoding), the stand-in robot's own
   time left out, its mean and its p99, p99.9 and largest (``frame_ticks``: the same apart for the
-  ticks that handle an 80 Hz frame of the human interface and those that do not);
+  ticks that handle an 80 Hz frame of the human interface and those that do not; ``stage_ticks``:
+  by the stage of the frame they handle, moca_drake.human.human_side.STAGE_OFFSET);
   ``realtime_factor_unpaced`` = 1000 /
   the mean; ``mode_at_end`` 1 when the run reached Manipulation (the stand-in robot's base does
   not move, so door_opening's operator, driving to the door, never switches: the run times
@@ -44,6 +45,7 @@ from moca_drake.devices.lcm_robot import BASE_STATUS_NAMES, CHANNELS, DecodeArmS
 from moca_drake.plant.models import Q_READY
 from moca_drake.app.scenario_config import LoadScenario, ScenarioPath
 from moca_drake.devices.operator_source import OperatorSource
+from moca_drake.human.human_side import STAGE_OFFSET
 from plant_only import HeldPlant
 
 
@@ -95,10 +97,17 @@ def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused", opera
     # Whether a tick handles an 80 Hz frame of the human interface: it advances [t, t + 1 ms) and
     # handles the events at t and those before t + 1 ms.
     frame = np.zeros(n, bool)
+    # Which stage of a frame a tick handles (moca_drake.human.human_side.STAGE_OFFSET): 0 the
+    # source's frame, 1 the estimators', 2 the virtual torques' and the planner's; -1 none.
+    stage = np.full(n, -1)
     for k in range(warm, warm + n):
         _publish(lcm, arm, base, k)
         t = simulator.get_context().get_time()
         frame[k - warm] = math.floor((t + 1e-3 - 1e-9) / FRAME_S) > math.floor((t - 1e-9) / FRAME_S)
+        for d in range(3):
+            t_d = t - d * STAGE_OFFSET
+            if math.floor((t_d + 1e-3 - 1e-9) / FRAME_S) > math.floor((t_d - 1e-9) / FRAME_S):
+                stage[k - warm] = d
         start = time.perf_counter()
         stepper.step(0.0)
         ticks[k - warm] = time.perf_counter() - start
@@ -142,6 +151,8 @@ def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused", opera
             "controller_us_per_tick_p99_9": round(1e6 * float(np.percentile(ticks, 99.9)), 1),
             "controller_us_per_tick_max": round(1e6 * float(np.max(ticks)), 1),
             "frame_ticks": {part: _tail(ticks[sel]) for part, sel in (("with_a_frame", frame), ("without", ~frame))},
+            "stage_ticks": {part: _tail(ticks[stage == d]) for part, d in
+                            (("frame", 0), ("estimators", 1), ("virtual_torques_and_planner", 2), ("none", -1))},
             "mode_at_end": manipulation,
             "realtime_factor_unpaced": round(1000.0 / per_tick, 2),
             "held_status_us_per_tick_one_call": round(one_call, 1),

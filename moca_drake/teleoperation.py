@@ -35,7 +35,7 @@ from moca_drake.robot.whole_body_impedance import WholeBodyImpedanceConfig
 from moca_drake.analysis.signal_log import AddSignalLoggers, SignalLoggers
 from moca_drake.robot.robot_side import AddRobotSide
 from moca_drake.devices.operator_source import AddOperatorSource, OperatorSource
-from moca_drake.human.human_side import AddHumanSide
+from moca_drake.human.human_side import STAGE_OFFSET, AddHumanSide
 from moca_drake.analysis.monitors import AddMonitors
 from moca_drake.analysis.visualization import AddMocaVisualizer
 
@@ -172,7 +172,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None
     operator = AddOperatorSource(builder, config, tasks, meshcat=meshcat, notify=notify)
     # Every pose source through the plausibility gate; the watchdog watches what the gate passes.
     gate = builder.AddNamedSystem("pose_gate", PoseGate(operator.body, config.pose_gate, period=config.operator.period,
-                                                        check_legs=operator.tracks_legs))
+                                                        check_legs=operator.tracks_legs, offset=STAGE_OFFSET))
     source_poses = operator.system.GetOutputPort("segment_poses")
     if pose_filter is not None:
         builder.AddNamedSystem("pose_filter", pose_filter)
@@ -185,7 +185,7 @@ def MakeTeleoperationDiagram(config: TeleoperationConfig, tasks=(), meshcat=None
         frame_time = gate.GetOutputPort("frame_time")
     poses = gate.GetOutputPort("segment_poses")
     watchdog = builder.AddNamedSystem("operator_watchdog", OperatorWatchdog(
-        OperatorWatchdogConfig(period=config.operator.period)))
+        OperatorWatchdogConfig(period=config.operator.period), offset=STAGE_OFFSET))
     builder.Connect(poses, watchdog.get_segment_poses_input_port())
     robot = AddRobotSide(builder, config, moca.get_robot_state_output_port(), moca.get_base_state_output_port(),
                          moca.arm_effort_limits(), operator_lost=watchdog.GetOutputPort("operator_lost"),

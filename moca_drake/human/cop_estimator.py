@@ -157,7 +157,7 @@ class CopEstimator(LeafSystem):
 
     def __init__(self, sesc: SescModel, body: BodyModel, period: float = 1.0 / 80.0,
                  dead_zone_fraction: float = DEFAULT_DEAD_ZONE_FRACTION,
-                 dead_zone_measure: DeadZoneMeasure = DeadZoneMeasure.kArea):
+                 dead_zone_measure: DeadZoneMeasure = DeadZoneMeasure.kArea, offset: float = 0.0):
         super().__init__()
         self._sesc, self._body = sesc, body
         self._fraction, self._measure = float(dead_zone_fraction), dead_zone_measure
@@ -174,7 +174,7 @@ class CopEstimator(LeafSystem):
         # the frames both have stood still since (none at the start: a person is seen standing
         # still before a lean counts) and the heels' offset then (NaN: the first frame sets it).
         self._state = self.DeclareDiscreteState(np.array([0.0] * 8 + [1.0, 1.0, 0.0, np.nan, np.nan]))
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, float(offset), self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, sl in (("cop_estimated", slice(0, 2)), ("com_estimated", slice(2, 5)),
                          ("cop_displacement", slice(5, 7)), ("fault", slice(7, 8)),

@@ -18,6 +18,18 @@ from moca_drake.human.tele_impedance import TeleImpedance
 from moca_drake.human.virtual_torques import VirtualTorques
 from moca_drake.primitives import ConstantVector
 
+#: The delay (s) from one stage of the human interface's frame to the next: one tick of the 1 kHz
+#: loop. The source's frame (the operator, a camera, a suit) is taken at the frame's time t; the
+#: plausibility gate, its watchdog and the estimators that read the poses (the CoP, the mode
+#: switch, the tele-impedance) update at t + STAGE_OFFSET on that frame; the virtual torques (on
+#: the CoP) and the motion planner (on the mode switch's phase) at t + 2 STAGE_OFFSET. Each stage
+#: takes one tick, as a processing step on the robot's computer would, and the frame's work is
+#: spread over three ticks instead of one. (Drake's discrete updates of one instant all read the
+#: state before them: with every stage at t, the virtual torques took the CoP of the frame before,
+#: 12.5 ms late, while the estimators took the source's frame at once, the sources being
+#: unrestricted updates, which Drake applies first, or functions of the time.)
+STAGE_OFFSET = 1e-3
+
 
 @dataclass
 class HumanSide:
@@ -56,14 +68,18 @@ def AddHumanSide(builder: DiagramBuilder, config, operator, poses: OutputPort,
         return systems[name]
 
     period = config.operator.period
-    cop = named("cop_estimator", CopEstimator(operator.sesc, operator.body, period=period))
-    virtual = named("virtual_torques", VirtualTorques(virtual_mass=config.admittance.mass[0], period=period))
-    switch = named("mode_switch", ModeSwitch(config.mode_switch))
-    planner = named("motion_planner", MotionPlanner(config.planner))
+    # The stages of a frame (STAGE_OFFSET): the estimators on the source's frame, the virtual
+    # torques on the CoP and the planner on the mode switch's phase, one tick after each.
+    first, second = STAGE_OFFSET, 2 * STAGE_OFFSET
+    cop = named("cop_estimator", CopEstimator(operator.sesc, operator.body, period=period, offset=first))
+    virtual = named("virtual_torques", VirtualTorques(virtual_mass=config.admittance.mass[0], period=period,
+                                                      offset=second))
+    switch = named("mode_switch", ModeSwitch(config.mode_switch, offset=first))
+    planner = named("motion_planner", MotionPlanner(config.planner, offset=second))
     tele_config = config.tele_impedance
     if operator.emg_config is not None:  # the EMG normalised by this operator's MVC (AddOperatorSource)
         tele_config = dataclasses.replace(tele_config, emg=operator.emg_config)
-    tele = named("tele_impedance", TeleImpedance(operator.body, tele_config))
+    tele = named("tele_impedance", TeleImpedance(operator.body, tele_config, offset=first))
     for sink in (cop.get_segment_poses_input_port(), switch.get_segment_poses_input_port(),
                  planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
         builder.Connect(poses, sink)

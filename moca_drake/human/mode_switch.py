@@ -68,7 +68,7 @@ class ModeSwitch(LeafSystem):
     ``hands_outside`` (right, left) flags.
     """
 
-    def __init__(self, config: ModeSwitchConfig | None = None):
+    def __init__(self, config: ModeSwitchConfig | None = None, offset: float = 0.0):
         super().__init__()
         self._config = c = config or ModeSwitchConfig()
         self._r_out, self._r_in = c.radius + c.hysteresis, c.radius - c.hysteresis
@@ -84,7 +84,7 @@ class ModeSwitch(LeafSystem):
         # State: phase, right outside, left outside, debounce counter, switches so far, the hold's
         # anchor (the right hand relative to T8 where the hold began, 3).
         self._state = self.DeclareDiscreteState(8)
-        self.DeclarePeriodicDiscreteUpdateEvent(c.period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(c.period, float(offset), self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         v = lambda c: c.get_discrete_state(self._state).value()  # noqa: E731
         self.DeclareVectorOutputPort("mode", 1, lambda c, o: o.SetAtIndex(0, 1.0 if v(c)[0] > 0 else 0.0), ticket)

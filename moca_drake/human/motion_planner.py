@@ -190,7 +190,7 @@ class MotionPlanner(LeafSystem):
     ``leash_ticks`` counts the frames on which the leash held the target back.
     """
 
-    def __init__(self, config: MotionPlannerConfig | None = None):
+    def __init__(self, config: MotionPlannerConfig | None = None, offset: float = 0.0):
         super().__init__()
         self._config = config or MotionPlannerConfig()
         self._h = float(self._config.period)
@@ -205,7 +205,7 @@ class MotionPlanner(LeafSystem):
         # target (7), twist (6), p_SH in Σ_O (3), entry latched (1), leash engaged: ticks (1).
         self._state = self.DeclareDiscreteState(48)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, float(offset), self._update)
         t = {self.discrete_state_ticket(self._state)}
         v = lambda c: c.get_discrete_state(self._state).value()  # noqa: E731
         self.DeclareVectorOutputPort("ee_pose_desired", 7, lambda c, o: o.SetFromVector(v(c)[30:37]), t)

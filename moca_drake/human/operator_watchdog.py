@@ -71,7 +71,7 @@ class OperatorWatchdog(LeafSystem):
     counts as invalid, as a stalled stream's: the base ramps to rest and the arm holds.
     """
 
-    def __init__(self, config: OperatorWatchdogConfig | None = None):
+    def __init__(self, config: OperatorWatchdogConfig | None = None, offset: float = 0.0):
         super().__init__()
         self._config = config = config or OperatorWatchdogConfig()
         if not (config.period > 0.0 and config.resume_frames >= 1):
@@ -84,7 +84,7 @@ class OperatorWatchdog(LeafSystem):
         initial = np.zeros(5)
         initial[_LOST], initial[_LOSS_TIME] = 1.0, math.nan
         self._status_index = self.DeclareDiscreteState(initial)
-        self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(config.period, float(offset), self._update)
         self.DeclareStateOutputPort("operator_lost", self._lost_index)
         self.DeclareStateOutputPort("watchdog_status", self._status_index)
 

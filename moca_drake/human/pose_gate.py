@@ -177,7 +177,7 @@ class PoseGate(LeafSystem):
     """
 
     def __init__(self, body: BodyModel, config: PoseGateConfig | None = None, period: float = 1.0 / 80.0,
-                 check_legs: bool = True):
+                 check_legs: bool = True, offset: float = 0.0):
         super().__init__()
         self._config = c = config or PoseGateConfig()
         if not (c.length_tolerance_relative > 0 and c.length_tolerance_absolute > 0 and c.max_segment_speed > 0
@@ -194,7 +194,7 @@ class PoseGate(LeafSystem):
         self._input = self.DeclareVectorInputPort("segment_poses_in", POSE_SIZE)
         self._time = self.DeclareVectorInputPort("frame_time", 1)
         self._state = self.DeclareDiscreteState(_STATE_SIZE)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, float(offset), self._update)
         # The frame's time stamp, the gate's clock and the verdict, once per tick for the outputs and
         # the update alike.
         self._judged = self.DeclareCacheEntry(

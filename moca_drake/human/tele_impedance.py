@@ -144,7 +144,7 @@ class TeleImpedance(LeafSystem):
     ``human_stiffness_estimated`` K̂_h 3x3 row-major in Σ_O.
     """
 
-    def __init__(self, body: BodyModel, config: TeleImpedanceConfig | None = None):
+    def __init__(self, body: BodyModel, config: TeleImpedanceConfig | None = None, offset: float = 0.0):
         super().__init__()
         self._config = config = config or TeleImpedanceConfig()
         config.Validate()
@@ -162,7 +162,7 @@ class TeleImpedance(LeafSystem):
         self._K_floor = robot_stiffness(np.zeros((3, 3)), config).ravel()
         initial[self._slices["K"]] = self._K_floor
         self._state = self.DeclareDiscreteState(initial)
-        self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(config.period, float(offset), self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, key in (("stiffness_desired", "K"), ("human_stiffness_estimated", "K_h"),
                           ("co_contraction", "a_cc"), ("fault", "fault")):

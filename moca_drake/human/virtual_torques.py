@@ -48,7 +48,8 @@ class VirtualTorques(LeafSystem):
     """
 
     def __init__(self, stiffness: float = 300.0, damping: float | None = None, virtual_mass: float = 10.0,
-                 period: float = 1.0 / 80.0, derivative_cutoff_hz: float = 2.0, max_force: float = 60.0):
+                 period: float = 1.0 / 80.0, derivative_cutoff_hz: float = 2.0, max_force: float = 60.0,
+                 offset: float = 0.0):
         super().__init__()
         self._K_S = float(stiffness)
         self._K_D = critical_damping(stiffness, virtual_mass) if damping is None else float(damping)
@@ -68,7 +69,7 @@ class VirtualTorques(LeafSystem):
         # two delay elements per axis (4; transposed direct form II); with frame times: the last
         # frame's time and the last raw rate (2).
         self._state = self.DeclareDiscreteState(15)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, float(offset), self._update)
         self._output = self.DeclareVectorOutputPort(
             "virtual_torque", 3, lambda c, o: o.SetFromVector(c.get_discrete_state(self._state).value()[4:7]),
             {self.discrete_state_ticket(self._state)})
