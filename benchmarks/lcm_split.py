@@ -52,6 +52,19 @@ from plant_only import HeldPlant
 FRAME_S = 1.0 / 80.0  # the human interface's period
 
 
+def _stage_in_tick(t0: float, t1: float) -> int:
+    """The stage of an 80 Hz frame whose instant the tick [t0, t1) handles (0 the source's frame,
+    1 the estimators', 2 the virtual torques' and the planner's), -1 none: the instants as Drake
+    computes them (offset + k * period), compared without a tolerance."""
+    for d in range(3):
+        offset = d * STAGE_OFFSET
+        k = math.floor((t0 - offset) / FRAME_S)
+        for j in (k - 1, k, k + 1, k + 2):
+            if t0 <= offset + j * FRAME_S < t1:
+                return d
+    return -1
+
+
 def _tail(ticks) -> dict:
     us = 1e6 * np.asarray(ticks)
     return {"ticks": int(us.size), "median_us": round(float(np.median(us)), 1),
@@ -94,23 +107,19 @@ def Measure(scenario_name: str, seconds: float, robot_tick: str = "fused", opera
         _publish(lcm, arm, base, k)
         stepper.step(0.0)
     ticks = np.empty(n)
-    # Whether a tick handles an 80 Hz frame of the human interface: it advances [t, t + 1 ms) and
-    # handles the events at t and those before t + 1 ms.
-    frame = np.zeros(n, bool)
-    # Which stage of a frame a tick handles (moca_drake.human.human_side.STAGE_OFFSET): 0 the
-    # source's frame, 1 the estimators', 2 the virtual torques' and the planner's; -1 none.
+    # Which stage of an 80 Hz frame a tick handles (moca_drake.human.human_side.STAGE_OFFSET): 0
+    # the source's frame, 1 the estimators', 2 the virtual torques' and the planner's; -1 none. A
+    # tick advances [t, t + 1 ms): it handles the events at t and those before t + 1 ms.
     stage = np.full(n, -1)
     for k in range(warm, warm + n):
         _publish(lcm, arm, base, k)
         t = simulator.get_context().get_time()
-        frame[k - warm] = math.floor((t + 1e-3 - 1e-9) / FRAME_S) > math.floor((t - 1e-9) / FRAME_S)
-        for d in range(3):
-            t_d = t - d * STAGE_OFFSET
-            if math.floor((t_d + 1e-3 - 1e-9) / FRAME_S) > math.floor((t_d - 1e-9) / FRAME_S):
-                stage[k - warm] = d
+        t_next = (round(t / 1e-3) + 1) * 1e-3  # the tick's end, as StatusDrivenStepper computes it
+        stage[k - warm] = _stage_in_tick(t, t_next)
         start = time.perf_counter()
         stepper.step(0.0)
         ticks[k - warm] = time.perf_counter() - start
+    frame = stage == 0
     per_tick = 1e6 * float(np.mean(ticks))
     mode = teleop["mode_switch"]
     manipulation = float(mode.GetOutputPort("mode").Eval(mode.GetMyContextFromRoot(simulator.get_context()))[0])

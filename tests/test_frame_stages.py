@@ -56,8 +56,30 @@ def _predicted(system, root, state, t):
     return system.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0).CopyToVector()
 
 
-def test_the_stage_offset_is_one_tick_of_the_1_khz_loop():
-    assert STAGE_OFFSET == TICK
+def _ticks_of(t: np.ndarray) -> np.ndarray:
+    """The 1 kHz ticks [m / 1000, (m + 1) / 1000) that hold the instants t, the grid's instants
+    computed as Drake computes them (m * period)."""
+    m = np.floor(t / TICK)
+    m -= m * TICK > t
+    m += (m + 1) * TICK <= t
+    return m
+
+
+def test_each_stage_falls_in_the_tick_after_the_one_before_it():
+    """Over a day's 80 Hz frames at their instants as Drake computes them (offset + k / 80): the
+    estimators' stage in the tick after the source's frame, the virtual torques' in the tick after
+    that, each a step of the plant after the stage before it. At exactly one tick (1 ms) the
+    rounding of k / 80 puts a stage in the tick of the one before it (0.001 + 80 / 80 < 1001 /
+    1000)."""
+    k = np.arange(0, 80 * 3600 * 24, dtype=float)  # a day's frames
+    ticks = [_ticks_of(d * STAGE_OFFSET + k * FRAME) for d in range(3)]
+    assert np.all(ticks[1] > ticks[0]) and np.all(ticks[2] == ticks[1] + 1)
+    assert STAGE_OFFSET < 1.5 * TICK  # a tick's delay, not two
+    # The stage instants fall between the 1 kHz instants, never on one: the plant's step of the
+    # tick comes first.
+    for d in (1, 2):
+        instants = d * STAGE_OFFSET + k * FRAME
+        assert np.all(instants - _ticks_of(instants) * TICK > 0.5e-6)
 
 
 def test_each_stage_takes_the_frame_of_its_own_instant(loop):
@@ -70,13 +92,16 @@ def test_each_stage_takes_the_frame_of_its_own_instant(loop):
     # the 1 kHz grid; whether an 80 Hz instant falls a rounding error before or after a step is the
     # floating point's (k / 80 against m / 1000). It is checked for its instant alone.
     stages = ((cop, switch, tele), (virtual,))
-    eps = TICK / 4  # just before and just after an instant (they fall on the half tick)
-    moved = 0
+    # Just before and just after an instant: no other 80 Hz or 1 kHz instant lies within a quarter
+    # tick of a stage's (the 300 Hz admittance's may: it reads none of these states).
+    eps = TICK / 4
+    assert eps < STAGE_OFFSET - eps
+    frames = []
     for _ in range(6):
         t_frame = (math.floor(root.get_time() / FRAME) + 1) * FRAME
         simulator.AdvanceTo(t_frame + eps)  # the operator's frame of t_frame is out
         frame = poses.Eval(operator.GetMyContextFromRoot(root)).copy()
-        before = _state(cop, root)
+        frames.append(frame)
         planned = _state(planner, root)
         for k, systems in enumerate(stages, start=1):
             t_stage = t_frame + k * STAGE_OFFSET
@@ -88,10 +113,8 @@ def test_each_stage_takes_the_frame_of_its_own_instant(loop):
                 np.testing.assert_array_equal(_state(system, root), _predicted(system, root, x, t_stage),
                                               err_msg=f"{system.get_name()} at {t_stage:.4f} s")
         assert not np.array_equal(_state(planner, root), planned), "the planner did not update at t + 2 ms"
-        # The pose the stages took is still the frame of t_frame.
-        np.testing.assert_array_equal(poses.Eval(operator.GetMyContextFromRoot(root)), frame)
-        moved += int(not np.array_equal(before, _state(cop, root)))
-    assert moved == 6  # the leaning operator's CoP moves every frame: each check saw a new frame
+    # Each check saw a new frame (the leaning operator moves every frame).
+    assert all(not np.array_equal(a, b) for a, b in zip(frames, frames[1:]))
 
 
 def test_the_virtual_torque_answers_a_frame_two_ticks_after_it(loop):
@@ -106,7 +129,7 @@ def test_the_virtual_torque_answers_a_frame_two_ticks_after_it(loop):
         simulator.AdvanceTo(t)
         return port.Eval(virtual.GetMyContextFromRoot(root)).copy()
 
-    eps = TICK / 4  # between the loop's instants (on the half tick)
+    eps = TICK / 4  # just before and just after an instant
     t_frame = (math.floor(root.get_time() / FRAME) + 1) * FRAME
     held = at(t_frame - eps)
     for _ in range(4):
@@ -117,3 +140,44 @@ def test_the_virtual_torque_answers_a_frame_two_ticks_after_it(loop):
         t_frame += FRAME
         held = at(t_frame - eps)
         np.testing.assert_array_equal(held, answered)  # held until the next frame
+
+
+def test_the_virtual_torques_take_the_stamp_of_the_frame_the_cop_is_from(tmp_path):
+    """A 90 Hz recording brings a new frame between the estimators' stage and the virtual torques'
+    on some frames: the virtual torques' rate must use the time stamp of the frame the CoP was
+    estimated on (the CoP estimator's frame_time), not the newer one the gate passes by then. (A
+    60 Hz recording never does: its frames fall 0, 4.2 and 8.3 ms after the 80 Hz instants.)"""
+    from test_operator_loss import lean
+    from test_recorded_data import write_mvnx
+
+    from moca_drake.devices.operator_source import OperatorSource
+
+    def pose(t):
+        p, R = lean(0.22 * min(max(t - 1.0, 0.0) / 0.5, 1.0))
+        return p, R, None
+
+    path = write_mvnx(tmp_path / "lean.mvnx", frames=271, rate=90.0, pose=pose)
+    config = TeleoperationConfig(scene="navigation", log_period=None,
+                                 operator_source=OperatorSource(kind="mvnx", mvnx=str(path)))
+    teleop = MakeTeleoperationDiagram(config, tasks=[])
+    simulator = Simulator(teleop.diagram)
+    root = simulator.get_mutable_context()
+    teleop.moca.grasp.Initialize(teleop.moca.plant.GetMyMutableContextFromRoot(root))
+    simulator.Initialize()
+    gate, cop, virtual = teleop["pose_gate"], teleop["cop_estimator"], teleop["virtual_torques"]
+
+    def stamp(port, system):
+        return float(port.Eval(system.GetMyContextFromRoot(root))[0])
+
+    eps = TICK / 4
+    newer = 0
+    t_frame = 1.0
+    while t_frame < 1.6:
+        simulator.AdvanceTo(t_frame + STAGE_OFFSET - eps)
+        seen_by_cop = stamp(gate.GetOutputPort("frame_time"), gate)
+        simulator.AdvanceTo(t_frame + 2 * STAGE_OFFSET - eps)
+        assert stamp(cop.GetOutputPort("frame_time"), cop) == seen_by_cop
+        assert stamp(virtual.get_frame_time_input_port(), virtual) == seen_by_cop
+        newer += stamp(gate.GetOutputPort("frame_time"), gate) != seen_by_cop
+        t_frame += FRAME
+    assert newer > 0  # the case the stamp is for did occur

@@ -34,7 +34,9 @@ from moca_drake.robot.impedance import ImpedanceLimits
 from moca_drake.analysis.signal_log import ExtractLog
 from moca_drake.app.scenario_config import LoadScenario, ResolveTasks, ScenarioPath, ScenarioTeleoperationConfig
 from moca_drake.devices.operator_source import OperatorSource
+from moca_drake.human.human_side import STAGE_OFFSET
 from moca_drake.human.mode_switch import Phase
+from moca_drake.human.motion_planner import _LATCHED as _PLANNER_LATCHED
 from moca_drake.plant.grasp import AdvanceWithGrasp
 from moca_drake.rotations import quaternion_to_rotation, rotation_to_quaternion
 from moca_drake.teleoperation import MakeTeleoperationDiagram
@@ -240,20 +242,29 @@ def RunFaultCases(cases: list[FaultCase]) -> list[dict]:
 
 def _GlitchAtSwitch(simulator, teleop, injector, case: FaultCase) -> float:
     """Steps the run frame by frame from ``case.start`` until the mode switch has entered
-    Manipulation, then sets ``injector``'s jump on the frame of the next tick, the motion planner's
-    first in Manipulation (checked by hand: the planner's phase is Manipulation after it, its entry
-    not yet latched); returns the time of the switch."""
+    Manipulation, then sets ``injector``'s jump from between the switch's stage and the planner's
+    (the human interface's stages, moca_drake.human.human_side.STAGE_OFFSET) for one frame period:
+    the planner's first update in Manipulation takes the jumped frame (the gate refuses it at the
+    next frame), and its entry must not latch on it. Returns the time of the switch; a
+    RuntimeError if the planner latched on that update (the case would not test what it says)."""
 
-    switch = teleop["mode_switch"]
+    switch, planner = teleop["mode_switch"], teleop["motion_planner"]
     context = simulator.get_mutable_context()
     h = 1.0 / 80.0
+    # Between the estimators' stage (the switch's) and the planner's, on each frame.
+    between = 1.5 * STAGE_OFFSET
     t = context.get_time()
+    t = (math.floor((t - between) / h) + 1) * h + between
     while t < case.start + 10.0:
-        t += h
         AdvanceLoop(simulator, teleop, t)
         if switch.GetOutputPort("phase").Eval(switch.GetMyContextFromRoot(context))[0] == Phase.kManipulation:
-            injector.SetFault(injector.GetMyMutableContextFromRoot(context), "jump", t + 0.5 * h, case.duration)
+            injector.SetFault(injector.GetMyMutableContextFromRoot(context), "jump", t, case.duration)
+            AdvanceLoop(simulator, teleop, t + STAGE_OFFSET)  # past the planner's update
+            s = planner.GetMyContextFromRoot(context).get_discrete_state().get_vector(0).CopyToVector()
+            if s[_PLANNER_LATCHED] > 0.5:
+                raise RuntimeError(f"{case.name}: the planner latched its entry before the jump reached it.")
             return t
+        t += h
     raise RuntimeError(f"{case.name}: the operator never entered Manipulation.")
 
 

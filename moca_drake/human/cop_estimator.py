@@ -145,14 +145,17 @@ class CopEstimator(LeafSystem):
         name: CopEstimator
         input_ports:
         - segment_poses
+        - frame_time (optional)
         output_ports:
         - cop_estimated
         - com_estimated
         - cop_displacement
         - fault
         - feet_in_contact
+        - frame_time
 
-    ``feet_in_contact`` is (right, left), 1 where the foot bears weight.
+    ``feet_in_contact`` is (right, left), 1 where the foot bears weight. ``frame_time`` is the
+    time stamp (``frame_time`` in, the pose gate's) of the frame of the last estimate, NaN without.
     """
 
     def __init__(self, sesc: SescModel, body: BodyModel, period: float = 1.0 / 80.0,
@@ -174,7 +177,14 @@ class CopEstimator(LeafSystem):
         # the frames both have stood still since (none at the start: a person is seen standing
         # still before a lean counts) and the heels' offset then (NaN: the first frame sets it).
         self._state = self.DeclareDiscreteState(np.array([0.0] * 8 + [1.0, 1.0, 0.0, np.nan, np.nan]))
+        # The time stamp of the frame the estimate is from (optional input ``frame_time``, the
+        # pose gate's: NaN without it), for the virtual torques' rate: a recording or a stream can
+        # bring a newer frame before they update (moca_drake.human.human_side.STAGE_OFFSET).
+        self._frame_time = self.DeclareVectorInputPort("frame_time", 1)
+        self._stamp = self.DeclareDiscreteState(np.array([np.nan]))
         self.DeclarePeriodicDiscreteUpdateEvent(period, float(offset), self._update)
+        self.DeclareVectorOutputPort("frame_time", 1, lambda c, o: o.SetFromVector(c.get_discrete_state(self._stamp).value()),
+                                     {self.discrete_state_ticket(self._stamp)})
         ticket = {self.discrete_state_ticket(self._state)}
         for name, sl in (("cop_estimated", slice(0, 2)), ("com_estimated", slice(2, 5)),
                          ("cop_displacement", slice(5, 7)), ("fault", slice(7, 8)),
@@ -186,11 +196,16 @@ class CopEstimator(LeafSystem):
     def get_segment_poses_input_port(self):
         return self._poses
 
+    def get_frame_time_input_port(self):
+        return self._frame_time
+
     @property
     def dead_zone_fraction(self) -> float:
         return self._fraction
 
     def _update(self, context, discrete_state):
+        if self._frame_time.HasValue(context):
+            discrete_state.get_mutable_value(self._stamp)[0] = self._frame_time.Eval(context)[0]
         out = discrete_state.get_mutable_value(self._state)
         x = np.ascontiguousarray(self._poses.Eval(context), dtype=float)
         if _estimate(x, self._d, self._heel, self._toe_tip, _FEET, self._scale, FOOT_LIFT_M,

@@ -19,16 +19,22 @@ from moca_drake.human.virtual_torques import VirtualTorques
 from moca_drake.primitives import ConstantVector
 
 #: The delay (s) from one stage of the human interface's frame to the next: one tick of the 1 kHz
-#: loop. The source's frame (the operator, a camera, a suit) is taken at the frame's time t; the
-#: plausibility gate, its watchdog and the estimators that read the poses (the CoP, the mode
-#: switch, the tele-impedance) update at t + STAGE_OFFSET on that frame; the virtual torques (on
-#: the CoP) and the motion planner (on the mode switch's phase) at t + 2 STAGE_OFFSET. Each stage
-#: takes one tick, as a processing step on the robot's computer would, and the frame's work is
-#: spread over three ticks instead of one. (Drake's discrete updates of one instant all read the
-#: state before them: with every stage at t, the virtual torques took the CoP of the frame before,
-#: 12.5 ms late, while the estimators took the source's frame at once, the sources being
-#: unrestricted updates, which Drake applies first, or functions of the time.)
-STAGE_OFFSET = 1e-3
+#: loop and a microsecond. The source's frame (the operator, a camera, a suit) is taken at the
+#: frame's time t; the plausibility gate, its watchdog and the estimators that read the poses (the
+#: CoP, the mode switch, the tele-impedance) update at t + STAGE_OFFSET on that frame; the virtual
+#: torques (on the CoP) and the motion planner (on the mode switch's phase) at t + 2 STAGE_OFFSET.
+#: Each stage takes one tick, as a processing step on the robot's computer would, and the frame's
+#: work is spread over three ticks instead of one. The microsecond keeps each stage in the tick
+#: after the one before it and after the plant's step of its tick: Drake computes an 80 Hz instant
+#: as offset + k / 80 and a 1 kHz one as m / 1000, and without it the two differ by a rounding
+#: error either way (0.001 + 80 / 80 < 1001 / 1000 in floating point).
+#: (Drake's discrete updates of one instant all read the state before them: with every stage at t,
+#: the virtual torques took the CoP of the frame before, 12.5 ms late. The estimators took the
+#: source's frame at once: the synthetic operator and the camera are unrestricted updates, which
+#: Drake applies first; a recording is a function of the time and a live stream gives its newest
+#: frame, so those can move on between the stages: the virtual torques take the time stamp of the
+#: frame the CoP was estimated on, CopEstimator's ``frame_time``.)
+STAGE_OFFSET = 1e-3 + 1e-6
 
 
 @dataclass
@@ -84,11 +90,14 @@ def AddHumanSide(builder: DiagramBuilder, config, operator, poses: OutputPort,
                  planner.get_segment_poses_input_port(), tele.get_segment_poses_input_port()):
         builder.Connect(poses, sink)
     builder.Connect(operator.emg, tele.get_emg_input_port())
-    if frame_time is not None:  # a recording's or a stream's own times
-        builder.Connect(frame_time, virtual.get_frame_time_input_port())
     if operator.tracks_legs:
         builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
+        if frame_time is not None:  # a recording's or a stream's own times, of the frame the CoP is from
+            builder.Connect(frame_time, cop.get_frame_time_input_port())
+            builder.Connect(cop.GetOutputPort("frame_time"), virtual.get_frame_time_input_port())
     else:
+        if frame_time is not None:
+            builder.Connect(frame_time, virtual.get_frame_time_input_port())
         neutral = named("cop_displacement_neutral", ConstantVector(np.zeros(2)))
         builder.Connect(neutral.get_output_port(), virtual.get_cop_displacement_input_port())
     builder.Connect(switch.GetOutputPort("phase"), planner.get_phase_input_port())
