@@ -95,7 +95,7 @@ def main() -> None:
             if name == "tele_impedance":
                 system.get_emg_input_port().FixValue(ctx, emg)
             start = time.perf_counter()
-            ctx.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(ctx).value())
+            ctx.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(ctx))
             samples[name].append(time.perf_counter() - start)
         start = time.perf_counter()
         PlanReference(reference_state, 1, x, np.array([0.5, 0, 1, 1, 0, 0, 0]), lambda: np.zeros(3), planner_config,

@@ -43,7 +43,9 @@ def _state(system, root):
 
 def _predicted(system, root, state, t):
     """What the system's periodic update at ``t`` makes of ``state`` (its state before the update)
-    and of the inputs it sees now, just after t (the stages before this one updated before t)."""
+    and of the inputs it sees now, just after t (the stages before this one updated before t; the
+    pose gate, in the estimators' stage, updated at t too: its output for an accepted frame, which
+    every frame here is, is the frame either way)."""
     mine = system.GetMyContextFromRoot(root)
     context = system.CreateDefaultContext()
     context.SetTimeStateAndParametersFrom(mine)

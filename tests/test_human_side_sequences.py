@@ -5,8 +5,12 @@ CoP estimator, virtual torques, tele-impedance) are driven frame by frame throug
 interleavings of valid poses (standing, leaning, arms raised: enough to switch modes), NaN, Inf,
 huge but finite values, degenerate quaternions, 50 m jumps, garbage, repeated (a source that did
 not update) and stalled frames, with the frames' own time stamps jittered, repeated or going
-backwards. hypothesis draws the sequences; the regression cases of real captures that crashed the
-loop are pinned as explicit examples.
+backwards. hypothesis draws the sequences, each driven on the loop's staged schedule (the
+estimators one STAGE_OFFSET after the frame, the virtual torques and the planner two) and with
+every system at the frame's instant; the regression cases of real captures that crashed the loop
+are pinned as explicit examples. The crash sequence's latch test drives the latter: frame by frame
+every stage sees the same frame, and the loop's version, the jump between the switch's stage and
+the planner's, is the fault matrix's (moca_drake.app.faults, jump_at_switch).
 """
 
 import math
@@ -22,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from moca_drake.human.arm_model import ArmSegmentRotations
 from moca_drake.human.body_model import INDEX, NUM_SEGMENTS, ForwardKinematics, MakeBodyModel
 from moca_drake.human.cop_estimator import CopEstimator
+from moca_drake.human.human_side import STAGE_OFFSET
 from moca_drake.human.human_signal import POSE_SIZE, pack_poses
 from moca_drake.human.mode_switch import ModeSwitch, ModeSwitchConfig, Phase
 from moca_drake.human.motion_planner import _LATCHED, MotionPlanner, MotionPlannerConfig
@@ -58,16 +63,21 @@ def _pose(right: float, left: float, pitch: float, roll: float, yaw: float, xy) 
     return pack_poses(p, Rotation.from_matrix(R).as_quat(scalar_first=True))
 
 
-def _build():
+def _build(staged: bool):
+    """The human side behind the gate; ``staged``: on the loop's schedule (the estimators one
+    STAGE_OFFSET after the frame, the virtual torques and the planner two, the virtual torques on
+    the CoP's frame time: moca_drake.human.human_side), else every system at the frame's instant
+    (each system's default, as a diagram of one's own builds them)."""
+    first, second = (STAGE_OFFSET, 2 * STAGE_OFFSET) if staged else (0.0, 0.0)
     builder = DiagramBuilder()
-    gate = builder.AddNamedSystem("pose_gate", PoseGate(BODY, period=FRAME))
-    watchdog = builder.AddNamedSystem("watchdog", OperatorWatchdog())
-    switch = builder.AddNamedSystem("mode_switch", ModeSwitch(ModeSwitchConfig()))
-    planner = builder.AddNamedSystem("planner", MotionPlanner(PLANNER))
+    gate = builder.AddNamedSystem("pose_gate", PoseGate(BODY, period=FRAME, offset=first))
+    watchdog = builder.AddNamedSystem("watchdog", OperatorWatchdog(offset=first))
+    switch = builder.AddNamedSystem("mode_switch", ModeSwitch(ModeSwitchConfig(), offset=first))
+    planner = builder.AddNamedSystem("planner", MotionPlanner(PLANNER, offset=second))
     cop = builder.AddNamedSystem("cop", CopEstimator(SescModel(d=sesc_from_body(BODY), calibration_rms_m=math.nan,
-                                                               num_postures=0), BODY, period=FRAME))
-    virtual = builder.AddNamedSystem("virtual", VirtualTorques(period=FRAME, max_force=MAX_FORCE))
-    tele = builder.AddNamedSystem("tele", TeleImpedance(BODY, TELE))
+                                                               num_postures=0), BODY, period=FRAME, offset=first))
+    virtual = builder.AddNamedSystem("virtual", VirtualTorques(period=FRAME, max_force=MAX_FORCE, offset=second))
+    tele = builder.AddNamedSystem("tele", TeleImpedance(BODY, TELE, offset=first))
     ee = builder.AddNamedSystem("ee", ConstantVector(EE))
     base = builder.AddNamedSystem("base", ConstantVector(np.array([0.2, -0.1, 0.3])))
     poses = gate.GetOutputPort("segment_poses")
@@ -81,14 +91,17 @@ def _build():
     builder.Connect(cop.GetOutputPort("cop_displacement"), virtual.get_cop_displacement_input_port())
     builder.ExportInput(gate.get_segment_poses_input_port(), "poses")
     builder.ExportInput(gate.get_frame_time_input_port(), "frame_time")
-    builder.Connect(gate.GetOutputPort("frame_time"), virtual.get_frame_time_input_port())
+    if staged:
+        builder.Connect(gate.GetOutputPort("frame_time"), cop.get_frame_time_input_port())
+        builder.Connect(cop.GetOutputPort("frame_time"), virtual.get_frame_time_input_port())
+    else:
+        builder.Connect(gate.GetOutputPort("frame_time"), virtual.get_frame_time_input_port())
     builder.ExportInput(tele.get_emg_input_port(), "emg")
     return builder.Build()
 
 
-DIAGRAM = _build()
-SYSTEMS = {name: DIAGRAM.GetSubsystemByName(name) for name in
-           ("pose_gate", "watchdog", "mode_switch", "planner", "cop", "virtual", "tele")}
+DIAGRAM, STAGED = _build(False), _build(True)
+_NAMES = ("pose_gate", "watchdog", "mode_switch", "planner", "cop", "virtual", "tele")
 
 # A frame kind and how many frames of it in a row.
 KINDS = ("valid", "raised", "both_raised", "nan", "inf", "huge", "zero_quaternion", "jump", "garbage", "repeat",
@@ -153,10 +166,12 @@ def _stamp(t, k, mode, rng):
     return t
 
 
-def _drive(frames, stamps="exact", emg_seed=0, record=None):
-    """Steps the human side frame by frame, checking every tick's outputs; returns the mode
-    switch's phase after each frame. ``record`` (a dict) receives per frame the planner's entry
-    latch ("latched") and its target ("target")."""
+def _drive(frames, stamps="exact", emg_seed=0, record=None, diagram=DIAGRAM):
+    """Steps the human side (``diagram``: DIAGRAM or STAGED) frame by frame, checking every
+    frame's outputs at its end; returns the mode switch's phase after each frame. ``record`` (a
+    dict) receives per frame the planner's entry latch ("latched") and its target ("target")."""
+    DIAGRAM = diagram  # noqa: N806
+    SYSTEMS = {name: diagram.GetSubsystemByName(name) for name in _NAMES}  # noqa: N806
     context = DIAGRAM.CreateDefaultContext()
     simulator = Simulator(DIAGRAM, context)
     rng = np.random.default_rng(emg_seed)
@@ -220,11 +235,13 @@ CRASH = [("raised", SWITCHED_AFTER + 1, 0.0, 0.0), ("jump", 1, 0.0, 0.0), ("rais
 @example(plan=[("raised", 45, 0.1, 0.0), ("both_raised", 30, 0.0, 0.0), ("zero_quaternion", 2, 0.0, 0.0),
                ("valid", 30, 0.0, 0.0), ("raised", 45, 0.0, 0.0)], seed=2, stamps="backwards")
 def test_no_sequence_crashes_the_human_side(plan, seed, stamps):
-    """Every tick's outputs are checked inside _drive: finite and within their bounds, every frame
-    no person could be refused by the gate with the operator lost on that tick; here, that every
-    frame of the sequence was stepped through."""
+    """Every frame's outputs are checked inside _drive: finite and within their bounds, every frame
+    no person could be refused by the gate with the operator lost on that frame; here, that every
+    frame of the sequence was stepped through, on the loop's staged schedule (the virtual torques
+    on the CoP's frame time) and with every system at the frame's instant."""
     frames = _frames(plan, seed)
-    assert len(_drive(frames, stamps, seed)) == len(frames) == sum(count for _, count, _, _ in plan)
+    for diagram in (STAGED, DIAGRAM):
+        assert len(_drive(frames, stamps, seed, diagram=diagram)) == len(frames) == sum(c for _, c, _, _ in plan)
 
 
 def test_an_implausible_frame_at_the_switch_delays_the_latch():

@@ -244,8 +244,8 @@ def _GlitchAtSwitch(simulator, teleop, injector, case: FaultCase) -> float:
     """Steps the run frame by frame from ``case.start`` until the mode switch has entered
     Manipulation, then sets ``injector``'s jump from between the switch's stage and the planner's
     (the human interface's stages, moca_drake.human.human_side.STAGE_OFFSET) for one frame period:
-    the planner's first update in Manipulation takes the jumped frame (the gate refuses it at the
-    next frame), and its entry must not latch on it. Returns the time of the switch; a
+    the planner's first update in Manipulation sees the jumped frame as the gate's NaN (the gate's
+    update refuses it at the next frame), and its entry must not latch. Returns the time of the switch; a
     RuntimeError if the planner latched on that update (the case would not test what it says)."""
 
     switch, planner = teleop["mode_switch"], teleop["motion_planner"]

@@ -31,7 +31,8 @@ class VirtualTorques(LeafSystem):
     0.6 m/s speed limit through the admittance's 40 N s/m; a person's lean gives about 10 N), so a
     tracking glitch (a jump of the CoP, absurd positions) cannot command more.
 
-    With ``frame_time`` connected (the frames' own time stamps, PoseGate's ``frame_time``: a
+    With ``frame_time`` connected (the frames' own time stamps, those of the frames the CoP was
+    estimated on, CopEstimator's ``frame_time``, or PoseGate's: a
     recording or a stream whose rate is not the loop's 80 Hz), the difference is taken over the
     time between the frames, and a tick that brings no new frame (the same stamp: a 60 Hz capture
     sampled at 80 Hz) holds the last rate instead of reading a standstill; the filter runs every
