@@ -183,3 +183,31 @@ def test_the_virtual_torques_take_the_stamp_of_the_frame_the_cop_is_from(tmp_pat
         newer += stamp(gate.GetOutputPort("frame_time"), gate) != seen_by_cop
         t_frame += FRAME
     assert newer > 0  # the case the stamp is for did occur
+
+
+def test_a_camera_slower_than_the_loop_gets_the_damping_term():
+    """A camera's frames (CMU mocap 02_06 as 30 fps landmarks, a person bending over) come slower
+    than the loop's 80 Hz. Eq. (16)'s damping term needs the rate of ΔCP over the frames' time:
+    while ΔCP moves, the virtual torques' filtered rate must move too. With the CoP a frame late
+    and the gate's stamp of the current frame (the schedule before the stages) the stamp changed a
+    tick before the CoP, and the rate was zero on every tick."""
+    from pathlib import Path
+
+    from moca_drake.app.scenarios import BuildScenario
+    from moca_drake.devices.operator_source import OperatorSource
+
+    clip = Path(__file__).parent / "data" / "cmu_02_06_landmarks.npz"
+    run = BuildScenario("navigation", OperatorSource.Parse(f"landmarks:{clip}"))
+    virtual = run.teleop["virtual_torques"]
+    dcp, rate = [], []
+    t = 0.0
+    while t < 6.9:
+        t += FRAME
+        run.Advance(t)
+        s = virtual.GetMyContextFromRoot(run.simulator.get_context()).get_discrete_state(0).value()
+        dcp.append(s[0:2].copy())  # ΔCP as the virtual torques last took it
+        rate.append(s[2:4].copy())  # its filtered rate
+    dcp, rate = np.array(dcp), np.array(rate)
+    moving = np.any(np.diff(dcp, axis=0) != 0.0, axis=1)
+    assert moving.sum() > 20  # the bend takes the CoP out of the dead-zone
+    assert np.count_nonzero(np.abs(rate[1:][moving]).max(axis=1)) > 0.9 * moving.sum()
